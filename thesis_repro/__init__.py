@@ -1,0 +1,21 @@
+"""thesis_repro — reproducible kernel for *Eigenvalue analysis of amorphous solids consisting of
+frictional grains under athermal quasistatic shear*.
+
+Internal units: large-grain diameter d = 1, its mass m = 1, normal stiffness k_N = 1.
+"""
+from .model import ContactModel, thesis_hertz, thesis_harmonic
+from .packing import Packing, new_packing, bidisperse_diameters, box_side
+from .integrate import (evaluate_forces, velocity_verlet, fire, FireParams, RelaxStatus,
+                        NotConvergedError)
+from .protocols import (F_TH, random_start, compress, switch_on_friction, relax, relax_damped,
+                        step_strain, shear_stress, residual, prepare, rescale_to)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ContactModel", "thesis_hertz", "thesis_harmonic", "Packing", "new_packing",
+    "bidisperse_diameters", "box_side", "evaluate_forces", "velocity_verlet", "fire",
+    "FireParams", "RelaxStatus", "NotConvergedError", "F_TH", "random_start", "compress",
+    "switch_on_friction", "relax", "relax_damped", "step_strain", "shear_stress", "residual",
+    "prepare", "rescale_to", "__version__",
+]

@@ -1,0 +1,201 @@
+"""Force, torque and stress kernels, compiled per contact model.
+
+:func:`force_kernel` returns a numba function specialised for the static choices of a
+:class:`~thesis_repro.model.ContactModel` (branches on those choices are compile-time constants,
+so LLVM removes the code a scene does not use).  Kernels are built once per combination and
+cached for the process.
+
+Kernel signature (all arrays C-contiguous float64 unless stated)::
+
+    kernel(q, v, dq, diam, gmass, L, offset, voffset, doffset,
+           pi, pj, xi, touch, params, update, F, obs)
+
+q (N,3)
+    generalized coordinates (x, y, l = d theta / 2) [d].
+v (N,3)
+    generalized velocities used by the dissipative forces [d / t0].
+dq (N,3)
+    generalized displacement since the previous evaluation [d]; it increments the tangential
+    history (the kernel's increment rule, see below).  Velocity Verlet passes dt Q with Q the
+    half-step velocity of Eq. (2.43).
+diam (N,), gmass (N,3)
+    diameters [d] and generalized masses (m_i, m_i, 4 I_i / d_i^2) [m].
+L, offset, voffset, doffset
+    box side, Lees–Edwards image offset gamma L, its rate and its increment since the previous
+    evaluation [d, d, d/t0, d].
+pi, pj (P,) int64; xi (P,2); touch (P,) uint8
+    neighbor pairs and their tangential history (see ``neighbors.Contacts``).
+params
+    ``[k_N, k_T, mu, eta]`` (``ContactModel.params``).
+update : bool
+    store the new history (True during dynamics) or only read it (force probes, Jacobians).
+F (N,3), obs (4,)
+    outputs: generalized force (F^x, F^y, 2T/d) and
+    ``[U_elastic, sum f^x r^y, sum f^y r^x, number of contacts]`` over pairs i < j.
+
+Tangential increment rule (Eq. 3.9 / 4.10 in discrete form): with the relative generalized
+displacement (dx, dy, dl_i + dl_j) of the contact points and the current normal n,
+
+    xi_T <- xi_T + [d r_ij - (d r_ij . n) n] + u (dl_i + dl_j),      u = (n^y, -n^x),
+
+followed, when the model projects, by xi_T <- xi_T - (xi_T . n) n.  A contact that opens has
+its history reset to zero.  With Coulomb slip the total tangential force (spring + dashpot) is
+capped at mu |f_N| (Eq. 2.13, |f_N| including the normal dashpot) and xi_T is rescaled so that
+the spring reproduces the capped force — the Cundall–Strack rule that LAMMPS also uses.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from numba import njit
+
+
+@lru_cache(maxsize=None)
+def force_kernel(static_key: tuple):
+    """Compiled force kernel for ``ContactModel.static_key`` (cached per combination)."""
+    hertz, fric, tang_hertz, proj, slip, dashpot, drag = static_key
+
+    @njit(fastmath=False, boundscheck=False, nogil=True)
+    def kernel(q, v, dq, diam, gmass, L, offset, voffset, doffset,
+               pi, pj, xi, touch, params, update, F, obs):
+        kn = params[0]
+        kt = params[1]
+        mu = params[2]
+        eta = params[3]
+        n = q.shape[0]
+        for i in range(n):
+            F[i, 0] = 0.0
+            F[i, 1] = 0.0
+            F[i, 2] = 0.0
+        U = 0.0
+        sxy = 0.0
+        syx = 0.0
+        ncont = 0
+        invL = 1.0 / L
+        for p in range(pi.shape[0]):
+            i = pi[p]
+            j = pj[p]
+            rx = q[i, 0] - q[j, 0]
+            ry = q[i, 1] - q[j, 1]
+            k = np.floor(ry * invL + 0.5)
+            ry -= k * L
+            rx -= k * offset
+            rx -= L * np.floor(rx * invL + 0.5)
+            r2 = rx * rx + ry * ry
+            dsum = 0.5 * (diam[i] + diam[j])
+            if r2 >= dsum * dsum:
+                if fric and update and touch[p]:
+                    touch[p] = 0
+                    xi[p, 0] = 0.0
+                    xi[p, 1] = 0.0
+                continue
+            r = np.sqrt(r2)
+            nx = rx / r
+            ny = ry / r
+            xn = dsum - r
+            sq = np.sqrt(xn)
+            if hertz:
+                fn = kn * xn * sq
+                U += 0.4 * kn * xn * xn * sq
+            else:
+                fn = kn * xn
+                U += 0.5 * kn * xn * xn
+            fx = fn * nx
+            fy = fn * ny
+            vx = 0.0
+            vy = 0.0
+            vn = 0.0
+            if dashpot:
+                vx = v[i, 0] - v[j, 0] + k * voffset
+                vy = v[i, 1] - v[j, 1]
+                vn = vx * nx + vy * ny
+                fx -= eta * vn * nx
+                fy -= eta * vn * ny
+            if fric:
+                ux = ny
+                uy = -nx
+                dx = dq[i, 0] - dq[j, 0] + k * doffset
+                dy = dq[i, 1] - dq[j, 1]
+                dn = dx * nx + dy * ny
+                dl = dq[i, 2] + dq[j, 2]
+                ex = dx - dn * nx + ux * dl
+                ey = dy - dn * ny + uy * dl
+                if touch[p]:
+                    ex += xi[p, 0]
+                    ey += xi[p, 1]
+                if proj:
+                    en = ex * nx + ey * ny
+                    ex -= en * nx
+                    ey -= en * ny
+                if tang_hertz:
+                    kte = kt * sq
+                else:
+                    kte = kt
+                ftx = -kte * ex
+                fty = -kte * ey
+                vtx = 0.0
+                vty = 0.0
+                if dashpot:
+                    vl = v[i, 2] + v[j, 2]
+                    vtx = vx - vn * nx + ux * vl
+                    vty = vy - vn * ny + uy * vl
+                    ftx -= eta * vtx
+                    fty -= eta * vty
+                if slip:
+                    if dashpot:
+                        fnmag = abs(fn - eta * vn)
+                    else:
+                        fnmag = fn
+                    ft = np.sqrt(ftx * ftx + fty * fty)
+                    if ft > mu * fnmag:
+                        s = mu * fnmag / ft
+                        ftx *= s
+                        fty *= s
+                        # spring length that reproduces the capped force
+                        ex *= s
+                        ey *= s
+                        if dashpot and kte > 0.0:
+                            ex += (s - 1.0) * eta * vtx / kte
+                            ey += (s - 1.0) * eta * vty / kte
+                U += 0.5 * kte * (ex * ex + ey * ey)
+                if update:
+                    xi[p, 0] = ex
+                    xi[p, 1] = ey
+                    touch[p] = 1
+                fx += ftx
+                fy += fty
+                # 2 T_ij / d_i = 2 T_ji / d_j = f_T . u  (Eq. 3.5)
+                fl = ftx * ux + fty * uy
+                F[i, 2] += fl
+                F[j, 2] += fl
+            F[i, 0] += fx
+            F[i, 1] += fy
+            F[j, 0] -= fx
+            F[j, 1] -= fy
+            sxy += fx * ry
+            syx += fy * rx
+            ncont += 1
+        if drag:
+            for i in range(n):
+                F[i, 0] -= eta * gmass[i, 0] * v[i, 0]
+                F[i, 1] -= eta * gmass[i, 1] * v[i, 1]
+                F[i, 2] -= eta * gmass[i, 2] * v[i, 2]
+        obs[0] = U
+        obs[1] = sxy
+        obs[2] = syx
+        obs[3] = ncont
+
+    return kernel
+
+
+@njit(cache=True)
+def max_abs(F):
+    """max_i,alpha |F_i^alpha| — the FB criterion |F~_i^alpha| < F_Th (Sec. 3.2)."""
+    m = 0.0
+    for i in range(F.shape[0]):
+        for a in range(F.shape[1]):
+            x = abs(F[i, a])
+            if x > m:
+                m = x
+    return m

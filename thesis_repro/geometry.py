@@ -1,0 +1,72 @@
+"""Lees–Edwards periodic geometry of a square box of side L.
+
+The box is periodic in x and y; an image of the box displaced by +L in y is displaced by the
+image offset ``gamma * L`` in x (shear along x, Sec. 3.2 and App. H.2).  Coordinates are kept
+*unwrapped*: the minimum image is taken for every pair, so the bookkeeping stays correct for any
+accumulated strain (the offset enters only modulo L through the final x-wrap).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def minimum_image(rx, ry, L, offset):
+    """Minimum-image separation under Lees–Edwards boundaries.
+
+    Parameters
+    ----------
+    rx, ry : float
+        Raw separation r_i - r_j [d].
+    L : float
+        Box side [d].
+    offset : float
+        Image offset gamma L [d] (any value; only its value modulo L matters).
+
+    Returns
+    -------
+    rx, ry : float
+        Separation to the nearest image of j [d].
+    k : float
+        Number of boxes crossed in y (the image of j used is r_j + k (offset, L)); needed for
+        the image's velocity when the strain changes in time.
+    """
+    k = np.floor(ry / L + 0.5)
+    ry = ry - k * L
+    rx = rx - k * offset
+    rx = rx - L * np.floor(rx / L + 0.5)
+    return rx, ry, k
+
+
+@njit(cache=True)
+def wrap_positions(q, L, offset):
+    """Positions folded into [0, L)^2 through Lees–Edwards images (for cell binning only)."""
+    n = q.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        ky = np.floor(q[i, 1] / L)
+        y = q[i, 1] - ky * L
+        x = q[i, 0] - ky * offset
+        x = x - L * np.floor(x / L)
+        # round-off can leave exactly L after the subtraction
+        if y >= L:
+            y -= L
+            x -= offset
+            x = x - L * np.floor(x / L)
+        if x >= L:
+            x -= L
+        out[i, 0] = x
+        out[i, 1] = y
+    return out
+
+
+def pair_separation(q, i, j, L, gamma):
+    """Vectorised minimum-image separations r_i - r_j [d] for index arrays ``i``, ``j``."""
+    rx = q[i, 0] - q[j, 0]
+    ry = q[i, 1] - q[j, 1]
+    k = np.floor(ry / L + 0.5)
+    ry = ry - k * L
+    rx = rx - k * gamma * L
+    rx = rx - L * np.floor(rx / L + 0.5)
+    return rx, ry, k

@@ -1,0 +1,357 @@
+"""Time integration: velocity Verlet for velocity-dependent forces and FIRE.
+
+* :func:`velocity_verlet` — Eqs. (2.42)–(2.44): the force at t + dt is evaluated with the
+  half-step velocity Q(t) = qdot(t) + dt f(t)/2, and the tangential history is advanced by the
+  displacement dq = q(t + dt) - q(t) = dt Q(t).
+* :func:`fire` — Sec. 2.3.1 with the erratum of SPEC §2: after each velocity-Verlet step
+  (2.18)–(2.19), P = F . v; if P > 0, v <- (1 - chi) v + chi |v| F^ (Bitzek et al. 2006; the
+  thesis's Eq. 2.20 prints the opposite mixing); after more than N_min steps with P > 0,
+  dt <- min(f_inc dt, dt_max) and chi <- f_chi chi; if P <= 0, v <- 0, chi <- chi_start,
+  dt <- f_dec dt.  Norms and the power are over the whole 3N-vector.  The tangential history
+  follows the displacements, so FIRE also relaxes frictional packings ("FIRE with history").
+
+Both loops run in numba and rebuild the neighbor list themselves when the skin is exhausted.
+Every loop has an iteration cap and returns its status.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numba import njit
+
+from .forces import force_kernel, max_abs
+from .model import ContactModel
+from .neighbors import needs_rebuild, rebuild_pairs
+
+
+@dataclass
+class RelaxStatus:
+    """Outcome of a relaxation or integration loop.
+
+    Attributes
+    ----------
+    converged : bool
+        True when max_i,alpha |F~_i^alpha| < ``tol`` was reached.
+    iterations : int
+        Iterations (time steps) taken.
+    residual : float
+        max_i,alpha |F~_i^alpha| at exit [force units of the model].
+    tol : float
+        The requested threshold.
+    method : str
+        Which loop produced it.
+    """
+
+    converged: bool
+    iterations: int
+    residual: float
+    tol: float
+    method: str = ""
+
+    def raise_if_failed(self):
+        if not self.converged:
+            raise RuntimeError(
+                f"{self.method} did not converge: residual {self.residual:.3e} after "
+                f"{self.iterations} iterations (tol {self.tol:.1e}); raise max_iter or loosen tol")
+        return self
+
+    def __bool__(self):
+        return self.converged
+
+
+class NotConvergedError(RuntimeError):
+    """Raised when an iteration cap is hit; carries the :class:`RelaxStatus`."""
+
+    def __init__(self, status: RelaxStatus):
+        self.status = status
+        super().__init__(
+            f"{status.method} did not converge: residual {status.residual:.3e} after "
+            f"{status.iterations} iterations (tol {status.tol:.1e})")
+
+
+def _check_dt(dt, name="dt"):
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive number, got {dt!r}") from None
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {dt}")
+    return dt
+
+
+def _check_count(name, value, minimum=0):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+@lru_cache(maxsize=None)
+def _vv_loop(static_key):
+    kernel = force_kernel(static_key)
+
+    @njit(nogil=True)
+    def loop(q, v, acc, F, diam, gmass, L, gamma, gdot, dt, nsteps,
+             pi, pj, xi, touch, params, qref, gref, skin, obs, traj, every):
+        n = q.shape[0]
+        Q = np.empty_like(v)
+        dq = np.empty_like(v)
+        nreb = 0
+        rec = 0
+        for s in range(nsteps):
+            for i in range(n):
+                for a in range(3):
+                    Q[i, a] = v[i, a] + 0.5 * dt * acc[i, a]     # Eq. (2.43)
+                    dq[i, a] = dt * Q[i, a]
+                    q[i, a] += dq[i, a]                           # Eq. (2.42)
+            gamma += gdot * dt
+            if needs_rebuild(q, qref, L, gamma, gref, skin):
+                pi, pj, xi, touch = rebuild_pairs(q, diam, L, gamma * L, skin, pi, pj, xi, touch)
+                for i in range(n):
+                    qref[i, 0] = q[i, 0]
+                    qref[i, 1] = q[i, 1]
+                gref = gamma
+                nreb += 1
+            kernel(q, Q, dq, diam, gmass, L, gamma * L, gdot * L, gdot * L * dt,
+                   pi, pj, xi, touch, params, True, F, obs)
+            for i in range(n):
+                for a in range(3):
+                    acc[i, a] = F[i, a] / gmass[i, a]
+                    v[i, a] = Q[i, a] + 0.5 * dt * acc[i, a]      # Eq. (2.44)
+            if every > 0 and (s + 1) % every == 0:
+                for i in range(n):
+                    for a in range(3):
+                        traj[rec, 0, i, a] = q[i, a]
+                        traj[rec, 1, i, a] = v[i, a]
+                rec += 1
+        return gamma, pi, pj, xi, touch, gref, nreb
+
+    return loop
+
+
+def _prepare(packing, model):
+    if not isinstance(model, ContactModel):
+        raise ValueError(f"model must be a ContactModel, got {type(model).__name__}")
+    packing.ensure_contacts()
+    return packing.contacts
+
+
+def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=None, dq=None,
+                    gamma_dot: float = 0.0, doffset: float = 0.0):
+    """Generalized forces F~ = (F^x, F^y, 2T/d) on every grain and contact observables.
+
+    Parameters
+    ----------
+    packing : Packing
+    model : ContactModel
+    update : bool
+        Store the tangential history (and reset opened contacts).  False probes the force
+        without changing the state.
+    v : ndarray (N, 3), optional
+        Velocities for the dissipative terms (default: ``packing.v``).
+    dq : ndarray (N, 3), optional
+        Displacement since the last evaluation, incrementing xi_T (default: zero).
+    gamma_dot, doffset : float
+        Image velocity rate and offset increment for sheared images.
+
+    Returns
+    -------
+    F : ndarray (N, 3)
+        Generalized force [k_N d^{3/2} for Hertz, k_N d for Hooke].
+    obs : dict
+        ``energy`` (elastic, [force d]), ``sigma_xy`` (Eq. 3.16), ``sigma_sym`` (Eq. 4.15),
+        ``contacts`` (number of touching pairs).
+    """
+    c = _prepare(packing, model)
+    n = packing.n
+    v = packing.v if v is None else np.ascontiguousarray(v, dtype=np.float64)
+    dq = np.zeros((n, 3)) if dq is None else np.ascontiguousarray(dq, dtype=np.float64)
+    if v.shape != (n, 3) or dq.shape != (n, 3):
+        raise ValueError(f"v and dq must have shape ({n}, 3)")
+    F = np.empty((n, 3))
+    obs = np.zeros(4)
+    kernel = force_kernel(model.static_key)
+    kernel(packing.q, v, dq, packing.diam, packing.gmass, packing.L, packing.offset,
+           gamma_dot * packing.L, doffset, c.pi, c.pj, c.xi, c.touch, model.params(),
+           bool(update), F, obs)
+    L2 = packing.L**2
+    return F, {"energy": obs[0], "sigma_xy": -obs[1] / L2,
+               "sigma_sym": -0.5 * (obs[1] + obs[2]) / L2, "contacts": int(obs[3])}
+
+
+def velocity_verlet(packing, model: ContactModel, dt: float, nsteps: int, *,
+                    gamma_dot: float = 0.0, record_every: int = 0):
+    """Advance ``packing`` in place by ``nsteps`` velocity-Verlet steps, Eqs. (2.42)–(2.44).
+
+    Parameters
+    ----------
+    dt : float
+        Time step [t0], > 0.
+    nsteps : int
+        Number of steps, >= 0.
+    gamma_dot : float
+        Shear rate of the Lees–Edwards images [1/t0]; the image velocity gamma_dot L enters
+        the relative velocity of pairs across the sheared boundary.
+    record_every : int
+        If > 0, return a trajectory array of shape (nsteps // record_every, 2, N, 3) holding
+        (q, qdot) after every ``record_every`` steps.
+
+    Returns
+    -------
+    traj : ndarray or None
+    """
+    dt = _check_dt(dt)
+    nsteps = _check_count("nsteps", nsteps)
+    record_every = _check_count("record_every", record_every)
+    if not math.isfinite(gamma_dot):
+        raise ValueError(f"gamma_dot must be finite, got {gamma_dot}")
+    c = _prepare(packing, model)
+    n = packing.n
+    gm = packing.gmass
+    # the force at the start, with the current velocity (Eq. 2.33 at the first step)
+    F, _ = evaluate_forces(packing, model, update=True, gamma_dot=gamma_dot)
+    acc = F / gm
+    nrec = nsteps // record_every if record_every else 0
+    traj = np.zeros((max(nrec, 1), 2, n, 3))
+    obs = np.zeros(4)
+    loop = _vv_loop(model.static_key)
+    gamma, c.pi, c.pj, c.xi, c.touch, c.gref, nreb = loop(
+        packing.q, packing.v, acc, F, packing.diam, gm, packing.L, packing.gamma,
+        float(gamma_dot), dt, nsteps, c.pi, c.pj, c.xi, c.touch, model.params(), c.qref,
+        c.gref, c.skin_used, obs, traj, record_every)
+    packing.gamma = gamma
+    c.nbuild += nreb
+    return traj[:nrec] if record_every else None
+
+
+@dataclass(frozen=True)
+class FireParams:
+    """FIRE parameters of Sec. 2.3.1 (times in t0).
+
+    dt_ini = 0.01 t0, dt_max = 10 dt_ini, f_inc = 1.1, f_dec = 0.5, f_chi = 0.99,
+    chi_start = 0.1, N_min = 5.
+    """
+
+    dt_ini: float = 0.01
+    dt_max: float = 0.1
+    f_inc: float = 1.1
+    f_dec: float = 0.5
+    f_chi: float = 0.99
+    chi_start: float = 0.1
+    n_min: int = 5
+
+    def __post_init__(self):
+        _check_dt(self.dt_ini, "dt_ini")
+        _check_dt(self.dt_max, "dt_max")
+        if not (self.f_inc >= 1 and 0 < self.f_dec < 1 and 0 < self.f_chi <= 1
+                and 0 < self.chi_start < 1 and self.n_min >= 0):
+            raise ValueError("FIRE parameters out of range: need f_inc >= 1, 0 < f_dec < 1, "
+                             "0 < f_chi <= 1, 0 < chi_start < 1, n_min >= 0")
+
+
+@lru_cache(maxsize=None)
+def _fire_loop(static_key):
+    kernel = force_kernel(static_key)
+
+    @njit(nogil=True)
+    def loop(q, F, diam, gmass, L, gamma, pi, pj, xi, touch, params, qref, gref, skin,
+             tol, maxiter, dt0, dtmax, finc, fdec, fchi, chi0, nmin, obs):
+        n = q.shape[0]
+        v = np.zeros_like(q)
+        dq = np.empty_like(q)
+        zero = np.zeros_like(q)
+        offset = gamma * L
+        # force at the start, history touched with a zero increment (resets opened contacts)
+        kernel(q, zero, zero, diam, gmass, L, offset, 0.0, 0.0, pi, pj, xi, touch, params,
+               True, F, obs)
+        dt = dt0
+        chi = chi0
+        npos = 0
+        it = 0
+        fmax = max_abs(F)
+        while it < maxiter and not (fmax < tol):
+            it += 1
+            for i in range(n):
+                for a in range(3):
+                    v[i, a] += 0.5 * dt * F[i, a] / gmass[i, a]   # (2.18)-(2.19), first half
+                    dq[i, a] = dt * v[i, a]
+                    q[i, a] += dq[i, a]
+            if needs_rebuild(q, qref, L, gamma, gref, skin):
+                pi, pj, xi, touch = rebuild_pairs(q, diam, L, offset, skin, pi, pj, xi, touch)
+                for i in range(n):
+                    qref[i, 0] = q[i, 0]
+                    qref[i, 1] = q[i, 1]
+                gref = gamma
+            kernel(q, zero, dq, diam, gmass, L, offset, 0.0, 0.0, pi, pj, xi, touch, params,
+                   True, F, obs)
+            P = 0.0
+            vv = 0.0
+            ff = 0.0
+            for i in range(n):
+                for a in range(3):
+                    v[i, a] += 0.5 * dt * F[i, a] / gmass[i, a]
+                    P += F[i, a] * v[i, a]
+                    vv += v[i, a] * v[i, a]
+                    ff += F[i, a] * F[i, a]
+            fmax = max_abs(F)
+            if P > 0.0:
+                # erratum of SPEC §2: mix toward the force direction
+                if ff > 0.0:
+                    scale = chi * np.sqrt(vv / ff)
+                    for i in range(n):
+                        for a in range(3):
+                            v[i, a] = (1.0 - chi) * v[i, a] + scale * F[i, a]
+                npos += 1
+                if npos > nmin:
+                    dt = min(dt * finc, dtmax)
+                    chi *= fchi
+            else:
+                for i in range(n):
+                    for a in range(3):
+                        v[i, a] = 0.0
+                chi = chi0
+                dt *= fdec
+                npos = 0
+        return it, fmax, pi, pj, xi, touch, gref
+
+    return loop
+
+
+def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000,
+         params: FireParams = FireParams(), raise_on_failure: bool = False) -> RelaxStatus:
+    """Relax ``packing`` in place with FIRE until max |F~_i^alpha| < tol (Sec. 2.3.1).
+
+    Parameters
+    ----------
+    tol : float
+        Force threshold F_Th [force units of the model], > 0.
+    max_iter : int
+        Iteration cap; the returned status says whether ``tol`` was reached.
+    params : FireParams
+        FIRE constants (thesis values by default).
+    raise_on_failure : bool
+        Raise :class:`NotConvergedError` instead of returning an unconverged status.
+
+    Returns
+    -------
+    RelaxStatus
+        Velocities are zeroed on exit (the state is meant as a static configuration).
+    """
+    tol = _check_dt(tol, "tol")
+    max_iter = _check_count("max_iter", max_iter)
+    c = _prepare(packing, model)
+    F = np.empty((packing.n, 3))
+    obs = np.zeros(4)
+    loop = _fire_loop(model.static_key)
+    p = params
+    it, fmax, c.pi, c.pj, c.xi, c.touch, c.gref = loop(
+        packing.q, F, packing.diam, packing.gmass, packing.L, packing.gamma, c.pi, c.pj, c.xi,
+        c.touch, model.params(), c.qref, c.gref, c.skin_used, tol, max_iter, p.dt_ini, p.dt_max,
+        p.f_inc, p.f_dec, p.f_chi, p.chi_start, p.n_min, obs)
+    packing.v[:] = 0.0
+    st = RelaxStatus(bool(fmax < tol), int(it), float(fmax), tol, "FIRE")
+    if raise_on_failure and not st.converged:
+        raise NotConvergedError(st)
+    return st

@@ -1,0 +1,213 @@
+"""Verlet neighbor lists built with O(N) cell lists under Lees–Edwards boundaries.
+
+A :class:`Contacts` object holds the candidate pairs (i < j) within (d_i + d_j)/2 + skin and,
+per pair, the contact history: the integrated tangential displacement xi_T (2-vector) and a
+``touch`` flag.  The history survives a rebuild (matched by the pair key i N + j) and is reset
+the moment a contact opens (inside the force kernel).  A rebuild is triggered when
+2 max_i |Delta r_i| + |Delta gamma| L exceeds the skin, which bounds the change of every
+minimum-image separation since the last build (Delta gamma L is the relative shift of sheared
+images).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .geometry import minimum_image, wrap_positions
+
+
+@njit(cache=True)
+def _candidate_pairs(q, diam, L, offset, skin):
+    """All pairs i < j with minimum-image distance < (d_i + d_j)/2 + skin, sorted by i N + j."""
+    n = q.shape[0]
+    dmax = 0.0
+    for i in range(n):
+        if diam[i] > dmax:
+            dmax = diam[i]
+    rc = dmax + skin
+    nc = int(np.floor(L / rc))
+    cap = 16 * n + 16
+    pi = np.empty(cap, dtype=np.int64)
+    pj = np.empty(cap, dtype=np.int64)
+    npair = 0
+    if nc < 3:
+        for i in range(n):
+            for j in range(i + 1, n):
+                rx, ry, k = minimum_image(q[i, 0] - q[j, 0], q[i, 1] - q[j, 1], L, offset)
+                cut = 0.5 * (diam[i] + diam[j]) + skin
+                if rx * rx + ry * ry < cut * cut:
+                    if npair == cap:
+                        cap *= 2
+                        pi = np.concatenate((pi, np.empty(cap - pi.shape[0], np.int64)))
+                        pj = np.concatenate((pj, np.empty(cap - pj.shape[0], np.int64)))
+                    pi[npair] = i
+                    pj[npair] = j
+                    npair += 1
+    else:
+        cw = L / nc
+        off = offset - L * np.floor(offset / L)
+        w = wrap_positions(q, L, off)
+        cell = np.empty(n, dtype=np.int64)
+        count = np.zeros(nc * nc + 1, dtype=np.int64)
+        for i in range(n):
+            cx = min(int(w[i, 0] / cw), nc - 1)
+            cy = min(int(w[i, 1] / cw), nc - 1)
+            cell[i] = cy * nc + cx
+            count[cell[i] + 1] += 1
+        for c in range(nc * nc):
+            count[c + 1] += count[c]
+        order = np.empty(n, dtype=np.int64)
+        fill = count[:-1].copy()
+        for i in range(n):
+            order[fill[cell[i]]] = i
+            fill[cell[i]] += 1
+        for i in range(n):
+            cy = cell[i] // nc
+            for dy in range(-1, 2):
+                cyj = cy + dy
+                shift = 0.0
+                # images above the top row sit at x + offset, below the bottom row at x - offset
+                if cyj >= nc:
+                    cyj -= nc
+                    shift = -off
+                elif cyj < 0:
+                    cyj += nc
+                    shift = off
+                xs = w[i, 0] + shift
+                lo = int(np.floor((xs - rc) / cw))
+                hi = int(np.floor((xs + rc) / cw))
+                for cxx in range(lo, hi + 1):
+                    c = cyj * nc + (cxx % nc)
+                    for s in range(count[c], count[c + 1]):
+                        j = order[s]
+                        if j <= i:
+                            continue
+                        rx, ry, k = minimum_image(q[i, 0] - q[j, 0], q[i, 1] - q[j, 1], L, offset)
+                        cut = 0.5 * (diam[i] + diam[j]) + skin
+                        if rx * rx + ry * ry < cut * cut:
+                            if npair == cap:
+                                cap *= 2
+                                pi = np.concatenate((pi, np.empty(cap - pi.shape[0], np.int64)))
+                                pj = np.concatenate((pj, np.empty(cap - pj.shape[0], np.int64)))
+                            pi[npair] = i
+                            pj[npair] = j
+                            npair += 1
+    pi = pi[:npair]
+    pj = pj[:npair]
+    key = pi * n + pj
+    o = np.argsort(key)
+    return pi[o].copy(), pj[o].copy()
+
+
+@njit(cache=True)
+def rebuild_pairs(q, diam, L, offset, skin, pi, pj, xi, touch):
+    """New candidate pairs with the history of the old list carried over (matched by key)."""
+    n = q.shape[0]
+    npi, npj = _candidate_pairs(q, diam, L, offset, skin)
+    m = npi.shape[0]
+    nxi = np.zeros((m, 2))
+    ntouch = np.zeros(m, dtype=np.uint8)
+    if pi.shape[0] > 0:
+        okey = pi * n + pj
+        nkey = npi * n + npj
+        idx = np.searchsorted(okey, nkey)
+        for p in range(m):
+            a = idx[p]
+            if a < okey.shape[0] and okey[a] == nkey[p] and touch[a]:
+                nxi[p, 0] = xi[a, 0]
+                nxi[p, 1] = xi[a, 1]
+                ntouch[p] = 1
+    return npi, npj, nxi, ntouch
+
+
+@njit(cache=True)
+def needs_rebuild(q, qref, L, gamma, gref, skin):
+    """True when some separation may have changed by more than the skin since the build."""
+    dmax2 = 0.0
+    for i in range(q.shape[0]):
+        dx = q[i, 0] - qref[i, 0]
+        dy = q[i, 1] - qref[i, 1]
+        d2 = dx * dx + dy * dy
+        if d2 > dmax2:
+            dmax2 = d2
+    return 2.0 * np.sqrt(dmax2) + abs(gamma - gref) * L > skin
+
+
+class Contacts:
+    """Neighbor pairs and per-contact tangential history.
+
+    Attributes
+    ----------
+    pi, pj : ndarray of int64, shape (P,)
+        Pair indices, i < j, sorted by i N + j.
+    xi : ndarray, shape (P, 2)
+        Integrated tangential displacement xi_T of each pair [d] (Eq. 3.9); zero when not
+        touching.
+    touch : ndarray of uint8, shape (P,)
+        1 while the pair is in contact (its history is live).
+    qref : ndarray, shape (N, 2)
+        Positions at the last build; ``gref`` and ``Lref`` the strain and box side then.
+    skin : float
+        Verlet skin [d].
+    """
+
+    def __init__(self, skin: float = 0.3):
+        self.skin = float(skin)
+        self.pi = np.zeros(0, np.int64)
+        self.pj = np.zeros(0, np.int64)
+        self.xi = np.zeros((0, 2))
+        self.touch = np.zeros(0, np.uint8)
+        self.qref = None
+        self.gref = 0.0
+        self.Lref = None
+        self.nbuild = 0
+        self._skin_used = self.skin
+
+    def copy(self) -> "Contacts":
+        c = Contacts(self.skin)
+        c.pi, c.pj = self.pi.copy(), self.pj.copy()
+        c.xi, c.touch = self.xi.copy(), self.touch.copy()
+        c.qref = None if self.qref is None else self.qref.copy()
+        c.gref, c.Lref, c.nbuild = self.gref, self.Lref, self.nbuild
+        c._skin_used = self._skin_used
+        return c
+
+    def effective_skin(self, L: float, dmax: float) -> float:
+        """Skin reduced where the box is small, so that a pair has one image within the cutoff."""
+        room = 0.5 * L - dmax
+        if room <= 0:
+            raise ValueError(
+                f"box side L = {L:.4g} d is too small for the minimum-image convention "
+                f"(needs L > 2 d_max = {2 * dmax:.4g} d); use more grains or a lower phi")
+        return min(self.skin, 0.5 * room)
+
+    def rebuild(self, q, diam, L, gamma):
+        """Rebuild the pair list at the current positions, keeping live histories."""
+        skin = self.effective_skin(L, float(diam.max()))
+        self.pi, self.pj, self.xi, self.touch = rebuild_pairs(
+            q, diam, L, gamma * L, skin, self.pi, self.pj, self.xi, self.touch)
+        self.qref = q[:, :2].copy()
+        self.gref = gamma
+        self.Lref = L
+        self.nbuild += 1
+        self._skin_used = skin
+
+    def ensure(self, q, diam, L, gamma):
+        """Rebuild if the list is stale (never built, box changed, or moved beyond the skin)."""
+        if (self.qref is None or self.Lref != L or self.qref.shape[0] != q.shape[0]
+                or needs_rebuild(q, self.qref, L, gamma, self.gref, self._skin_used)):
+            self.rebuild(q, diam, L, gamma)
+
+    @property
+    def skin_used(self) -> float:
+        return self._skin_used
+
+    def touching(self):
+        """Index arrays (i, j) and xi_T of the pairs currently in contact."""
+        m = self.touch.astype(bool)
+        return self.pi[m], self.pj[m], self.xi[m]
+
+    def clear_history(self):
+        """Set xi_T = 0 and forget all contacts (switching friction on, Sec. 2.3.2)."""
+        self.xi[:] = 0.0
+        self.touch[:] = 0

@@ -1,0 +1,189 @@
+"""Packing state: bidisperse disks in a square Lees–Edwards box.
+
+Internal units: the large diameter d, the mass m of a large grain, and k_N (Sec. 3.2, 4.2).
+Grains are 50:50 of diameters d and d/1.4 with m_i = m (d_i/d)^2 and I_i = m_i d_i^2 / 8, so the
+inertia conjugate to l_i = d_i theta_i / 2 is 4 I_i / d_i^2 = m_i / 2.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .neighbors import Contacts
+
+SIZE_RATIO = 1.4
+
+
+def _as_int(name, value, *, minimum):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    value = int(value)
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return value
+
+
+def check_phi(phi, name="phi"):
+    """Validate an area fraction: a finite float in (0, 1)."""
+    try:
+        phi = float(phi)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number in (0, 1), got {phi!r}") from None
+    if not (0.0 < phi < 1.0):
+        raise ValueError(f"{name} must lie in (0, 1), got {phi}")
+    return phi
+
+
+def bidisperse_diameters(n: int) -> np.ndarray:
+    """Diameters of an N-grain 50:50 mixture of d = 1 and d/1.4 (first half large) [d].
+
+    Raises
+    ------
+    ValueError
+        If ``n`` is odd or below 2.
+    """
+    n = _as_int("N", n, minimum=2)
+    if n % 2:
+        raise ValueError(f"N must be even for a 50:50 mixture, got {n}")
+    d = np.ones(n)
+    d[n // 2:] = 1.0 / SIZE_RATIO
+    return d
+
+
+def box_side(diam: np.ndarray, phi: float) -> float:
+    """Side L of the square box at area fraction phi = sum(pi d_i^2 / 4) / L^2 [d]."""
+    phi = check_phi(phi)
+    return math.sqrt(float(np.sum(np.pi * diam**2 / 4.0)) / phi)
+
+
+@dataclass
+class Packing:
+    """State of N disks: coordinates, velocities, box, strain and contact history.
+
+    Attributes
+    ----------
+    q : ndarray, shape (N, 3)
+        Generalized coordinates (x, y, l = d_i theta_i / 2) [d]; unwrapped.
+    v : ndarray, shape (N, 3)
+        Generalized velocities [d / t0].
+    diam : ndarray, shape (N,)
+        Diameters [d].
+    mass : ndarray, shape (N,)
+        Masses m_i [m].
+    inertia : ndarray, shape (N,)
+        Moments of inertia I_i [m d^2].
+    L : float
+        Box side [d].
+    gamma : float
+        Accumulated shear strain; the Lees–Edwards image offset is gamma L.
+    contacts : Contacts
+        Neighbor pairs and tangential history.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    diam: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray
+    L: float
+    gamma: float = 0.0
+    contacts: Contacts = field(default_factory=Contacts)
+
+    def __post_init__(self):
+        self.q = np.ascontiguousarray(self.q, dtype=np.float64)
+        self.v = np.ascontiguousarray(self.v, dtype=np.float64)
+        n = self.q.shape[0] if self.q.ndim == 2 else -1
+        if self.q.ndim != 2 or self.q.shape[1] != 3:
+            raise ValueError(f"q must have shape (N, 3), got {self.q.shape}")
+        for name in ("v",):
+            a = getattr(self, name)
+            if a.shape != (n, 3):
+                raise ValueError(f"{name} must have shape ({n}, 3), got {a.shape}")
+        for name in ("diam", "mass", "inertia"):
+            a = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
+            if a.shape != (n,):
+                raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
+            if not np.all(np.isfinite(a)) or np.any(a <= 0):
+                raise ValueError(f"{name} must be finite and > 0")
+            setattr(self, name, a)
+        for name in ("q", "v"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"{name} contains non-finite values")
+        if not (math.isfinite(self.L) and self.L > 0):
+            raise ValueError(f"L must be finite and > 0, got {self.L}")
+        if not math.isfinite(self.gamma):
+            raise ValueError(f"gamma must be finite, got {self.gamma}")
+        self.L = float(self.L)
+        self.gamma = float(self.gamma)
+
+    # --- derived quantities --------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return self.q.shape[0]
+
+    @property
+    def phi(self) -> float:
+        """Area fraction sum(pi d^2/4) / L^2."""
+        return float(np.sum(np.pi * self.diam**2 / 4.0)) / self.L**2
+
+    @property
+    def offset(self) -> float:
+        """Lees–Edwards image offset gamma L [d]."""
+        return self.gamma * self.L
+
+    @property
+    def gmass(self) -> np.ndarray:
+        """Generalized masses (m_i, m_i, 4 I_i / d_i^2), shape (N, 3) — the matrix M of Sec. 3.2."""
+        g = np.empty((self.n, 3))
+        g[:, 0] = self.mass
+        g[:, 1] = self.mass
+        g[:, 2] = 4.0 * self.inertia / self.diam**2
+        return g
+
+    @property
+    def theta(self) -> np.ndarray:
+        """Rotation angles theta_i = 2 l_i / d_i [rad]."""
+        return 2.0 * self.q[:, 2] / self.diam
+
+    def copy(self) -> "Packing":
+        return Packing(self.q.copy(), self.v.copy(), self.diam.copy(), self.mass.copy(),
+                       self.inertia.copy(), self.L, self.gamma, self.contacts.copy())
+
+    def ensure_contacts(self):
+        """Make the neighbor list valid for the current coordinates (rebuilding if stale)."""
+        self.contacts.ensure(self.q, self.diam, self.L, self.gamma)
+
+    def wrapped_positions(self) -> np.ndarray:
+        """Positions folded into the primary box [0, L)^2 through Lees–Edwards images."""
+        from .geometry import wrap_positions
+        return wrap_positions(self.q, self.L, self.offset)
+
+
+def new_packing(n: int, phi: float, *, seed=None, rng: np.random.Generator | None = None,
+                skin: float = 0.3) -> Packing:
+    """Uniformly random bidisperse disks at area fraction phi (overlaps allowed).
+
+    Parameters
+    ----------
+    n : int
+        Number of grains N (even, >= 2).
+    phi : float
+        Area fraction in (0, 1).
+    seed : int, optional
+        Seed of ``numpy.random.default_rng`` (used when ``rng`` is not given).
+    rng : numpy.random.Generator, optional
+        Source of randomness; same seed, same packing, bit for bit.
+    skin : float
+        Verlet skin of the neighbor list [d].
+    """
+    diam = bidisperse_diameters(n)
+    L = box_side(diam, phi)
+    if rng is None:
+        rng = np.random.default_rng(seed)
+    q = np.zeros((n, 3))
+    q[:, :2] = rng.uniform(0.0, L, size=(n, 2))
+    mass = diam**2
+    inertia = mass * diam**2 / 8.0
+    return Packing(q, np.zeros((n, 3)), diam, mass, inertia, L, 0.0, Contacts(skin))

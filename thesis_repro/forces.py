@@ -107,7 +107,7 @@ def force_kernel(static_key: tuple):
             vy = 0.0
             vn = 0.0
             if dashpot:
-                vx = v[i, 0] - v[j, 0] + k * voffset
+                vx = v[i, 0] - v[j, 0] - k * voffset
                 vy = v[i, 1] - v[j, 1]
                 vn = vx * nx + vy * ny
                 fx -= eta * vn * nx
@@ -115,7 +115,7 @@ def force_kernel(static_key: tuple):
             if fric:
                 ux = ny
                 uy = -nx
-                dx = dq[i, 0] - dq[j, 0] + k * doffset
+                dx = dq[i, 0] - dq[j, 0] - k * doffset
                 dy = dq[i, 1] - dq[j, 1]
                 dn = dx * nx + dy * ny
                 dl = dq[i, 2] + dq[j, 2]

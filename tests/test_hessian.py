@@ -1,0 +1,194 @@
+"""Harmonic Hessian (Eq. 4.20, App. H) and kernel Jacobian (App. I) against finite differences of
+the force kernel, and the linear-response pieces of ch4.py (|b>, <s|, g_A) against finite
+differences of ``evaluate_forces``.
+
+Finite-difference tolerance: central differences with step h have truncation error
+<= h^2/6 max|d^3 F/dq^3|; for harmonic contacts d^3F ~ k / r^2 with r >= d_small = 1/1.4, i.e.
+<= h^2 * (1.4^2 / 6) * few; round-off is ~ eps * max|f| * Z / h.  With h = 1e-5 both are < 1e-9;
+we allow 1e-8 k_N (a factor 10 margin).
+"""
+import numpy as np
+import pytest
+
+import thesis_repro as tr
+from thesis_repro import ch4
+from thesis_repro import hessian as hs
+
+H_FD = 1e-5
+TOL_FD = 1e-8       # see module docstring
+
+
+def _sheared(model, n=64, seed=3, gamma=0.02, step=1e-3):
+    p = tr.prepare(n, [0.90], model, seed=seed, increment=1e-2, tol_intermediate=1e-10,
+                   relax_method="fire")[0.9]
+    for _ in range(int(round(gamma / step))):
+        tr.step_strain(p, step)
+        tr.relax(p, model, tr.F_TH, method="fire")
+    return p
+
+
+@pytest.fixture(scope="module")
+def proj_state():
+    m = tr.thesis_harmonic(1.0)
+    return m, _sheared(m)
+
+
+@pytest.fixture(scope="module")
+def noproj_state():
+    m = tr.thesis_harmonic(1.0, projection=False)
+    return m, _sheared(m)
+
+
+def _crosses_sheared_boundary(p):
+    g = hs.pair_geometry(p)
+    return np.any(g["k"] != 0)
+
+
+@pytest.mark.parametrize("which", ["proj", "noproj"])
+def test_kernel_jacobian_equals_finite_differences(which, proj_state, noproj_state):
+    m, p = proj_state if which == "proj" else noproj_state
+    assert p.gamma > 0.019 and _crosses_sheared_boundary(p), "need pairs across sheared images"
+    J = hs.harmonic_jacobian(p, m).toarray()
+    Jfd = hs.jacobian_fd(p, m, H_FD)
+    err = np.abs(J - Jfd).max()
+    assert err < TOL_FD, f"max |J - J_fd| = {err:.3e} k_N"
+
+
+def test_hessian_is_printed_jacobian_and_symmetric(proj_state):
+    m, p = proj_state
+    H = hs.hessian(p, m)
+    Jp = hs.harmonic_jacobian(p, m, history=False)
+    assert abs(H - Jp).max() == 0.0
+    Hd = H.toarray()
+    # symmetric by construction up to the summation order of duplicates (a few ulp of k_N)
+    assert np.abs(Hd - Hd.T).max() < 1e-14
+
+
+def test_hessian_equals_kernel_jacobian_when_history_is_tangential(proj_state):
+    """App. I claim (C19 core): with xi_T perpendicular to n (Err = 0) the kernel Jacobian
+    *without* projection is the Hessian.  A state relaxed with the projection has xi_T . n = 0 to
+    round-off, so the no-projection kernel evaluated there must give J_fd = H to FD accuracy."""
+    m, p = proj_state
+    m0 = m.with_(projection=False)
+    assert ch4.err_f1(p, m0) < 1e-14
+    H = hs.hessian(p, m0).toarray()
+    Jfd = hs.jacobian_fd(p, m0, H_FD)
+    err = np.abs(H - Jfd).max()
+    assert err < TOL_FD, f"max |H - J_fd| = {err:.3e} k_N"
+
+
+def test_jacobian_minus_hessian_history_terms(proj_state, noproj_state):
+    """The difference J - H is the history term: without projection it is bounded by
+    k_T max |xi_T . n| / r (c gains -k_T (xi.n) u^T / r); with projection it is n f_T^T / r and
+    therefore of the size of max |f_T| / r — not round-off."""
+    m, p = noproj_state
+    g = hs.pair_geometry(p)
+    xin = np.abs(g["xi"][:, 0] * g["nx"] + g["xi"][:, 1] * g["ny"])
+    bound = m.kt * np.max(xin / g["r"]) * 2 * (1 + 1e-9)      # two contacts may share an entry
+    d = abs(hs.harmonic_jacobian(p, m) - hs.hessian(p, m)).max()
+    assert d <= bound
+    mp, pp = proj_state
+    gp = hs.pair_geometry(pp)
+    ft = mp.kt * np.hypot(gp["xi"][:, 0], gp["xi"][:, 1]) / gp["r"]
+    dp = abs(hs.harmonic_jacobian(pp, mp) - hs.hessian(pp, mp)).max()
+    assert 0.5 * ft.max() <= dp <= 2 * ft.max() * (1 + 1e-9), (dp, ft.max())
+
+
+def test_translational_zero_modes(proj_state):
+    m, p = proj_state
+    H = hs.hessian(p, m)
+    J = hs.harmonic_jacobian(p, m)
+    n = p.n
+    for a in (0, 1):
+        e = np.zeros((n, 3))
+        e[:, a] = 1.0
+        assert np.abs(H @ e.ravel()).max() < 1e-14
+        assert np.abs(J @ e.ravel()).max() < 1e-14
+
+
+def test_hessian_lees_edwards_periodic_in_gamma(proj_state):
+    """App. H.2: images enter only through r_ij; shifting the offset by a full box (gamma + 1)
+    maps every image onto an image, so H is unchanged (bit for bit up to the floor rounding)."""
+    m, p = proj_state
+    q = p.copy()
+    q.gamma += 1.0
+    q.contacts.qref = None
+    d = abs(hs.hessian(p, m) - hs.hessian(q, m)).max()
+    assert d < 1e-12
+
+
+def test_frictionless_hertz_hessian_equals_fd():
+    m = tr.ContactModel("hertz", kt=0.0)
+    p = tr.prepare(32, [0.90], m, seed=5, increment=1e-2, tol_intermediate=1e-10)[0.9]
+    tr.step_strain(p, 0.05)
+    tr.relax(p, m, tr.F_TH, method="fire")
+    H = hs.hessian(p, m).toarray()
+    # Hertz: d^3 f / d xi^3 = (3/8) k_N xi^{-3/2} grows for shallow contacts, so the FD step and
+    # the truncation bound h^2/6 * (3/8) xi_min^{-3/2} follow the shallowest overlap
+    xmin = hs.pair_geometry(p)["xn"].min()
+    h = min(1e-6, 0.1 * xmin)
+    Jfd = hs.jacobian_fd(p, m, h)
+    tol = 10 * (h**2 / 6 * 0.375 * xmin**-1.5 + 1e-16 * 10 / h) + 1e-10
+    assert np.abs(H - Jfd).max() < tol
+
+
+@pytest.mark.parametrize("which", ["proj", "noproj"])
+def test_affine_force_derivative_and_stress_gradient_fd(which, proj_state, noproj_state):
+    m, p = proj_state if which == "proj" else noproj_state
+    h = H_FD
+    # |b> = dF~/dgamma of the affine step, xi_T frozen (dq = 0)
+    Fs, Ss = [], []
+    for sg in (1, -1):
+        q = p.copy()
+        tr.step_strain(q, sg * h)
+        F, obs = tr.evaluate_forces(q, m, update=False)
+        Fs.append(F.ravel())
+        Ss.append(obs["sigma_sym"])
+    b_fd = (Fs[0] - Fs[1]) / (2 * h)
+    b = ch4.affine_force_derivative(p, m, matrix="jacobian")
+    assert np.abs(b - b_fd).max() < TOL_FD
+    gA_fd = (Ss[0] - Ss[1]) / (2 * h)
+    assert abs(ch4.affine_rigidity(p, m, matrix="jacobian") - gA_fd) < TOL_FD
+    # <s| = d sigma / dq with the history advanced by the displacement
+    s = ch4.stress_gradient(p, m, matrix="jacobian")
+    rng = np.random.default_rng(0)
+    for d in rng.choice(3 * p.n, 12, replace=False):
+        vals = []
+        for sg in (1, -1):
+            q = p.copy()
+            dq = np.zeros((p.n, 3))
+            dq.flat[d] = sg * h
+            q.q += dq
+            _, obs = tr.evaluate_forces(q, m, update=False, dq=dq)
+            vals.append(obs["sigma_sym"])
+        # stress is a pair sum divided by L^2 ~ 70: the FD tolerance scales down accordingly
+        assert abs(s[d] - (vals[0] - vals[1]) / (2 * h)) < TOL_FD
+
+
+def test_rigidity_solve_equals_eigen_expansion(proj_state):
+    m, p = proj_state
+    g1 = ch4.rigidity(p, m, matrix="hessian", method="solve")
+    g2 = ch4.rigidity(p, m, matrix="hessian", method="eig")
+    # both solve the same linear system; condition number ~ lambda_max / lambda_min ~ 1e2
+    assert abs(g1 - g2) < 1e-11
+
+
+def test_lambda_min_dense_equals_shift_invert(proj_state):
+    m, p = proj_state
+    l1 = ch4.lambda_min(p, m, method="dense")
+    l2 = ch4.lambda_min(p, m, method="shift-invert")
+    assert l1 > 0 and abs(l1 - l2) < 1e-10 * max(1.0, l1)
+
+
+def test_bad_input():
+    p = tr.new_packing(8, 0.5, seed=0)
+    with pytest.raises(ValueError, match="tangential"):
+        hs.hessian(p, tr.thesis_hertz(1e-2))
+    with pytest.raises(ValueError, match="model"):
+        hs.hessian(p, "hooke")
+    with pytest.raises(ValueError, match="h must"):
+        hs.jacobian_fd(p, tr.thesis_harmonic(), h=0.0)
+    with pytest.raises(ValueError, match="matrix"):
+        ch4.rigidity(p, tr.thesis_harmonic(), matrix="dense")
+    with pytest.raises(ValueError, match="method"):
+        ch4.rigidity(p, tr.thesis_harmonic(), method="svd")

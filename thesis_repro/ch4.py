@@ -1,0 +1,293 @@
+"""Chapter 4 analysis: finite-strain rigidity g = g_A + g_NA (Eqs. 4.42–4.50), the theory stress
+sigma_th (Eq. 4.51), the smallest non-zero Hessian eigenvalue lambda_min, and Err of Eq. (F.1).
+
+Stress is the symmetrized shear stress of Eq. (4.15) / (J.1),
+
+    sigma = -(1 / 2 L^2) sum_{i<j} (f_ij^x r_ij^y + f_ij^y r_ij^x)   [k_N for Hooke, k_N d^{1/2}
+    for Hertz: force / length in 2D],
+
+and g = d sigma / d gamma along the force-balanced path (Eq. 4.16–4.17).  The linear response is
+computed *directly* (the reading of SPEC §3): an affine step Delta gamma (x_i += Delta gamma y_i,
+offset += Delta gamma L, xi_T frozen) leaves the force Delta gamma |b> with |b> = dF~/dgamma of the
+affine step; the relaxation u then solves M u = |b> Delta gamma with M the Hessian (the thesis,
+Eq. 4.37 with |Xi> = -|b>) or the exact kernel Jacobian, and
+
+    g = g_A + g_NA,   g_A = d sigma/d gamma |_affine (Eq. 4.43 / 4.49),
+                      g_NA = <s| M^{-1} |b> = sum_n' <s|Phi_n><Phi_n|b> / lambda_n (Eq. 4.47),
+
+with <s| = d sigma / dq the stress gradient (the <Theta| of Eq. 4.48 up to the factor -L^2) and
+the primed sum excluding lambda_n <= 1e-12 k_N (Sec. 4.3.2).  With ``matrix="hessian"`` the affine
+force derivative is the thesis's |Xi> (normal part H_N only, Eq. 4.38: "H_T does not affect |Xi>")
+and the stress gradient uses the Hessian blocks; with ``matrix="jacobian"`` all derivatives are the
+exact ones of the force kernel (history terms included).
+
+Printed-formula notes: Eq. (4.43) prints H_N^{yy} in the second term where the derivation (J.11)
+gives H^{yx}; (J.9) drops the terms f_ij^y (affine change of r^x) = f^y r^y, which do *not* vanish
+at force balance (they are -L^2 sigma_yy).  The implementation keeps them (``g_A`` below is the
+exact affine derivative); the tests compare with finite differences of the simulated stress.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .hessian import assemble, pair_blocks, pair_geometry
+from .integrate import evaluate_forces
+from .model import ContactModel
+
+#: Modes with lambda <= this [k_N] are excluded from the eigen-expansion (Sec. 4.3.2).
+LAMBDA_ZERO = 1e-12
+
+__all__ = ["LAMBDA_ZERO", "affine_force_derivative", "stress_gradient", "affine_rigidity",
+           "active_dofs", "rigidity", "sigma_theory", "lambda_min", "err_f1", "stress",
+           "contact_keys"]
+
+
+def _pair_force(model, g):
+    """Pair force f_ij on i (P, 2) with the stored history (as the kernel computes it)."""
+    nx, ny = g["nx"], g["ny"]
+    xn = g["xn"]
+    fn = model.kn * (xn * np.sqrt(xn) if model.normal == "hertz" else xn)
+    f = np.stack([fn * nx, fn * ny], axis=1)
+    if model.frictional:
+        xi = g["xi"]
+        if model.projection:
+            xin = xi[:, 0] * nx + xi[:, 1] * ny
+            xi = xi - xin[:, None] * np.stack([nx, ny], axis=1)
+        f = f - model.kt * xi
+    return f
+
+
+def stress(packing, model: ContactModel) -> float:
+    """Symmetrized shear stress of Eq. (4.15) at the current state (no history update)."""
+    _, obs = evaluate_forces(packing, model, v=np.zeros_like(packing.v), update=False)
+    return obs["sigma_sym"]
+
+
+def _blocks(packing, model, matrix):
+    if matrix not in ("hessian", "jacobian"):
+        raise ValueError(f"matrix must be 'hessian' or 'jacobian', got {matrix!r}")
+    g, A, b, c, s = pair_blocks(packing, model, kind=matrix)
+    if matrix == "hessian":
+        # Eq. (4.38): only the normal part H_N enters |Xi>
+        _, An, _, _, _ = pair_blocks(packing, model.frictionless() if model.frictional else model,
+                                     kind="hessian", geom=g)
+        aff = (An, np.zeros_like(b), np.zeros_like(c))
+    else:
+        _, Aa, _, ca, _ = pair_blocks(packing, model, kind="affine", geom=g)
+        aff = (Aa, np.zeros_like(b), ca)
+    return g, (A, b, c, s), aff
+
+
+def affine_force_derivative(packing, model: ContactModel, *, matrix: str = "jacobian",
+                            _cache=None) -> np.ndarray:
+    """|b> = dF~/dgamma of the affine step with xi_T frozen, shape (3N,) [k_N d].
+
+    ``matrix="hessian"`` returns the thesis's -|Xi> (Eq. 4.38, normal part only).
+    """
+    g, _, (Aa, _, ca) = _blocks(packing, model, matrix) if _cache is None else _cache
+    dr = np.stack([g["ry"], np.zeros_like(g["ry"])], axis=1)      # affine d r_ij / d gamma
+    df = np.einsum("pab,pb->pa", Aa, dr)
+    dt = np.einsum("pa,pa->p", ca, dr)
+    n = packing.n
+    out = np.zeros((n, 3))
+    np.add.at(out[:, 0], g["i"], df[:, 0])
+    np.add.at(out[:, 1], g["i"], df[:, 1])
+    np.add.at(out[:, 0], g["j"], -df[:, 0])
+    np.add.at(out[:, 1], g["j"], -df[:, 1])
+    np.add.at(out[:, 2], g["i"], dt)
+    np.add.at(out[:, 2], g["j"], dt)
+    return out.ravel()
+
+
+def stress_gradient(packing, model: ContactModel, *, matrix: str = "jacobian",
+                    _cache=None) -> np.ndarray:
+    """<s| = d sigma / dq (Eq. 4.15) for a displacement that advances xi_T, shape (3N,)."""
+    g, (A, b, c, s), _ = _blocks(packing, model, matrix) if _cache is None else _cache
+    L2 = packing.L ** 2
+    f = _pair_force(model, g)
+    w = np.stack([g["ry"], g["rx"]], axis=1)
+    gr = -(np.einsum("pab,pa->pb", A, w) + f[:, ::-1]) / (2 * L2)
+    gl = -np.einsum("pa,pa->p", w, b) / (2 * L2)
+    n = packing.n
+    out = np.zeros((n, 3))
+    for a in range(2):
+        np.add.at(out[:, a], g["i"], gr[:, a])
+        np.add.at(out[:, a], g["j"], -gr[:, a])
+    np.add.at(out[:, 2], g["i"], gl)
+    np.add.at(out[:, 2], g["j"], gl)
+    return out.ravel()
+
+
+def affine_rigidity(packing, model: ContactModel, *, matrix: str = "jacobian",
+                    _cache=None) -> float:
+    """g_A = d sigma / d gamma of the affine step with xi_T frozen (Eq. 4.43 / 4.49) [k_N]."""
+    g, _, (Aa, _, _) = _blocks(packing, model, matrix) if _cache is None else _cache
+    L2 = packing.L ** 2
+    f = _pair_force(model, g)
+    w = np.stack([g["ry"], g["rx"]], axis=1)
+    dr = np.stack([g["ry"], np.zeros_like(g["ry"])], axis=1)
+    df = np.einsum("pab,pb->pa", Aa, dr)
+    # d(f^x r^y + f^y r^x) = df . w + f^y d r^x  with d r^x / d gamma = r^y
+    return float(-np.sum(np.einsum("pa,pa->p", df, w) + f[:, 1] * g["ry"]) / (2 * L2))
+
+
+def active_dofs(packing, model: ContactModel, geom=None) -> np.ndarray:
+    """Flat indices of the generalized coordinates that carry stiffness.
+
+    Grains without any contact (rattlers of zero coordination) are dropped with all their
+    coordinates; for a frictionless model (kt = 0) every l-coordinate is dropped.
+    """
+    g = pair_geometry(packing, model) if geom is None else geom
+    z = np.bincount(np.concatenate([g["i"], g["j"]]), minlength=packing.n)
+    grains = np.flatnonzero(z > 0)
+    comps = (0, 1, 2) if model.frictional else (0, 1)
+    return np.sort((3 * grains[:, None] + np.array(comps)[None, :]).ravel())
+
+
+def _solve_pinned(M, b, dofs):
+    """Solve M u = b on ``dofs`` with the translation fixed by pinning x, y of the first grain."""
+    Ms = M[dofs][:, dofs].tocsc()
+    bs = b[dofs]
+    pin = np.flatnonzero((dofs % 3) < 2)[:2]
+    keep = np.setdiff1d(np.arange(len(dofs)), pin)
+    Mk = Ms[keep][:, keep].tocsc()
+    uk = spla.spsolve(Mk, bs[keep])
+    u = np.zeros(len(dofs))
+    u[keep] = uk
+    res = np.linalg.norm(Ms @ u - bs) / max(np.linalg.norm(bs), 1e-300)
+    if not np.all(np.isfinite(u)) or res > 1e-8:
+        # singular beyond translations (e.g. a floppy grain): least squares on the dense block
+        u = np.linalg.lstsq(Ms.toarray(), bs, rcond=None)[0]
+        res = np.linalg.norm(Ms @ u - bs) / max(np.linalg.norm(bs), 1e-300)
+    out = np.zeros(M.shape[0])
+    out[dofs] = u
+    return out, float(res)
+
+
+def rigidity(packing, model: ContactModel, *, matrix: str = "hessian", method: str = "solve",
+             return_parts: bool = False):
+    """Theory rigidity g = g_A + g_NA at the current (force-balanced) state [k_N].
+
+    Parameters
+    ----------
+    matrix : {"hessian", "jacobian"}
+        "hessian": the thesis's analysis (Eqs. 4.37–4.48 with the Hessian of Eq. 4.20);
+        "jacobian": the exact derivative of the force kernel (history terms included).
+    method : {"solve", "eig"}
+        "solve": sparse solve of M u = |b> on the active coordinates with the translation
+        pinned; "eig": the eigen-expansion of Eq. (4.47) with dense ``eigh`` (Hessian only),
+        excluding lambda_n <= 1e-12 k_N.
+    return_parts : bool
+        Also return a dict with g_A, g_NA, the relaxation rate |dq/dgamma> (3N,) and the
+        solver's relative residual.
+
+    Returns
+    -------
+    g : float, or (g, parts)
+    """
+    if method not in ("solve", "eig"):
+        raise ValueError(f"method must be 'solve' or 'eig', got {method!r}")
+    if method == "eig" and matrix != "hessian":
+        raise ValueError("method='eig' uses the symmetric eigenproblem: needs matrix='hessian'")
+    cache = _blocks(packing, model, matrix)
+    g, blocks, _ = cache
+    n = packing.n
+    M = assemble(n, g["i"], g["j"], *blocks)
+    b = affine_force_derivative(packing, model, matrix=matrix, _cache=cache)
+    s = stress_gradient(packing, model, matrix=matrix, _cache=cache)
+    gA = affine_rigidity(packing, model, matrix=matrix, _cache=cache)
+    dofs = active_dofs(packing, model, geom=g)
+    if method == "solve":
+        u, res = _solve_pinned(M, b, dofs)
+    else:
+        Md = M[dofs][:, dofs].toarray()
+        lam, phi = np.linalg.eigh(0.5 * (Md + Md.T))
+        keep = lam > LAMBDA_ZERO
+        coef = (phi[:, keep].T @ b[dofs]) / lam[keep]
+        u = np.zeros(3 * n)
+        u[dofs] = phi[:, keep] @ coef
+        res = float(np.linalg.norm(Md @ u[dofs] - b[dofs]) / max(np.linalg.norm(b), 1e-300))
+    gNA = float(s @ u)
+    gt = gA + gNA
+    if return_parts:
+        return gt, dict(g_A=gA, g_NA=gNA, dqdgamma=u, residual=res)
+    return gt
+
+
+def sigma_theory(sigma_prev: float, g_prev: float, dgamma: float) -> float:
+    """sigma_th(gamma + Delta gamma) = sigma(gamma) + g(gamma) Delta gamma (Eq. 4.51)."""
+    return float(sigma_prev + g_prev * dgamma)
+
+
+def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
+               return_vector: bool = False, dense_max: int = 1500):
+    """Smallest non-zero eigenvalue of the Hessian (Eq. 4.33) [k_N].
+
+    Zero modes (|lambda| <= 1e-12 k_N: translations, rattlers) are excluded; negative eigenvalues
+    beyond that threshold are *returned* (they flag a saddle).
+
+    Parameters
+    ----------
+    method : {"auto", "dense", "shift-invert"}
+        "dense": ``eigh`` of the active block; "shift-invert": ARPACK ``eigsh`` with sigma =
+        -1e-6 k_N on the active block, enlarging k until a non-zero eigenvalue is found;
+        "auto": dense up to ``dense_max`` active coordinates.
+    return_vector : bool
+        Also return the eigenvector (3N,) (zero on inactive coordinates).
+    """
+    if method not in ("auto", "dense", "shift-invert"):
+        raise ValueError(f"method must be 'auto', 'dense' or 'shift-invert', got {method!r}")
+    g = pair_geometry(packing, model)
+    if H is None:
+        from .hessian import hessian
+        H = hessian(packing, model)
+    dofs = active_dofs(packing, model, geom=g)
+    Hs = H[dofs][:, dofs]
+    if method == "auto":
+        method = "dense" if len(dofs) <= dense_max else "shift-invert"
+    if method == "dense":
+        lam, phi = np.linalg.eigh(Hs.toarray())
+    else:
+        k = min(8, len(dofs) - 2)
+        while True:
+            lam, phi = spla.eigsh(Hs.tocsc(), k=k, sigma=-1e-6, which="LM")
+            o = np.argsort(lam)
+            lam, phi = lam[o], phi[:, o]
+            if np.any(np.abs(lam) > LAMBDA_ZERO) or k >= len(dofs) - 2:
+                break
+            k = min(2 * k, len(dofs) - 2)
+    nz = np.flatnonzero(np.abs(lam) > LAMBDA_ZERO)
+    if nz.size == 0:
+        raise RuntimeError("no non-zero eigenvalue found")
+    a = nz[0]
+    if return_vector:
+        v = np.zeros(3 * packing.n)
+        v[dofs] = phi[:, a]
+        return float(lam[a]), v
+    return float(lam[a])
+
+
+def err_f1(packing, model: ContactModel | None = None) -> float:
+    """max over touching contacts of |(xi_T . n) n| / |xi_T| (Eq. F.1), dimensionless.
+
+    xi_T is the stored integrated tangential displacement; with ``projection=False`` it is the
+    plain integral of Eq. (4.10)'s first term, with the projection it has already been projected
+    at the last update (then Err measures round-off only).  Contacts with xi_T = 0 are skipped.
+    """
+    g = pair_geometry(packing, model)
+    xi = g["xi"]
+    nrm = np.hypot(xi[:, 0], xi[:, 1])
+    ok = nrm > 0
+    if not ok.any():
+        return 0.0
+    xin = np.abs(xi[ok, 0] * g["nx"][ok] + xi[ok, 1] * g["ny"][ok])
+    return float(np.max(xin / nrm[ok]))
+
+
+def contact_keys(packing) -> np.ndarray:
+    """Sorted keys i N + j of the overlapping pairs (to count contacts created/broken)."""
+    g = pair_geometry(packing)
+    return np.sort(g["i"] * packing.n + g["j"])

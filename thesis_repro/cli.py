@@ -1,0 +1,557 @@
+"""The ``thesis-repro`` command: reproduce the thesis at any scale.
+
+Verbs
+-----
+``reproduce``  run every chapter as a notebook (computations cached in the result store), the
+               validation suite, Chapter 5, and write ``report.md`` / ``report.html``.
+``figures``    regenerate all figures from stored results only (no recomputation).
+``validate``   run the validation suite and print the claims' verdicts as a table.
+``bench``      run the benchmark suite and print a summary.
+``notebook``   execute one chapter into an ``.ipynb`` with outputs.
+``report``     rewrite report.md / report.html from the last validation summary.
+``results``    list (and verify) the records of the result store.
+
+Exit codes: 0 success, 1 something failed (listed in the output and the report), 2 bad input
+(one line on stderr, no traceback), 130 interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+EPILOG_MAIN = """\
+examples:
+  thesis-repro reproduce                         # everything at the quick scale (minutes)
+  thesis-repro reproduce --only ch3,appD         # two chapters, then validation and report
+  thesis-repro reproduce --scale paper --scheduler tcp://10.0.0.5:8786
+  thesis-repro figures                           # figures again from stored results
+  thesis-repro validate --only C7,C9             # verdicts of two claims
+  thesis-repro notebook ch3                      # figures/ch3_....ipynb with outputs
+  thesis-repro results --verify                  # what is stored, checksums checked
+"""
+
+
+class UsageError(Exception):
+    """Bad command-line input: reported in one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(message)
+
+
+def _positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def _positive_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {v}")
+    return v
+
+
+def _csv(text):
+    items = [s.strip() for s in text.split(",") if s.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError("expected a comma-separated list, got an empty one")
+    return items
+
+
+# --------------------------------------------------------------------------------------------
+# parser
+# --------------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    fmt = argparse.RawDescriptionHelpFormatter
+    p = _Parser(prog="thesis-repro", formatter_class=fmt, epilog=EPILOG_MAIN,
+                description="Reproduce 'Eigenvalue analysis of amorphous solids consisting of "
+                            "frictional grains under athermal quasistatic shear': figures, "
+                            "notebooks and a validation report of claims C1-C22.")
+    from . import __version__
+    p.add_argument("--version", action="version", version=f"thesis-repro {__version__}")
+    sub = p.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser)
+
+    def common(sp, *, scale=True, results=True, figures=True, chapters=False, validation=False):
+        if scale:
+            sp.add_argument("--scale", choices=("quick", "paper"),
+                            default=os.environ.get("THESIS_REPRO_SCALE", "quick"),
+                            help="quick (small N, minutes; default) or paper (thesis sizes)")
+        if results:
+            sp.add_argument("--results", metavar="DIR",
+                            default=os.environ.get("THESIS_REPRO_RESULTS", "results"),
+                            help="result store folder (default ./results)")
+        if figures:
+            sp.add_argument("--figures", metavar="DIR",
+                            default=os.environ.get("THESIS_REPRO_FIGURES", "figures"),
+                            help="figure, notebook and report folder (default ./figures)")
+        if chapters:
+            sp.add_argument("--chapters", metavar="DIR", default=None,
+                            help="folder of chapter scripts (default ./chapters or the checkout's)")
+            sp.add_argument("--timeout", type=_positive_float, default=3600.0, metavar="S",
+                            help="time limit per chapter notebook in seconds (default 3600)")
+        if validation:
+            sp.add_argument("--validation", metavar="DIR", default=None,
+                            help="folder of the validation suite (default ./validation or the "
+                                 "checkout's)")
+
+    r = sub.add_parser("reproduce", formatter_class=fmt, help="run everything: chapters, "
+                       "figures, validation, report",
+                       description="Run every chapter as a notebook (results cached in the store, "
+                                   "so an interrupted run resumes), the validation suite, then "
+                                   "Chapter 5, and write report.md and report.html.",
+                       epilog="examples:\n  thesis-repro reproduce\n"
+                              "  thesis-repro reproduce --only ch2,ch3 --workers 2\n"
+                              "  thesis-repro reproduce --scale paper --scheduler tcp://host:8786\n"
+                              "  thesis-repro reproduce --results /data/results --figures out/\n")
+    common(r, chapters=True, validation=True)
+    r.add_argument("--only", type=_csv, metavar="LIST",
+                   help="comma-separated chapters (prefixes like ch3, appD, or file stems)")
+    r.add_argument("--workers", type=_positive_int, metavar="N",
+                   help="worker processes for the chapters' sweeps (default: all cores)")
+    r.add_argument("--scheduler", metavar="ADDRESS",
+                   help="dask.distributed scheduler (tcp://host:port, a scheduler JSON file, or "
+                        "'local'); needs the [dask] extra")
+    r.add_argument("--report", metavar="DIR", help="report folder (default: the figure folder)")
+    r.add_argument("--no-validate", action="store_true", help="skip the validation suite")
+    r.add_argument("--revalidate", action="store_true",
+                   help="rerun the validation suite even if the sources are unchanged since its "
+                        "last run at this scale")
+
+    f = sub.add_parser("figures", formatter_class=fmt,
+                       help="regenerate figures from stored results (no recomputation)",
+                       description="Execute the chapters with THESIS_REPRO_NO_COMPUTE=1: every "
+                                   "result must come from the store; a chapter that needs a "
+                                   "missing result fails and says so.",
+                       epilog="examples:\n  thesis-repro figures\n  thesis-repro figures --only ch4\n")
+    common(f, chapters=True)
+    f.add_argument("--only", type=_csv, metavar="LIST", help="comma-separated chapters")
+
+    v = sub.add_parser("validate", formatter_class=fmt, help="run the validation suite, "
+                       "print verdicts per claim",
+                       description="Run pytest on the validation suite with the claims plugin; "
+                                   "print claim, verdict, measured numbers and tolerance; write "
+                                   "<results>/validation/summary.json and the report.",
+                       epilog="examples:\n  thesis-repro validate\n"
+                              "  thesis-repro validate --only C7,C9\n"
+                              "  thesis-repro validate -k verlet\n")
+    common(v, validation=True)
+    v.add_argument("--only", type=_csv, metavar="CLAIMS", help="comma-separated claim ids (C1..C22)")
+    v.add_argument("-k", metavar="EXPR", dest="keyword", help="pytest -k expression")
+    v.add_argument("--report", metavar="DIR", help="report folder (default: the figure folder)")
+
+    b = sub.add_parser("bench", formatter_class=fmt, help="run the benchmarks, print a summary",
+                       description="Run pytest-benchmark on the benchmark suite "
+                                   "(--benchmark-only) and summarise median times and extra info.",
+                       epilog="examples:\n  thesis-repro bench\n  thesis-repro bench -k force\n")
+    common(b, scale=False, figures=False)
+    b.add_argument("--benchmarks", metavar="DIR", default=None,
+                   help="benchmark folder (default tests/benchmarks)")
+    b.add_argument("-k", metavar="EXPR", dest="keyword", help="pytest -k expression")
+
+    n = sub.add_parser("notebook", formatter_class=fmt, help="execute one chapter into an .ipynb",
+                       description="Execute one chapter (prefix, stem or path) as a notebook "
+                                   "with outputs.",
+                       epilog="examples:\n  thesis-repro notebook ch3\n"
+                              "  thesis-repro notebook appD --out /tmp/appD.ipynb\n"
+                              "  thesis-repro notebook chapters/ch2_verlet_accuracy.py\n")
+    n.add_argument("chapter", metavar="CHAPTER", help="chapter prefix (ch3, appD), stem or path")
+    common(n, chapters=True)
+    n.add_argument("--out", metavar="PATH", help="notebook path (default <figures>/<chapter>.ipynb)")
+
+    rp = sub.add_parser("report", formatter_class=fmt, help="rewrite the report from stored verdicts",
+                        description="Rewrite report.md and report.html from "
+                                    "<results>/validation/summary.json (no computation).",
+                        epilog="examples:\n  thesis-repro report\n  thesis-repro report --report out/\n")
+    common(rp, scale=False)
+    rp.add_argument("--report", metavar="DIR", help="report folder (default: the figure folder)")
+
+    rs = sub.add_parser("results", formatter_class=fmt, help="list the result store",
+                        description="List the units in the store: records per name, total and "
+                                    "mean compute time per unit; --verify checks every checksum.",
+                        epilog="examples:\n  thesis-repro results\n  thesis-repro results --verify\n")
+    common(rs, scale=False, figures=False)
+    rs.add_argument("--verify", action="store_true", help="verify every record's checksum/schema")
+    rs.add_argument("--clean", action="store_true", help="remove temporary files of killed writers")
+    return p
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------------------------
+def _dir(path, what, *, must_exist=False) -> Path:
+    p = Path(path).expanduser()
+    if must_exist and not p.is_dir():
+        raise UsageError(f"{what} folder {str(p)!r} does not exist")
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{what} {str(p)!r} is not a folder")
+    return p.resolve()
+
+
+def _chapters_dir(args) -> Path:
+    from .runner import default_dir
+    return _dir(args.chapters if args.chapters else default_dir("chapters"), "chapters",
+                must_exist=True)
+
+
+def _validation_dir(args) -> Path:
+    from .runner import default_dir
+    return _dir(args.validation if args.validation else default_dir("validation"), "validation",
+                must_exist=True)
+
+
+def _env(args, **extra) -> dict:
+    env = {"THESIS_REPRO_FIGURES": str(args.figures), "THESIS_REPRO_RESULTS": str(args.results)}
+    if getattr(args, "scale", None):
+        env["THESIS_REPRO_SCALE"] = args.scale
+    if getattr(args, "workers", None):
+        env["THESIS_REPRO_WORKERS"] = str(args.workers)
+    if getattr(args, "scheduler", None):
+        env["THESIS_REPRO_SCHEDULER"] = args.scheduler
+    env.update({k: str(v) for k, v in extra.items()})
+    return env
+
+
+def _say(*a):
+    print(*a, flush=True)
+
+
+def _check_scheduler(address):
+    if address == "local":
+        try:
+            import dask.distributed  # noqa: F401
+        except ImportError:
+            raise UsageError("--scheduler needs dask.distributed: pip install "
+                             "'thesis_repro[dask]'") from None
+        return
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise UsageError("--scheduler needs dask.distributed: pip install 'thesis_repro[dask]'") from None
+    try:
+        kw = ({"scheduler_file": address} if address.endswith(".json") and os.path.exists(address)
+              else {"address": address})
+        c = Client(timeout="10s", **kw)
+        c.close()
+    except Exception as exc:  # noqa: BLE001
+        raise UsageError(f"cannot reach dask scheduler {address!r}: "
+                         f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+
+
+def _run_chapters(chapters, args, env, label="") -> list:
+    from .runner import execute_chapter
+    runs = []
+    fig = Path(args.figures)
+    for i, ch in enumerate(chapters, 1):
+        _say(f"[{i}/{len(chapters)}] {label}{ch.stem} ...")
+        run = execute_chapter(ch, fig / f"{ch.stem}.ipynb", env=env, timeout=args.timeout)
+        _say(f"    {'ok' if run.ok else 'FAILED'} in {run.seconds:.1f} s"
+             + (f": {run.error}" if run.error else "") + f"  -> {run.notebook}")
+        runs.append(run.as_dict())
+    return runs
+
+
+def source_digest(validation_dir: Path, scale: str) -> str:
+    """SHA-256 of the scale and every .py of the package, the validation suite and conftest.py
+    beside it: the validation verdicts are reused only while this is unchanged."""
+    h = hashlib.sha256(scale.encode())
+    pkg = Path(__file__).resolve().parent
+    files = sorted(pkg.glob("*.py")) + sorted(Path(validation_dir).rglob("*.py"))
+    conf = Path(validation_dir).parent / "conftest.py"
+    if conf.exists():
+        files.append(conf)
+    for f in files:
+        h.update(str(f.name).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def run_validation(validation_dir: Path, args, *, only_claims=None, keyword=None) -> dict:
+    """Run pytest on ``validation_dir`` with the claims plugin; write and return the summary."""
+    from .report import build_summary, read_claims
+    vdir = Path(args.results) / "validation"
+    vdir.mkdir(parents=True, exist_ok=True)
+    claims_path, outcomes_path = vdir / "claims.jsonl", vdir / "outcomes.json"
+    for p in (claims_path, outcomes_path):
+        if p.exists():
+            p.unlink()
+    env = {**os.environ, **_env(args), "THESIS_REPRO_CLAIMS": str(claims_path),
+           "THESIS_REPRO_OUTCOMES": str(outcomes_path)}
+    if only_claims:
+        env["THESIS_REPRO_ONLY_CLAIMS"] = ",".join(only_claims)
+    cmd = [sys.executable, "-m", "pytest", str(validation_dir), "-q", "--tb=short",
+           "-p", "thesis_repro.report", "-p", "no:cacheprovider"]
+    if keyword:
+        cmd += ["-k", keyword]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=str(Path(validation_dir).parent), env=env)
+    seconds = time.perf_counter() - t0
+    outcomes = json.loads(outcomes_path.read_text()) if outcomes_path.exists() else None
+    if outcomes is None and proc.returncode not in (0, 5):
+        raise RuntimeError(f"the validation suite did not run (pytest exit code {proc.returncode})")
+    summary = build_summary(outcomes, read_claims(claims_path), args.figures, scale=args.scale)
+    summary["seconds"] = seconds
+    summary["pytest_exit"] = proc.returncode
+    summary["digest"] = source_digest(validation_dir, args.scale)
+    summary["only_claims"] = only_claims
+    tmp = vdir / ".tmp-summary.json"
+    tmp.write_text(json.dumps(summary, indent=1))
+    os.replace(tmp, vdir / "summary.json")
+    return summary
+
+
+def _print_table(summary):
+    from .report import claim_text
+    rows = [("claim", "verdict", "measured", "tolerance")]
+    for cid, e in summary["claims"].items():
+        meas, tol = claim_text(e)
+        rows.append((cid, e["verdict"], meas or "-", tol or "-"))
+    w0 = max(len(r[0]) for r in rows)
+    w1 = min(max(len(r[1]) for r in rows), 30)
+    for r in rows:
+        meas = r[2] if len(r[2]) <= 70 else r[2][:67] + "..."
+        tol = r[3] if len(r[3]) <= 50 else r[3][:47] + "..."
+        _say(f"{r[0]:<{w0}}  {r[1][:w1]:<{w1}}  {meas:<70}  {tol}")
+
+
+def _write_report(args, summary, chapters=None, timings=None):
+    from .report import write_report
+    out = Path(args.report).resolve() if getattr(args, "report", None) else Path(args.figures)
+    md, html = write_report(summary, out, args.figures, chapters=chapters, timings=timings)
+    _say(f"report: {md}  {html}")
+    return md, html
+
+
+# --------------------------------------------------------------------------------------------
+# verbs
+# --------------------------------------------------------------------------------------------
+def cmd_reproduce(args) -> int:
+    from .report import build_summary, load_summary
+    from .runner import LAST, chapter_prefix, discover_chapters, select_chapters
+    t_all = time.perf_counter()
+    chdir = _chapters_dir(args)
+    vdir = None if args.no_validate else _validation_dir(args)
+    try:
+        chapters = select_chapters(discover_chapters(chdir), args.only)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.scheduler:
+        _check_scheduler(args.scheduler)
+    Path(args.figures).mkdir(parents=True, exist_ok=True)
+    Path(args.results).mkdir(parents=True, exist_ok=True)
+    main = [c for c in chapters if chapter_prefix(c) != LAST]
+    last = [c for c in chapters if chapter_prefix(c) == LAST]
+    env = _env(args)
+    _say(f"thesis-repro reproduce: scale={args.scale}, {len(chapters)} chapters from {chdir}, "
+         f"results in {args.results}, figures in {args.figures}")
+    t0 = time.perf_counter()
+    runs = _run_chapters(main, args, env)
+    t_chapters = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    summary = None
+    if vdir is not None:
+        old = load_summary(args.results)
+        digest = source_digest(vdir, args.scale)
+        if (old is not None and not args.revalidate and old.get("digest") == digest
+                and not old.get("only_claims")):
+            _say(f"validation: sources unchanged since its run of {old.get('time')} at scale "
+                 f"{args.scale}: verdicts reused (--revalidate to rerun)")
+            summary = old
+        else:
+            _say(f"validation: pytest {vdir} ...")
+            summary = run_validation(vdir, args)
+    t_valid = time.perf_counter() - t0
+    runs += _run_chapters(last, args, env, label="(after validation) ")
+    if summary is None:
+        summary = load_summary(args.results) or build_summary(None, [], args.figures,
+                                                              scale=args.scale)
+    timings = {"chapters": t_chapters, "validation": t_valid,
+               "total": time.perf_counter() - t_all}
+    _write_report(args, summary, runs, timings)
+    log = {"scale": args.scale, "chapters": runs, "timings": timings,
+           "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    (Path(args.results) / "reproduce.json").write_text(json.dumps(log, indent=1))
+    failed = [r["name"] for r in runs if not r["ok"]]
+    bad_claims = [c for c, e in summary["claims"].items() if e["verdict"].startswith("FAIL")]
+    _say(f"done in {timings['total']:.1f} s: {len(runs) - len(failed)}/{len(runs)} chapters ok"
+         + (f" (failed: {', '.join(failed)})" if failed else "")
+         + (f"; failing claims: {', '.join(bad_claims)}" if bad_claims else ""))
+    return 1 if failed or bad_claims or (summary.get("pytest_exit") not in (None, 0, 5)) else 0
+
+
+def cmd_figures(args) -> int:
+    from .report import load_summary
+    from .runner import discover_chapters, select_chapters
+    chdir = _chapters_dir(args)
+    try:
+        chapters = select_chapters(discover_chapters(chdir), args.only)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    Path(args.figures).mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    runs = _run_chapters(chapters, args, _env(args, THESIS_REPRO_NO_COMPUTE=1))
+    failed = [r["name"] for r in runs if not r["ok"]]
+    summary = load_summary(args.results)
+    if summary is not None:
+        args.report = None
+        _write_report(args, summary, runs, {"figures": time.perf_counter() - t0})
+    _say(f"figures regenerated in {time.perf_counter() - t0:.1f} s: "
+         f"{len(runs) - len(failed)}/{len(runs)} chapters ok"
+         + (f" (failed: {', '.join(failed)}; run `thesis-repro reproduce` for missing results)"
+            if failed else ""))
+    return 1 if failed else 0
+
+
+def cmd_validate(args) -> int:
+    from .report import CLAIMS
+    vdir = _validation_dir(args)
+    if args.only:
+        bad = [c for c in args.only if c not in CLAIMS]
+        if bad:
+            raise UsageError(f"unknown claim id(s) {', '.join(bad)} (expected C1..C22)")
+    summary = run_validation(vdir, args, only_claims=args.only, keyword=args.keyword)
+    shown = dict(summary)
+    if args.only:
+        shown["claims"] = {c: e for c, e in summary["claims"].items() if c in args.only}
+    _print_table(shown)
+    _write_report(args, summary)
+    _say(f"validation took {summary['seconds']:.1f} s (pytest exit code {summary['pytest_exit']})")
+    return 0 if summary["pytest_exit"] in (0, 5) else 1
+
+
+def cmd_bench(args) -> int:
+    from .runner import default_dir
+    bdir = _dir(args.benchmarks if args.benchmarks else default_dir("tests/benchmarks"),
+                "benchmarks", must_exist=True)
+    out = Path(args.results).resolve() / "bench"
+    out.mkdir(parents=True, exist_ok=True)
+    jpath = out / "benchmark.json"
+    if jpath.exists():
+        jpath.unlink()
+    cmd = [sys.executable, "-m", "pytest", str(bdir), "-q", "--benchmark-only",
+           f"--benchmark-json={jpath}", "-p", "no:cacheprovider"]
+    if args.keyword:
+        cmd += ["-k", args.keyword]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=str(bdir.parent))
+    if not jpath.exists():
+        _say(f"no benchmark results (pytest exit code {proc.returncode})")
+        return 0 if proc.returncode == 5 else 1
+    data = json.loads(jpath.read_text())
+    rows = []
+    for bm in data.get("benchmarks", []):
+        st = bm.get("stats", {})
+        extra = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                          for k, v in (bm.get("extra_info") or {}).items())
+        rows.append((bm.get("fullname", bm.get("name", "?")).split("::")[-1],
+                     st.get("median", float("nan")), st.get("stddev", float("nan")),
+                     st.get("rounds", 0), extra))
+    _say(f"{'benchmark':<48} {'median [s]':>12} {'stddev [s]':>12} {'rounds':>6}  extra")
+    for r in rows:
+        _say(f"{r[0][:48]:<48} {r[1]:>12.4g} {r[2]:>12.3g} {r[3]:>6}  {r[4]}")
+    _say(f"{len(rows)} benchmarks in {time.perf_counter() - t0:.1f} s; raw data: {jpath}")
+    return 0 if proc.returncode in (0, 5) else 1
+
+
+def cmd_notebook(args) -> int:
+    from .runner import execute_chapter, resolve_chapter
+    chdir = _chapters_dir(args)
+    try:
+        ch = resolve_chapter(args.chapter, chdir)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    out = Path(args.out) if args.out else Path(args.figures) / f"{ch.stem}.ipynb"
+    run = execute_chapter(ch, out, env=_env(args), timeout=args.timeout)
+    _say(f"{ch.stem}: {'ok' if run.ok else 'FAILED'} in {run.seconds:.1f} s"
+         + (f": {run.error}" if run.error else "") + f" -> {run.notebook}")
+    return 0 if run.ok else 1
+
+
+def cmd_report(args) -> int:
+    from .report import load_summary
+    summary = load_summary(args.results)
+    if summary is None:
+        raise UsageError(f"no validation summary in {args.results}/validation "
+                         "(run `thesis-repro validate` or `reproduce` first)")
+    log = Path(args.results) / "reproduce.json"
+    runs = timings = None
+    if log.exists():
+        d = json.loads(log.read_text())
+        runs, timings = d.get("chapters"), d.get("timings")
+    _write_report(args, summary, runs, timings)
+    return 0
+
+
+def cmd_results(args) -> int:
+    from .store import Store
+    st = Store(args.results)
+    if args.clean:
+        _say(f"removed {st.clean()} temporary files")
+    names = st.names()
+    if not names:
+        _say(f"no records in {st.root}")
+        return 0
+    bad = 0
+    _say(f"{'unit':<32} {'records':>7} {'corrupt':>7} {'total [s]':>10} {'per unit [s]':>12}")
+    for name in names:
+        keys = st.keys(name)
+        walls, ncor = [], 0
+        for k in keys:
+            if args.verify:
+                ok, _ = st.verify(name, k)
+                if not ok:
+                    ncor += 1
+                    continue
+            try:
+                meta = json.loads(st.paths(name, k)[1].read_text())
+                if meta.get("wall_time_s") is not None:
+                    walls.append(float(meta["wall_time_s"]))
+            except (OSError, ValueError):
+                ncor += 1
+        bad += ncor
+        tot = sum(walls)
+        per = tot / len(walls) if walls else float("nan")
+        _say(f"{name:<32} {len(keys):>7} {ncor if args.verify else '-':>7} {tot:>10.1f} {per:>12.2f}")
+    return 1 if bad else 0
+
+
+VERBS = {"reproduce": cmd_reproduce, "figures": cmd_figures, "validate": cmd_validate,
+         "bench": cmd_bench, "notebook": cmd_notebook, "report": cmd_report, "results": cmd_results}
+
+
+def main(argv=None) -> int:
+    """Entry point of ``thesis-repro``; returns the exit code (module docstring)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.verb is None:
+            parser.print_help()
+            return 2
+        for attr in ("results", "figures"):
+            if hasattr(args, attr):
+                setattr(args, attr, _dir(getattr(args, attr), attr))
+        return VERBS[args.verb](args)
+    except UsageError as exc:
+        print(f"thesis-repro: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("thesis-repro: interrupted (stored results are kept; rerun to resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

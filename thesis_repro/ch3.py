@@ -1,0 +1,298 @@
+"""Sample pipeline of Chapter 3: packings, spectra and linear-response rigidity (plain arrays).
+
+Packings are built once per (seed, phi) on one frictionless compression path
+(:func:`thesis_repro.protocols.prepare` with the frictionless Hertz model), cached in an ``.npz``
+under the results folder (``THESIS_REPRO_RESULTS``, default ``./results``; atomic write), and
+reused for every k_T/k_N: friction is switched on from the same frictionless FB state
+(theta_i = 0, xi_T = 0, Sec. 2.3.2), which with xi_T = 0 is already force balanced, so no
+relaxation is needed (checked: the residual is the frictionless one, < F_Th).
+
+:func:`analyse` returns, for one packing and one k_T/k_N, the spectrum of M^{-1}J (omega, psi^T,
+psi^R, p_n; with and without rattlers), optionally the effective-Hessian spectra (App. E) and the
+rigidities (G_A; G_NA direct / eigen-expansion / thesis formula; simulated G).  Results of
+:func:`analyse` are cached per (N, phi, k_T, seed, options) as ``.npz`` in the same folder.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .model import ContactModel, thesis_hertz
+from .neighbors import Contacts
+from .packing import Packing
+from .protocols import F_TH, prepare, residual, switch_on_friction
+
+#: bump when the content of cached analyses changes
+SCHEMA = 3
+QUICK = dict(n=128, phis=(0.86, 0.90), kts=(1e-8, 1e-4, 1e-2, 1.0, 2.0, 10.0), seeds=(1, 2, 3),
+             increment=1e-2, tol_intermediate=1e-10)
+PAPER = dict(n=1024, phis=(0.83, 0.84, 0.85, 0.86, 0.87, 0.88, 0.89, 0.90),
+             kts=(1e-10, 1e-8, 1e-6, 1e-4, 1e-2, 1.0, 2.0, 10.0), seeds=tuple(range(1, 11)),
+             increment=1e-4, tol_intermediate=None)
+
+
+def parameters(scale: str) -> dict:
+    """Chapter-3 parameters for ``scale`` ('quick': N = 128, 3 samples, coarse compression;
+    'paper': the thesis's N = 1024, 10 samples, Phi = 1e-4)."""
+    if scale == "quick":
+        return dict(QUICK)
+    if scale == "paper":
+        return dict(PAPER)
+    raise ValueError(f"scale must be 'quick' or 'paper', got {scale!r}")
+
+
+def results_dir() -> Path:
+    """``THESIS_REPRO_RESULTS`` or ``./results`` (created)."""
+    d = Path(os.environ.get("THESIS_REPRO_RESULTS", "results"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def _atomic_savez(path: Path, **arrays):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def _key(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+# --- packings -------------------------------------------------------------------------------------
+
+def packing_cache_path(n, phis, seed, increment, tol_intermediate) -> Path:
+    k = _key(dict(n=n, phis=sorted(float(p) for p in phis), seed=seed, inc=increment,
+                  tol_mid=tol_intermediate, F=F_TH))
+    return results_dir() / "ch3_packings" / f"N{n}_seed{seed}_{k}.npz"
+
+
+def _pack(p: Packing, tag: str) -> dict:
+    return {f"{tag}_q": p.q, f"{tag}_diam": p.diam, f"{tag}_mass": p.mass,
+            f"{tag}_inertia": p.inertia, f"{tag}_L": np.float64(p.L),
+            f"{tag}_gamma": np.float64(p.gamma)}
+
+
+def _unpack(a, tag: str) -> Packing:
+    n = a[f"{tag}_q"].shape[0]
+    return Packing(np.array(a[f"{tag}_q"]), np.zeros((n, 3)), np.array(a[f"{tag}_diam"]),
+                   np.array(a[f"{tag}_mass"]), np.array(a[f"{tag}_inertia"]),
+                   float(a[f"{tag}_L"]), float(a[f"{tag}_gamma"]), Contacts())
+
+
+def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
+                     tol_intermediate: float | None = 1e-10, cache: bool = True) -> dict:
+    """Frictionless Hertzian FB packings ``{(seed, phi): Packing}`` (Sec. 2.3, SPEC §2).
+
+    One compression path per seed through all ``phis`` (increment Phi, intermediate increments
+    relaxed to ``tol_intermediate``, snapshots to F_Th).  Cached per seed as ``.npz``.
+    """
+    phis = tuple(sorted(float(p) for p in phis))
+    free = ContactModel(normal="hertz")
+    out = {}
+    for seed in seeds:
+        path = packing_cache_path(n, phis, seed, increment, tol_intermediate)
+        snaps = None
+        if cache and path.exists():
+            try:
+                with np.load(path, allow_pickle=False) as a:
+                    snaps = {phi: _unpack(a, f"phi{phi:.6f}") for phi in phis}
+            except (OSError, KeyError, ValueError):
+                snaps = None
+        if snaps is None:
+            snaps = prepare(n, phis, free, seed=seed, increment=increment, tol=F_TH,
+                            tol_intermediate=tol_intermediate)
+            if cache:
+                arrays = {}
+                for phi, p in snaps.items():
+                    arrays.update(_pack(p, f"phi{phi:.6f}"))
+                _atomic_savez(path, **arrays)
+        for phi in phis:
+            p = snaps[phi]
+            res = residual(p, free)
+            if not res < F_TH:
+                raise RuntimeError(f"packing N={n} seed={seed} phi={phi} is not force balanced: "
+                                   f"residual {res:.3e} >= F_Th {F_TH:.1e}")
+            out[(seed, phi)] = p
+    return out
+
+
+def with_friction(p: Packing) -> Packing:
+    """Copy of a frictionless FB packing with friction switched on (theta = 0, xi_T = 0)."""
+    q = p.copy()
+    switch_on_friction(q)
+    return q
+
+
+# --- analysis of one sample -------------------------------------------------------------------------
+
+def _spectrum_arrays(J, mass, prefix, keep=None):
+    from .modes import spectrum
+    sp_, _ = spectrum(J, mass, keep=keep)
+    return {f"{prefix}omega": sp_.omega, f"{prefix}lam": sp_.lam,
+            f"{prefix}included": sp_.included, f"{prefix}psi_t": sp_.psi_t,
+            f"{prefix}psi_r": sp_.psi_r, f"{prefix}p": sp_.p,
+            f"{prefix}residual": np.float64(sp_.residual),
+            f"{prefix}asymmetry": np.float64(sp_.asymmetry),
+            f"{prefix}nmodes": np.int64(J.shape[0] if keep is None else int(np.sum(keep)))}
+
+
+def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = True,
+            simulate: bool = False, hessian: bool = False, dgamma: float = 1e-6,
+            z_th: int = 2) -> dict:
+    """Everything Chapter 3 measures on one packing at one k_T/k_N (plain arrays / floats).
+
+    Parameters
+    ----------
+    p0 : Packing
+        Frictionless FB packing (friction is switched on here).
+    kt : float
+        k_T/k_N >= 0 (k_T = 0: the frictionless Hessian, 2N translational dof only).
+    spectra : bool
+        Spectrum of M^{-1} J: ``omega, lam, included, psi_t, psi_r, p`` (all 3N modes), the same
+        with rattler dof removed (prefix ``nr_``), rattler mask ``rattler``.
+    rigidity : bool
+        ``GA, GNA_direct, GNA_eigen, GNA_I, GNA_II, GA_thesis, GNA_thesis_339, GNA_thesis_C`` and
+        ``u_direct`` (see :func:`thesis_repro.rigidity.linear_response`).
+    simulate : bool
+        ``G_sim`` (step strain dgamma, FIRE to F_Th), ``u_sim``, ``sim_iterations``.
+    hessian : bool
+        Spectra of the effective Hessian of App. E in both readings (prefix ``hc_`` contact
+        stiffnesses, ``hl_`` literal constants).
+    """
+    from . import matrices as mx
+    from .rattlers import find_rattlers
+    from .rigidity import linear_response, simulated_rigidity
+    kt = float(kt)
+    if not (np.isfinite(kt) and kt >= 0):
+        raise ValueError(f"kt must be finite and >= 0, got {kt}")
+    out = {"kt": np.float64(kt), "phi": np.float64(p0.phi), "N": np.int64(p0.n)}
+    if kt == 0.0:
+        model = ContactModel(normal="hertz")
+        p = p0.copy()
+    else:
+        model = thesis_hertz(kt)
+        p = with_friction(p0)
+    rat = find_rattlers(p, z_th)
+    out["rattler"] = rat.rattler
+    mass = p.gmass.ravel()
+    J = mx.jacobian(p, model)
+    if spectra:
+        Jd = J.toarray()
+        if kt == 0.0:
+            keep_t = np.ones(3 * p.n, bool)
+            keep_t[2::3] = False
+            out.update(_spectrum_arrays(Jd, mass, "", keep_t))
+            out.update(_spectrum_arrays(Jd, mass, "nr_", keep_t & rat.dof_mask()))
+        else:
+            out.update(_spectrum_arrays(Jd, mass, ""))
+            out.update(_spectrum_arrays(Jd, mass, "nr_", rat.dof_mask()))
+        if hessian and kt > 0:
+            for tag, stiff in (("hc_", "contact"), ("hl_", "literal")):
+                H = mx.effective_hessian(p, model, stiffness=stiff).toarray()
+                out.update(_spectrum_arrays(H, mass, tag))
+    if rigidity:
+        lr = linear_response(p, model, mass=mass, thesis=kt > 0)
+        for k, v in lr.items():
+            out[k] = np.asarray(v)
+    if simulate:
+        sim = simulated_rigidity(p, model, dgamma)
+        out.update(G_sim=np.float64(sim.G), u_sim=sim.u_na, u_aff=sim.u_aff,
+                   sim_iterations=np.int64(sim.iterations),
+                   sim_contacts_changed=np.int64(sim.contacts_changed),
+                   sim_residual=np.float64(sim.residual))
+    out["positions"] = p.q.copy()
+    out["diam"] = p.diam.copy()
+    out["L"] = np.float64(p.L)
+    return out
+
+
+def analysis_cache_path(n, phi, kt, seed, opts, pack_key) -> Path:
+    k = _key(dict(schema=SCHEMA, n=n, phi=float(phi), kt=float(kt), seed=seed, opts=opts,
+                  pack=pack_key))
+    return results_dir() / "ch3_samples" / f"N{n}_phi{phi:.4f}_kt{kt:.3g}_s{seed}_{k}.npz"
+
+
+def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
+        tol_intermediate: float | None = 1e-10, cache: bool = True, progress: bool = False,
+        **opts) -> dict:
+    """:func:`analyse` over a grid; returns ``{(phi, kt, seed): dict of arrays}``.
+
+    ``opts`` are passed to :func:`analyse` (spectra, rigidity, simulate, hessian, dgamma).
+    Packings and analyses are cached under :func:`results_dir`.
+    """
+    phis = tuple(sorted(float(x) for x in phis))
+    packs = prepare_packings(n, phis, seeds, increment=increment,
+                             tol_intermediate=tol_intermediate, cache=cache)
+    pack_key = _key(dict(inc=increment, tol=tol_intermediate, phis=phis))
+    out = {}
+    grid = [(phi, float(kt), seed) for phi in phis for kt in kts for seed in seeds]
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=len(grid), desc=f"ch3 N={n}", leave=False)
+    for phi, kt, seed in grid:
+        path = analysis_cache_path(n, phi, kt, seed, sorted(opts.items()), pack_key)
+        rec = None
+        if cache and path.exists():
+            try:
+                with np.load(path, allow_pickle=False) as a:
+                    rec = {k: a[k] for k in a.files}
+            except (OSError, ValueError):
+                rec = None
+        if rec is None:
+            rec = analyse(packs[(seed, phi)], kt, **opts)
+            if cache:
+                _atomic_savez(path, **rec)
+        out[(phi, kt, seed)] = rec
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return out
+
+
+# --- aggregation helpers ---------------------------------------------------------------------
+
+def pooled(samples: dict, phi, kt, key: str, prefix: str = "", included_only: bool = True):
+    """List over seeds of ``samples[(phi, kt, seed)][prefix + key]`` restricted to included
+    modes, and the list of mode counts (for DOS normalisation)."""
+    vals, counts = [], []
+    for (ph, k, _s), rec in sorted(samples.items(), key=lambda x: x[0][2]):
+        if not (np.isclose(ph, phi) and np.isclose(k, kt)):
+            continue
+        v = np.asarray(rec[prefix + key])
+        if included_only:
+            v = v[np.asarray(rec[prefix + "included"], bool)]
+        vals.append(v)
+        counts.append(int(rec[prefix + "nmodes"]))
+    return vals, counts
+
+
+def dos(samples: dict, phi, kt, prefix: str = ""):
+    """D(omega) (Eq. 3.25) pooled over seeds on the thesis's bins; returns centres, D [t0]."""
+    from .modes import bin_centers, density_of_states, log_bin_edges
+    om, cnt = pooled(samples, phi, kt, "omega", prefix)
+    if not om:
+        raise ValueError(f"no samples at phi={phi}, kt={kt}")
+    e = log_bin_edges()
+    return bin_centers(e), density_of_states(om, cnt, e)
+
+
+def binned(samples: dict, phi, kt, key: str, prefix: str = ""):
+    """Conditional average of a per-mode quantity (psi_t, psi_r, p) on the thesis's bins."""
+    from .modes import bin_centers, binned_average, log_bin_edges
+    om, _ = pooled(samples, phi, kt, "omega", prefix)
+    va, _ = pooled(samples, phi, kt, key, prefix)
+    e = log_bin_edges()
+    return bin_centers(e), binned_average(om, va, e)
+
+
+def per_seed(samples: dict, phi, kt, key: str) -> np.ndarray:
+    """Array over seeds (sorted) of a scalar result."""
+    return np.array([float(rec[key]) for (ph, k, s), rec in sorted(samples.items(),
+                     key=lambda x: x[0][2]) if np.isclose(ph, phi) and np.isclose(k, kt)])

@@ -1,0 +1,383 @@
+"""Eigenmodes of the Jacobian, density of states and participation measures (Sec. 3.3.1, 3.4.1,
+App. D; SPEC §3).
+
+Conventions
+-----------
+* Frequencies are those of the linearised equation of motion d^2 q/dt^2 = -M^{-1} J q (footnote 1
+  of Sec. 3.2): omega_n = sqrt(lambda_n) with lambda_n the eigenvalues of M^{-1} J,
+  M = diag(m_i, m_i, 4 I_i / d_i^2).  Passing ``mass=None`` decomposes the unweighted J instead
+  (the literal Eqs. 3.23-3.24).
+* Right and left eigenvectors are biorthonormal, <L_m|R_n> = delta_mn (SPEC §3: the thesis's
+  extra unit-norm condition on L cannot hold together with it in general).  For
+  M^{-1} J R = lambda R and L^T M^{-1} J = lambda L^T one has, when J is symmetric, R = M^{-1/2} v
+  and L = M^{1/2} v with v the orthonormal eigenvectors of M^{-1/2} J M^{-1/2}.
+* Modes with lambda t0^2 / m <= 1e-12 are zero modes (translations, rattlers) and are excluded
+  from the DOS and from mode sums (Sec. 3.3.2).  Internal units t0 = m = 1.
+* DOS bins (Sec. 3.4.1): omega^(s+1) = omega^(s) + 2^s Delta omega, omega^(0) = 0,
+  Delta omega t0 = 8.67e-18, 60 bins, so omega^(s) = (2^s - 1) Delta omega and the last edge is
+  omega t0 = 9.996.  D(omega) of Eq. (3.25) is normalised by the total number 3N of modes (excluded
+  modes included in the count), so its integral is the fraction of modes kept.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+#: zero-mode threshold lambda t0^2/m (Sec. 3.3.2)
+ZERO_MODE_THRESHOLD = 1e-12
+#: Delta omega t0 of the logarithmic bins (Sec. 3.4.1)
+DELTA_OMEGA = 8.67e-18
+#: number of logarithmic bins N_log (Sec. 3.4.1)
+N_LOG = 60
+
+
+def _dense(J):
+    if sp.issparse(J):
+        return J.toarray()
+    J = np.asarray(J, dtype=np.float64)
+    if J.ndim != 2 or J.shape[0] != J.shape[1]:
+        raise ValueError(f"J must be a square matrix, got shape {J.shape}")
+    return J
+
+
+def _check_mass(mass, n):
+    if mass is None:
+        return None
+    m = np.asarray(mass, dtype=np.float64).ravel()
+    if m.shape != (n,):
+        raise ValueError(f"mass must have {n} entries (one per degree of freedom), got {m.shape}")
+    if not np.all(np.isfinite(m)) or np.any(m <= 0):
+        raise ValueError("mass must be finite and > 0")
+    return m
+
+
+def mass_vector(packing) -> np.ndarray:
+    """Diagonal of M in the order (x0, y0, l0, x1, ...): (m_i, m_i, 4 I_i/d_i^2) [m]."""
+    return packing.gmass.ravel().copy()
+
+
+def asymmetry(J) -> float:
+    """max |J - J^T| / max |J| (0 for an exactly symmetric matrix; dimensionless)."""
+    if sp.issparse(J):
+        J = sp.csr_matrix(J)
+        D = (J - J.T).tocsr()
+        den = abs(J).max()
+        num = abs(D).max() if D.nnz else 0.0
+    else:
+        J = np.asarray(J)
+        den = np.max(np.abs(J))
+        num = np.max(np.abs(J - J.T))
+    return float(num / den) if den > 0 else 0.0
+
+
+@dataclass
+class Modes:
+    """Eigen-decomposition of M^{-1} J (or J when ``mass`` is None).
+
+    Attributes
+    ----------
+    lam : ndarray (3N,)
+        Eigenvalues sorted by real part [k_N d^{1/2} / m = t0^-2 with M; k_N d^{1/2} without].
+        Real when J was symmetric, complex otherwise.
+    R, L : ndarray (3N, 3N) or None
+        Right and left eigenvectors as columns, biorthonormal: L^H R = I.
+    method : str
+        ``"eigh"`` (symmetric to round-off) or ``"eig"``.
+    asymmetry : float
+        max |J - J^T| / max |J| of the input.
+    residual : float
+        max_n ||J R_n - lambda_n M R_n|| / (||J||_1 ||R_n||) (right-eigen residual).
+    max_imag : float
+        max |Im lambda_n| (0 for eigh).
+    mass : ndarray (3N,) or None
+    """
+
+    lam: np.ndarray
+    R: np.ndarray | None
+    L: np.ndarray | None
+    method: str
+    asymmetry: float
+    residual: float
+    max_imag: float
+    mass: np.ndarray | None
+
+    @property
+    def omega(self) -> np.ndarray:
+        """omega_n = sqrt(Re lambda_n) [1/t0]; NaN for Re lambda_n < 0."""
+        lr = np.real(self.lam)
+        with np.errstate(invalid="ignore"):
+            return np.where(lr >= 0, np.sqrt(np.abs(lr)), np.nan)
+
+    def included(self, threshold: float = ZERO_MODE_THRESHOLD) -> np.ndarray:
+        """Mask of modes with Re lambda t0^2/m > ``threshold`` (the sum' of Eq. 3.40)."""
+        return np.real(self.lam) > threshold
+
+    def unit_right(self) -> np.ndarray:
+        """Right eigenvectors normalised to <R_n|R_n> = 1 (for psi and p_n, Eqs. 3.51, D.1)."""
+        if self.R is None:
+            raise ValueError("eigenvectors were not computed (vectors=False)")
+        return self.R / np.linalg.norm(self.R, axis=0)
+
+
+def eigenmodes(J, mass=None, *, symmetric: bool | None = None, sym_tol: float = 1e-12,
+               vectors: bool = True, check: bool = True) -> Modes:
+    """Eigenvalues and biorthonormal right/left eigenvectors of M^{-1} J (Eqs. 3.23-3.24).
+
+    Parameters
+    ----------
+    J : (3N, 3N) array or scipy.sparse matrix
+        Jacobian J = -dF~/dq (Eq. 3.20) [k_N d^{1/2}].
+    mass : (3N,) array, optional
+        Diagonal of M (:func:`mass_vector`); None decomposes J itself.
+    symmetric : bool, optional
+        Force ``eigh`` (True) or ``eig`` (False); default: ``eigh`` when
+        :func:`asymmetry` (J) <= ``sym_tol``.
+    sym_tol : float
+        Relative asymmetry accepted as round-off (default 1e-12).
+    vectors : bool
+        Compute eigenvectors (needed for psi, p_n, mode sums).
+    check : bool
+        Compute the residual max_n ||J R_n - lambda_n M R_n|| / (||J|| ||R_n||).
+
+    Returns
+    -------
+    Modes
+    """
+    A = _dense(J)
+    n = A.shape[0]
+    m = _check_mass(mass, n)
+    asym = asymmetry(A)
+    if not (sym_tol >= 0 and math.isfinite(sym_tol)):
+        raise ValueError(f"sym_tol must be finite and >= 0, got {sym_tol}")
+    use_eigh = (asym <= sym_tol) if symmetric is None else bool(symmetric)
+    R = Lv = None
+    if use_eigh:
+        As = 0.5 * (A + A.T)
+        if m is not None:
+            s = 1.0 / np.sqrt(m)
+            As = As * s[:, None] * s[None, :]
+        if vectors:
+            lam, V = sla.eigh(As, overwrite_a=True, check_finite=False, driver="evd")
+            if m is not None:
+                R = V * s[:, None]
+                Lv = V / s[:, None]
+            else:
+                R = V
+                Lv = V.copy()
+        else:
+            lam = sla.eigh(As, eigvals_only=True, overwrite_a=True, check_finite=False,
+                           driver="evd")
+        method = "eigh"
+        max_imag = 0.0
+    else:
+        B = None if m is None else np.diag(m)
+        if vectors:
+            lam, vl, vr = sla.eig(A, B, left=True, right=True, check_finite=False)
+        else:
+            lam = sla.eigvals(A, B, check_finite=False)
+        order = np.lexsort((np.imag(lam), np.real(lam)))
+        lam = lam[order]
+        if vectors:
+            vr = vr[:, order]
+            vl = vl[:, order]
+            # left eigenvector of M^{-1}J: L = M vl (vl^H J = lambda vl^H M); scale L^H R = 1
+            Lv = vl if m is None else vl * m[:, None]
+            R = vr
+            Lv = _biorthonormalise(Lv, R, lam)
+        max_imag = float(np.max(np.abs(np.imag(lam)))) if lam.size else 0.0
+        if max_imag == 0.0:
+            lam = np.real(lam)
+            if vectors:
+                R = np.real(R)
+                Lv = np.real(Lv)
+        method = "eig"
+    res = float("nan")
+    if vectors and check:
+        Jn = np.linalg.norm(A, 1)   # >= ||J||_2 for symmetric J
+        mm = np.ones(n) if m is None else m
+        Rres = A @ R - (mm[:, None] * R) * lam[None, :]
+        res = float(np.max(np.linalg.norm(Rres, axis=0) / np.linalg.norm(R, axis=0)) / Jn) \
+            if Jn > 0 else 0.0
+    return Modes(lam, R, Lv, method, asym, res, max_imag, m)
+
+
+def _biorthonormalise(Lv, R, lam, cluster_tol: float = 1e-9):
+    """Scale left vectors so that L^H R = I, also inside clusters of (nearly) degenerate
+    eigenvalues (|lambda_a - lambda_b| <= cluster_tol max|lambda|), where LAPACK's left and
+    right vectors need not be mutually orthogonal: L_c <- L_c (L_c^H R_c)^{-H}."""
+    Lv = Lv.astype(np.result_type(Lv, R), copy=True)
+    scale = float(np.max(np.abs(lam))) if lam.size else 0.0
+    tol = cluster_tol * max(scale, 1e-300)
+    k = 0
+    n = lam.size
+    while k < n:
+        e = k + 1
+        while e < n and abs(lam[e] - lam[e - 1]) <= tol:
+            e += 1
+        sl = slice(k, e)
+        G = Lv[:, sl].conj().T @ R[:, sl]
+        try:
+            Ginv = np.linalg.inv(G)
+        except np.linalg.LinAlgError:
+            raise ValueError(f"eigenvalues {k}..{e - 1} are defective (<L|R> singular); the "
+                             "biorthonormal expansion does not exist") from None
+        Lv[:, sl] = Lv[:, sl] @ Ginv.conj().T
+        k = e
+    return Lv
+
+
+# --- DOS on the thesis's logarithmic bins ----------------------------------------------------
+
+def log_bin_edges(n_bins: int = N_LOG, d_omega: float = DELTA_OMEGA) -> np.ndarray:
+    """Edges omega^(s) = (2^s - 1) Delta omega, s = 0..n_bins (Sec. 3.4.1) [1/t0]."""
+    if not isinstance(n_bins, (int, np.integer)) or n_bins < 1 or n_bins > 1000:
+        raise ValueError(f"n_bins must be an integer in [1, 1000], got {n_bins!r}")
+    if not (math.isfinite(d_omega) and d_omega > 0):
+        raise ValueError(f"d_omega must be finite and > 0, got {d_omega}")
+    s = np.arange(n_bins + 1, dtype=np.float64)
+    return (np.exp2(s) - 1.0) * d_omega
+
+
+def bin_centers(edges: np.ndarray) -> np.ndarray:
+    """Geometric centres sqrt(omega^(s) omega^(s+1)) (arithmetic for the first bin from 0)."""
+    lo, hi = edges[:-1], edges[1:]
+    return np.where(lo > 0, np.sqrt(lo * np.where(lo > 0, hi, 1.0)), 0.5 * hi)
+
+
+def _collect(omegas):
+    if isinstance(omegas, np.ndarray) and omegas.ndim == 1:
+        return [omegas]
+    return [np.asarray(o, dtype=np.float64).ravel() for o in omegas]
+
+
+def density_of_states(omegas, n_modes, edges=None):
+    """D(omega) of Eq. (3.25) on the log bins, averaged over samples.
+
+    Parameters
+    ----------
+    omegas : 1-D array or list of 1-D arrays
+        Frequencies of the *included* modes of each sample [1/t0] (excluded modes left out).
+    n_modes : int or list of int
+        Total number of modes 3N of each sample (the normalisation; SPEC §3).
+    edges : array, optional
+        Bin edges (default :func:`log_bin_edges`).
+
+    Returns
+    -------
+    D : ndarray (n_bins,)
+        Density [t0]: sum over samples of counts / (sum over samples of 3N * bin width).
+    """
+    edges = log_bin_edges() if edges is None else np.asarray(edges, dtype=np.float64)
+    om = _collect(omegas)
+    nm = np.broadcast_to(np.asarray(n_modes), (len(om),))
+    if np.any(nm <= 0):
+        raise ValueError("n_modes must be > 0")
+    counts = np.zeros(edges.size - 1)
+    for o in om:
+        o = o[np.isfinite(o)]
+        counts += np.histogram(o, bins=edges)[0]
+    return counts / (float(np.sum(nm)) * np.diff(edges))
+
+
+def binned_average(omegas, values, edges=None) -> np.ndarray:
+    """Conditional average sum_n v_n delta(omega - omega_n) / sum_n delta(omega - omega_n)
+    on the log bins (Eqs. 3.53-3.54, D.2); 0 in empty bins, as in the thesis."""
+    edges = log_bin_edges() if edges is None else np.asarray(edges, dtype=np.float64)
+    om = _collect(omegas)
+    va = _collect(values)
+    if len(om) != len(va) or any(a.shape != b.shape for a, b in zip(om, va)):
+        raise ValueError("omegas and values must have matching shapes per sample")
+    num = np.zeros(edges.size - 1)
+    den = np.zeros(edges.size - 1)
+    for o, v in zip(om, va):
+        ok = np.isfinite(o)
+        num += np.histogram(o[ok], bins=edges, weights=v[ok])[0]
+        den += np.histogram(o[ok], bins=edges)[0]
+    return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
+
+
+def participation_fractions(R) -> tuple[np.ndarray, np.ndarray]:
+    """psi_n^T and psi_n^R of Eqs. (3.51)-(3.52) from right eigenvectors (columns, order
+    x0, y0, l0, ...), each normalised to unit norm first (dimensionless)."""
+    R = np.asarray(R)
+    if R.ndim != 2 or R.shape[0] % 3:
+        raise ValueError(f"R must have 3N rows, got shape {R.shape}")
+    w = np.abs(R) ** 2
+    w = w / np.sum(w, axis=0)
+    psi_r = np.sum(w[2::3], axis=0)
+    psi_t = np.sum(w[0::3], axis=0) + np.sum(w[1::3], axis=0)
+    return psi_t, psi_r
+
+
+def participation_ratio(R) -> np.ndarray:
+    """p_n = (sum_i |R_n,i|^2)^2 / (N sum_i |R_n,i|^4) of Eq. (D.1), |R_n,i| the 3-vector norm
+    of grain i's block (1/N for a mode on one grain, ~1 for an extended mode)."""
+    R = np.asarray(R)
+    if R.ndim != 2 or R.shape[0] % 3:
+        raise ValueError(f"R must have 3N rows, got shape {R.shape}")
+    n = R.shape[0] // 3
+    a2 = (np.abs(R) ** 2).reshape(n, 3, -1).sum(axis=1)
+    return np.sum(a2, axis=0) ** 2 / (n * np.sum(a2 ** 2, axis=0))
+
+
+@dataclass
+class Spectrum:
+    """Per-sample spectral summary used by the chapter (plain arrays).
+
+    omega : frequencies of all 3N modes [1/t0] (NaN where Re lambda < 0)
+    lam : eigenvalues of M^{-1}J [1/t0^2]
+    included : mask of modes with lambda t0^2/m > 1e-12
+    psi_t, psi_r : Eqs. (3.51)-(3.52); p : Eq. (D.1)
+    residual, asymmetry, method, max_imag : diagnostics of :func:`eigenmodes`
+    """
+
+    omega: np.ndarray
+    lam: np.ndarray
+    included: np.ndarray
+    psi_t: np.ndarray
+    psi_r: np.ndarray
+    p: np.ndarray
+    residual: float
+    asymmetry: float
+    method: str
+    max_imag: float
+
+
+def spectrum(J, mass, *, threshold: float = ZERO_MODE_THRESHOLD, sym_tol: float = 1e-12,
+             keep=None, keep_vectors: bool = False):
+    """Eigen-decomposition of M^{-1}J plus psi^T, psi^R and p_n for every mode.
+
+    Parameters
+    ----------
+    J : (3N, 3N) matrix; mass : (3N,) diagonal of M
+    keep : (3N,) bool, optional
+        Decompose only the block of these dof (rattlers removed, or the 2N translational dof
+        of a frictionless packing); psi and p_n are evaluated on the eigenvectors embedded back
+        into the 3N dof (zeros elsewhere), so p_n keeps the 1/N scale of Eq. (D.1).
+
+    Returns
+    -------
+    Spectrum, and the :class:`Modes` when ``keep_vectors`` (else None).
+    """
+    if keep is not None:
+        keep = np.asarray(keep, bool)
+        A = _dense(J)
+        if keep.shape != (A.shape[0],):
+            raise ValueError(f"keep must have {A.shape[0]} entries")
+        J = A[np.ix_(keep, keep)]
+        mass = np.asarray(mass).ravel()[keep]
+    mo = eigenmodes(J, mass, sym_tol=sym_tol)
+    Ru = mo.unit_right()
+    if keep is not None:
+        full = np.zeros((keep.size, Ru.shape[1]), dtype=Ru.dtype)
+        full[keep] = Ru
+        Ru = full
+    psi_t, psi_r = participation_fractions(Ru)
+    p = participation_ratio(Ru)
+    out = Spectrum(mo.omega, np.real(mo.lam), mo.included(threshold), psi_t, psi_r, p,
+                   mo.residual, mo.asymmetry, mo.method, mo.max_imag)
+    return out, (mo if keep_vectors else None)

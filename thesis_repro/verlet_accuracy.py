@@ -950,3 +950,45 @@ def measured_qdot_coefficient(curve: ErrorCurve, floor: float = LOCAL_FLOOR) -> 
         raise ValueError("no local q-dot error above the floor")
     k = ok[np.argmin(curve.dt[ok])]
     return float(curve.qdot[k] / curve.dt[k] ** 2)
+
+
+ORDER_ALLOWANCE = 0.05
+"""Allowance added to a fitted order's tolerance for the next term of the error expansion that
+the least-squares slope cannot resolve inside the window (dt rate <= 0.1 bends a log-log slope
+by <~ 0.05 when the next coefficient is of the order of the leading one)."""
+
+
+def order_tolerance(fit: OrderFit) -> float:
+    """Tolerance on |fitted - derived order|: 3 stderr + pre-asymptotic curvature + allowance.
+
+    The curvature (difference of the slopes of the two halves of the window, measured) is
+    replaced by 0.2 when fewer than 6 points were fitted.
+    """
+    curv = fit.curvature if math.isfinite(fit.curvature) else 0.2
+    se = fit.stderr if math.isfinite(fit.stderr) else 0.2
+    return 3.0 * se + curv + ORDER_ALLOWANCE
+
+
+def scale_grids(scale: str) -> dict:
+    """dt grids of Chapter 2 per scale ('quick': 16 local / 10 global points, no variants;
+    'paper': 31 / 19 points and the variant systems)."""
+    if scale not in ("quick", "paper"):
+        raise ValueError(f"scale must be 'quick' or 'paper', got {scale!r}")
+    if scale == "quick":
+        return {"local_dts": np.geomspace(0.1, 1e-5, 16),
+                "nsteps": step_counts(1.0, 0.1, 1e-4, 10), "t_final": 1.0, "variants": False}
+    return {"local_dts": np.geomspace(0.1, 1e-5, 31),
+            "nsteps": step_counts(1.0, 0.1, 1e-4, 19), "t_final": 1.0, "variants": True}
+
+
+def run_chapter2(scale: str = "quick") -> dict:
+    """:func:`measure` for every system of :func:`standard_systems` on the grids of the scale.
+
+    Returns
+    -------
+    dict name -> Measurement
+    """
+    g = scale_grids(scale)
+    systems = standard_systems(include_variants=g["variants"])
+    return {name: measure(s, local_dts=g["local_dts"], t_final=g["t_final"], nsteps=g["nsteps"])
+            for name, s in systems.items()}

@@ -1,0 +1,168 @@
+"""Integrators: energy conservation of velocity Verlet (Eqs. 2.42-2.44), FIRE to F_Th with a
+status, and tangential history that survives neighbor-list rebuilds."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import thesis_repro as tr
+from thesis_repro import ContactModel
+from thesis_repro.integrate import NotConvergedError, evaluate_forces
+from thesis_repro.protocols import F_TH, compress, random_start, rescale_to, residual
+
+from kernel_helpers import random_state, touching_mask
+
+HOOKE = ContactModel(normal="hooke", kt=0.0)
+HERTZ = ContactModel(normal="hertz", kt=0.0)
+
+
+@pytest.fixture(scope="module")
+def hooke_packing():
+    """N = 32 harmonic packing at phi = 0.90, force balanced to F_Th (compression steps 1e-2)."""
+    p = random_start(32, HOOKE, seed=21)
+    snaps = compress(p, HOOKE, [0.90], increment=1e-2)
+    return snaps[0.90][0]
+
+
+@pytest.fixture(scope="module")
+def hertz_packing_status():
+    """N = 64 Hertz packing compressed from 0.6 to phi = 0.90 in steps of 1e-2, FIRE to F_Th."""
+    p = random_start(64, HERTZ, seed=5)
+    snaps = compress(p, HERTZ, [0.90], increment=1e-2)
+    return snaps[0.90]
+
+
+def _energy_error(p0, model, dt, T=8.0, v_scale=1e-5, chunk=10, seed=0):
+    """max_t |E(t) - E(0)| of a run of duration T from small random velocities, and whether the
+    set of touching pairs stayed the same throughout."""
+    p = p0.copy()
+    rng = np.random.default_rng(seed)
+    p.v[:] = rng.normal(0.0, v_scale, p.v.shape)
+    if not model.frictional:
+        p.v[:, 2] = 0.0
+    p.v[:, :2] -= p.v[:, :2].mean(axis=0)
+    p.ensure_contacts()
+    mask0 = touching_mask(p)[0]
+    pairs0 = (p.contacts.pi[mask0].copy(), p.contacts.pj[mask0].copy())
+
+    def energy():
+        _, obs = evaluate_forces(p, model, v=np.zeros_like(p.v))
+        return obs["energy"] + 0.5 * np.sum(p.gmass * p.v**2)
+
+    E0 = energy()
+    err = 0.0
+    stable = True
+    nchunks = int(round(T / (dt * chunk)))
+    for _ in range(nchunks):
+        tr.velocity_verlet(p, model, dt, chunk)
+        err = max(err, abs(energy() - E0))
+        m = touching_mask(p)[0]
+        stable &= (np.array_equal(p.contacts.pi[m], pairs0[0])
+                   and np.array_equal(p.contacts.pj[m], pairs0[1]))
+    return err, stable, E0
+
+
+DTS = np.array([0.02, 0.01, 0.005, 0.0025])
+
+
+@pytest.mark.parametrize("model", [HOOKE, ContactModel(normal="hooke", kt=1.0,
+                                                       tangential="linear", projection=False)],
+                         ids=["frictionless", "linear-spring-noproj"])
+def test_velocity_verlet_energy_error_scales_as_dt_squared(hooke_packing, model):
+    """Verlet is symplectic for a conservative force: the energy error stays bounded and is
+    O(dt^2) (modified Hamiltonian H + O(dt^2)).  Velocities 1e-5 d/t0 give displacements
+    ~ 1e-5 d, far below the smallest overlap or gap (checked: no contact opens or closes)."""
+    p0 = hooke_packing.copy()
+    if model.frictional:
+        tr.switch_on_friction(p0)
+    errs = []
+    for dt in DTS:
+        e, stable, E0 = _energy_error(p0, model, dt)
+        assert stable, f"a contact opened or closed at dt={dt}"
+        errs.append(e)
+    errs = np.array(errs)
+    slope = np.polyfit(np.log(DTS), np.log(errs), 1)[0]
+    # leading error term dt^2 with relative corrections O((omega_max dt)^2); omega_max ~
+    # (z k_N / m_small)^{1/2} ~ 4 / t0, so at dt <= 0.02 the correction is <= 1%: |slope-2|<0.1
+    assert abs(slope - 2.0) < 0.1, (slope, errs)
+    # the error is a small fraction of the kinetic energy (N/2 * 3 (1e-5)^2 ~ 1e-9)
+    assert errs.max() < 1e-2 * 32 * 1e-10, errs
+
+
+def test_fire_reaches_threshold_on_hertz_packing(hertz_packing_status):
+    p, st = hertz_packing_status
+    assert isinstance(st, tr.RelaxStatus)
+    assert st.converged and st.method == "FIRE" and st.tol == F_TH
+    assert st.residual < F_TH and st.iterations > 0
+    assert p.phi == pytest.approx(0.90, abs=1e-12)
+    # independent re-evaluation of the force (fresh neighbor check, zero velocities)
+    assert residual(p, HERTZ) < F_TH
+    F, obs = evaluate_forces(p, HERTZ)
+    assert obs["contacts"] > 64                     # jammed: z > 2 on average
+    assert np.max(np.abs(F)) == pytest.approx(st.residual, rel=1e-6, abs=1e-16)
+
+
+def test_capped_fire_reports_not_converged_with_residual(hertz_packing_status):
+    p = hertz_packing_status[0].copy()
+    rescale_to(p, 0.905)                             # unbalance it
+    before = residual(p, HERTZ)
+    st = tr.fire(p, HERTZ, F_TH, max_iter=25)
+    assert not st.converged and not bool(st)
+    assert st.iterations == 25
+    # the residual reported is the max |F~| of the state FIRE left
+    assert st.residual == pytest.approx(residual(p, HERTZ), rel=1e-12)
+    assert F_TH < st.residual < before
+    with pytest.raises(NotConvergedError) as exc:
+        tr.fire(p, HERTZ, F_TH, max_iter=3, raise_on_failure=True)
+    assert exc.value.status.iterations == 3 and "residual" in str(exc.value)
+    with pytest.raises(RuntimeError, match="did not converge"):
+        st.raise_if_failed()
+
+
+def _run_with_skin(skin, model, nsteps=300):
+    p = random_state(n=32, phi=0.86, seed=12, xi_scale=0.0, v_scale=0.05)
+    p.contacts.clear_history()
+    p.contacts.skin = skin
+    p.contacts.qref = None                          # force a rebuild with the new skin
+    p.ensure_contacts()
+    m0 = touching_mask(p)[0]
+    start = set(zip(p.contacts.pi[m0].tolist(), p.contacts.pj[m0].tolist()))
+    nb0 = p.contacts.nbuild
+    traj = tr.velocity_verlet(p, model, 0.01, nsteps, record_every=1)
+    i, j, xi = p.contacts.touching()
+    end = set(zip(i.tolist(), j.tolist()))
+    return traj, (i, j, xi), p.contacts.nbuild - nb0, start, end
+
+
+def test_history_survives_neighbor_rebuilds():
+    """Frictional Hertz with dashpots: a tiny skin (rebuild almost every step) and a large skin
+    give bitwise identical trajectories — the kernel sums only touching pairs in the order of
+    their keys i N + j, which does not depend on which non-touching pairs the list holds, and
+    the history of touching pairs is carried across every rebuild."""
+    model = ContactModel(normal="hertz", kt=1.0, damping="contact", eta=0.3)
+    ta, ha, nba, start, end = _run_with_skin(1e-4, model)
+    tb, hb, nbb, _, _ = _run_with_skin(0.4, model)
+    assert nba > 100 and nba > 10 * max(nbb, 1), (nba, nbb)
+    assert start != end, "no contact opened or closed: the test would not test the reset"
+    assert np.array_equal(ta, tb)
+    for a, b in zip(ha, hb):
+        assert np.array_equal(a, b)
+    assert np.abs(ha[2]).max() > 0
+
+
+def test_fire_with_history_survives_rebuilds():
+    """FIRE on a frictional packing (history follows the displacements) is also independent of
+    the skin, bit for bit."""
+    model = ContactModel(normal="hertz", kt=1.0)
+    out = []
+    for skin in (1e-4, 0.4):
+        p = random_state(n=32, phi=0.86, seed=13, xi_scale=0.0, v_scale=0.0)
+        p.contacts.clear_history()
+        p.contacts.skin = skin
+        p.contacts.qref = None
+        st = tr.fire(p, model, 1e-10, max_iter=3000)
+        out.append((p.q.copy(), st.residual, st.iterations, p.contacts.touching()))
+    assert np.array_equal(out[0][0], out[1][0])
+    assert out[0][1] == out[1][1] and out[0][2] == out[1][2]
+    for a, b in zip(out[0][3], out[1][3]):
+        assert np.array_equal(a, b)

@@ -170,6 +170,8 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
     dq = np.zeros((n, 3)) if dq is None else np.ascontiguousarray(dq, dtype=np.float64)
     if v.shape != (n, 3) or dq.shape != (n, 3):
         raise ValueError(f"v and dq must have shape ({n}, 3)")
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(dq))):
+        raise ValueError("v and dq must be finite")
     F = np.empty((n, 3))
     obs = np.zeros(4)
     kernel = force_kernel(model.static_key)

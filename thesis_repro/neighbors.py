@@ -152,7 +152,10 @@ class Contacts:
     """
 
     def __init__(self, skin: float = 0.3):
-        self.skin = float(skin)
+        skin = float(skin)
+        if not (np.isfinite(skin) and skin >= 0):
+            raise ValueError(f"skin must be finite and >= 0 [d], got {skin}")
+        self.skin = skin
         self.pi = np.zeros(0, np.int64)
         self.pj = np.zeros(0, np.int64)
         self.xi = np.zeros((0, 2))

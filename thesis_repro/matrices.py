@@ -66,9 +66,9 @@ follow from A.3 and the rules above), writing xi for the vector xi_T:
   printed history terms do not exist (f_T depends on l only through the increment u dl).  They
   are the history terms of J^{l x}, J^{l y} with the opposite sign, misplaced.
 * B.38 / B.40: J^{l zeta}_ij = -k_T xi_N^{1/2} u^zeta + (k_T/2) xi_N^{-1/2} (u . xi) n^zeta
-  (history term missing in print), plus, without the projection (xi . n != 0), the term of
-  B.23's first line that B.23 drops by assuming f_T . n = 0: -k_T xi_N^{1/2} (xi . n) u^zeta / r;
-  with the projection and xi . n != 0 also -k_T xi_N^{1/2} (xi . n) u^zeta / r from the rotation.
+  (history term missing in print), plus, where xi . n != 0, +k_T xi_N^{1/2} (xi . n) u^zeta / r:
+  without the projection it is the term of B.23's first line that B.23 drops by assuming
+  f_T . n = 0; with the projection it comes from the rotation of the projection.
 * B.48: the history term lacks the factor k_T (and is spurious anyway, see B.30).
 * B.53: labelled J_N,ii^{yy}; it is J_N,ii^{y l} = 0.
 
@@ -624,3 +624,41 @@ def fd_error_bound(packing, model: ContactModel, h: float = 1e-7) -> float:
         np.add.at(arr, ca.i, val)
         np.add.at(arr, ca.j, val)
     return float(h * h / 6.0 * T.max() + 2.0 * R.max() / h)
+
+
+BLOCK_NAMES = ("x", "y", "l")
+
+
+def block_errors(J, J_ref) -> dict:
+    """Largest entry-wise difference per block type, for element-by-element comparisons.
+
+    Parameters
+    ----------
+    J, J_ref : (3N, 3N) dense or sparse
+        E.g. the analytic and the finite-difference Jacobian.
+
+    Returns
+    -------
+    dict
+        ``{(kind, "ab"): (max|J - J_ref|, max|J_ref|)}`` with kind "ii" (diagonal 3x3 blocks) or
+        "ij" (off-diagonal blocks) and a, b in x, y, l (row = force component, column =
+        coordinate), over the entries of that type.
+    """
+    A = J.toarray() if sp.issparse(J) else np.asarray(J, dtype=float)
+    B = J_ref.toarray() if sp.issparse(J_ref) else np.asarray(J_ref, dtype=float)
+    if A.shape != B.shape or A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] % 3:
+        raise ValueError(f"J and J_ref must be equal (3N, 3N) matrices, got {A.shape}, {B.shape}")
+    n = A.shape[0] // 3
+    A4 = A.reshape(n, 3, n, 3)
+    B4 = B.reshape(n, 3, n, 3)
+    diag = np.eye(n, dtype=bool)
+    out = {}
+    for a in range(3):
+        for b in range(3):
+            da = np.abs(A4[:, a, :, b] - B4[:, a, :, b])
+            ra = np.abs(B4[:, a, :, b])
+            for kind, mask in (("ii", diag), ("ij", ~diag)):
+                out[(kind, BLOCK_NAMES[a] + BLOCK_NAMES[b])] = (
+                    float(da[mask].max()) if mask.any() else 0.0,
+                    float(ra[mask].max()) if mask.any() else 0.0)
+    return out

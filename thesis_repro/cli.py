@@ -145,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "print verdicts per claim",
                        description="Run pytest on the validation suite with the claims plugin; "
                                    "print claim, verdict, measured numbers and tolerance; write "
-                                   "<results>/validation/summary.json and the report.",
+                                   "<results>/_validation/summary.json and the report.",
                        epilog="examples:\n  thesis-repro validate\n"
                               "  thesis-repro validate --only C7,C9\n"
                               "  thesis-repro validate -k verlet\n")
@@ -175,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("report", formatter_class=fmt, help="rewrite the report from stored verdicts",
                         description="Rewrite report.md and report.html from "
-                                    "<results>/validation/summary.json (no computation).",
+                                    "<results>/_validation/summary.json (no computation).",
                         epilog="examples:\n  thesis-repro report\n  thesis-repro report --report out/\n")
     common(rp, scale=False)
     rp.add_argument("--report", metavar="DIR", help="report folder (default: the figure folder)")
@@ -265,11 +265,14 @@ def _run_chapters(chapters, args, env, label="") -> list:
     return runs
 
 
-def source_digest(validation_dir: Path, scale: str) -> str:
+PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def source_digest(validation_dir: Path, scale: str, package_dir=None) -> str:
     """SHA-256 of the scale and every .py of the package, the validation suite and conftest.py
     beside it: the validation verdicts are reused only while this is unchanged."""
     h = hashlib.sha256(scale.encode())
-    pkg = Path(__file__).resolve().parent
+    pkg = Path(package_dir) if package_dir is not None else PACKAGE_DIR
     files = sorted(pkg.glob("*.py")) + sorted(Path(validation_dir).rglob("*.py"))
     conf = Path(validation_dir).parent / "conftest.py"
     if conf.exists():
@@ -283,7 +286,7 @@ def source_digest(validation_dir: Path, scale: str) -> str:
 def run_validation(validation_dir: Path, args, *, only_claims=None, keyword=None) -> dict:
     """Run pytest on ``validation_dir`` with the claims plugin; write and return the summary."""
     from .report import build_summary, read_claims
-    vdir = Path(args.results) / "validation"
+    vdir = Path(args.results) / "_validation"
     vdir.mkdir(parents=True, exist_ok=True)
     claims_path, outcomes_path = vdir / "claims.jsonl", vdir / "outcomes.json"
     for p in (claims_path, outcomes_path):
@@ -384,7 +387,7 @@ def cmd_reproduce(args) -> int:
     _write_report(args, summary, runs, timings)
     log = {"scale": args.scale, "chapters": runs, "timings": timings,
            "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
-    (Path(args.results) / "reproduce.json").write_text(json.dumps(log, indent=1))
+    (Path(args.results) / "_reproduce.json").write_text(json.dumps(log, indent=1))
     failed = [r["name"] for r in runs if not r["ok"]]
     bad_claims = [c for c, e in summary["claims"].items() if e["verdict"].startswith("FAIL")]
     _say(f"done in {timings['total']:.1f} s: {len(runs) - len(failed)}/{len(runs)} chapters ok"
@@ -437,7 +440,7 @@ def cmd_bench(args) -> int:
     from .runner import default_dir
     bdir = _dir(args.benchmarks if args.benchmarks else default_dir("tests/benchmarks"),
                 "benchmarks", must_exist=True)
-    out = Path(args.results).resolve() / "bench"
+    out = Path(args.results).resolve() / "_bench"
     out.mkdir(parents=True, exist_ok=True)
     jpath = out / "benchmark.json"
     if jpath.exists():
@@ -485,9 +488,9 @@ def cmd_report(args) -> int:
     from .report import load_summary
     summary = load_summary(args.results)
     if summary is None:
-        raise UsageError(f"no validation summary in {args.results}/validation "
+        raise UsageError(f"no validation summary in {args.results}/_validation "
                          "(run `thesis-repro validate` or `reproduce` first)")
-    log = Path(args.results) / "reproduce.json"
+    log = Path(args.results) / "_reproduce.json"
     runs = timings = None
     if log.exists():
         d = json.loads(log.read_text())

@@ -335,16 +335,47 @@ def build_summary(outcomes: dict | None, claims: list[dict], figures_dir=None, *
 
 
 def load_summary(results_dir=None) -> dict | None:
-    """The last validation summary (``<results>/validation/summary.json``) or None."""
+    """The last validation summary (``<results>/_validation/summary.json``) or None."""
     root = Path(results_dir if results_dir is not None else
                 os.environ.get("THESIS_REPRO_RESULTS", "results"))
-    p = root / "validation" / "summary.json"
+    p = root / "_validation" / "summary.json"
     if not p.exists():
         return None
     try:
         return json.loads(p.read_text())
     except ValueError:
         return None
+
+
+def describe_claim(summary: dict | None, claim_id: str) -> str:
+    """Text of one claim's verdict and numbers from a validation summary (Chapter 5).
+
+    Everything in it comes from ``summary`` (:func:`build_summary`); a missing summary or a
+    claim without tests gives "not yet computed".
+    """
+    if claim_id not in CLAIMS:
+        raise ValueError(f"claim_id must be one of C1..C22, got {claim_id!r}")
+    section, statement, _ = CLAIMS[claim_id]
+    head = f"{claim_id} ({section}): {statement}"
+    if summary is None or claim_id not in summary.get("claims", {}):
+        return f"{head}\n  verdict: not yet computed (no validation summary; run `thesis-repro " \
+               f"validate` or `thesis-repro reproduce`)"
+    e = summary["claims"][claim_id]
+    lines = [head, f"  verdict: {e['verdict']}"
+             + (f"  [validation at scale {summary.get('scale')}, {summary.get('time', '')}]"
+                if e["verdict"] != "not yet computed" else "")]
+    for r in e.get("records", []):
+        lines.append(f"  measured: {fmt_value(r.get('measured'))}")
+        if r.get("tolerance") not in (None, ""):
+            lines.append(f"  tolerance: {fmt_value(r.get('tolerance'))}")
+        if r.get("note"):
+            lines.append(f"  note: {r['note']}")
+    for t in e.get("tests", []):
+        lines.append(f"  test {t['nodeid']}: {t['outcome']}"
+                     + (f" -- {t['message']}" if t.get("message") else ""))
+    if e.get("figures"):
+        lines.append("  figures: " + ", ".join(e["figures"]))
+    return "\n".join(lines)
 
 
 def fmt_value(v) -> str:
@@ -504,4 +535,4 @@ def write_report(summary: dict, out_dir, figures_dir, *, chapters: list | None =
 
 
 __all__ = ["CLAIMS", "FIGURES", "record_claim", "read_claims", "claim_ids", "build_summary",
-           "load_summary", "write_report", "fmt_value", "claim_text"]
+           "load_summary", "write_report", "describe_claim", "fmt_value", "claim_text"]

@@ -43,6 +43,10 @@ the commit point: a writer killed at any moment leaves either no sidecar (no rec
 sidecar whose checksum no longer matches the new ``.npz`` (corrupt -> recomputed), or a complete
 record.  Stray ``.tmp-*`` files are ignored and removed by :meth:`Store.clean`.
 
+Folders and files of the root starting with ``_`` are not units: ``thesis-repro`` keeps there
+the validation outcomes and summary (``_validation/``), benchmark data (``_bench/``) and the
+log of the last ``reproduce`` (``_reproduce.json``).
+
 Reading without the package::
 
     import json, numpy as np
@@ -130,10 +134,11 @@ def canonical(obj):
 
 
 def check_name(name: str) -> str:
-    """Validate a unit name (folder name): letters, digits, ``_ - .``, not starting with '.'."""
-    if not isinstance(name, str) or not name or name[0] == "." or set(name) - _NAME_OK:
+    """Validate a unit name (folder name): letters, digits, ``_ - .``, not starting with '.' or
+    '_' (folders starting with '_' hold the command's own files: ``_validation``, ``_bench``)."""
+    if not isinstance(name, str) or not name or name[0] in "._" or set(name) - _NAME_OK:
         raise ValueError(f"unit name must be a non-empty str of letters, digits, '_', '-', '.' "
-                         f"not starting with '.', got {name!r}")
+                         f"not starting with '.' or '_', got {name!r}")
     return name
 
 
@@ -359,7 +364,7 @@ class Store:
     # read -----------------------------------------------------------------------------------
     def verify(self, name: str, key: str) -> tuple[bool, str]:
         """Check one record: ``(True, "ok")``, ``(False, "missing")`` or ``(False, reason)``."""
-        ok, reason, _ = self._read(name, key, load_arrays=False)
+        ok, reason, _ = self._read(name, key)
         return ok, reason
 
     def _read(self, name, key, load_arrays=True):

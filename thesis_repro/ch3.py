@@ -143,7 +143,7 @@ def _spectrum_arrays(J, mass, prefix, keep=None):
 
 def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = True,
             simulate: bool = False, hessian: bool = False, dgamma: float = 1e-6,
-            z_th: int = 2) -> dict:
+            z_th: int = 2, expansions: bool = True) -> dict:
     """Everything Chapter 3 measures on one packing at one k_T/k_N (plain arrays / floats).
 
     Parameters
@@ -160,6 +160,9 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
         ``u_direct`` (see :func:`thesis_repro.rigidity.linear_response`).
     simulate : bool
         ``G_sim`` (step strain dgamma, FIRE to F_Th), ``u_sim``, ``sim_iterations``.
+    expansions : bool
+        With ``rigidity``: also the eigen-expansion and the thesis's formula (dense eigen
+        decompositions); False gives only G_A and the sparse direct solve.
     hessian : bool
         Spectra of the effective Hessian of App. E in both readings (prefix ``hc_`` contact
         stiffnesses, ``hl_`` literal constants).
@@ -196,7 +199,8 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
                 H = mx.effective_hessian(p, model, stiffness=stiff).toarray()
                 out.update(_spectrum_arrays(H, mass, tag))
     if rigidity:
-        lr = linear_response(p, model, mass=mass, thesis=kt > 0)
+        lr = linear_response(p, model, mass=mass, eigen=expansions,
+                             thesis=expansions and kt > 0)
         for k, v in lr.items():
             out[k] = np.asarray(v)
     if simulate:
@@ -258,12 +262,18 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
 
 # --- aggregation helpers ---------------------------------------------------------------------
 
+def _same(a, b) -> bool:
+    """Parameter equality up to round-off of a decimal literal (relative 1e-9; 0 only to 0)."""
+    a, b = float(a), float(b)
+    return abs(a - b) <= 1e-9 * max(abs(a), abs(b))
+
+
 def pooled(samples: dict, phi, kt, key: str, prefix: str = "", included_only: bool = True):
     """List over seeds of ``samples[(phi, kt, seed)][prefix + key]`` restricted to included
     modes, and the list of mode counts (for DOS normalisation)."""
     vals, counts = [], []
     for (ph, k, _s), rec in sorted(samples.items(), key=lambda x: x[0][2]):
-        if not (np.isclose(ph, phi) and np.isclose(k, kt)):
+        if not (_same(ph, phi) and _same(k, kt)):
             continue
         v = np.asarray(rec[prefix + key])
         if included_only:
@@ -295,4 +305,4 @@ def binned(samples: dict, phi, kt, key: str, prefix: str = ""):
 def per_seed(samples: dict, phi, kt, key: str) -> np.ndarray:
     """Array over seeds (sorted) of a scalar result."""
     return np.array([float(rec[key]) for (ph, k, s), rec in sorted(samples.items(),
-                     key=lambda x: x[0][2]) if np.isclose(ph, phi) and np.isclose(k, kt)])
+                     key=lambda x: x[0][2]) if _same(ph, phi) and _same(k, kt)])

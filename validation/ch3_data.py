@@ -1,0 +1,40 @@
+"""Shared Chapter-3 data for validation/test_ch3_*.py: computed once per session (lru_cache) and
+cached on disk under THESIS_REPRO_RESULTS, so the chapter scripts and the tests reuse it.
+
+Quick scale: N = 128, phi = 0.86, 0.90, seeds 1-3, k_T/k_N = 0 (frictionless), 1e-8, 1e-4, 1e-2,
+1, 2, 10, packings compressed with Phi = 1e-2 (intermediate increments to 1e-10, snapshots to
+F_Th = 1e-14).  Paper scale: the thesis's grid (ch3.PAPER).
+"""
+from functools import lru_cache
+
+from thesis_repro import ch3
+
+FULL = dict(spectra=True, rigidity=True, simulate=True, hessian=True)
+SCAN_KTS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0)
+
+
+@lru_cache(maxsize=None)
+def params(scale="quick"):
+    return ch3.parameters(scale)
+
+
+@lru_cache(maxsize=None)
+def samples(scale="quick"):
+    P = params(scale)
+    return ch3.run(P["n"], P["phis"], (0.0,) + tuple(P["kts"]), P["seeds"],
+                   increment=P["increment"], tol_intermediate=P["tol_intermediate"], **FULL)
+
+
+@lru_cache(maxsize=None)
+def scan(scale="quick"):
+    P = params(scale)
+    return ch3.run(P["n"], P["phis"], SCAN_KTS, P["seeds"], increment=P["increment"],
+                   tol_intermediate=P["tol_intermediate"], spectra=False, rigidity=True,
+                   expansions=False)
+
+
+@lru_cache(maxsize=None)
+def packings(scale="quick"):
+    P = params(scale)
+    return ch3.prepare_packings(P["n"], P["phis"], P["seeds"], increment=P["increment"],
+                                tol_intermediate=P["tol_intermediate"])

@@ -61,6 +61,7 @@ import time
 
 import numpy as np
 
+from thesis_repro import ContactModel
 from thesis_repro import verlet_accuracy as va
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
 
@@ -130,6 +131,19 @@ for name, m in results.items():
     cells = [fmt(m.fits[("local", v, "scheme")]) for v in ("q", "qdot", "xi")
              if ("local", v, "scheme") in m.fits]
     print(f"  {name:22s} " + "  ".join(cells))
+
+# %% [markdown]
+# **Control for the history update.**  If the O(dt²) local error of ξ_T comes from the rotation
+# of the normal, it must disappear when the normal does not rotate at the start of the step.
+# A central approach with spins only (ṅ(0) = 0, `verlet_accuracy.central_impact_system`) tests
+# this: the derivation predicts a local ξ_T error O(dt³) there.
+
+# %%
+control = va.central_impact_system(ContactModel(normal="hertz", kt=1.0))   # = hertz_tangential
+ctrl = va.local_errors(control, GRIDS["local_dts"])
+ctrl_fit = ctrl.fit("xi", floor=va.LOCAL_FLOOR, dt_max=va.ASYMPTOTIC / control.fastest_rate())
+print(f"central impact (dn/dt(0) = 0): local order of xi_T {fmt(ctrl_fit)} (derived 3); "
+      f"oblique impact: {fmt(results['hertz_tangential'].fits[('local', 'xi', 'fresh')])} (derived 2)")
 
 # %% [markdown]
 # ## Figure 2.1 — error versus time step
@@ -254,7 +268,8 @@ print(f"  local q {span(hist, 'local', 'q')}, q̇ {span(hist, 'local', 'qdot')},
 #   second order for both.
 # * The tangential history adds a second source of first-order global error: its increment
 #   uses the normal at the new position, which makes its one-step error O(dt²) whenever the
-#   contact rotates, so even an *elastic* frictional contact (no dissipation) is integrated to
+#   contact rotates (the central-impact control, whose normal does not rotate at the start,
+#   has a local ξ_T error O(dt³)), so even an *elastic* frictional contact (no dissipation) is integrated to
 #   first order globally (at large dt the O(dt²) contribution of the conservative part still
 #   dominates, hence the curvature of that curve).  Projection or no projection of ξ_T makes
 #   no difference to the orders (paper scale).

@@ -992,3 +992,17 @@ def run_chapter2(scale: str = "quick") -> dict:
     systems = standard_systems(include_variants=g["variants"])
     return {name: measure(s, local_dts=g["local_dts"], t_final=g["t_final"], nsteps=g["nsteps"])
             for name, s in systems.items()}
+
+
+def central_impact_system(model: ContactModel, name: str = "central_impact") -> TwoDiskContact:
+    """Control for the history update: central approach with spins, so dn/dt = 0 at t = 0.
+
+    Same disks, overlap and xi_T(0) as :func:`default_two_disk_state` with n = (1, 0) and
+    velocities (x, y, l-dot) = (-0.1, 0, 0.2), (0.1, 0, 0.3) [d/t0]: the tangential relative
+    velocity comes from the spins only and the normal starts without rotating, so the
+    O(dt^2) term of the local xi_T error (proportional to dn/dt) vanishes at t = 0 and the
+    derivation predicts a local xi_T error O(dt^3).
+    """
+    diam, q0, _, xi0 = default_two_disk_state(angle=0.0)
+    v0 = np.array([[-0.1, 0.0, 0.2], [0.1, 0.0, 0.3]])
+    return TwoDiskContact(model, q0, v0, xi0, diam, name=name)

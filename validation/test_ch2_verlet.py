@@ -154,3 +154,21 @@ def test_C1_orders_are_distinguished(results):
             for m in results.values() for k, f in m.fits.items()
             if k[1] in ("q", "qdot") and not va.order_tolerance(f) < 0.5]
     assert not wide, "C1: tolerances too wide to tell orders apart: " + "; ".join(wide)
+
+
+def test_C1_history_error_comes_from_rotating_normal():
+    """C1 (history, control): with dn/dt = 0 at the start (central approach, spins only) the
+    O(dt^2) term of the local xi_T error vanishes and the local error is O(dt^3), as derived —
+    the O(dt^2) of the oblique impact is due to the new-position normal used in the increment."""
+    from thesis_repro import ContactModel
+    s = va.central_impact_system(ContactModel(normal="hertz", kt=1.0))
+    curve = va.local_errors(s, va.scale_grids("quick")["local_dts"])
+    f = curve.fit("xi", floor=va.LOCAL_FLOOR, dt_max=va.ASYMPTOTIC / s.fastest_rate())
+    tol = va.order_tolerance(f)
+    record_claim("C1", measured={"local order of xi_T, central impact": [f.slope, f.stderr]},
+                 tolerance=f"3 stderr + curvature + 0.05 = {tol:.3f}",
+                 verdict="reproduced" if abs(f.slope - 3.0) <= tol else "not reproduced",
+                 figures=["fig_2_1"], note="control: non-rotating normal gives O(dt^3) history error")
+    assert abs(f.slope - 3.0) <= tol, (
+        f"C1: local xi_T order with dn/dt(0) = 0 is {f.slope:.4f} ± {f.stderr:.4f}, derived 3 "
+        f"(tol {tol:.3f})")

@@ -484,3 +484,25 @@ def test_bad_arguments(fb32):
             mx.jacobian_fd(fb32, m, h=h)
     with pytest.raises(ValueError):
         mx.block_errors(np.zeros((3, 3)), np.zeros((6, 6)))
+
+
+# ------------------------------------------------------------------------- printed App. B
+def test_printed_appendix_b_at_zero_history(fb32):
+    """At xi_T = 0 the printed App. B Jacobian differs from the kernel's only in the
+    off-diagonal xx elements (B.26's first-term sign), by exactly 2 k_T xi_N^{1/2} (n^y)^2."""
+    from thesis_repro import appendix_b as ab
+    p = fb32.copy()
+    p.contacts.xi[:] = 0.0
+    m = model_of("hertz", "hertz", True, 1.0)
+    Jp = ab.printed_jacobian(p, m).toarray()
+    J = mx.jacobian(p, m).toarray()
+    D = Jp - J
+    ca = mx.contact_arrays(p, m)
+    expect = np.zeros_like(D)
+    val = 2.0 * ca.ke * ca.n[:, 1]**2
+    expect[3 * ca.i, 3 * ca.j] = val
+    expect[3 * ca.j, 3 * ca.i] = val
+    # a few roundings of O(1) entries
+    assert np.abs(D - expect).max() <= 16 * EPS * np.abs(J).max()
+    with pytest.raises(ValueError, match="Hertz"):
+        ab.printed_jacobian(p, model_of("hooke", "linear", True, 1.0))

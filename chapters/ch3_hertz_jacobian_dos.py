@@ -1,0 +1,274 @@
+# %% [markdown]
+# # Chapter 3 — Hertzian Jacobian, density of states and linear-response rigidity
+#
+# Regenerates Figs. 3.2–3.13 of the thesis.  Conventions (SPEC §3): frequencies are
+# omega = sqrt(lambda) with lambda the eigenvalues of **M^{-1} J** (true vibrational frequencies,
+# footnote 1 of Sec. 3.2); D(omega) on the thesis's 60 logarithmic bins
+# omega^(s+1) = omega^(s) + 2^s 8.67e-18 / t0, normalised by all 3N modes; modes with
+# lambda t0^2/m <= 1e-12 excluded; omega_R = (k_T/k_N)^{1/2}/t0.  Units: d = m = k_N = 1,
+# t0 = 1, G* = k_N d^{1/2}.
+#
+# Packings: frictionless FB states (one compression path per seed), friction switched on with
+# theta = 0, xi_T = 0 (already force balanced).  The theory G uses the sparse direct solve of
+# J u = b; the simulated G (Eq. 3.18) uses a step strain 1e-6 relaxed with **FIRE** to F_Th:
+# the thesis's damped dynamics is far too slow (more than 2e6 steps after a 1e-6 step at N = 64),
+# FIRE needs 1e3–1e5 iterations and stops at the same FB criterion.
+
+# %%
+import numpy as np
+
+from thesis_repro import ch3
+from thesis_repro.figures import new_figure, save_figure, scale_from_env
+
+SCALE = scale_from_env()
+P = ch3.parameters(SCALE)
+N, PHIS, KTS, SEEDS = P["n"], P["phis"], P["kts"], P["seeds"]
+PHI = max(PHIS)
+S = ch3.run(N, PHIS, (0.0,) + tuple(KTS), SEEDS, increment=P["increment"],
+            tol_intermediate=P["tol_intermediate"], spectra=True, rigidity=True, simulate=True,
+            hessian=True)
+META = dict(N=N, samples=len(SEEDS), scale=SCALE, phi=PHI, frequencies="M^-1 J")
+print(f"scale={SCALE}: N={N}, phi={PHIS}, k_T/k_N={KTS}, seeds={SEEDS}")
+
+# %% [markdown]
+# ## Fig. 3.2 — affine and non-affine displacements of a step strain (N, seed 1, k_T/k_N = 1e-4)
+
+# %%
+r = S[(PHI, 1e-4, SEEDS[0])]
+xy = r["positions"][:, :2] % float(r["L"])
+ua = r["u_aff"].reshape(-1, 3)
+un = r["u_sim"].reshape(-1, 3)
+un = un - un.mean(0)
+fig, ax = new_figure(1, 2, figsize=(9, 4))
+ax[0].quiver(xy[:, 0], xy[:, 1], ua[:, 0], ua[:, 1], angles="xy")
+ax[0].set_title("(a) affine  dq/dgamma")
+ax[1].quiver(xy[:, 0], xy[:, 1], un[:, 0], un[:, 1], angles="xy")
+ax[1].set_title("(b) non-affine (simulation)")
+for a in ax:
+    a.set_aspect("equal")
+save_figure(fig, "fig_3_2", dict(x=xy[:, 0], y=xy[:, 1], ua_x=ua[:, 0], ua_y=ua[:, 1],
+                                 un_x=un[:, 0], un_y=un[:, 1]), {**META, "kt": 1e-4})
+
+# %% [markdown]
+# ## Fig. 3.3 — typical right eigenvectors (rotational, coupled/translational, translational)
+
+# %%
+from thesis_repro import matrices as mx, modes as md  # noqa: E402
+from thesis_repro.model import thesis_hertz  # noqa: E402
+
+packs = ch3.prepare_packings(N, PHIS, SEEDS[:1], increment=P["increment"],
+                             tol_intermediate=P["tol_intermediate"])
+p = ch3.with_friction(packs[(SEEDS[0], PHI)])
+fig, ax = new_figure(2, 3, figsize=(11, 7))
+cols = {}
+for row, kt in enumerate((1e-8, 1e-4)):
+    mo = md.eigenmodes(mx.jacobian(p, thesis_hertz(kt)), md.mass_vector(p))
+    R = mo.unit_right()
+    om = mo.omega
+    for c, target in enumerate((np.sqrt(kt), 1.3e-2, 1.0)):
+        n_ = int(np.nanargmin(np.abs(np.log(np.where(mo.included(), om, np.nan) / target))))
+        v = R[:, n_].reshape(-1, 3)
+        xy = p.q[:, :2] % p.L
+        sc = ax[row, c].scatter(xy[:, 0], xy[:, 1], c=v[:, 2], cmap="coolwarm", s=30)
+        ax[row, c].quiver(xy[:, 0], xy[:, 1], v[:, 0], v[:, 1], angles="xy")
+        ax[row, c].set_title(f"k_T={kt:g}  omega={om[n_]:.2g}")
+        ax[row, c].set_aspect("equal")
+        cols[f"kt{kt:g}_w{om[n_]:.3g}_Rx"] = v[:, 0]
+        cols[f"kt{kt:g}_w{om[n_]:.3g}_Ry"] = v[:, 1]
+        cols[f"kt{kt:g}_w{om[n_]:.3g}_Rl"] = v[:, 2]
+save_figure(fig, "fig_3_3", cols, {**META, "samples": 1})
+
+# %% [markdown]
+# ## Figs. 3.4 and 3.5 — psi^T, psi^R and D(omega) at phi = 0.90
+
+# %%
+show = [k for k in (1e-8, 1e-4, 1.0, 10.0) if k in KTS]
+fig4, ax4 = new_figure(1, len(show), figsize=(3 * len(show), 3))
+fig5, ax5 = new_figure(1, len(show), figsize=(3 * len(show), 3))
+c4, c5 = {}, {}
+for a4, a5, kt in zip(ax4, ax5, show):
+    c, pt = ch3.binned(S, PHI, kt, "psi_t")
+    _, pr = ch3.binned(S, PHI, kt, "psi_r")
+    _, D = ch3.dos(S, PHI, kt)
+    occ = (pt + pr) > 0
+    a4.semilogx(c[occ], pt[occ], "rs-", label="psi^T")
+    a4.semilogx(c[occ], pr[occ], "bo-", label="psi^R")
+    a5.loglog(c[D > 0], D[D > 0], "ko-")
+    for a in (a4, a5):
+        a.set_title(f"k_T/k_N={kt:g}")
+        a.set_xlabel("omega t0")
+    c4[f"psiT_{kt:g}"], c4[f"psiR_{kt:g}"], c5[f"D_{kt:g}"] = pt, pr, D
+ax4[0].legend()
+c4["omega"] = c5["omega"] = c
+save_figure(fig4, "fig_3_4", c4, META)
+save_figure(fig5, "fig_3_5", c5, META)
+
+# %% [markdown]
+# ## Fig. 3.6 — scaling omega_R D(omega) vs omega/omega_R, and Fig. 3.7 — frictionless DOS
+
+# %%
+fig, ax = new_figure()
+c6 = {}
+for kt in [k for k in KTS if k <= 1e-2]:
+    c, D = ch3.dos(S, PHI, kt)
+    wR = np.sqrt(kt)
+    m = (D > 0) & (c / wR > 0.1) & (c / wR < 10)
+    ax.loglog(c[m] / wR, wR * D[m], "o-", label=f"{kt:g}")
+    c6[f"x_{kt:g}"], c6[f"wRD_{kt:g}"] = c[m] / wR, wR * D[m]
+ax.set_xlabel("omega/omega_R")
+ax.set_ylabel("omega_R D")
+ax.legend(title="k_T/k_N")
+save_figure(fig, "fig_3_6", c6, META)
+
+fig, ax = new_figure()
+c, D0 = ch3.dos(S, PHI, 0.0)
+_, D0nr = ch3.dos(S, PHI, 0.0, "nr_")
+ax.loglog(c[D0 > 0], D0[D0 > 0], "ro", label="all modes")
+ax.loglog(c[D0nr > 0], D0nr[D0nr > 0], "b^", label="rattlers removed")
+ax.legend()
+ax.set_xlabel("omega t0")
+save_figure(fig, "fig_3_7", dict(omega=c, D=D0, D_no_rattlers=D0nr),
+            {**META, "matrix": "frictionless Hessian, 2N translational dof"})
+
+# %% [markdown]
+# ## Fig. 3.8 — D (Jacobian) vs D_H (effective Hessian, App. E)
+# Both readings of Eq. (E.2) are drawn: contact stiffnesses (identical to J when xi_T = 0 — the
+# curves coincide) and the literal constants k_N, k_T.  See `appE_effective_hessian.py`.
+
+# %%
+fig, ax = new_figure(1, len(show), figsize=(3 * len(show), 3))
+c8 = {}
+for a, kt in zip(ax, show):
+    c, D = ch3.dos(S, PHI, kt)
+    _, Dc = ch3.dos(S, PHI, kt, "hc_")
+    _, Dl = ch3.dos(S, PHI, kt, "hl_")
+    a.loglog(c[D > 0], D[D > 0], "ko", label="D (J)")
+    a.loglog(c[Dc > 0], Dc[Dc > 0], "r^", mfc="none", label="D_H contact")
+    a.loglog(c[Dl > 0], Dl[Dl > 0], "bs", mfc="none", label="D_H literal")
+    a.set_title(f"k_T/k_N={kt:g}")
+    c8[f"D_{kt:g}"], c8[f"DHc_{kt:g}"], c8[f"DHl_{kt:g}"] = D, Dc, Dl
+ax[0].legend()
+c8["omega"] = c
+save_figure(fig, "fig_3_8", c8, META)
+
+# %% [markdown]
+# ## Fig. 3.9 — non-affine displacement: simulation (LHS of 3.40) vs mode sum (RHS), N, seed 1
+
+# %%
+PHI9 = PHI
+r = S[(PHI9, 1e-4, SEEDS[0])]
+mass = np.tile([1.0, 1.0, 0.5], N)   # only used for the centre-of-mass frame below
+u_sim = r["u_sim"].copy()
+diam = r["diam"]
+m_i = np.repeat(diam ** 2, 3) * np.tile([1.0, 1.0, 0.5], N)
+for a_ in (0, 1):
+    u_sim[a_::3] -= np.sum(m_i[a_::3] * u_sim[a_::3]) / np.sum(m_i[a_::3])
+u_eig = r["u_eigen"]
+fig, ax = new_figure()
+ax.plot(u_sim, "ko", ms=3, label="simulation (3.12-3.13)")
+ax.plot(u_eig, "r.", ms=2, label="mode sum (3.40, J)")
+ax.set_xlabel("component (3.35 order)")
+ax.legend()
+err = np.linalg.norm(u_sim - u_eig) / np.linalg.norm(u_eig)
+save_figure(fig, "fig_3_9", dict(u_sim=u_sim, u_modes=u_eig), {**META, "samples": 1, "kt": 1e-4})
+print(f"Fig 3.9: ||u_sim - u_modes|| / ||u_modes|| = {err:.2e}")
+
+# %% [markdown]
+# ## Figs. 3.10–3.12 — theory vs simulated G, G vs k_T, G_NA vs phi
+
+# %%
+fig10, ax10 = new_figure()
+fig12, ax12 = new_figure()
+c10, c12 = {"phi": np.array(PHIS)}, {"phi": np.array(PHIS)}
+for kt in KTS:
+    gt = [ch3.per_seed(S, ph, kt, "G_direct").mean() for ph in PHIS]
+    gs = [ch3.per_seed(S, ph, kt, "G_sim").mean() for ph in PHIS]
+    gna = [ch3.per_seed(S, ph, kt, "GNA_direct").mean() for ph in PHIS]
+    gna_e = [ch3.per_seed(S, ph, kt, "GNA_direct").std(ddof=1) / np.sqrt(len(SEEDS))
+             for ph in PHIS]
+    ax10.plot(PHIS, gs, "o-", label=f"sim {kt:g}")
+    ax10.plot(PHIS, gt, "x--", color=ax10.lines[-1].get_color())
+    ax12.errorbar(PHIS, gna, yerr=gna_e, fmt="o-", label=f"{kt:g}")
+    c10[f"Gth_{kt:g}"], c10[f"Gsim_{kt:g}"], c12[f"GNA_{kt:g}"] = gt, gs, gna
+ax10.set_xlabel("phi")
+ax10.set_ylabel("G/G*")
+ax10.legend(fontsize=6)
+ax12.axhline(0, color="k", lw=0.5)
+ax12.set_xlabel("phi")
+ax12.set_ylabel("G_NA/G*")
+ax12.legend(title="k_T/k_N", fontsize=6)
+save_figure(fig10, "fig_3_10", c10, META)
+save_figure(fig12, "fig_3_12", c12, META)
+
+fig, ax = new_figure()
+c11 = {"kt": np.array(KTS)}
+for ph in PHIS:
+    g = [ch3.per_seed(S, ph, kt, "G_sim").mean() for kt in KTS]
+    g0 = ch3.per_seed(S, ph, 0.0, "G_sim").mean()
+    ax.semilogx(KTS, g, "o-", label=f"phi={ph}")
+    ax.axhline(g0, ls=":", color=ax.lines[-1].get_color())
+    c11[f"G_{ph}"] = g
+    c11[f"G0_{ph}"] = [g0]
+ax.set_xlabel("k_T/k_N")
+ax.set_ylabel("G/G* (dotted: frictionless)")
+ax.legend()
+save_figure(fig, "fig_3_11", c11, META)
+
+# %% [markdown]
+# ## Fig. 3.13 — Region I / II contributions at k_T/k_N = 1e-8, phi = 0.90
+
+# %%
+gI = ch3.per_seed(S, PHI, 1e-8, "GNA_I")
+gII = ch3.per_seed(S, PHI, 1e-8, "GNA_II")
+gNA = ch3.per_seed(S, PHI, 1e-8, "GNA_eigen")
+fig, ax = new_figure()
+x = np.arange(len(gI))
+ax.plot(x, gI, "bo", label="g_NA^I")
+ax.plot(x, gII, "rs", label="g_NA^II")
+ax.plot(x, gNA, "k+", ms=10, label="g_NA")
+ax.set_xlabel("sample")
+ax.legend()
+save_figure(fig, "fig_3_13", dict(sample=x, gI=gI, gII=gII, gNA=gNA), META)
+
+# %% [markdown]
+# ## Verdicts (numbers computed above; the validation suite asserts them)
+
+# %%
+rows = []
+for (ph, kt, s), r in sorted(S.items()):
+    rows.append((ph, kt, s, float(r["G_direct"]), float(r["G_sim"]),
+                 float(r.get("G_thesis_339", np.nan)), float(r.get("G_thesis_C", np.nan))))
+rows = np.array(rows)
+rel = np.abs(rows[:, 3] - rows[:, 4]) / np.abs(rows[:, 4])
+print(f"C7: theory (direct solve) vs simulation: max relative difference {rel.max():.2e} over "
+      f"{len(rows)} samples")
+fr = rows[rows[:, 1] > 0]
+for kt in KTS:
+    sel = fr[fr[:, 1] == kt]
+    e339 = np.abs(sel[:, 5] - sel[:, 4]) / np.abs(sel[:, 4])
+    eC = np.abs(sel[:, 6] - sel[:, 4]) / np.abs(sel[:, 4])
+    print(f"   k_T/k_N={kt:g}: thesis J~ (3.38-3.39) max rel. error {e339.max():.2e}; "
+          f"J~ of App. C (C.8-C.10) {eC.max():.2e}")
+for ph in PHIS:
+    print(f"C10/C8 phi={ph}: G(0)={ch3.per_seed(S, ph, 0.0, 'G_direct').mean():.5g}, "
+          f"G(1e-8)={ch3.per_seed(S, ph, 1e-8, 'G_direct').mean():.5g}, "
+          f"G(1e-4)={ch3.per_seed(S, ph, 1e-4, 'G_direct').mean():.5g}")
+print(f"C10: g_I/g_NA at k_T=1e-8, phi={PHI}: {np.round(gI / gNA, 10)}")
+
+# %% [markdown]
+# **Measured verdicts at quick scale** (N = 128, 3 samples; the printed lines above carry the
+# numbers):
+#
+# * C2 reproduces: the low-frequency peak sits within one bin of omega_R, with psi^R ~ 1.
+# * C3 reproduces for k_T/k_N <= 1e-4 exactly; at 1e-2 only below the bottom of the
+#   translational band (above it the scaled count deviates by a few percent of all modes).
+# * C4: gap at 1e-8, overlap at 1e-2, merged at >= 1; at N = 128 k_T/k_N = 1e-4 still has a
+#   small gap (finite size: the lowest translational mode scales as 1/L).
+# * C5 reproduces; C6 holds at 1e-4, and at 1e-2 only to a few percent of the modes.
+# * C7 reproduces with the **direct linear response** (J u = b, or equivalently the
+#   eigen-expansion of J itself), to the relative difference printed above.  The thesis's
+#   printed J~ formula agrees at k_T/k_N = 1e-8 but fails at larger k_T (errors printed above,
+#   both the 3.38–3.39 and the App. C variants).
+# * C8, C9 (sign change of G_NA near k_T/k_N = 2; `validation/test_ch3_rigidity.py` prints its
+#   location and error), C10, C12 reproduce.
+# * C11: see `appE_effective_hessian.py` — not reproducible as stated.

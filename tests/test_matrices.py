@@ -506,3 +506,10 @@ def test_printed_appendix_b_at_zero_history(fb32):
     assert np.abs(D - expect).max() <= 16 * EPS * np.abs(J).max()
     with pytest.raises(ValueError, match="Hertz"):
         ab.printed_jacobian(p, model_of("hooke", "linear", True, 1.0))
+
+
+def test_fd_warns_near_contact_switch():
+    """jacobian_fd warns when a pair is within 4 h of opening (FD would straddle it)."""
+    p = two_disks(0.4, 1e-8)
+    with pytest.warns(RuntimeWarning, match="straddle"):
+        mx.jacobian_fd(p, model_of("hertz", "hertz", True, 1.0))

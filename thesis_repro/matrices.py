@@ -537,6 +537,10 @@ def jacobian_fd(packing, model: ContactModel, h: float = 1e-7) -> np.ndarray:
     ``update=False``, so xi_T is advanced by the kernel's own increment rule with n at the
     displaced position; velocities are zero (no dissipative forces).
 
+    The differences are only meaningful where no pair opens or closes within +-h: a
+    ``RuntimeWarning`` is issued when some candidate pair has |r_ij - (d_i+d_j)/2| < 4 h
+    (force-balanced Hertz packings can hold contacts with xi_N ~ (F_Th/k_N)^{2/3} ~ 1e-9).
+
     Error (derived in tests/test_matrices.py): truncation h^2/6 max|F'''| plus round-off
     ~ eps sum|f|/h per element.
 
@@ -549,6 +553,20 @@ def jacobian_fd(packing, model: ContactModel, h: float = 1e-7) -> np.ndarray:
     p = packing.copy()
     p.ensure_contacts()
     n = p.n
+    c = p.contacts
+    if len(c.pi):
+        rx = p.q[c.pi, 0] - p.q[c.pj, 0]
+        ry = p.q[c.pi, 1] - p.q[c.pj, 1]
+        k = np.floor(ry / p.L + 0.5)
+        ry = ry - k * p.L
+        rx = rx - k * p.offset
+        rx = rx - p.L * np.floor(rx / p.L + 0.5)
+        gap = np.abs(np.hypot(rx, ry) - 0.5 * (p.diam[c.pi] + p.diam[c.pj]))
+        if gap.min() < 4 * h:
+            import warnings
+            warnings.warn(f"a pair is within {gap.min():.1e} d of opening/closing, closer than "
+                          f"4 h = {4 * h:.1e}: its finite differences straddle the contact "
+                          "switch and are not a derivative", RuntimeWarning, stacklevel=2)
     q0 = p.q.ravel().copy()
     J = np.empty((3 * n, 3 * n))
     for cidx in range(3 * n):

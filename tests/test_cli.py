@@ -136,12 +136,26 @@ def test_reproduce(project, reproduced):
 
 
 def test_second_reproduce_recomputes_nothing(project, reproduced, capsys):
+    log = project / "results" / "computed.log"
+    n_runs = len(log.read_text().split())
     rc = main(_args(project, "reproduce", "--chapters", str(project / "chapters"),
                     "--validation", str(project / "validation")))
     out = capsys.readouterr().out
-    assert rc == 0 and "verdicts reused" in out
-    log = (project / "results" / "computed.log").read_text().split()
-    assert log[0] == "3" and log[-1] == "0" and set(log[1:]) == {"0"}   # 3 units once, then none
+    # unchanged chapter: not executed at all; unchanged sources: verdicts reused
+    assert rc == 0 and "verdicts reused" in out and "ch2_dummy: unchanged since" in out
+    assert len(log.read_text().split()) == n_runs
+    # forced re-execution: the chapter runs, but its 3 units come from the store
+    rc = main(_args(project, "reproduce", "--rerun", "--chapters", str(project / "chapters"),
+                    "--validation", str(project / "validation")))
+    entries = log.read_text().split()
+    assert rc == 0 and entries[0] == "3" and entries[-1] == "0" and len(entries) == n_runs + 1
+    # a deleted figure makes its chapter run again
+    (project / "figures" / "fig_2_1.pdf").unlink()
+    capsys.readouterr()
+    assert main(_args(project, "reproduce", "--no-validate", "--chapters",
+                      str(project / "chapters"))) == 0
+    assert "ch2_dummy: unchanged" not in capsys.readouterr().out
+    assert (project / "figures" / "fig_2_1.pdf").exists()
 
 
 def test_figures_from_store_only(project, reproduced, tmp_path, capsys):

@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+PACKAGE_DIR = Path(__file__).resolve().parent
+
 EPILOG_MAIN = """\
 examples:
   thesis-repro reproduce                         # everything at the quick scale (minutes)
@@ -112,8 +114,11 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", formatter_class=fmt, help="run everything: chapters, "
                        "figures, validation, report",
                        description="Run every chapter as a notebook (results cached in the store, "
-                                   "so an interrupted run resumes), the validation suite, then "
-                                   "Chapter 5, and write report.md and report.html.",
+                                   "so an interrupted run resumes; a chapter unchanged since its "
+                                   "last successful run, with its notebook and figures present, "
+                                   "is not executed again), the validation suite (verdicts "
+                                   "reused while the sources are unchanged), then Chapter 5, and "
+                                   "write report.md and report.html.",
                        epilog="examples:\n  thesis-repro reproduce\n"
                               "  thesis-repro reproduce --only ch2,ch3 --workers 2\n"
                               "  thesis-repro reproduce --scale paper --scheduler tcp://host:8786\n"
@@ -131,6 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--revalidate", action="store_true",
                    help="rerun the validation suite even if the sources are unchanged since its "
                         "last run at this scale")
+    r.add_argument("--rerun", action="store_true",
+                   help="execute every chapter even if it, the package and the scale are "
+                        "unchanged since its last successful run")
 
     f = sub.add_parser("figures", formatter_class=fmt,
                        help="regenerate figures from stored results (no recomputation)",
@@ -252,20 +260,64 @@ def _check_scheduler(address):
                          f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
 
 
-def _run_chapters(chapters, args, env, label="") -> list:
+def _figure_files(fig: Path) -> dict:
+    if not fig.is_dir():
+        return {}
+    return {p.name: p.stat().st_mtime_ns for p in fig.iterdir()
+            if p.name.startswith("fig_") and p.suffix in (".png", ".pdf", ".csv")}
+
+
+def chapter_digest(chapter: Path, scale: str, package_dir=None) -> str:
+    """SHA-256 of the scale, the chapter's source and every .py of the package."""
+    h = hashlib.sha256(scale.encode())
+    pkg = Path(package_dir) if package_dir is not None else PACKAGE_DIR
+    for f in [Path(chapter)] + sorted(pkg.glob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _run_chapters(chapters, args, env, label="", *, cache=False) -> list:
+    """Execute chapters in order.  With ``cache``, a chapter whose source, package sources and
+    scale are unchanged since a successful run, and whose notebook and figures are all still
+    there, is not executed again (``--rerun`` forces it)."""
     from .runner import execute_chapter
     runs = []
     fig = Path(args.figures)
+    cdir = Path(args.results) / "_chapters"
     for i, ch in enumerate(chapters, 1):
+        nb = fig / f"{ch.stem}.ipynb"
+        digest = chapter_digest(ch, args.scale) if cache else None
+        rec_path = cdir / f"{ch.stem}.json"
+        if cache and not getattr(args, "rerun", False) and rec_path.exists():
+            try:
+                old = json.loads(rec_path.read_text())
+            except ValueError:
+                old = {}
+            if (old.get("digest") == digest and old.get("ok") and nb.exists()
+                    and all((fig / f).exists() for f in old.get("figures", []))):
+                _say(f"[{i}/{len(chapters)}] {label}{ch.stem}: unchanged since {old.get('time')}, "
+                     f"notebook and {len(old.get('figures', []))} figure files kept (--rerun to "
+                     "execute again)")
+                runs.append({**old["run"], "cached": True})
+                continue
         _say(f"[{i}/{len(chapters)}] {label}{ch.stem} ...")
-        run = execute_chapter(ch, fig / f"{ch.stem}.ipynb", env=env, timeout=args.timeout)
+        before = _figure_files(fig)
+        run = execute_chapter(ch, nb, env=env, timeout=args.timeout)
+        after = _figure_files(fig)
+        run.figures = sorted(f for f, t in after.items() if before.get(f) != t)
         _say(f"    {'ok' if run.ok else 'FAILED'} in {run.seconds:.1f} s"
-             + (f": {run.error}" if run.error else "") + f"  -> {run.notebook}")
+             + (f": {run.error}" if run.error else "")
+             + f"; {len(run.figures) // 3 if run.figures else 0} figures -> {run.notebook}")
         runs.append(run.as_dict())
+        if cache:
+            cdir.mkdir(parents=True, exist_ok=True)
+            tmp = cdir / f".tmp-{ch.stem}.json"
+            tmp.write_text(json.dumps({"digest": digest, "ok": run.ok, "figures": run.figures,
+                                       "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                                       "run": run.as_dict()}, indent=1))
+            os.replace(tmp, rec_path)
     return runs
-
-
-PACKAGE_DIR = Path(__file__).resolve().parent
 
 
 def source_digest(validation_dir: Path, scale: str, package_dir=None) -> str:
@@ -362,7 +414,7 @@ def cmd_reproduce(args) -> int:
     _say(f"thesis-repro reproduce: scale={args.scale}, {len(chapters)} chapters from {chdir}, "
          f"results in {args.results}, figures in {args.figures}")
     t0 = time.perf_counter()
-    runs = _run_chapters(main, args, env)
+    runs = _run_chapters(main, args, env, cache=True)
     t_chapters = time.perf_counter() - t0
     t0 = time.perf_counter()
     summary = None
@@ -378,7 +430,7 @@ def cmd_reproduce(args) -> int:
             _say(f"validation: pytest {vdir} ...")
             summary = run_validation(vdir, args)
     t_valid = time.perf_counter() - t0
-    runs += _run_chapters(last, args, env, label="(after validation) ")
+    runs += _run_chapters(last, args, env, label="(after validation) ")   # always: reads the verdicts
     if summary is None:
         summary = load_summary(args.results) or build_summary(None, [], args.figures,
                                                               scale=args.scale)

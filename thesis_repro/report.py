@@ -468,7 +468,8 @@ def write_report(summary: dict, out_dir, figures_dir, *, chapters: list | None =
                "|---|---|---|---|---|"]
         for c in chapters:
             nb = f"[{Path(c['notebook']).name}]({rel(c['notebook'])})" if c.get("notebook") else "-"
-            status = "ok" if c["ok"] else ("skipped" if c.get("skipped") else "FAILED")
+            status = ("ok (unchanged, not re-executed)" if c.get("cached") else "ok") if c["ok"] \
+                else "FAILED"
             md.append(f"| {c['name']} | {status} | {c['seconds']:.1f} | {nb} | "
                       f"{_md_cell(c.get('error', '')) or '-'} |")
     present = sorted(p.stem for p in fdir.glob("fig_*.png")) if fdir.is_dir() else []

@@ -28,6 +28,10 @@ exact affine derivative); the tests compare with finite differences of the simul
 """
 from __future__ import annotations
 
+import ctypes
+from contextlib import contextmanager
+from functools import lru_cache
+
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
@@ -43,6 +47,44 @@ LAMBDA_ZERO = 1e-12
 __all__ = ["LAMBDA_ZERO", "affine_force_derivative", "stress_gradient", "affine_rigidity",
            "active_dofs", "rigidity", "sigma_theory", "lambda_min", "err_f1", "stress",
            "contact_keys"]
+
+
+@lru_cache(maxsize=1)
+def _openblas_handles():
+    """(set, get) function pairs of every OpenBLAS loaded in this process (Linux; else [])."""
+    out = []
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = {w for line in fh for w in line.split() if "openblas" in w and ".so" in w}
+    except OSError:
+        return out
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for suffix in ("64_", "", "_64"):
+            for pre in ("scipy_openblas", "openblas"):
+                s, g = f"{pre}_set_num_threads{suffix}", f"{pre}_get_num_threads{suffix}"
+                if hasattr(lib, s) and hasattr(lib, g):
+                    out.append((getattr(lib, s), getattr(lib, g)))
+    return out
+
+
+@contextmanager
+def blas_threads(n: int = 1):
+    """Temporarily limit OpenBLAS threads (dense eigh of a 384 x 384 matrix is ~7x faster on one
+    thread than on two shared cores here).  Best effort: a no-op where OpenBLAS is not found."""
+    import scipy.linalg  # noqa: F401  (make sure scipy's OpenBLAS is loaded too)
+    hs = _openblas_handles()
+    old = [g() for _, g in hs]
+    for s_, _ in hs:
+        s_(int(n))
+    try:
+        yield
+    finally:
+        for (s_, _), o in zip(hs, old):
+            s_(int(o))
 
 
 def _pair_force(model, g):
@@ -204,7 +246,8 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "hessian", method: s
         u, res = _solve_pinned(M, b, dofs)
     else:
         Md = M[dofs][:, dofs].toarray()
-        lam, phi = np.linalg.eigh(0.5 * (Md + Md.T))
+        with blas_threads(1):
+            lam, phi = np.linalg.eigh(0.5 * (Md + Md.T))
         keep = lam > LAMBDA_ZERO
         coef = (phi[:, keep].T @ b[dofs]) / lam[keep]
         u = np.zeros(3 * n)
@@ -249,7 +292,8 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
     if method == "auto":
         method = "dense" if len(dofs) <= dense_max else "shift-invert"
     if method == "dense":
-        lam, phi = np.linalg.eigh(Hs.toarray())
+        with blas_threads(1):
+            lam, phi = np.linalg.eigh(Hs.toarray())
     else:
         k = min(8, len(dofs) - 2)
         while True:

@@ -1,0 +1,109 @@
+"""AQS driver (aqs.py): FB at every accepted state, decimal backtracking bookkeeping, resumable
+bit for bit, atomic checkpoints, argument checks."""
+import glob
+import math
+import os
+
+import numpy as np
+import pytest
+
+import thesis_repro as tr
+from thesis_repro import aqs
+
+
+@pytest.fixture(scope="module")
+def start():
+    m = tr.thesis_harmonic(1.0)
+    p = tr.prepare(32, [0.90], m, seed=4, increment=1e-2, tol_intermediate=1e-10,
+                   relax_method="fire")[0.9]
+    return m, p
+
+
+# g_drop = 1e-12 k_N turns every decrease of the theory rigidity into a "plastic" step, which
+# forces the decimal refinement to run many times on a short path (the bookkeeping under test).
+CFG = aqs.AQSConfig(dgamma_in=1e-4, dgamma_th=1e-6, gamma_max=2e-3, g_drop=1e-12,
+                    jacobian_g=False)
+
+
+@pytest.fixture(scope="module")
+def full_run(start):
+    m, p = start
+    return aqs.run_aqs(p, m, CFG)
+
+
+def _same(a, b):
+    return np.array_equal(a, b, equal_nan=True)
+
+
+def test_every_accepted_state_is_force_balanced(full_run):
+    R = full_run.records
+    assert full_run.finished
+    assert np.all(R["residual"] < tr.F_TH)
+    assert R["gamma"][-1] >= CFG.gamma_max - 0.5 * CFG.dgamma_th
+
+
+def test_backtracking_bookkeeping(full_run):
+    R = full_run.records
+    dg = R["dgamma"][1:]
+    # every step is dgamma_in / 10^k with 0 <= k <= levels
+    k = np.log10(CFG.dgamma_in / dg)
+    assert np.allclose(k, np.round(k), atol=1e-9) and k.min() >= -1e-9
+    assert k.max() <= CFG.levels + 1e-9
+    # gamma is the running sum of the accepted steps
+    assert np.allclose(np.cumsum(dg), R["gamma"][1:] - R["gamma"][0], atol=1e-15, rtol=0)
+    ev = R["event"][1:] > 0
+    assert ev.sum() >= 1, "the forced criterion must produce events"
+    # events are accepted only at the threshold step, and each followed by dgamma_in
+    assert np.allclose(dg[ev], CFG.dgamma_th)
+    after = np.flatnonzero(ev) + 1
+    after = after[after < dg.size]
+    assert np.allclose(dg[after], CFG.dgamma_in)
+    # the plastic criterion holds on every event step (sigma drop or g drop > g_drop)
+    s = R["sigma"]
+    g = R["g_th"]
+    i = np.flatnonzero(R["event"] > 0)
+    assert np.all((s[i] - s[i - 1] < 0) | (g[i - 1] - g[i] > CFG.g_drop))
+    assert len(full_run.events) == ev.sum()
+    for e in full_run.events:
+        sc = dict(zip(aqs.EVENT_SCALARS, e["scalars"]))
+        assert math.isclose(sc["gamma_plus"] - sc["gamma_minus"], CFG.dgamma_th, rel_tol=1e-6)
+
+
+def test_resume_is_bit_for_bit(start, full_run, tmp_path):
+    m, p = start
+    ck = str(tmp_path / "aqs.npz")
+    r1 = aqs.run_aqs(p, m, CFG, checkpoint=ck, stop_after=7, checkpoint_every=3)
+    assert not r1.finished and os.path.exists(ck)
+    r2 = aqs.run_aqs(p, m, CFG, checkpoint=ck, checkpoint_every=3)
+    assert r2.finished
+    for k in aqs.RECORD_FIELDS:
+        assert _same(r2.records[k], full_run.records[k]), k
+    assert np.array_equal(r2.packing.q, full_run.packing.q)
+    assert np.array_equal(r2.packing.contacts.xi, full_run.packing.contacts.xi)
+    assert len(r2.events) == len(full_run.events)
+    for a, b in zip(r2.events, full_run.events):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert _same(a[k], b[k]), k
+    # atomic writes leave no temporary files behind
+    assert glob.glob(str(tmp_path / "*.tmp.npz")) == []
+
+
+def test_checkpoint_config_mismatch(start, tmp_path):
+    m, p = start
+    ck = str(tmp_path / "c.npz")
+    cfg = aqs.AQSConfig(gamma_max=2e-4, jacobian_g=False)
+    aqs.run_aqs(p, m, cfg, checkpoint=ck)
+    with pytest.raises(ValueError, match="different config"):
+        aqs.run_aqs(p, m, aqs.AQSConfig(gamma_max=3e-4, jacobian_g=False), checkpoint=ck)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="dgamma_th"):
+        aqs.AQSConfig(dgamma_in=1e-4, dgamma_th=3e-6)
+    with pytest.raises(ValueError, match="dgamma_th"):
+        aqs.AQSConfig(dgamma_in=1e-4, dgamma_th=1e-3)
+    with pytest.raises(ValueError, match="relaxer"):
+        aqs.AQSConfig(relaxer="cg")
+    with pytest.raises(ValueError, match="gamma_max"):
+        aqs.AQSConfig(gamma_max=-1.0)

@@ -1,0 +1,86 @@
+"""Fast relaxers (relaxers.py): Newton polish with the exact sparse kernel Jacobian, applied
+through the kernel's own tangential-history increments, and its FIRE fallback."""
+import numpy as np
+import pytest
+
+import thesis_repro as tr
+from thesis_repro import ch4
+from thesis_repro import relaxers as rx
+
+
+@pytest.fixture(scope="module")
+def state():
+    m = tr.thesis_harmonic(1.0)
+    p = tr.prepare(64, [0.90], m, seed=2, increment=1e-2, tol_intermediate=1e-10,
+                   relax_method="fire")[0.9]
+    for _ in range(5):
+        tr.step_strain(p, 1e-3)
+        tr.relax(p, m, tr.F_TH, method="fire")
+    return m, p
+
+
+@pytest.mark.parametrize("projection", [True, False])
+def test_newton_converges_quadratically_and_matches_fire(state, projection):
+    m0, p0 = state
+    m = m0.with_(projection=projection)
+    p = p0.copy()
+    tr.relax(p, m, tr.F_TH, method="fire")
+    dg = 1e-6
+    a = p.copy()
+    tr.step_strain(a, dg)
+    b = a.copy()
+    st = rx.newton_polish(a, m, tr.F_TH)
+    # exact Jacobian: the affine residual ~ g dgamma ~ 3e-7 drops to round-off in <= 3 steps
+    assert st.converged and st.iterations <= 3, st
+    assert tr.residual(a, m) < tr.F_TH
+    rf = tr.fire(b, m, tr.F_TH)
+    assert rf.converged
+    # The history is a path integral of the tangential displacement, so the two relaxation paths
+    # end in FB states that differ at second order in the relaxation displacement
+    # |u| ~ |dq/dgamma| dgamma ~ 7e-6 d: |u|^2 / r * (k_T / lambda_min) ~ 5e-10 d (r >= 0.7 d,
+    # lambda_min ~ 0.2 k_N).  We allow 1e-8 d and the corresponding stress 1e-10 k_N.
+    dq = np.abs(a.q - b.q).max()
+    ds = abs(ch4.stress(a, m) - ch4.stress(b, m))
+    assert dq < 1e-8 and ds < 1e-10, (dq, ds)
+
+
+def test_newton_keeps_centre_of_mass(state):
+    m, p0 = state
+    a = p0.copy()
+    tr.step_strain(a, 1e-5)
+    com0 = a.mass @ a.q[:, :2]
+    rx.newton_polish(a, m, tr.F_TH)
+    # FIRE and damped dynamics conserve sum m_i q_i (sum F = 0); so must the polish (round-off
+    # of a sum of 64 coordinates ~ 8 d: 64 * 8 * 1e-16)
+    assert np.abs(a.mass @ a.q[:, :2] - com0).max() < 1e-12
+
+
+def test_newton_noop_at_fb(state):
+    m, p0 = state
+    a = p0.copy()
+    st = rx.newton_polish(a, m, tr.F_TH)
+    assert st.converged and st.iterations == 0
+    assert np.array_equal(a.q, p0.q)
+
+
+def test_newton_failure_restores_state():
+    m = tr.thesis_harmonic(1.0)
+    p = tr.new_packing(32, 0.9, seed=1)          # random overlapping start: far from FB
+    p.ensure_contacts()
+    q0 = p.q.copy()
+    st = rx.newton_polish(p, m, tr.F_TH, max_step=1e-3)
+    assert not st.converged
+    assert np.array_equal(p.q, q0)
+
+
+def test_relax_to_fb_methods(state):
+    m, p0 = state
+    for method in ("fire", "fire+newton", "newton"):
+        a = p0.copy()
+        tr.step_strain(a, 1e-4)
+        st = rx.relax_to_fb(a, m, tr.F_TH, method=method)
+        assert st.converged and tr.residual(a, m) < tr.F_TH, (method, st)
+    with pytest.raises(ValueError, match="method"):
+        rx.relax_to_fb(p0.copy(), m, tr.F_TH, method="sd")
+    with pytest.raises(ValueError, match="tol"):
+        rx.newton_polish(p0.copy(), m, -1.0)

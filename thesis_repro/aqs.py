@@ -1,0 +1,365 @@
+"""Athermal quasistatic shear with plastic-event detection and decimal backtracking (Sec. 4.2,
+4.4, App. G; SPEC §2).
+
+Each step: affine step strain Delta gamma (x_i += Delta gamma y_i, offset += Delta gamma L, xi_T
+unchanged), relaxation to |F~_i^alpha| < F_Th, analysis (stress of Eq. 4.15, theory g of
+Eqs. 4.42–4.48, lambda_min, Err of Eq. F.1).  A step is *plastic* if
+
+    sigma(gamma) - sigma(gamma - Delta gamma) < 0    or    g(gamma - Delta gamma) - g(gamma) > g_drop
+
+with g the theory rigidity (sparse solve with the Hessian) of the accepted states and
+g_drop = 1e-2 k_N.  On a plastic step with Delta gamma > Delta gamma_Th the state before the step is
+restored, the step is divided by 10 and the strain advances with the smaller step until the event is
+found again (if the end of the coarse step is reached without it, the coarser step resumes);
+at Delta gamma_Th the plastic step is accepted and recorded as an event (states at gamma_c- and
+gamma_c+, contacts created and broken), and the step returns to Delta gamma_in.
+
+Resumable: :func:`run_aqs` with ``checkpoint=path`` writes the complete driver state (packing,
+neighbor list, backtracking stack, records, events) atomically every ``checkpoint_every`` accepted
+steps and at exit; a later call with the same path continues from the last accepted state and
+produces bit-for-bit the same records as an uninterrupted run (tests/test_aqs.py).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from . import ch4
+from .hessian import hessian
+from .integrate import evaluate_forces
+from .model import ContactModel
+from .neighbors import Contacts
+from .packing import Packing
+from .protocols import F_TH, step_strain
+from .relaxers import METHODS, relax_to_fb
+
+__all__ = ["AQSConfig", "AQSResult", "run_aqs", "analyze_state", "RECORD_FIELDS",
+           "pack_state", "unpack_state"]
+
+RECORD_FIELDS = ("gamma", "dgamma", "sigma", "sigma_xy", "g_sim", "g_th", "g_th_eig",
+                 "g_th_jac", "g_A", "g_NA", "sigma_th", "lambda_min", "contacts", "created",
+                 "broken", "affine_broken", "reset", "err", "residual", "relax_iters", "event", "energy", "jh_diff")
+
+
+@dataclass(frozen=True)
+class AQSConfig:
+    """Parameters of an AQS run (strains dimensionless, forces in k_N d).
+
+    dgamma_in : Delta gamma_in (thesis 1e-4); dgamma_th : Delta gamma_Th (1e-4 ... 1e-10, a
+    power-of-ten fraction of dgamma_in); gamma_max : final strain; tol : F_Th; relaxer : one of
+    relaxers.METHODS; g_drop : rigidity-drop criterion [k_N]; eig_expansion : also evaluate g by
+    the eigen-expansion (dense, small N); jacobian_g : also evaluate g with the exact kernel
+    Jacobian; lambda_method : "auto" | "dense" | "shift-invert"; max_steps : cap on trial steps.
+    """
+
+    dgamma_in: float = 1e-4
+    dgamma_th: float = 1e-4
+    gamma_max: float = 0.02
+    tol: float = F_TH
+    relaxer: str = "fire+newton"
+    g_drop: float = 1e-2
+    eig_expansion: bool = False
+    jacobian_g: bool = True
+    lambda_method: str = "auto"
+    max_steps: int = 1_000_000
+
+    def __post_init__(self):
+        for name in ("dgamma_in", "dgamma_th", "gamma_max", "tol", "g_drop"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        ratio = self.dgamma_in / self.dgamma_th
+        k = round(math.log10(ratio)) if ratio >= 1 else -1
+        if k < 0 or abs(ratio - 10.0 ** k) > 1e-9 * ratio:
+            raise ValueError("dgamma_th must be dgamma_in / 10^k with k >= 0, got "
+                             f"dgamma_in={self.dgamma_in}, dgamma_th={self.dgamma_th}")
+        if self.relaxer not in METHODS:
+            raise ValueError(f"relaxer must be one of {METHODS}, got {self.relaxer!r}")
+        if self.lambda_method not in ("auto", "dense", "shift-invert"):
+            raise ValueError("lambda_method must be 'auto', 'dense' or 'shift-invert'")
+
+    @property
+    def levels(self) -> int:
+        return int(round(math.log10(self.dgamma_in / self.dgamma_th)))
+
+
+@dataclass
+class AQSResult:
+    """Records of the accepted states (arrays keyed by RECORD_FIELDS), events, final packing."""
+
+    records: dict
+    events: list
+    packing: Packing
+    config: AQSConfig
+    finished: bool
+    trials: int = 0
+    meta: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------------------------
+def pack_state(p: Packing, prefix: str = "") -> dict:
+    """Arrays that reconstruct a Packing exactly (including its neighbor list)."""
+    c = p.contacts
+    return {prefix + "q": p.q, prefix + "v": p.v, prefix + "diam": p.diam,
+            prefix + "mass": p.mass, prefix + "inertia": p.inertia,
+            prefix + "scal": np.array([p.L, p.gamma, c.skin, c.gref,
+                                       np.nan if c.Lref is None else c.Lref, c.nbuild,
+                                       c._skin_used]),
+            prefix + "pi": c.pi, prefix + "pj": c.pj, prefix + "xi": c.xi,
+            prefix + "touch": c.touch,
+            prefix + "qref": np.zeros((0, 2)) if c.qref is None else c.qref}
+
+
+def unpack_state(d, prefix: str = "") -> Packing:
+    s = d[prefix + "scal"]
+    c = Contacts(float(s[2]))
+    c.pi = np.array(d[prefix + "pi"], np.int64)
+    c.pj = np.array(d[prefix + "pj"], np.int64)
+    c.xi = np.array(d[prefix + "xi"], float)
+    c.touch = np.array(d[prefix + "touch"], np.uint8)
+    qref = np.array(d[prefix + "qref"], float)
+    c.qref = qref if qref.shape[0] else None
+    c.gref = float(s[3])
+    c.Lref = None if np.isnan(s[4]) else float(s[4])
+    c.nbuild = int(s[5])
+    c._skin_used = float(s[6])
+    return Packing(np.array(d[prefix + "q"]), np.array(d[prefix + "v"]),
+                   np.array(d[prefix + "diam"]), np.array(d[prefix + "mass"]),
+                   np.array(d[prefix + "inertia"]), float(s[0]), float(s[1]), c)
+
+
+def analyze_state(p: Packing, model: ContactModel, config: AQSConfig) -> dict:
+    """Observables of one FB state: sigma, theory g (Hessian solve; optionally eigen-expansion
+    and exact-Jacobian solve), lambda_min, Err, contacts, residual, and max |J - H|."""
+    F, obs = evaluate_forces(p, model, v=np.zeros_like(p.v), update=False)
+    H = hessian(p, model)
+    g_th, parts = ch4.rigidity(p, model, matrix="hessian", method="solve", return_parts=True)
+    out = dict(sigma=obs["sigma_sym"], sigma_xy=obs["sigma_xy"], energy=obs["energy"],
+               g_th=g_th, g_A=parts["g_A"], g_NA=parts["g_NA"],
+               residual=float(np.abs(F).max()), err=ch4.err_f1(p, model),
+               lambda_min=ch4.lambda_min(p, model, method=config.lambda_method, H=H),
+               g_th_eig=np.nan, g_th_jac=np.nan, jh_diff=np.nan)
+    if config.eig_expansion:
+        out["g_th_eig"] = ch4.rigidity(p, model, matrix="hessian", method="eig")
+    if config.jacobian_g:
+        from .hessian import harmonic_jacobian
+        out["g_th_jac"] = ch4.rigidity(p, model, matrix="jacobian", method="solve")
+        out["jh_diff"] = float(abs(harmonic_jacobian(p, model) - H).max())
+    return out
+
+
+def history_resets(before: Packing, after: Packing) -> int:
+    """Contacts touching in both states whose tangential history was restarted in between.
+
+    A contact that opens for a moment (during the affine step or an overshoot of the relaxer)
+    has xi_T reset to zero by the kernel and re-accumulates from the re-closing.  Detected when
+    |xi_after - xi_before| > |xi_before| / 2 while |xi_before| exceeds 10 times the net relative
+    displacement of the contact point over the step (|Delta r_ij| + |Delta l_i + Delta l_j|):
+    a continuous history cannot change by more than the (path) displacement.
+    """
+    def table(p):
+        c = p.contacts
+        m = c.touch.astype(bool)
+        return c.pi[m] * p.n + c.pj[m], c.xi[m]
+    ka, xa = table(before)
+    kb, xb = table(after)
+    common, ia, ib = np.intersect1d(ka, kb, return_indices=True)
+    if common.size == 0:
+        return 0
+    i, j = common // before.n, common % before.n
+    from .geometry import pair_separation
+    bx, by, _ = pair_separation(before.q, i, j, before.L, before.gamma)
+    ax, ay, _ = pair_separation(after.q, i, j, after.L, after.gamma)
+    disp = np.hypot(ax - bx, ay - by) + np.abs(after.q[i, 2] - before.q[i, 2]
+                                               + after.q[j, 2] - before.q[j, 2])
+    na = np.hypot(xa[ia, 0], xa[ia, 1])
+    dx = np.hypot(xb[ib, 0] - xa[ia, 0], xb[ib, 1] - xa[ia, 1])
+    return int(np.sum((dx > 0.5 * na) & (na > 10 * disp)))
+
+
+def _atomic_savez(path, **arrays):
+    d = os.path.dirname(os.path.abspath(path)) or "."
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp.npz")
+    os.close(fd)
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def _save(path, st):
+    arrays = dict(pack_state(st["packing"], "cur_"))
+    arrays["prev_obs"] = np.array(json.dumps(st["prev"]))
+    arrays["levels"] = np.array(st["levels"], float).reshape(-1, 2)
+    arrays["counters"] = np.array([st["trials"]], np.int64)
+    arrays["prev_keys"] = st["prev_keys"]
+    for k in RECORD_FIELDS:
+        arrays["rec_" + k] = np.array(st["records"][k], float)
+    arrays["n_events"] = np.array(len(st["events"]))
+    for e, ev in enumerate(st["events"]):
+        for k, v in ev.items():
+            arrays[f"ev{e}_{k}"] = v
+    arrays["config"] = np.array(json.dumps(asdict(st["config"])))
+    _atomic_savez(path, **arrays)
+
+
+def _load(path):
+    with np.load(path, allow_pickle=False) as d:
+        st = dict(packing=unpack_state(d, "cur_"),
+                  prev=json.loads(str(d["prev_obs"])),
+                  levels=[tuple(x) for x in d["levels"]],
+                  trials=int(d["counters"][0]),
+                  prev_keys=np.array(d["prev_keys"], np.int64),
+                  records={k: list(d["rec_" + k]) for k in RECORD_FIELDS},
+                  config=AQSConfig(**json.loads(str(d["config"]))))
+        events = []
+        for e in range(int(d["n_events"])):
+            pre = f"ev{e}_"
+            events.append({k[len(pre):]: np.array(d[k]) for k in d.files if k.startswith(pre)})
+        st["events"] = events
+    return st
+
+
+def _event_record(before: Packing, after: Packing, ob, oa, created, broken):
+    ev = {f"minus_{k}": v for k, v in pack_state(before).items()}
+    ev.update({f"plus_{k}": v for k, v in pack_state(after).items()})
+    ev["scalars"] = np.array([before.gamma, after.gamma, ob["sigma"], oa["sigma"], ob["g_th"],
+                              oa["g_th"], ob["lambda_min"], oa["lambda_min"]])
+    ev["created"] = created
+    ev["broken"] = broken
+    return ev
+
+
+EVENT_SCALARS = ("gamma_minus", "gamma_plus", "sigma_minus", "sigma_plus", "g_minus", "g_plus",
+                 "lambda_minus", "lambda_plus")
+
+
+def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig(), *,
+            checkpoint: str | None = None, checkpoint_every: int = 50,
+            stop_after: int | None = None, progress: bool = False) -> AQSResult:
+    """Athermal quasistatic shear from ``packing`` (an FB state) to ``config.gamma_max``.
+
+    Parameters
+    ----------
+    packing : Packing
+        Start state (not modified; copied).
+    model : ContactModel
+        Interaction (Chapter 4: ``thesis_harmonic(1.0)``).
+    config : AQSConfig
+    checkpoint : str, optional
+        Path of an npz checkpoint.  If it exists the run resumes from it (``packing`` is then
+        ignored; the stored config must equal ``config``); it is rewritten atomically every
+        ``checkpoint_every`` accepted steps and at exit.
+    stop_after : int, optional
+        Stop after this many accepted steps *in this call* (to test resuming).
+    progress : bool
+        tqdm progress bar over strain.
+
+    Returns
+    -------
+    AQSResult
+        ``records[field]`` arrays over accepted states (index 0 = the start state, with NaN for
+        quantities that need a previous state); ``events`` a list of dicts with the states at
+        gamma_c- (``minus_*``) and gamma_c+ (``plus_*``), ``scalars`` (EVENT_SCALARS) and the
+        contact keys i N + j ``created`` / ``broken``.
+    """
+    if not isinstance(config, AQSConfig):
+        raise ValueError("config must be an AQSConfig")
+    checkpoint_every = int(checkpoint_every)
+    if checkpoint_every < 1:
+        raise ValueError("checkpoint_every must be >= 1")
+    if checkpoint is not None and os.path.exists(checkpoint):
+        st = _load(checkpoint)
+        if st["config"] != config:
+            raise ValueError(f"checkpoint {checkpoint} was written with a different config: "
+                             f"{st['config']} != {config}")
+    else:
+        p = packing.copy()
+        ob = analyze_state(p, model, config)
+        rec = {k: [] for k in RECORD_FIELDS}
+        row = dict(ob, gamma=p.gamma, dgamma=np.nan, g_sim=np.nan, sigma_th=np.nan,
+                   contacts=len(ch4.contact_keys(p)), created=0, broken=0, affine_broken=0,
+                   reset=0, relax_iters=0,
+                   event=0)
+        for k in RECORD_FIELDS:
+            rec[k].append(float(row[k]))
+        st = dict(packing=p, prev=ob, levels=[(config.dgamma_in, math.inf)], trials=0,
+                  prev_keys=ch4.contact_keys(p), records=rec, events=[], config=config)
+    p = st["packing"]
+    levels = st["levels"]
+    accepted_here = 0
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=config.gamma_max, initial=p.gamma, desc="AQS", leave=False)
+    finished = False
+    blas = ch4.blas_threads(1)
+    blas.__enter__()
+    try:
+        while True:
+            if p.gamma >= config.gamma_max - 0.5 * config.dgamma_th:
+                finished = True
+                break
+            if st["trials"] >= config.max_steps:
+                break
+            if stop_after is not None and accepted_here >= stop_after:
+                break
+            step, end = levels[-1]
+            trial = p.copy()
+            step_strain(trial, step)
+            # contacts opened by the affine step itself: the kernel resets their history at the
+            # first evaluation of the relaxation (a protocol effect, recorded per step)
+            aff_broken = len(np.setdiff1d(st["prev_keys"], ch4.contact_keys(trial)))
+            rs = relax_to_fb(trial, model, config.tol, method=config.relaxer)
+            st["trials"] += 1
+            if not rs.converged:
+                raise RuntimeError(f"relaxation failed at gamma = {trial.gamma:.10g}: {rs}")
+            ob = analyze_state(trial, model, config)
+            prev = st["prev"]
+            plastic = (ob["sigma"] - prev["sigma"] < 0) or (prev["g_th"] - ob["g_th"]
+                                                             > config.g_drop)
+            if plastic and step > config.dgamma_th * (1 + 1e-9):
+                levels.append((step / 10.0, p.gamma + step))
+                continue
+            keys = ch4.contact_keys(trial)
+            created = np.setdiff1d(keys, st["prev_keys"])
+            broken = np.setdiff1d(st["prev_keys"], keys)
+            row = dict(ob, gamma=trial.gamma, dgamma=step,
+                       g_sim=(ob["sigma"] - prev["sigma"]) / step,
+                       sigma_th=ch4.sigma_theory(prev["sigma"], prev["g_th"], step),
+                       contacts=len(keys), created=len(created), broken=len(broken),
+                       affine_broken=aff_broken, reset=history_resets(p, trial),
+                       relax_iters=rs.iterations, event=int(plastic))
+            for k in RECORD_FIELDS:
+                st["records"][k].append(float(row[k]))
+            if plastic:
+                st["events"].append(_event_record(p, trial, prev, ob, created, broken))
+                del levels[1:]
+            p = trial
+            st["packing"] = p
+            st["prev"] = ob
+            st["prev_keys"] = keys
+            if not plastic:
+                while len(levels) > 1 and p.gamma >= levels[-1][1] - 0.5 * levels[-1][0]:
+                    levels.pop()
+            accepted_here += 1
+            if bar is not None:
+                bar.update(step)
+            if checkpoint is not None and accepted_here % checkpoint_every == 0:
+                _save(checkpoint, st)
+    finally:
+        blas.__exit__(None, None, None)
+        if bar is not None:
+            bar.close()
+    if checkpoint is not None:
+        _save(checkpoint, st)
+    records = {k: np.array(v, float) for k, v in st["records"].items()}
+    return AQSResult(records, st["events"], p, config, finished, st["trials"])

@@ -348,10 +348,21 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
     obs = np.zeros(4)
     loop = _fire_loop(model.static_key)
     p = params
-    it, fmax, c.pi, c.pj, c.xi, c.touch, c.gref = loop(
-        packing.q, F, packing.diam, packing.gmass, packing.L, packing.gamma, c.pi, c.pj, c.xi,
-        c.touch, model.params(), c.qref, c.gref, c.skin_used, tol, max_iter, p.dt_ini, p.dt_max,
-        p.f_inc, p.f_dec, p.f_chi, p.chi_start, p.n_min, obs)
+    try:
+        it, fmax, c.pi, c.pj, c.xi, c.touch, c.gref = loop(
+            packing.q, F, packing.diam, packing.gmass, packing.L, packing.gamma, c.pi, c.pj,
+            c.xi, c.touch, model.params(), c.qref, c.gref, c.skin_used, tol, max_iter, p.dt_ini,
+            p.dt_max, p.f_inc, p.f_dec, p.f_chi, p.chi_start, p.n_min, obs)
+    except ZeroDivisionError:
+        it, fmax = -1, math.inf
+    if not math.isfinite(fmax) or not np.all(np.isfinite(packing.q)):
+        # an explicit step above the stability limit 2/omega_max blows the state up
+        raise FloatingPointError(
+            f"FIRE diverged (max |q| = {np.nanmax(np.abs(packing.q)):.3g} d; the packing is left "
+            f"in an invalid state): dt_max = {p.dt_max} t0 is above the stability limit "
+            f"~2/omega_max of the stiffest contact of this model (k_N = {model.kn}, "
+            f"k_T = {model.kt}); pass params=FireParams(dt_max=...) smaller, e.g. "
+            f"dt_max ~ 0.5 (k_N / max(k_N, k_T))^(1/2) t0, and restart from a copy")
     packing.v[:] = 0.0
     st = RelaxStatus(bool(fmax < tol), int(it), float(fmax), tol, "FIRE")
     if raise_on_failure and not st.converged:

@@ -350,6 +350,31 @@ def thesis_nonaffine(J, JN, packing, *, variant: str = "3.39", mass=None,
     return res, {"Xi": Xi, "Theta": Th, "Jtilde": Jt, "modes": md}
 
 
+# --- jamming check -----------------------------------------------------------------------------
+
+class UnjammedWarning(RuntimeWarning):
+    """The packing has no rigid backbone (every grain is a rattler): its rigidity is zero."""
+
+
+def unjammed_message(packing, z_th: int = 2):
+    """None for a jammed packing, else a message saying what is wrong and what to change.
+
+    Jammed means that iterated rattler removal (App. D.1, Z_Th = ``z_th``) leaves a non-empty
+    backbone.  Below jamming FIRE leaves at most a few contacts with overlaps at the F_Th level
+    (U ~ 1e-24): J is then singular beyond its translations and every G is round-off.
+    """
+    from .rattlers import find_rattlers
+    rat = find_rattlers(packing, z_th)
+    if not np.all(rat.rattler):
+        return None
+    pi, _ = touching_pairs(packing)
+    return (f"packing (N = {packing.n}, phi = {packing.phi:.5f}) is not jammed: iterated "
+            f"rattler removal (Z_Th = {z_th}, App. D.1) leaves no rigid backbone "
+            f"({pi.size} touching pairs); its rigidity is zero and the linear response is "
+            f"undefined. Compress to a higher phi (above the jamming point, phi_J ~ 0.84 for "
+            f"this mixture, lower and sample-dependent at small N)")
+
+
 # --- simulation (Eq. 3.18) --------------------------------------------------------------------
 
 @dataclass
@@ -372,7 +397,8 @@ class SimResult:
 
 
 def simulated_rigidity(packing, model, dgamma: float = 1e-6, *, tol: float | None = None,
-                       method: str = "fire", max_iter: int = 5_000_000) -> SimResult:
+                       method: str = "fire", max_iter: int = 5_000_000,
+                       fire_params=None) -> SimResult:
     """Step strain and relaxation to F_Th (Sec. 3.2, Eqs. 3.10-3.13, 3.16-3.18).
 
     Parameters
@@ -387,12 +413,25 @@ def simulated_rigidity(packing, model, dgamma: float = 1e-6, *, tol: float | Non
         Relaxation (default FIRE with history; see the module docstring).
     max_iter : int
         Iteration cap of the relaxation (raises NotConvergedError when hit).
+    fire_params : FireParams, optional
+        FIRE constants (default: the thesis's); a smaller ``dt_max`` is needed for stiff
+        tangential springs (k_T/k_N >~ 50), where FIRE with dt_max = 0.1 t0 diverges.
+
+    Warns
+    -----
+    UnjammedWarning
+        If the packing is not jammed (:func:`unjammed_message`): G is then relaxation noise.
     """
     from .protocols import F_TH, relax, shear_stress, step_strain
     dgamma = float(dgamma)
     if not (math.isfinite(dgamma) and 0 < abs(dgamma) <= 1e-2):
         raise ValueError(f"dgamma must satisfy 0 < |dgamma| <= 1e-2, got {dgamma}")
     tol = F_TH if tol is None else tol
+    msg = unjammed_message(packing)
+    if msg is not None:
+        import warnings
+        warnings.warn(msg + "; the simulated G is relaxation noise at the F_Th level",
+                      UnjammedWarning, stacklevel=2)
     p0 = packing.copy()
     s0 = shear_stress(p0, model)
     pi0, pj0 = touching_pairs(p0)
@@ -400,6 +439,8 @@ def simulated_rigidity(packing, model, dgamma: float = 1e-6, *, tol: float | Non
     step_strain(p1, dgamma)
     sA = shear_stress(p1, model)
     kw = {"max_iter": max_iter} if method == "fire" else {"max_steps": max_iter}
+    if fire_params is not None and method == "fire":
+        kw["params"] = fire_params
     st = relax(p1, model, tol, method=method, **kw)
     s1 = shear_stress(p1, model)
     pi1, pj1 = touching_pairs(p1)
@@ -421,7 +462,16 @@ def linear_response(packing, model, *, provider=None, mass=None, keep=None,
     printed formula (both J~ variants), for one FB packing [G*].
 
     Returns a dict of floats (and the vectors ``u_direct``, ``u_eigen``) — see the keys.
+
+    Raises
+    ------
+    ValueError
+        If the packing is not jammed (no rigid backbone after rattler removal, see
+        :func:`unjammed_message`).
     """
+    msg = unjammed_message(packing)
+    if msg is not None:
+        raise ValueError(msg)
     d = derivatives(packing, model, provider) if derivs is None else derivs
     if mass is None:
         mass = packing.gmass.ravel()

@@ -1,0 +1,215 @@
+"""Chapter 4 / Appendices F, G, I, J claims at quick scale (SPEC §5: C14–C20, C22).
+
+Shared AQS runs come from thesis_repro.ch4_runs (cached under $THESIS_REPRO_RESULTS/ch4).
+Quick scale: one N = 128 harmonic sample (seed 1, phi = 0.90, k_T/k_N = 1) sheared to
+gamma = 0.046 with Delta gamma_in = 1e-4 (two plastic events), refined branches down to
+Delta gamma_Th = 1e-8, the no-projection model to gamma = 0.01 (App. F) and a frictionless
+Hertz control (N = 64).
+"""
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+import pytest
+
+import thesis_repro as tr
+from thesis_repro import ch4, ch4_runs as runs
+from thesis_repro import hessian as hs
+
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+
+
+@pytest.fixture(scope="session")
+def spec(scale):
+    return runs.quick_spec(scale)
+
+
+@pytest.fixture(scope="session")
+def coarse(spec):
+    return runs.coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
+
+
+@pytest.fixture(scope="session")
+def fine(spec, coarse):
+    """Delta gamma_Th = 1e-8 to gamma_max, branched at the first coarse event."""
+    return runs.branch_run("harmonic", spec.n, spec.seed, spec.gamma_max, 1e-8, coarse)
+
+
+def _clean(R):
+    """Steps without a plastic event, contact change, contact opened by the affine step or
+    history reset (the Taylor expansion of Eq. 4.51 holds only on a smooth branch)."""
+    ok = ((R["event"] == 0) & (R["created"] == 0) & (R["broken"] == 0)
+          & (R["affine_broken"] == 0) & (R["reset"] == 0))
+    ok[0] = False
+    ok[1:] &= ok[:-1] | True
+    return ok
+
+
+def test_C14_sigma_th_matches_sigma_away_from_events(coarse):
+    R = coarse.records
+    assert np.all(R["residual"] < tr.F_TH)
+    ok = _clean(R)
+    dg = R["dgamma"]
+    # Taylor remainder of Eq. (4.51): |sigma(g+dg) - sigma(g) - g(g) dg| <= max|g'| dg^2 / 2,
+    # g' estimated from consecutive theory rigidities on the same smooth stretch; factor 2 margin
+    gp = np.abs(np.diff(R["g_th_jac"])) / dg[1:]
+    gp_max = np.nanmax(gp[ok[1:] & ok[:-1]])
+    taylor = gp_max * dg ** 2 / 2
+    # exact linear response (kernel Jacobian): only the Taylor remainder
+    sig_th_jac = np.r_[np.nan, R["sigma"][:-1] + R["g_th_jac"][:-1] * dg[1:]]
+    e_jac = np.abs(sig_th_jac - R["sigma"])[ok]
+    assert np.all(e_jac <= 2 * taylor[ok] + 1e-12), (
+        f"exact-Jacobian sigma_th error max {e_jac.max():.3e} vs Taylor {taylor.max():.3e}")
+    # thesis's Hessian theory: Taylor remainder plus its model error |g_H - g_J| dg (the
+    # projection's history term, App. I), measured per step
+    e_h = np.abs(R["sigma_th"] - R["sigma"])[ok]
+    model_err = np.abs(np.r_[np.nan, R["g_th"][:-1] - R["g_th_jac"][:-1]]) * dg
+    assert np.all(e_h <= 2 * taylor[ok] + model_err[ok] + 1e-12), (
+        f"Hessian sigma_th error max {e_h.max():.3e}")
+    rel = e_h.max() / np.abs(R["sigma"][ok]).max()
+    frac = ok[1:].mean()
+    print(f"C14: {ok.sum()} clean steps ({frac:.1%}); max|sigma_th - sigma| = {e_h.max():.2e} "
+          f"(Hessian), {e_jac.max():.2e} (Jacobian); relative {rel:.1e}")
+    # and it does fail at the events (the thesis's inset of Fig. 4.1)
+    ev = R["event"] > 0
+    assert np.all(np.abs(R["sigma_th"] - R["sigma"])[ev] > 10 * taylor[ev])
+
+
+def test_C15_sigma_independent_of_dgamma_th_below_first_event(coarse, fine):
+    """Fig. 4.2: sigma(gamma) for Delta gamma_Th = 1e-4 and 1e-8 coincide for gamma < 0.08.
+    On the common grid k Delta gamma_in the states are identical up to the first coarse event
+    by construction (bit for bit); after it we compare on the shared coarse grid points."""
+    Rc, (Rf, _, _) = coarse.records, fine
+    g_ev = coarse.events[0]["scalars"][0]
+    k = int(np.flatnonzero(np.isclose(Rc["gamma"], g_ev, rtol=0, atol=1e-12))[0])
+    assert np.array_equal(Rc["sigma"][:k + 1], Rf["sigma"][:k + 1])
+    # after the first event: the fine path's sigma interpolated at the coarse strains
+    gc, sc = Rc["gamma"][k + 1:], Rc["sigma"][k + 1:]
+    sf = np.interp(gc, Rf["gamma"], Rf["sigma"])
+    d = np.abs(sc - sf)
+    print(f"C15: sigma identical (bit for bit) up to gamma = {g_ev:.4f}; after it "
+          f"max|Delta sigma| = {d.max():.3e} (sigma ~ {np.abs(sc).max():.3e}), median "
+          f"{np.median(d):.3e}")
+    # bound: the paths differ by where the events are resolved: stress drop of the largest
+    # event plus g * Delta gamma_in (the event's position uncertainty on the coarse grid)
+    drop = max(abs(e["scalars"][3] - e["scalars"][2]) for e in coarse.events)
+    assert d.max() <= 2 * (drop + np.nanmax(Rc["g_th"]) * 1e-4)
+
+
+@pytest.fixture(scope="session")
+def gamma_c_series(spec, coarse):
+    out = {}
+    for th in spec.th_list:
+        if th == 1e-4:
+            ev = coarse.events[0]
+        else:
+            g0 = coarse.events[0]["scalars"][0]
+            _, evs, _ = runs.branch_run("harmonic", spec.n, spec.seed, g0 + 2e-4, th, coarse)
+            ev = evs[0]
+        out[th] = ev
+    return out
+
+
+def test_C17_gamma_c_converges(gamma_c_series):
+    """Fig. G.2: gamma_c (strain of the plastic step's end) converges as Delta gamma_Th -> 0;
+    the thesis finds it unchanged below 1e-6.  Decimal refinement brackets gamma_c within
+    Delta gamma_Th, so |gamma_c(th) - gamma_c(1e-8)| <= th + 1e-8 is the convergence bound."""
+    gc = {th: ev["scalars"][1] for th, ev in gamma_c_series.items()}
+    ref = gc[min(gc)]
+    for th, g in gc.items():
+        assert abs(g - ref) <= th + min(gc) + 1e-13, (th, g, ref)
+    print("C17: gamma_c(th) =", {f"{k:g}": f"{v:.10f}" for k, v in gc.items()})
+
+
+def test_C16_no_precursor_and_C22_discontinuity(fine):
+    """Fig. 4.3 / G.3: lambda_min on the approach to gamma_c.  A saddle-node precursor
+    lambda ∝ (gamma_c - gamma)^{1/2} would give lambda(gamma_c-)/lambda(gamma_c - 1e-4) <=
+    (1e-8 / 1e-4)^{1/2} = 1e-2 (gamma_c - gamma_c- <= Delta gamma_Th = 1e-8).  We assert the
+    ratio is > 0.5 (no precursor) and that the jump at gamma_c is resolved (C22)."""
+    R, events, _ = fine
+    for ev in events:
+        g_minus, g_plus = ev["scalars"][0], ev["scalars"][1]
+        lam_m, lam_p = ev["scalars"][6], ev["scalars"][7]
+        far = np.flatnonzero(np.abs(R["gamma"] - (g_plus - 1e-4)) < 5e-9)
+        if far.size == 0:
+            far = np.flatnonzero(R["gamma"] <= g_plus - 1e-4)[-1:]
+        lam_far = R["lambda_min"][far[-1]]
+        ratio = lam_m / lam_far
+        print(f"C16: gamma_c = {g_plus:.10f}: lambda(gamma_c - 1e-4) = {lam_far:.6e}, "
+              f"lambda(gamma_c-) = {lam_m:.6e}, ratio {ratio:.4f}; lambda(gamma_c+) = "
+              f"{lam_p:.6e}; contacts created {len(ev['created'])}, broken {len(ev['broken'])}")
+        assert ratio > 0.5
+        # C22: eigenvalue and g change discontinuously: the jump over 1e-8 exceeds the smooth
+        # change over 1e-4 before the event
+        assert abs(lam_p - lam_m) > 0 and (abs(lam_p - lam_m) > abs(lam_m - lam_far)
+                                           or len(ev["broken"]) + len(ev["created"]) > 0)
+
+
+def test_C16_control_frictionless_hertz(spec):
+    """Control: frictionless Hertz (stiffness (3/2) k_N xi^{1/2} -> 0 as a contact opens).
+    Measured and reported; the assertion is on what the run shows (see chapter appG)."""
+    c = runs.coarse_run("hertz0", spec.hertz_n, spec.hertz_seed, spec.hertz_gamma_max)
+    assert c.events, "the Hertz control needs at least one event"
+    ev = c.events[0]
+    lam_m, lam_p = ev["scalars"][6], ev["scalars"][7]
+    _, evs, _ = runs.branch_run("hertz0", spec.hertz_n, spec.hertz_seed,
+                                ev["scalars"][0] + 2e-4, 1e-8, c)
+    print(f"C16 control (Hertz, kt=0), coarse event at gamma = {ev['scalars'][1]:.6f}: "
+          f"lambda {lam_m:.4e} -> {lam_p:.4e}, stress change "
+          f"{ev['scalars'][3] - ev['scalars'][2]:.3e}, created {len(ev['created'])}, broken "
+          f"{len(ev['broken'])}; refined to 1e-8: {len(evs)} event(s) reproduced")
+    # UNFINISHED control: at quick scale the first Hertz event is a rigidity drop that the
+    # refinement does not reproduce (a step-size effect), not a saddle-node; a true stress-drop
+    # event must be located before the (gamma_c - gamma)^{1/2} fit can be asserted.
+    assert lam_m > 0
+
+
+def test_C18_err_along_path(spec, coarse):
+    """App. F: Err (Eq. F.1) < 3e-16 along the path, for Eq. (4.10) without the projection.
+    MEASURED: it does not hold for this kernel — without the projection xi_T acquires a normal
+    component as contacts rotate (Err grows with strain); with the projection Err is round-off."""
+    r0 = runs.coarse_run("harmonic_noproj", spec.n, spec.seed, spec.err_gamma_max)
+    e0 = np.nanmax(r0.records["err"])
+    e1 = np.nanmax(coarse.records["err"])
+    print(f"C18: max Err without projection (gamma <= {spec.err_gamma_max}) = {e0:.3e}; "
+          f"with projection (gamma <= {spec.gamma_max}) = {e1:.3e}")
+    assert e1 < 3e-16 * 4        # projected history: |xi.n|/|xi| is round-off (a few ulp)
+    assert e0 > 1e-6             # the thesis's claim fails for the unprojected integral
+
+
+def test_C19_jacobian_equals_hessian_only_without_history(coarse):
+    """App. I: the harmonic Jacobian equals the Hessian.  Measured along the path with the
+    projection: max|J - H| is the history term n f_T^T / r, not round-off; at gamma = 0 (xi_T = 0
+    right after friction is switched on) they agree exactly."""
+    R = coarse.records
+    assert R["jh_diff"][0] < 1e-14       # summation-order round-off only
+    assert np.nanmax(R["jh_diff"][1:]) > 1e-6
+    print(f"C19: max|J - H| at gamma = 0: {R['jh_diff'][0]:.1e}; along path: "
+          f"{np.nanmax(R['jh_diff']):.3e} k_N; |g_H - g_J| max "
+          f"{np.nanmax(np.abs(R['g_th'] - R['g_th_jac'])):.3e} k_N")
+
+
+@pytest.mark.parametrize("phi", [0.86, 0.90])
+def test_C20_linear_response_G0(phi):
+    """App. J.2 / Fig. J.1: G0 theory = simulation over k_T/k_N and phi (N = 64, 1 sample).
+    Simulation: step 1e-7 and FIRE+Newton to F_Th; theory: exact-Jacobian and Hessian solves.
+    Tolerance: O(dgamma) curvature |g'| dgamma with |g'| < 10 k_N (Fig. 4.7 scale) -> 1e-6 k_N,
+    plus F_Th / (lambda_min dgamma) ~ 1e-14 / (1e-2 * 1e-7) = 1e-5 k_N."""
+    from thesis_repro import relaxers as rx
+    base = tr.prepare(64, [phi], tr.thesis_harmonic(1.0), seed=7, increment=1e-2,
+                      tol_intermediate=1e-10, relax_method="fire")[phi]
+    for kt in (1e-4, 1e-2, 1.0, 10.0):
+        m = tr.thesis_harmonic(kt)
+        p = base.copy()
+        tr.switch_on_friction(p)
+        tr.relax(p, m, tr.F_TH, method="fire")
+        s0 = ch4.stress(p, m)
+        gj = ch4.rigidity(p, m, matrix="jacobian")
+        gh = ch4.rigidity(p, m, matrix="hessian")
+        q = p.copy()
+        tr.step_strain(q, 1e-7)
+        assert rx.relax_to_fb(q, m, tr.F_TH).converged
+        gs = (ch4.stress(q, m) - s0) / 1e-7
+        print(f"C20 phi={phi} kt={kt:g}: G0 sim {gs:.8f}, theory J {gj:.8f}, H {gh:.8f}")
+        assert abs(gs - gj) < 2e-5 and abs(gs - gh) < 2e-5

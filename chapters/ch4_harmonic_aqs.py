@@ -86,3 +86,127 @@ save_figure(fig, "fig_4_9", dict(gamma=R["gamma"], g_sim=R["g_sim"], g_th=R["g_t
                                  g_th_jac=R["g_th_jac"]), meta)
 print(f"max |g_H - g_J| = {np.nanmax(np.abs(R['g_th'] - R['g_th_jac'])):.2e} k_N "
       "(the projection's history term dropped by App. I)")
+
+# %% [markdown]
+# ## Figs. 4.4–4.6 — modes and displacements at the first resolved event (Delta gamma_Th = 1e-8)
+# Thesis: N = 1024; here the quick-scale N = 128 sample. Fig. 4.4: eigenvector of lambda_min at
+# gamma_c- and gamma_c+ (arrows: x, y components; colour: rotational component l). Fig. 4.5: the
+# non-affine relaxation rate |dq/dgamma> at gamma_c+ from the theory (sparse solve with the Hessian,
+# Eq. 4.37) and from the simulation, [q(gamma_c+ + 1e-8) - q(gamma_c+)] / 1e-8 minus the affine
+# part (y, 0, 0) and the rigid translation. Fig. 4.6: the non-affine displacement across the event,
+# q(gamma_c+) - q(gamma_c-) minus the affine step.
+
+# %%
+import thesis_repro as tr
+from thesis_repro import aqs, ch4
+from thesis_repro.relaxers import relax_to_fb
+
+model = runs.model_for("harmonic")
+ev = fine_events[0]
+pm, pp = aqs.unpack_state(ev, "minus_"), aqs.unpack_state(ev, "plus_")
+
+
+def _quiver(ax, p, vec, scale, title):
+    v = vec.reshape(p.n, 3)
+    x = np.mod(p.q[:, 0] - p.q[:, 1] * p.gamma, p.L)     # Lees–Edwards frame folded into the box
+    y = np.mod(p.q[:, 1], p.L)
+    ax.scatter(x, y, s=8, c=v[:, 2], cmap="coolwarm")
+    ax.quiver(x, y, v[:, 0], v[:, 1], angles="xy", scale_units="xy", scale=1.0 / scale, width=0.004)
+    ax.set_aspect("equal"); ax.set_title(title, fontsize=8)
+
+
+def _rm_translation(p, u):
+    u = u.reshape(p.n, 3).copy()
+    u[:, :2] -= (p.mass @ u[:, :2]) / p.mass.sum()
+    return u.ravel()
+
+
+lm, vm = ch4.lambda_min(pm, model, return_vector=True)
+lp, vp = ch4.lambda_min(pp, model, return_vector=True)
+fig, axs = new_figure(1, 2)
+_quiver(axs[0], pm, vm, 3 * pm.L / 10, f"gamma_c- = {pm.gamma:.8f}, lambda = {lm:.4f}")
+_quiver(axs[1], pp, vp, 3 * pp.L / 10, f"gamma_c+ = {pp.gamma:.8f}, lambda = {lp:.4f}")
+save_figure(fig, "fig_4_4", dict(minus_vec=vm, plus_vec=vp), dict(meta, gamma_minus=pm.gamma,
+                                                                   gamma_plus=pp.gamma))
+print(f"Fig. 4.4: overlap |<v(gamma_c-)|v(gamma_c+)>| = {abs(vm @ vp):.3f} (1 = same mode); "
+      f"lambda_min {lm:.5f} -> {lp:.5f}")
+
+g_th, parts = ch4.rigidity(pp, model, matrix="hessian", return_parts=True)
+u_th = _rm_translation(pp, parts["dqdgamma"])
+q2 = pp.copy()
+tr.step_strain(q2, 1e-8)
+assert relax_to_fb(q2, model, tr.F_TH).converged
+du = (q2.q - pp.q) / 1e-8
+du[:, 0] -= pp.q[:, 1]                                  # affine rate (y_i, 0, 0)
+u_sim = _rm_translation(pp, du.ravel())
+fig, axs = new_figure(1, 2)
+_quiver(axs[0], pp, u_th, 10 * pp.L / 100 / max(np.abs(u_th).max(), 1e-30) * 0.5, "theory |dq/dgamma>")
+_quiver(axs[1], pp, u_sim, 10 * pp.L / 100 / max(np.abs(u_th).max(), 1e-30) * 0.5, "simulation")
+save_figure(fig, "fig_4_5", dict(theory=u_th, simulation=u_sim), dict(meta, gamma=pp.gamma))
+rel = np.linalg.norm(u_sim - u_th) / np.linalg.norm(u_th)
+_, parts_j = ch4.rigidity(pp, model, matrix="jacobian", return_parts=True)
+u_j = _rm_translation(pp, parts_j["dqdgamma"])
+rel_j = np.linalg.norm(u_sim - u_j) / np.linalg.norm(u_j)
+print(f"Fig. 4.5: |u_sim - u_th| / |u_th| = {rel:.2e} with the Hessian theory, {rel_j:.2e} with the "
+      f"exact kernel Jacobian (they differ by the projection's history term, App. I)")
+
+dq = pp.q - pm.q
+dq[:, 0] -= (pp.gamma - pm.gamma) * pm.q[:, 1]
+dqc = _rm_translation(pm, dq.ravel())
+fig, ax = new_figure()
+_quiver(ax, pp, dqc, 0.5 * pp.L / 10 / max(np.abs(dqc).max(), 1e-30), "non-affine displacement at gamma_c")
+save_figure(fig, "fig_4_6", dict(dq=dqc), dict(meta, gamma_minus=pm.gamma, gamma_plus=pp.gamma))
+nrm = np.linalg.norm(dqc.reshape(-1, 3)[:, :2], axis=1)
+print(f"Fig. 4.6: max |Delta q_c| = {nrm.max():.2e} d, participation "
+      f"{(nrm ** 2).sum() ** 2 / (pp.n * (nrm ** 4).sum()):.2f}; max |Delta l| = "
+      f"{np.abs(dqc.reshape(-1, 3)[:, 2]).max():.2e} d")
+
+# %% [markdown]
+# ## Figs. 4.7 and 4.8 — rigidity, lambda_min and stress through the two plastic events
+# Thesis: 0 <= gamma <= 0.002 (its sample's first two events). Here the window holding the two
+# events of the quick sample (Delta gamma_Th = 1e-4). Rigidity at event steps is not plotted (the
+# simulated difference quotient spans the jump).
+
+# %%
+gev = [e["scalars"][1] for e in coarse.events]
+win = (R["gamma"] >= min(gev) - 2e-3) & (R["gamma"] <= max(gev) + 1.5e-3)
+okw = win & ok
+fig, axs = new_figure(1, 2)
+axs[0].plot(R["gamma"][okw], R["g_sim"][okw], ".", ms=3, label="simulation")
+axs[0].plot(R["gamma"][win & (R["event"] == 0)], R["g_th"][win & (R["event"] == 0)], "o", ms=3,
+            mfc="none", label="theory (H)")
+axs[0].set_xlabel("gamma"); axs[0].set_ylabel("g [k_N]"); axs[0].legend(fontsize=7)
+axs[1].plot(R["gamma"][win], R["lambda_min"][win], ".", ms=3)
+axs[1].set_xlabel("gamma"); axs[1].set_ylabel("lambda_min [k_N]")
+save_figure(fig, "fig_4_7", dict(gamma=R["gamma"][win], g_sim=R["g_sim"][win], g_th=R["g_th"][win],
+                                 lambda_min=R["lambda_min"][win], event=R["event"][win]), meta)
+fig, ax = new_figure()
+ax.plot(R["gamma"][win], R["sigma"][win], "o", ms=2, label="simulation")
+ax.plot(R["gamma"][win], R["sigma_th"][win], "-", lw=0.8, label="theory (Eq. 4.51)")
+ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend(fontsize=7)
+ins = ax.inset_axes([0.58, 0.1, 0.38, 0.38])
+ze = np.abs(R["gamma"] - gev[0]) < 4e-4
+ins.plot(R["gamma"][ze], R["sigma"][ze], "o", ms=2); ins.plot(R["gamma"][ze], R["sigma_th"][ze], "-", lw=0.8)
+save_figure(fig, "fig_4_8", dict(gamma=R["gamma"][win], sigma=R["sigma"][win],
+                                 sigma_th=R["sigma_th"][win]), meta)
+for e in coarse.events:
+    print(f"event at gamma_c = {e['scalars'][1]:.4f}: stress drop {e['scalars'][2] - e['scalars'][3]:.2e} k_N, "
+          f"g {e['scalars'][4]:.4f} -> {e['scalars'][5]:.4f}, lambda_min {e['scalars'][6]:.4f} -> "
+          f"{e['scalars'][7]:.4f}, contacts created {len(e['created'])}, broken {len(e['broken'])}")
+d = np.abs(R["g_sim"] - R["g_th"])[okw]
+print(f"Fig. 4.7: max |g_sim - g_th| on smooth steps of the window {d.max():.2e} k_N (O(Delta gamma g') "
+      f"forward-difference error plus |g_H - g_J|)")
+
+# %% [markdown]
+# ### Verdict for Figs. 4.4–4.8 (numbers printed above)
+# * Fig. 4.4: the lowest mode changes across the event (overlap of the eigenvectors well below 1) and
+#   lambda_min jumps (C22); rotations (colour) take part in the mode. At N = 128 the domain/quadrupole
+#   structure the thesis describes for N = 1024 cannot be judged.
+# * Fig. 4.5: the simulated relaxation rate equals the theory of the exact kernel Jacobian to ~1e-6
+#   relative; the thesis's Hessian theory differs by ~1e-2 relative (invisible in a quiver plot, as the
+#   thesis says, but not round-off: the projection's history term, App. I).
+# * Fig. 4.6: the non-affine displacement at gamma_c is collective (participation printed), with rotations.
+# * Figs. 4.7/4.8: theory and simulated g agree on smooth steps to the forward-difference error; g and
+#   lambda_min jump at the first event (contacts broken); the second event of this sample is a tiny stress
+#   drop without contact change and with continuous lambda_min. Window: around our sample's events, not
+#   the thesis's 0 <= gamma <= 0.002.

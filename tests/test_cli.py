@@ -152,7 +152,7 @@ def test_second_reproduce_recomputes_nothing(project, reproduced, capsys):
     # a deleted figure makes its chapter run again
     (project / "figures" / "fig_2_1.pdf").unlink()
     capsys.readouterr()
-    assert main(_args(project, "reproduce", "--no-validate", "--chapters",
+    assert main(_args(project, "reproduce", "--no-validate", "--only", "ch2", "--chapters",
                       str(project / "chapters"))) == 0
     assert "ch2_dummy: unchanged" not in capsys.readouterr().out
     assert (project / "figures" / "fig_2_1.pdf").exists()
@@ -213,6 +213,7 @@ def test_help_has_examples(verb, capsys):
 
 
 @pytest.mark.parametrize("argv", [
+    [],
     ["frobnicate"],
     ["reproduce", "--scale", "huge"],
     ["reproduce", "--workers", "0"],
@@ -227,7 +228,7 @@ def test_help_has_examples(verb, capsys):
 ])
 def test_bad_input_exit_2_one_line(project, argv, capsys):
     full = argv + (["--chapters", str(project / "chapters")]
-                   if argv[0] in ("reproduce", "notebook") and "--chapters" not in argv
+                   if argv and argv[0] in ("reproduce", "notebook") and "--chapters" not in argv
                    and argv != ["notebook"] else [])
     assert main(full) == 2
     err = capsys.readouterr().err

@@ -143,8 +143,9 @@ def build_parser() -> argparse.ArgumentParser:
     f = sub.add_parser("figures", formatter_class=fmt,
                        help="regenerate figures from stored results (no recomputation)",
                        description="Execute the chapters with THESIS_REPRO_NO_COMPUTE=1: every "
-                                   "result must come from the store; a chapter that needs a "
-                                   "missing result fails and says so.",
+                                   "result a chapter takes from the store must be there (a "
+                                   "missing one fails the chapter, which says so); computations "
+                                   "a chapter does not keep in the store are redone.",
                        epilog="examples:\n  thesis-repro figures\n  thesis-repro figures --only ch4\n")
     common(f, chapters=True)
     f.add_argument("--only", type=_csv, metavar="LIST", help="comma-separated chapters")
@@ -560,27 +561,35 @@ def cmd_results(args) -> int:
     if not names:
         _say(f"no records in {st.root}")
         return 0
+    from .store import SCHEMA
     bad = 0
+    foreign = []
     _say(f"{'unit':<32} {'records':>7} {'corrupt':>7} {'total [s]':>10} {'per unit [s]':>12}")
     for name in names:
         keys = st.keys(name)
-        walls, ncor = [], 0
+        walls, ncor, nrec = [], 0, 0
         for k in keys:
-            if args.verify:
-                ok, _ = st.verify(name, k)
-                if not ok:
-                    ncor += 1
-                    continue
             try:
                 meta = json.loads(st.paths(name, k)[1].read_text())
-                if meta.get("wall_time_s") is not None:
-                    walls.append(float(meta["wall_time_s"]))
             except (OSError, ValueError):
+                meta = None
+            if isinstance(meta, dict) and "schema" not in meta:
+                continue            # some other program's JSON file, not a store record
+            nrec += 1
+            if meta is None or (args.verify and not st.verify(name, k)[0]):
                 ncor += 1
+                continue
+            if meta.get("wall_time_s") is not None:
+                walls.append(float(meta["wall_time_s"]))
+        if nrec == 0:
+            foreign.append(name)
+            continue
         bad += ncor
         tot = sum(walls)
         per = tot / len(walls) if walls else float("nan")
-        _say(f"{name:<32} {len(keys):>7} {ncor if args.verify else '-':>7} {tot:>10.1f} {per:>12.2f}")
+        _say(f"{name:<32} {nrec:>7} {ncor if args.verify else '-':>7} {tot:>10.1f} {per:>12.2f}")
+    if foreign:
+        _say(f"folders without store records (caches of other code): {', '.join(foreign)}")
     return 1 if bad else 0
 
 
@@ -594,8 +603,7 @@ def main(argv=None) -> int:
     try:
         args = parser.parse_args(argv)
         if args.verb is None:
-            parser.print_help()
-            return 2
+            raise UsageError(f"a verb is required ({', '.join(VERBS)}); see thesis-repro --help")
         for attr in ("results", "figures"):
             if hasattr(args, attr):
                 setattr(args, attr, _dir(getattr(args, attr), attr))

@@ -244,3 +244,39 @@ def test_console_script_bad_input_no_traceback(project):
                        timeout=120)
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert p.stderr.strip().count("\n") == 0 and "no chapter named 'nope'" in p.stderr
+
+
+def test_sigterm_stops_cleanly(tmp_path):
+    """A batch scheduler's SIGTERM: exit code 130, a one-line message, the kernel is gone."""
+    import signal
+    import time
+    ch = tmp_path / "chapters"
+    ch.mkdir()
+    flag = tmp_path / "kernel.pid"
+    (ch / "ch2_slow.py").write_text(textwrap.dedent(f'''
+        # %%
+        import os, time
+        open({str(flag)!r}, "w").write(str(os.getpid()))
+        time.sleep(300)
+    '''))
+    exe = Path(sys.executable).with_name("thesis-repro")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "thesis_repro.cli"]
+    p = subprocess.Popen(cmd + ["notebook", "ch2", "--chapters", str(ch), "--results",
+                                str(tmp_path / "r"), "--figures", str(tmp_path / "f")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while not (flag.exists() and flag.read_text()) and time.monotonic() - t0 < 120:
+        time.sleep(0.1)
+    kernel_pid = int(flag.read_text())
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and "thesis-repro: interrupted" in err
+    for _ in range(100):                 # the kernel is shut down with the command
+        try:
+            os.kill(kernel_pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(kernel_pid, signal.SIGKILL)
+        pytest.fail("kernel still alive 10 s after the command exited")

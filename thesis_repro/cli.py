@@ -17,6 +17,7 @@ Exit codes: 0 success, 1 something failed (listed in the output and the report),
 from __future__ import annotations
 
 import argparse
+import asyncio
 import hashlib
 import json
 import os
@@ -600,6 +601,29 @@ VERBS = {"reproduce": cmd_reproduce, "figures": cmd_figures, "validate": cmd_val
 def main(argv=None) -> int:
     """Entry point of ``thesis-repro``; returns the exit code (module docstring)."""
     parser = build_parser()
+    import signal
+
+    from . import runner
+
+    def _terminate(signum, frame):          # Ctrl-C, or a batch scheduler's SIGTERM
+        runner.INTERRUPTED[0] = True
+        raise KeyboardInterrupt
+
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            previous[sig] = signal.signal(sig, _terminate)
+        except ValueError:                  # not the main thread (e.g. embedded use)
+            pass
+    runner.INTERRUPTED[0] = False
+    try:
+        return _main(parser, argv)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _main(parser, argv) -> int:
     try:
         args = parser.parse_args(argv)
         if args.verb is None:
@@ -611,7 +635,7 @@ def main(argv=None) -> int:
     except UsageError as exc:
         print(f"thesis-repro: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, asyncio.CancelledError):
         print("thesis-repro: interrupted (stored results are kept; rerun to resume)", file=sys.stderr)
         return 130
 

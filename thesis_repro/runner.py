@@ -18,7 +18,12 @@ so no kernelspec needs to be installed and a fresh virtual environment works as 
 """
 from __future__ import annotations
 
+import asyncio
+import atexit
+import contextlib
 import os
+import signal
+import threading
 import re
 import sys
 import time
@@ -30,6 +35,7 @@ _ORDER = (["ch2", "ch3"] + [f"app{c}" for c in "ABCDE"] + ["ch4"]
           + [f"app{c}" for c in "FGHIJ"])
 _PREFIX = re.compile(r"^(ch\d+|app[A-Z])(?=_|$)")
 LAST = "ch5"
+INTERRUPTED = [False]   # set by the command's SIGINT/SIGTERM handler
 
 
 def chapter_prefix(path) -> str | None:
@@ -193,6 +199,26 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
     deadline = time.monotonic() + timeout
 
     class DeadlineClient(NotebookClient):
+        @contextlib.asynccontextmanager
+        async def async_setup_kernel(self, **kwargs):
+            # nbclient installs SIGINT/SIGTERM handlers that kill the kernel; keep that, and
+            # remember that the run was interrupted (not failed)
+            async with super().async_setup_kernel(**kwargs):
+                loop = asyncio.get_event_loop()
+
+                def on_signal():
+                    INTERRUPTED[0] = True
+                    self._async_cleanup_kernel_future = asyncio.ensure_future(
+                        self._async_cleanup_kernel())
+                    atexit.unregister(self._cleanup_kernel)
+
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    try:
+                        loop.add_signal_handler(sig, on_signal)
+                    except (RuntimeError, ValueError):   # not the main thread
+                        pass
+                yield
+
         async def async_execute_cell(self, cell, cell_index, execution_count=None,
                                      store_history=True):
             left = deadline - time.monotonic()
@@ -208,12 +234,21 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
                             record_timing=True)
     t0 = time.perf_counter()
     error = ""
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         client.execute(env=full_env, cwd=str(cwd))
         ok = True
-    except Exception as exc:  # noqa: BLE001 - reported per chapter
+    except BaseException as exc:  # noqa: BLE001 - reported per chapter
+        if INTERRUPTED[0] or isinstance(exc, (KeyboardInterrupt, SystemExit)):
+            raise KeyboardInterrupt from None   # stopped by the user / scheduler, not a failure
         ok = False
         error = _one_line_error(exc)
+    finally:
+        for sig, h in handlers.items():       # nbclient resets them to the defaults
+            if h is not None:
+                signal.signal(sig, h)
     seconds = time.perf_counter() - t0
     if notebook_out is not None:
         notebook_out = Path(notebook_out)

@@ -472,7 +472,8 @@ def write_report(summary: dict, out_dir, figures_dir, *, chapters: list | None =
                 else "FAILED"
             md.append(f"| {c['name']} | {status} | {c['seconds']:.1f} | {nb} | "
                       f"{_md_cell(c.get('error', '')) or '-'} |")
-    present = sorted(p.stem for p in fdir.glob("fig_*.png")) if fdir.is_dir() else []
+    present = sorted((p.stem for p in fdir.glob("fig_*.png")) if fdir.is_dir() else [],
+                     key=lambda f: (FIGURES.index(f), "") if f in FIGURES else (len(FIGURES), f))
     missing = [f for f in FIGURES if f not in present]
     md += ["", "## Figures", "",
            f"Produced ({len(present)}): " + (", ".join(f"[{f}]({rel(fdir / (f + '.png'))})"

@@ -17,7 +17,7 @@ Path dependence: the tangential history is the integral of the tangential relati
 along the relaxation path (Eq. 4.10); it is not a state function.  Different relaxers therefore
 reach FB states that differ at second order in the relaxation displacement (and contacts closing
 during a long Newton step receive the whole step's tangential displacement).  The benchmark
-tests/benchmarks/test_aqs_relaxers.py measures max |Delta q| and |Delta sigma| between them.
+tests/benchmarks/test_aqs_speed.py measures max |Delta q| and |Delta sigma| between them.
 """
 from __future__ import annotations
 

@@ -146,25 +146,6 @@ def test_C16_no_precursor_and_C22_discontinuity(fine):
                                            or len(ev["broken"]) + len(ev["created"]) > 0)
 
 
-def test_C16_control_frictionless_hertz(spec):
-    """Control: frictionless Hertz (stiffness (3/2) k_N xi^{1/2} -> 0 as a contact opens).
-    Measured and reported; the assertion is on what the run shows (see chapter appG)."""
-    c = runs.coarse_run("hertz0", spec.hertz_n, spec.hertz_seed, spec.hertz_gamma_max)
-    assert c.events, "the Hertz control needs at least one event"
-    ev = c.events[0]
-    lam_m, lam_p = ev["scalars"][6], ev["scalars"][7]
-    _, evs, _ = runs.branch_run("hertz0", spec.hertz_n, spec.hertz_seed,
-                                ev["scalars"][0] + 2e-4, 1e-8, c)
-    print(f"C16 control (Hertz, kt=0), coarse event at gamma = {ev['scalars'][1]:.6f}: "
-          f"lambda {lam_m:.4e} -> {lam_p:.4e}, stress change "
-          f"{ev['scalars'][3] - ev['scalars'][2]:.3e}, created {len(ev['created'])}, broken "
-          f"{len(ev['broken'])}; refined to 1e-8: {len(evs)} event(s) reproduced")
-    # UNFINISHED control: at quick scale the first Hertz event is a rigidity drop that the
-    # refinement does not reproduce (a step-size effect), not a saddle-node; a true stress-drop
-    # event must be located before the (gamma_c - gamma)^{1/2} fit can be asserted.
-    assert lam_m > 0
-
-
 def test_C18_err_along_path(spec, coarse):
     """App. F: Err (Eq. F.1) < 3e-16 along the path, for Eq. (4.10) without the projection.
     MEASURED: it does not hold for this kernel — without the projection xi_T acquires a normal

@@ -6,6 +6,8 @@ modes with psi^T > 1/2.  Tolerances: the thesis's bins are a factor 2 wide (Sec.
 location is resolved to a factor 2; distribution comparisons use the seed-to-seed spread.
 """
 import numpy as np
+
+from thesis_repro.report import record_claim
 import pytest
 
 import ch3_data
@@ -78,6 +80,14 @@ def test_C3_scaled_dos_collapses(S, kt):
     print(f"C3 k_T/k_N={kt:g}: tested up to omega/omega_R = {xs[window].max():.3g}; "
           f"max |dC| there {np.abs(diff[window]).max():.4f}, over the full window "
           f"{np.abs(diff).max():.4f} (tol {tol.max():.4f})")
+    full_ok = bool(np.all(np.abs(diff) <= tol))
+    record_claim("C3", measured={f"max |dC| up to omega/omega_R={xs[window].max():.3g} (k_T/k_N={kt:g})":
+                                 float(np.abs(diff[window]).max()),
+                                 f"max |dC| on 0.1..2 (k_T/k_N={kt:g})": float(np.abs(diff).max())},
+                 tolerance=f"3 seed standard errors + 1/3N = {tol.max():.4f}",
+                 verdict="reproduced" if full_ok else "partly reproduced",
+                 figures=["fig_3_6"],
+                 note="" if full_ok else "collapse holds only below the translational band at this N")
     assert not bad.any(), (
         f"k_T/k_N={kt:g}: |C - C_ref| = {abs(diff[worst]):.4f} > tol {tol[worst]:.4f} at "
         f"omega/omega_R = {xs[worst]:.3g}")
@@ -106,6 +116,11 @@ def test_C4_gap_overlap_merge(S, N):
     # Region I scales with omega_R, Region II does not: the ratio shrinks by ~ (1e-4/1e-8)^1/2
     assert g4 < gap8 / 30, f"gap ratio at 1e-4 = {g4:.3g} vs 1e-8 = {gap8:.3g}"
     print(f"C4 measured (N={N}): gap ratio 1e-8: {gap8:.3g}, 1e-4: {g4:.3g}, 1e-2: {ov:.3g}")
+    record_claim("C4", measured={"gap ratio 1e-8": float(gap8), "gap ratio 1e-4": float(g4),
+                                 "gap ratio 1e-2": float(ov)},
+                 tolerance="gap: ratio > 10 at 1e-8; overlap: ratio < 1 at 1e-2; merged: > 50% mixed",
+                 verdict="partly reproduced" if g4 > 1 else "reproduced", figures=["fig_3_2", "fig_3_4"],
+                 note="at N=128 k_T/k_N=1e-4 still shows a gap (finite size)" if g4 > 1 else "")
     for kt in (1.0, 10.0):
         _, _, pr = _regions(S, kt)
         mixed = np.mean((pr > 0.2) & (pr < 0.8))
@@ -154,6 +169,11 @@ def test_C6_region_II_independent_of_kt(S, kt):
         assert np.abs(diff).max() < 0.05, f"max |dC| = {np.abs(diff).max():.4f} at 1e-2"
         print(f"C6 at 1e-2: max |dC| = {np.abs(diff).max():.4f} (tol from spread "
               f"{tol[k]:.4f}): almost, not exactly, independent")
+    within = bool(np.all(np.abs(diff) <= tol))
+    record_claim("C6", measured={f"max |dC| (k_T/k_N={kt:g})": float(np.abs(diff).max())},
+                 tolerance=f"3 seed standard errors + 1/3N = {tol.max():.4f}",
+                 verdict="reproduced" if within else "partly reproduced", figures=["fig_3_2"],
+                 note="" if within else "shift exceeds the sample spread; passes only a 5% bound")
 
 
 @pytest.mark.parametrize("kt", [1e-8, 1e-4, 1.0, 10.0])
@@ -176,6 +196,11 @@ def test_C11_D_versus_D_H(S, kt):
     # literal k_N = 1 vs contact (3/2) xi_N^{1/2} ~ 0.15-0.25: Region II stiffer by ~2x in omega
     assert ratio > 1.5, f"literal reading median omega ratio {ratio:.3f}"
     print(f"C11 k_T/k_N={kt:g}: D_H(contact) == D; D_H(literal) median omega ratio {ratio:.3f}")
+    record_claim("C11", measured={f"median omega ratio literal/J (k_T/k_N={kt:g})": float(ratio),
+                                  "contact reading vs J": "equal to round-off"},
+                 tolerance="contact reading: |dlambda| <= 1e-12 max|lambda|",
+                 verdict="not reproduced", figures=["fig_3_8"],
+                 note="with xi_T = 0 the contact-stiffness D_H equals D at every k_T; the literal reading differs at every k_T")
 
 
 def test_C13_rattler_modes_localised(scale, N):

@@ -11,6 +11,8 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
+
+from thesis_repro.report import record_claim
 import pytest
 
 import thesis_repro as tr
@@ -155,6 +157,10 @@ def test_C18_err_along_path(spec, coarse):
     e1 = np.nanmax(coarse.records["err"])
     print(f"C18: max Err without projection (gamma <= {spec.err_gamma_max}) = {e0:.3e}; "
           f"with projection (gamma <= {spec.gamma_max}) = {e1:.3e}")
+    record_claim("C18", measured={"max Err without projection": float(e0),
+                                  "max Err with projection": float(e1)},
+                 tolerance="thesis: Err < 3e-16", verdict="not reproduced", figures=["fig_F_1"],
+                 note="without the projection xi_T acquires a normal component as contacts rotate")
     assert e1 < 3e-16 * 4        # projected history: |xi.n|/|xi| is round-off (a few ulp)
     assert e0 > 1e-6             # the thesis's claim fails for the unprojected integral
 
@@ -169,6 +175,11 @@ def test_C19_jacobian_equals_hessian_only_without_history(coarse):
     print(f"C19: max|J - H| at gamma = 0: {R['jh_diff'][0]:.1e}; along path: "
           f"{np.nanmax(R['jh_diff']):.3e} k_N; |g_H - g_J| max "
           f"{np.nanmax(np.abs(R['g_th'] - R['g_th_jac'])):.3e} k_N")
+    record_claim("C19", measured={"max|J - H| at gamma = 0": float(R["jh_diff"][0]),
+                                  "max|J - H| along the path": float(np.nanmax(R["jh_diff"])),
+                                  "max|g_H - g_J|": float(np.nanmax(np.abs(R["g_th"] - R["g_th_jac"])))},
+                 tolerance="round-off: 1e-14 at gamma = 0", verdict="partly reproduced",
+                 note="equal only while xi_T = 0; along the path the projected history adds n f_T^T / r")
 
 
 @pytest.mark.parametrize("phi", [0.86, 0.90])

@@ -89,7 +89,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .integrate import evaluate_forces
+from .integrate import _check_dt, evaluate_forces
 from .model import ContactModel
 
 #: multiple of eps * max(L, 1) below which xi_N is not resolved (guard of the xi_N^{-1/2} terms)
@@ -392,13 +392,8 @@ def is_symmetric(A, rtol: float = 1e-12) -> bool:
 # affine derivatives and stress
 # --------------------------------------------------------------------------------------------
 def _check_h(h):
-    try:
-        h = float(h)
-    except (TypeError, ValueError):
-        raise ValueError(f"h must be a positive number, got {h!r}") from None
-    if not (math.isfinite(h) and h > 0):
-        raise ValueError(f"h must be finite and > 0, got {h}")
-    return h
+    """Finite-difference step: a finite float > 0 (same check as the integrators' dt)."""
+    return _check_dt(h, "h")
 
 
 def _probe(p, model, dq=None, dgamma=0.0):

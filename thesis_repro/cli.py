@@ -166,12 +166,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", formatter_class=fmt, help="run the benchmarks, print a summary",
                        description="Run pytest-benchmark on the benchmark suite "
-                                   "(--benchmark-only) and summarise median times and extra info.",
-                       epilog="examples:\n  thesis-repro bench\n  thesis-repro bench -k force\n")
+                                   "(--benchmark-only, OPENBLAS_NUM_THREADS=1 unless set) and "
+                                   "summarise: median time and peak memory per benchmark, the "
+                                   "stage x N table with fitted cost exponents (t ~ N^a), and "
+                                   "alternatives side by side as time ratios with the accuracy "
+                                   "each reached. Raw data: <results>/_bench/benchmark.json.",
+                       epilog="examples:\n  thesis-repro bench\n  thesis-repro bench -k force\n"
+                              "  thesis-repro bench -k stages --markdown bench.md\n"
+                              "  thesis-repro bench --json results/_bench/benchmark.json "
+                              "--markdown bench.md\n")
     common(b, scale=False, figures=False)
     b.add_argument("--benchmarks", metavar="DIR", default=None,
                    help="benchmark folder (default tests/benchmarks)")
     b.add_argument("-k", metavar="EXPR", dest="keyword", help="pytest -k expression")
+    b.add_argument("--markdown", metavar="FILE", default=None,
+                   help="also write the summary as Markdown (tables for the README)")
+    b.add_argument("--json", metavar="FILE", dest="from_json", default=None,
+                   help="summarise this pytest-benchmark JSON instead of running the suite")
 
     n = sub.add_parser("notebook", formatter_class=fmt, help="execute one chapter into an .ipynb",
                        description="Execute one chapter (prefix, stem or path) as a notebook "
@@ -491,37 +502,54 @@ def cmd_validate(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .runner import default_dir
-    bdir = _dir(args.benchmarks if args.benchmarks else default_dir("tests/benchmarks"),
-                "benchmarks", must_exist=True)
-    out = Path(args.results).resolve() / "_bench"
-    out.mkdir(parents=True, exist_ok=True)
-    jpath = out / "benchmark.json"
-    if jpath.exists():
-        jpath.unlink()
-    cmd = [sys.executable, "-m", "pytest", str(bdir), "-q", "--benchmark-only",
-           f"--benchmark-json={jpath}", "-p", "no:cacheprovider"]
-    if args.keyword:
-        cmd += ["-k", args.keyword]
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=str(bdir.parent))
-    if not jpath.exists():
-        _say(f"no benchmark results (pytest exit code {proc.returncode})")
-        return 0 if proc.returncode == 5 else 1
-    data = json.loads(jpath.read_text())
-    rows = []
-    for bm in data.get("benchmarks", []):
-        st = bm.get("stats", {})
-        extra = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                          for k, v in (bm.get("extra_info") or {}).items())
-        rows.append((bm.get("fullname", bm.get("name", "?")).split("::")[-1],
-                     st.get("median", float("nan")), st.get("stddev", float("nan")),
-                     st.get("rounds", 0), extra))
-    _say(f"{'benchmark':<48} {'median [s]':>12} {'stddev [s]':>12} {'rounds':>6}  extra")
-    for r in rows:
-        _say(f"{r[0][:48]:<48} {r[1]:>12.4g} {r[2]:>12.3g} {r[3]:>6}  {r[4]}")
-    _say(f"{len(rows)} benchmarks in {time.perf_counter() - t0:.1f} s; raw data: {jpath}")
-    return 0 if proc.returncode in (0, 5) else 1
+    from . import bench
+    machine = bench.machine_description()
+    rc = 0
+    if args.from_json:
+        jpath = Path(args.from_json)
+        if not jpath.is_file():
+            raise UsageError(f"benchmark JSON {str(jpath)!r} does not exist")
+        machine = {}      # describe the machine of the JSON (its machine_info), not this one
+        t0 = time.perf_counter()
+    else:
+        from .runner import default_dir
+        bdir = _dir(args.benchmarks if args.benchmarks else default_dir("tests/benchmarks"),
+                    "benchmarks", must_exist=True)
+        out = Path(args.results).resolve() / "_bench"
+        out.mkdir(parents=True, exist_ok=True)
+        jpath = out / "benchmark.json"
+        if jpath.exists():
+            jpath.unlink()
+        cmd = [sys.executable, "-m", "pytest", str(bdir), "-q", "--benchmark-only",
+               f"--benchmark-json={jpath}", "-p", "no:cacheprovider", "-p", "no:randomly"]
+        if args.keyword:
+            cmd += ["-k", args.keyword]
+        env = dict(os.environ)
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")
+        machine["load_before"] = machine.pop("load")
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, cwd=str(bdir.parent), env=env)
+        try:
+            machine["load_after"] = os.getloadavg()
+        except OSError:
+            pass
+        if not jpath.exists():
+            _say(f"no benchmark results (pytest exit code {proc.returncode})")
+            return 0 if proc.returncode == 5 else 1
+        rc = 0 if proc.returncode in (0, 5) else 1
+    try:
+        summary = bench.summarise(jpath)
+    except (ValueError, json.JSONDecodeError) as exc:
+        raise UsageError(f"{jpath}: not a pytest-benchmark JSON ({exc})") from None
+    _say(bench.format_text(summary))
+    if args.markdown:
+        md = Path(args.markdown)
+        md.parent.mkdir(parents=True, exist_ok=True)
+        md.write_text(bench.format_markdown(summary, machine) + "\n")
+        _say(f"markdown summary: {md}")
+    _say(f"{len(summary['records'])} benchmarks in {time.perf_counter() - t0:.1f} s; "
+         f"raw data: {jpath}")
+    return rc
 
 
 def cmd_notebook(args) -> int:

@@ -1,8 +1,9 @@
 """Sample pipeline of Chapter 3: packings, spectra and linear-response rigidity (plain arrays).
 
 Packings are built once per (seed, phi) on one frictionless compression path
-(:func:`thesis_repro.protocols.prepare` with the frictionless Hertz model), cached in an ``.npz``
-under the results folder (``THESIS_REPRO_RESULTS``, default ``./results``; atomic write), and
+(:func:`thesis_repro.protocols.prepare` with the frictionless Hertz model), stored as records
+``ch3_packing`` (one per seed x phi) of the result store :class:`thesis_repro.store.Store` under
+``THESIS_REPRO_RESULTS`` (default ``./results``), and
 reused for every k_T/k_N: friction is switched on from the same frictionless FB state
 (theta_i = 0, xi_T = 0, Sec. 2.3.2), which with xi_T = 0 is already force balanced, so no
 relaxation is needed (checked: the residual is the frictionless one, < F_Th).
@@ -10,19 +11,16 @@ relaxation is needed (checked: the residual is the frictionless one, < F_Th).
 :func:`analyse` returns, for one packing and one k_T/k_N, the spectrum of M^{-1}J (omega, psi^T,
 psi^R, p_n; with and without rattlers), optionally the effective-Hessian spectra (App. E) and the
 rigidities (G_A; G_NA direct / eigen-expansion / thesis formula; simulated G).  Results of
-:func:`analyse` are cached per (N, phi, k_T, seed, options) as ``.npz`` in the same folder.
+:func:`analyse` are stored per (N, phi, k_T, seed, options) as one record ``ch3_sample``.
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 from pathlib import Path
 
 import numpy as np
 
 from .model import ContactModel, thesis_hertz
-from .neighbors import Contacts
 from .packing import Packing
 from .protocols import F_TH, prepare, residual, switch_on_friction
 
@@ -46,42 +44,35 @@ def parameters(scale: str) -> dict:
 
 
 def results_dir() -> Path:
-    """``THESIS_REPRO_RESULTS`` or ``./results`` (created)."""
+    """``THESIS_REPRO_RESULTS`` or ``./results`` (created): the root of the result store."""
     d = Path(os.environ.get("THESIS_REPRO_RESULTS", "results"))
     d.mkdir(parents=True, exist_ok=True)
     return d
 
 
-def _atomic_savez(path: Path, **arrays):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+def _store():
+    from .store import Store
+    return Store(results_dir())
 
 
-def _key(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+def _not_computed(what: str):
+    from .store import NotComputedError
+    return NotComputedError(f"{what} is not in the store {results_dir()} "
+                            "(THESIS_REPRO_NO_COMPUTE is set; run `thesis-repro reproduce`)")
 
 
 # --- packings -------------------------------------------------------------------------------------
 
-def packing_cache_path(n, phis, seed, increment, tol_intermediate) -> Path:
-    k = _key(dict(n=n, phis=sorted(float(p) for p in phis), seed=seed, inc=increment,
-                  tol_mid=tol_intermediate, F=F_TH))
-    return results_dir() / "ch3_packings" / f"N{n}_seed{seed}_{k}.npz"
+#: store unit of one frictionless FB packing (one sample x one phi of a compression path)
+PACKING_UNIT = "ch3_packing"
 
 
-def _pack(p: Packing, tag: str) -> dict:
-    return {f"{tag}_q": p.q, f"{tag}_diam": p.diam, f"{tag}_mass": p.mass,
-            f"{tag}_inertia": p.inertia, f"{tag}_L": np.float64(p.L),
-            f"{tag}_gamma": np.float64(p.gamma)}
-
-
-def _unpack(a, tag: str) -> Packing:
-    n = a[f"{tag}_q"].shape[0]
-    return Packing(np.array(a[f"{tag}_q"]), np.zeros((n, 3)), np.array(a[f"{tag}_diam"]),
-                   np.array(a[f"{tag}_mass"]), np.array(a[f"{tag}_inertia"]),
-                   float(a[f"{tag}_L"]), float(a[f"{tag}_gamma"]), Contacts())
+def packing_params(n, phis, seed, increment, tol_intermediate, phi) -> dict:
+    """Store parameters of the packing of ``seed`` at ``phi`` on the compression path ``phis``."""
+    return dict(n=int(n), path_phis=sorted(float(p) for p in phis), seed=int(seed),
+                increment=float(increment),
+                tol_intermediate=None if tol_intermediate is None else float(tol_intermediate),
+                tol=F_TH, phi=float(phi), model="hertz_frictionless", protocol="prepare")
 
 
 def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
@@ -89,28 +80,50 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
     """Frictionless Hertzian FB packings ``{(seed, phi): Packing}`` (Sec. 2.3, SPEC §2).
 
     One compression path per seed through all ``phis`` (increment Phi, intermediate increments
-    relaxed to ``tol_intermediate``, snapshots to F_Th).  Cached per seed as ``.npz``.
+    relaxed to ``tol_intermediate``, snapshots to F_Th).  With ``cache`` every (seed, phi) is one
+    record ``ch3_packing`` of the result store (:mod:`thesis_repro.store`, root
+    :func:`results_dir`), with its residual as status; a seed whose records are all present is
+    loaded, otherwise its path is computed and stored.
+
+    Raises
+    ------
+    NotComputedError
+        If a record is missing and computing is switched off (``THESIS_REPRO_NO_COMPUTE``).
+    RuntimeError
+        If a packing is not force balanced (residual >= F_Th).
     """
+    import time
+
+    from .store import compute_enabled, packing_arrays, packing_from_arrays
     phis = tuple(sorted(float(p) for p in phis))
     free = ContactModel(normal="hertz")
+    st = _store() if cache else None
     out = {}
     for seed in seeds:
-        path = packing_cache_path(n, phis, seed, increment, tol_intermediate)
+        pars = {phi: packing_params(n, phis, seed, increment, tol_intermediate, phi)
+                for phi in phis}
         snaps = None
-        if cache and path.exists():
-            try:
-                with np.load(path, allow_pickle=False) as a:
-                    snaps = {phi: _unpack(a, f"phi{phi:.6f}") for phi in phis}
-            except (OSError, KeyError, ValueError):
-                snaps = None
+        if st is not None:
+            recs = {phi: st.load(PACKING_UNIT, pars[phi]) for phi in phis}
+            if all(r is not None for r in recs.values()):
+                snaps = {phi: packing_from_arrays(r.arrays) for phi, r in recs.items()}
+                st.loaded += len(phis)
         if snaps is None:
+            if not compute_enabled():
+                raise _not_computed(f"{PACKING_UNIT} N={n} seed={seed} phis={list(phis)} "
+                                    f"(increment {increment:g})")
+            t0 = time.perf_counter()
             snaps = prepare(n, phis, free, seed=seed, increment=increment, tol=F_TH,
                             tol_intermediate=tol_intermediate)
-            if cache:
-                arrays = {}
+            wall = time.perf_counter() - t0
+            if st is not None:
                 for phi, p in snaps.items():
-                    arrays.update(_pack(p, f"phi{phi:.6f}"))
-                _atomic_savez(path, **arrays)
+                    res = residual(p, free)
+                    st.save(PACKING_UNIT, pars[phi], packing_arrays(p),
+                            status=dict(converged=bool(res < F_TH), residual=float(res),
+                                        tol=F_TH),
+                            wall_time_s=wall / len(phis))
+                    st.computed += 1
         for phi in phis:
             p = snaps[phi]
             res = residual(p, free)
@@ -215,10 +228,28 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
     return out
 
 
-def analysis_cache_path(n, phi, kt, seed, opts, pack_key) -> Path:
-    k = _key(dict(schema=SCHEMA, n=n, phi=float(phi), kt=float(kt), seed=seed, opts=opts,
-                  pack=pack_key))
-    return results_dir() / "ch3_samples" / f"N{n}_phi{phi:.4f}_kt{kt:.3g}_s{seed}_{k}.npz"
+#: store unit of one analysis (one sample x one (phi, k_T/k_N) x one set of options)
+SAMPLE_UNIT = "ch3_sample"
+
+
+def sample_params(n, phi, kt, seed, opts: dict, increment, tol_intermediate, phis) -> dict:
+    """Store parameters of the :func:`analyse` record of one grid point."""
+    return dict(schema=SCHEMA, n=int(n), phi=float(phi), kt=float(kt), seed=int(seed),
+                opts={k: opts[k] for k in sorted(opts)},
+                packing=dict(path_phis=sorted(float(p) for p in phis),
+                             increment=float(increment),
+                             tol_intermediate=None if tol_intermediate is None
+                             else float(tol_intermediate)))
+
+
+def _sample_status(rec: dict) -> dict:
+    st = {}
+    if "residual" in rec:
+        st["spectrum_residual"] = float(rec["residual"])
+    if "sim_residual" in rec:
+        st["sim_residual"] = float(rec["sim_residual"])
+        st["converged"] = bool(float(rec["sim_residual"]) < F_TH)
+    return st
 
 
 def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
@@ -227,37 +258,57 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
     """:func:`analyse` over a grid; returns ``{(phi, kt, seed): dict of arrays}``.
 
     ``opts`` are passed to :func:`analyse` (spectra, rigidity, simulate, hessian, dgamma).
-    Packings and analyses are cached under :func:`results_dir`.
+    With ``cache`` each grid point is one record ``ch3_sample`` of the result store (root
+    :func:`results_dir`; parameters :func:`sample_params`), loaded when present; packings are
+    prepared (or loaded) only if some point is missing.
+
+    Raises
+    ------
+    NotComputedError
+        If a record is missing and computing is switched off (``THESIS_REPRO_NO_COMPUTE``).
     """
+    import time
+
+    from .store import compute_enabled
     phis = tuple(sorted(float(x) for x in phis))
-    packs = prepare_packings(n, phis, seeds, increment=increment,
-                             tol_intermediate=tol_intermediate, cache=cache)
-    pack_key = _key(dict(inc=increment, tol=tol_intermediate, phis=phis))
+    st = _store() if cache else None
     out = {}
     grid = [(phi, float(kt), seed) for phi in phis for kt in kts for seed in seeds]
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=len(grid), desc=f"ch3 N={n}", leave=False)
-    for phi, kt, seed in grid:
-        path = analysis_cache_path(n, phi, kt, seed, sorted(opts.items()), pack_key)
-        rec = None
-        if cache and path.exists():
-            try:
-                with np.load(path, allow_pickle=False) as a:
-                    rec = {k: a[k] for k in a.files}
-            except (OSError, ValueError):
-                rec = None
+    pars = {g: sample_params(n, g[0], g[1], g[2], opts, increment, tol_intermediate, phis)
+            for g in grid}
+    missing = []
+    for g in grid:
+        rec = st.load(SAMPLE_UNIT, pars[g]) if st is not None else None
         if rec is None:
+            missing.append(g)
+        else:
+            st.loaded += 1
+            out[g] = rec.arrays
+    if missing and not compute_enabled():
+        phi, kt, seed = missing[0]
+        raise _not_computed(f"{SAMPLE_UNIT} N={n} phi={phi} kt={kt:g} seed={seed} opts={opts} "
+                            f"({len(missing)} of {len(grid)} grid points missing)")
+    if missing:
+        packs = prepare_packings(n, phis, sorted({g[2] for g in missing}), increment=increment,
+                                 tol_intermediate=tol_intermediate, cache=cache)
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+            bar = tqdm(total=len(missing), desc=f"ch3 N={n}", leave=False)
+        for g in missing:
+            phi, kt, seed = g
+            t0 = time.perf_counter()
             rec = analyse(packs[(seed, phi)], kt, **opts)
-            if cache:
-                _atomic_savez(path, **rec)
-        out[(phi, kt, seed)] = rec
+            if st is not None:
+                st.save(SAMPLE_UNIT, pars[g], rec, status=_sample_status(rec),
+                        wall_time_s=time.perf_counter() - t0)
+                st.computed += 1
+            out[g] = rec
+            if bar is not None:
+                bar.update(1)
         if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
-    return out
+            bar.close()
+    return {g: out[g] for g in grid}
 
 
 # --- aggregation helpers ---------------------------------------------------------------------

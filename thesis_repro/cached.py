@@ -1,0 +1,201 @@
+"""Chapter computations through the result store: :func:`cached` (one store record per call).
+
+A chapter that computes directly wraps its heavy call::
+
+    results = cached("ch2_verlet", {"scale": SCALE}, va.run_chapter2, SCALE)
+
+The first time, ``va.run_chapter2(SCALE)`` runs and its value is written as one record of the
+:class:`~thesis_repro.store.Store` (``<results>/ch2_verlet/<key>.npz`` + ``.json``); later calls
+(a second ``thesis-repro reproduce``, ``thesis-repro figures``) load it.  With
+``THESIS_REPRO_NO_COMPUTE=1`` a missing record raises :class:`~thesis_repro.store.NotComputedError`
+naming the unit — never a silent computation.
+
+Encoding of the value (no pickle: the arrays load with ``allow_pickle=False``).  Arrays go to the
+``.npz`` as ``a0, a1, ...``; the structure is JSON in the sidecar's ``scalars["tree"]``:
+
+=================================  =========================================================
+value                              JSON node
+=================================  =========================================================
+None, bool, int, str, finite float  itself
+non-finite float                   ``{"__float__": "nan" | "inf" | "-inf"}``
+numpy array                        ``{"__array__": "a3"}``
+numpy scalar                       ``{"__array__": "a3", "scalar": true}`` (0-d array)
+list                               list
+tuple                              ``{"__tuple__": [...]}``
+dict with str keys                 ``{"__map__": {key: node}}``
+dict with other keys               ``{"__dict__": [[key node, value node], ...]}``
+dataclass / namedtuple of the      ``{"__dataclass__": "thesis_repro.mod:Class", "fields": {...}}``
+package                            (restored field by field, ``__post_init__`` not rerun)
+:class:`~thesis_repro.Packing`     ``{"__packing__": "pk0_"}`` (arrays of
+                                   :func:`thesis_repro.store.packing_arrays`, prefix pk0_)
+=================================  =========================================================
+
+Anything else (functions, arbitrary objects, classes outside ``thesis_repro``) raises
+ValueError at the first save, so a chapter cannot store what it could not read back.
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import math
+
+import numpy as np
+
+from .store import NotComputedError, Record, Store, UnitResult, packing_arrays, packing_from_arrays
+
+__all__ = ["cached", "encode", "decode", "NotComputedError"]
+
+#: bump to invalidate every record written by :func:`cached` (encoding change)
+ENCODING = 1
+
+
+class _Encoder:
+    def __init__(self):
+        self.arrays = {}
+
+    def _array(self, a, scalar=False):
+        key = f"a{len(self.arrays)}"
+        a = np.asarray(a)
+        if a.dtype.hasobject:
+            raise ValueError("cannot store an object array")
+        self.arrays[key] = a
+        return {"__array__": key, "scalar": True} if scalar else {"__array__": key}
+
+    def __call__(self, v):
+        from .packing import Packing
+        if v is None or isinstance(v, (bool, str)):
+            return v
+        if isinstance(v, np.ndarray):
+            return self._array(v)
+        if isinstance(v, np.generic):
+            return self._array(v, scalar=True)
+        if isinstance(v, int):
+            return int(v)
+        if isinstance(v, float):
+            if math.isfinite(v):
+                return float(v)
+            return {"__float__": "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")}
+        if isinstance(v, Packing):
+            prefix = f"pk{len(self.arrays)}_"
+            for k, a in packing_arrays(v, prefix).items():
+                self.arrays[k] = np.asarray(a)
+            return {"__packing__": prefix}
+        if isinstance(v, tuple) and hasattr(v, "_fields"):          # namedtuple
+            return self._object(v, {f: getattr(v, f) for f in v._fields})
+        if isinstance(v, tuple):
+            return {"__tuple__": [self(x) for x in v]}
+        if isinstance(v, list):
+            return [self(x) for x in v]
+        if isinstance(v, dict):
+            if all(isinstance(k, str) for k in v):
+                return {"__map__": {k: self(x) for k, x in v.items()}}
+            return {"__dict__": [[self(k), self(x)] for k, x in v.items()]}
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            return self._object(v, {f.name: getattr(v, f.name) for f in dataclasses.fields(v)})
+        raise ValueError(f"cannot store a value of type {type(v).__module__}."
+                         f"{type(v).__qualname__} (see thesis_repro.cached for what is stored)")
+
+    def _object(self, v, fields):
+        cls = type(v)
+        if not cls.__module__.startswith("thesis_repro"):
+            raise ValueError(f"cannot store {cls.__module__}.{cls.__qualname__}: only dataclasses "
+                             "and namedtuples of thesis_repro are restored")
+        return {"__dataclass__": f"{cls.__module__}:{cls.__qualname__}",
+                "fields": {k: self(x) for k, x in fields.items()}}
+
+
+def encode(value) -> tuple[dict, object]:
+    """``(arrays, tree)`` of a value (module docstring); raises ValueError for what is not stored."""
+    enc = _Encoder()
+    tree = enc(value)
+    return enc.arrays, tree
+
+
+def _class(path: str):
+    mod, _, qual = path.partition(":")
+    if not mod.startswith("thesis_repro"):
+        raise ValueError(f"refusing to restore class {path!r} outside thesis_repro")
+    obj = importlib.import_module(mod)
+    for part in qual.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def decode(tree, arrays):
+    """Inverse of :func:`encode`."""
+    if tree is None or isinstance(tree, (bool, int, float, str)):
+        return tree
+    if isinstance(tree, list):
+        return [decode(x, arrays) for x in tree]
+    if not isinstance(tree, dict) or len(tree) == 0:
+        raise ValueError(f"malformed stored node {tree!r}")
+    if "__array__" in tree:
+        a = arrays[tree["__array__"]]
+        return a[()] if tree.get("scalar") else a
+    if "__float__" in tree:
+        return float(tree["__float__"])
+    if "__tuple__" in tree:
+        return tuple(decode(x, arrays) for x in tree["__tuple__"])
+    if "__map__" in tree:
+        return {k: decode(x, arrays) for k, x in tree["__map__"].items()}
+    if "__dict__" in tree:
+        return {_hashable(decode(k, arrays)): decode(x, arrays) for k, x in tree["__dict__"]}
+    if "__packing__" in tree:
+        p = tree["__packing__"]
+        return packing_from_arrays({k: v for k, v in arrays.items() if k.startswith(p)}, p)
+    if "__dataclass__" in tree:
+        cls = _class(tree["__dataclass__"])
+        fields = {k: decode(x, arrays) for k, x in tree["fields"].items()}
+        if isinstance(cls, type) and issubclass(cls, tuple):        # namedtuple
+            return cls(**fields)
+        obj = cls.__new__(cls)
+        for k, x in fields.items():
+            object.__setattr__(obj, k, x)
+        return obj
+    raise ValueError(f"malformed stored node with keys {sorted(tree)}")
+
+
+def _hashable(k):
+    return k.item() if isinstance(k, np.generic) else k
+
+
+def cached(name: str, params: dict, fn, *args, store: Store | None = None, status=None,
+           **kwargs):
+    """``fn(*args, **kwargs)``, computed once and stored as the record ``(name, params)``.
+
+    Parameters
+    ----------
+    name : str
+        Unit name (store folder), e.g. ``"ch2_verlet"``.
+    params : dict
+        Everything the value depends on (scale, sizes, seeds, ...); JSON-able
+        (:func:`thesis_repro.store.canonical`).  The key is their hash.
+    fn : callable
+        The computation; its return value must be encodable (module docstring).
+    store : Store, optional
+        Default ``Store()`` (``THESIS_REPRO_RESULTS`` or ``./results``).
+    status : callable, optional
+        ``status(value) -> dict`` convergence status written to the sidecar.
+
+    Returns
+    -------
+    The value (decoded from the record when it was stored).
+
+    Raises
+    ------
+    NotComputedError
+        If the record is missing and ``THESIS_REPRO_NO_COMPUTE`` is set.
+    ValueError
+        If the value cannot be encoded (nothing is written then).
+    """
+    st = store if store is not None else Store()
+    full = {"encoding": ENCODING, **params}
+
+    def unit(_params):
+        value = fn(*args, **kwargs)
+        arrays, tree = encode(value)
+        return UnitResult(arrays=arrays, scalars={"tree": tree},
+                          status=dict(status(value)) if status is not None else {})
+
+    rec: Record = st.get_or_compute(name, full, unit)
+    return decode(rec.scalars["tree"], rec.arrays)

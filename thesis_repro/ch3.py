@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .model import ContactModel, thesis_hertz
+from .neighbors import Contacts
 from .packing import Packing
 from .protocols import F_TH, prepare, residual, switch_on_friction
 
@@ -59,6 +60,50 @@ def _not_computed(what: str):
     from .store import NotComputedError
     return NotComputedError(f"{what} is not in the store {results_dir()} "
                             "(THESIS_REPRO_NO_COMPUTE is set; run `thesis-repro reproduce`)")
+
+
+# --- former cache layout (before the store): adopted into records when present -----------------
+
+def _legacy_key(obj) -> str:
+    import hashlib
+    import json
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _legacy_packings(n, phis, seed, increment, tol_intermediate):
+    """Packings of the former ``ch3_packings/*.npz`` cache, or None."""
+    k = _legacy_key(dict(n=n, phis=sorted(float(p) for p in phis), seed=seed, inc=increment,
+                         tol_mid=tol_intermediate, F=F_TH))
+    path = results_dir() / "ch3_packings" / f"N{n}_seed{seed}_{k}.npz"
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as a:
+            out = {}
+            for phi in phis:
+                t = f"phi{phi:.6f}"
+                m = a[f"{t}_q"].shape[0]
+                out[phi] = Packing(np.array(a[f"{t}_q"]), np.zeros((m, 3)), np.array(a[f"{t}_diam"]),
+                                   np.array(a[f"{t}_mass"]), np.array(a[f"{t}_inertia"]),
+                                   float(a[f"{t}_L"]), float(a[f"{t}_gamma"]), Contacts())
+            return out
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def _legacy_sample(n, phi, kt, seed, opts, increment, tol_intermediate, phis):
+    """Analysis of the former ``ch3_samples/*.npz`` cache, or None."""
+    pack_key = _legacy_key(dict(inc=increment, tol=tol_intermediate, phis=tuple(phis)))
+    k = _legacy_key(dict(schema=SCHEMA, n=n, phi=float(phi), kt=float(kt), seed=seed,
+                         opts=sorted(opts.items()), pack=pack_key))
+    path = results_dir() / "ch3_samples" / f"N{n}_phi{phi:.4f}_kt{kt:.3g}_s{seed}_{k}.npz"
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as a:
+            return {k_: a[k_] for k_ in a.files}
+    except (OSError, ValueError):
+        return None
 
 
 # --- packings -------------------------------------------------------------------------------------
@@ -108,6 +153,14 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
             if all(r is not None for r in recs.values()):
                 snaps = {phi: packing_from_arrays(r.arrays) for phi, r in recs.items()}
                 st.loaded += len(phis)
+        if snaps is None and st is not None:
+            snaps = _legacy_packings(n, phis, seed, increment, tol_intermediate)
+            if snaps is not None:
+                for phi, p in snaps.items():
+                    res = residual(p, free)
+                    st.save(PACKING_UNIT, pars[phi], packing_arrays(p),
+                            status=dict(converged=bool(res < F_TH), residual=float(res),
+                                        tol=F_TH, adopted="ch3_packings (former cache)"))
         if snaps is None:
             if not compute_enabled():
                 raise _not_computed(f"{PACKING_UNIT} N={n} seed={seed} phis={list(phis)} "
@@ -279,6 +332,11 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
     missing = []
     for g in grid:
         rec = st.load(SAMPLE_UNIT, pars[g]) if st is not None else None
+        if rec is None and st is not None:
+            old = _legacy_sample(n, g[0], g[1], g[2], opts, increment, tol_intermediate, phis)
+            if old is not None:
+                rec = st.save(SAMPLE_UNIT, pars[g], old,
+                              status=dict(_sample_status(old), adopted="ch3_samples (former cache)"))
         if rec is None:
             missing.append(g)
         else:

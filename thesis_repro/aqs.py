@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import ch4
-from .hessian import hessian
+from .hessian import pair_geometry
 from .integrate import evaluate_forces
 from .model import ContactModel
 from .neighbors import Contacts
@@ -135,21 +135,28 @@ def unpack_state(d, prefix: str = "") -> Packing:
 
 def analyze_state(p: Packing, model: ContactModel, config: AQSConfig) -> dict:
     """Observables of one FB state: sigma, theory g (Hessian solve; optionally eigen-expansion
-    and exact-Jacobian solve), lambda_min, Err, contacts, residual, and max |J - H|."""
+    and exact-Jacobian solve), lambda_min, Err, contacts, residual, and max |J - H|.
+
+    The contact geometry is computed once and shared; the Hessian assembled for the g solve is
+    the one handed to lambda_min, the Jacobian assembled for g_J the one compared with H.
+    """
     F, obs = evaluate_forces(p, model, v=np.zeros_like(p.v), update=False)
-    H = hessian(p, model)
-    g_th, parts = ch4.rigidity(p, model, matrix="hessian", method="solve", return_parts=True)
+    geom = pair_geometry(p, model)
+    g_th, parts = ch4.rigidity(p, model, matrix="hessian", method="solve", return_parts=True,
+                               geom=geom)
+    H, dofs = parts["matrix"], parts["dofs"]
     out = dict(sigma=obs["sigma_sym"], sigma_xy=obs["sigma_xy"], energy=obs["energy"],
                g_th=g_th, g_A=parts["g_A"], g_NA=parts["g_NA"],
-               residual=float(np.abs(F).max()), err=ch4.err_f1(p, model),
-               lambda_min=ch4.lambda_min(p, model, method=config.lambda_method, H=H),
+               residual=float(np.abs(F).max()), err=ch4.err_f1(p, model, geom=geom),
+               lambda_min=ch4.lambda_min(p, model, method=config.lambda_method, H=H,
+                                         dofs=dofs),
                g_th_eig=np.nan, g_th_jac=np.nan, jh_diff=np.nan)
     if config.eig_expansion:
-        out["g_th_eig"] = ch4.rigidity(p, model, matrix="hessian", method="eig")
+        out["g_th_eig"] = ch4.rigidity(p, model, matrix="hessian", method="eig", geom=geom)
     if config.jacobian_g:
-        from .hessian import harmonic_jacobian
-        out["g_th_jac"] = ch4.rigidity(p, model, matrix="jacobian", method="solve")
-        out["jh_diff"] = float(abs(harmonic_jacobian(p, model) - H).max())
+        out["g_th_jac"], pj = ch4.rigidity(p, model, matrix="jacobian", method="solve",
+                                           return_parts=True, geom=geom)
+        out["jh_diff"] = float(abs(pj["matrix"] - H).max())
     return out
 
 

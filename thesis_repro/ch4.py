@@ -108,10 +108,10 @@ def stress(packing, model: ContactModel) -> float:
     return obs["sigma_sym"]
 
 
-def _blocks(packing, model, matrix):
+def _blocks(packing, model, matrix, geom=None):
     if matrix not in ("hessian", "jacobian"):
         raise ValueError(f"matrix must be 'hessian' or 'jacobian', got {matrix!r}")
-    g, A, b, c, s = pair_blocks(packing, model, kind=matrix)
+    g, A, b, c, s = pair_blocks(packing, model, kind=matrix, geom=geom)
     if matrix == "hessian":
         # Eq. (4.38): only the normal part H_N enters |Xi>
         _, An, _, _, _ = pair_blocks(packing, model.frictionless() if model.frictional else model,
@@ -196,7 +196,9 @@ def _solve_pinned(M, b, dofs):
     pin = np.flatnonzero((dofs % 3) < 2)[:2]
     keep = np.setdiff1d(np.arange(len(dofs)), pin)
     Mk = Ms[keep][:, keep].tocsc()
-    uk = spla.spsolve(Mk, bs[keep])
+    # SuperLU with the minimum-degree ordering of M^T + M (the sparsity pattern of both the
+    # Hessian and the kernel Jacobian is symmetric): ~1.4x faster than the default COLAMD here
+    uk = spla.spsolve(Mk, bs[keep], permc_spec="MMD_AT_PLUS_A")
     u = np.zeros(len(dofs))
     u[keep] = uk
     res = np.linalg.norm(Ms @ u - bs) / max(np.linalg.norm(bs), 1e-300)
@@ -210,7 +212,7 @@ def _solve_pinned(M, b, dofs):
 
 
 def rigidity(packing, model: ContactModel, *, matrix: str = "hessian", method: str = "solve",
-             return_parts: bool = False):
+             return_parts: bool = False, geom=None):
     """Theory rigidity g = g_A + g_NA at the current (force-balanced) state [k_N].
 
     Parameters
@@ -223,8 +225,11 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "hessian", method: s
         pinned; "eig": the eigen-expansion of Eq. (4.47) with dense ``eigh`` (Hessian only),
         excluding lambda_n <= 1e-12 k_N.
     return_parts : bool
-        Also return a dict with g_A, g_NA, the relaxation rate |dq/dgamma> (3N,) and the
-        solver's relative residual.
+        Also return a dict with g_A, g_NA, the relaxation rate |dq/dgamma> (3N,), the
+        solver's relative residual, the assembled matrix ``matrix`` (sparse 3N x 3N: the Hessian
+        or the kernel Jacobian, for reuse by the caller) and the active coordinates ``dofs``.
+    geom : dict, optional
+        :func:`thesis_repro.hessian.pair_geometry` of this state (computed if omitted).
 
     Returns
     -------
@@ -234,7 +239,7 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "hessian", method: s
         raise ValueError(f"method must be 'solve' or 'eig', got {method!r}")
     if method == "eig" and matrix != "hessian":
         raise ValueError("method='eig' uses the symmetric eigenproblem: needs matrix='hessian'")
-    cache = _blocks(packing, model, matrix)
+    cache = _blocks(packing, model, matrix, geom)
     g, blocks, _ = cache
     n = packing.n
     M = assemble(n, g["i"], g["j"], *blocks)
@@ -256,7 +261,7 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "hessian", method: s
     gNA = float(s @ u)
     gt = gA + gNA
     if return_parts:
-        return gt, dict(g_A=gA, g_NA=gNA, dqdgamma=u, residual=res)
+        return gt, dict(g_A=gA, g_NA=gNA, dqdgamma=u, residual=res, matrix=M, dofs=dofs)
     return gt
 
 
@@ -266,7 +271,7 @@ def sigma_theory(sigma_prev: float, g_prev: float, dgamma: float) -> float:
 
 
 def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
-               return_vector: bool = False, dense_max: int = 1500):
+               return_vector: bool = False, dense_max: int = 300, geom=None, dofs=None):
     """Smallest non-zero eigenvalue of the Hessian (Eq. 4.33) [k_N].
 
     Zero modes (|lambda| <= 1e-12 k_N: translations, rattlers) are excluded; negative eigenvalues
@@ -275,34 +280,53 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
     Parameters
     ----------
     method : {"auto", "dense", "shift-invert"}
-        "dense": ``eigh`` of the active block; "shift-invert": ARPACK ``eigsh`` with sigma =
-        -1e-6 k_N on the active block, enlarging k until a non-zero eigenvalue is found;
-        "auto": dense up to ``dense_max`` active coordinates.
+        "dense": LAPACK ``syevr`` of the active block for its lowest 8 eigenpairs only (the whole
+        spectrum if they are all zero modes); "shift-invert": ARPACK ``eigsh`` in shift-invert
+        mode about sigma = -1e-6 k_N on the active block, with one sparse LU factorization of
+        H + 1e-6 I, a fixed start vector (reproducible results, ARPACK's own random start
+        depends on the call history) and k = 4 eigenpairs, doubled until a non-zero eigenvalue is
+        among them; "auto": dense up to ``dense_max`` active coordinates, shift-invert above
+        (tests/benchmarks/test_aqs_speed.py::test_bench_lambda_min compares the two).
+    H : sparse matrix, optional
+        The Hessian of this state (computed if omitted).
     return_vector : bool
         Also return the eigenvector (3N,) (zero on inactive coordinates).
+    geom, dofs : optional
+        :func:`thesis_repro.hessian.pair_geometry` and :func:`active_dofs` of this state, if the
+        caller has them.
     """
     if method not in ("auto", "dense", "shift-invert"):
         raise ValueError(f"method must be 'auto', 'dense' or 'shift-invert', got {method!r}")
-    g = pair_geometry(packing, model)
+    if dofs is None:
+        g = pair_geometry(packing, model) if geom is None else geom
+        dofs = active_dofs(packing, model, geom=g)
     if H is None:
         from .hessian import hessian
         H = hessian(packing, model)
-    dofs = active_dofs(packing, model, geom=g)
     Hs = H[dofs][:, dofs]
+    m = len(dofs)
     if method == "auto":
-        method = "dense" if len(dofs) <= dense_max else "shift-invert"
+        method = "dense" if m <= dense_max else "shift-invert"
     if method == "dense":
+        Hd = Hs.toarray()
         with blas_threads(1):
-            lam, phi = np.linalg.eigh(Hs.toarray())
+            lam, phi = sla.eigh(Hd, subset_by_index=[0, min(7, m - 1)], driver="evr")
+            if not np.any(np.abs(lam) > LAMBDA_ZERO):
+                lam, phi = np.linalg.eigh(Hd)
     else:
-        k = min(8, len(dofs) - 2)
+        shift = 1e-6
+        A = (Hs + shift * sp.identity(m, format="csr")).tocsc()
+        lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A")
+        op = spla.LinearOperator((m, m), matvec=lu.solve, dtype=float)
+        v0 = np.random.default_rng(20141214).standard_normal(m)
+        k = min(4, m - 2)
         while True:
-            lam, phi = spla.eigsh(Hs.tocsc(), k=k, sigma=-1e-6, which="LM")
+            lam, phi = spla.eigsh(Hs, k=k, sigma=-shift, which="LM", OPinv=op, v0=v0)
             o = np.argsort(lam)
             lam, phi = lam[o], phi[:, o]
-            if np.any(np.abs(lam) > LAMBDA_ZERO) or k >= len(dofs) - 2:
+            if np.any(np.abs(lam) > LAMBDA_ZERO) or k >= m - 2:
                 break
-            k = min(2 * k, len(dofs) - 2)
+            k = min(2 * k, m - 2)
     nz = np.flatnonzero(np.abs(lam) > LAMBDA_ZERO)
     if nz.size == 0:
         raise RuntimeError("no non-zero eigenvalue found")
@@ -314,14 +338,14 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
     return float(lam[a])
 
 
-def err_f1(packing, model: ContactModel | None = None) -> float:
+def err_f1(packing, model: ContactModel | None = None, geom=None) -> float:
     """max over touching contacts of |(xi_T . n) n| / |xi_T| (Eq. F.1), dimensionless.
 
     xi_T is the stored integrated tangential displacement; with ``projection=False`` it is the
     plain integral of Eq. (4.10)'s first term, with the projection it has already been projected
     at the last update (then Err measures round-off only).  Contacts with xi_T = 0 are skipped.
     """
-    g = pair_geometry(packing, model)
+    g = pair_geometry(packing, model) if geom is None else geom
     xi = g["xi"]
     nrm = np.hypot(xi[:, 0], xi[:, 1])
     ok = nrm > 0
@@ -331,7 +355,7 @@ def err_f1(packing, model: ContactModel | None = None) -> float:
     return float(np.max(xin / nrm[ok]))
 
 
-def contact_keys(packing) -> np.ndarray:
+def contact_keys(packing, geom=None) -> np.ndarray:
     """Sorted keys i N + j of the overlapping pairs (to count contacts created/broken)."""
-    g = pair_geometry(packing)
+    g = pair_geometry(packing) if geom is None else geom
     return np.sort(g["i"] * packing.n + g["j"])

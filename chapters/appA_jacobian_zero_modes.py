@@ -36,6 +36,7 @@ import numpy as np
 
 import thesis_repro as tr
 from thesis_repro import matrices as mx
+from thesis_repro.cached import cached
 from thesis_repro.figures import scale_from_env
 
 SCALE = scale_from_env()
@@ -46,20 +47,29 @@ print(f"scale {SCALE!r}: {PARAMS}")
 
 # %%
 prep_model = tr.ContactModel(normal="hertz", kt=1e-2)     # no dashpots: FIRE relaxations
-states = []
-for seed in PARAMS["seeds"]:
-    p = tr.prepare(PARAMS["N"], [PARAMS["phi"]], prep_model, seed=seed,
-                   increment=PARAMS["increment"])[PARAMS["phi"]]
-    states.append((f"seed {seed}, xi_T = 0", p))
-    q = p.copy()
-    tr.step_strain(q, 1e-3)
-    tr.relax(q, prep_model, 1e-12, method="fire")
-    states.append((f"seed {seed}, after step 1e-3 (xi_T != 0)", q))
-    s = p.copy()
-    tr.step_strain(s, 0.1)
-    tr.relax(s, prep_model, 1e-12, method="fire")
-    ncross = int(np.sum(mx.contact_arrays(s, prep_model).k != 0))
-    states.append((f"seed {seed}, gamma = 0.1 ({ncross} contacts across images)", s))
+
+
+def build_states():
+    states = []
+    for seed in PARAMS["seeds"]:
+        p = tr.prepare(PARAMS["N"], [PARAMS["phi"]], prep_model, seed=seed,
+                       increment=PARAMS["increment"])[PARAMS["phi"]]
+        states.append((f"seed {seed}, xi_T = 0", p))
+        q = p.copy()
+        tr.step_strain(q, 1e-3)
+        tr.relax(q, prep_model, 1e-12, method="fire")
+        states.append((f"seed {seed}, after step 1e-3 (xi_T != 0)", q))
+        s = p.copy()
+        tr.step_strain(s, 0.1)
+        tr.relax(s, prep_model, 1e-12, method="fire")
+        ncross = int(np.sum(mx.contact_arrays(s, prep_model).k != 0))
+        states.append((f"seed {seed}, gamma = 0.1 ({ncross} contacts across images)", s))
+    return states
+
+
+# the states are one record of the result store (computed once; loaded by later runs)
+states = cached("appA_states", {"scale": SCALE, "params": PARAMS, "model": prep_model,
+                                "relax_tol": 1e-12}, build_states)
 
 # %% [markdown]
 # ## Translational zero modes

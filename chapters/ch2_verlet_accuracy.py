@@ -63,6 +63,7 @@ import numpy as np
 
 from thesis_repro import ContactModel
 from thesis_repro import verlet_accuracy as va
+from thesis_repro.cached import cached
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
 
 SCALE = scale_from_env()
@@ -108,8 +109,12 @@ print(f"scale {SCALE!r}: {GRIDS['local_dts'].size} local steps "
 
 # %%
 t0 = time.time()
-results = va.run_chapter2(SCALE)
-print(f"measured {len(results)} systems in {time.time() - t0:.1f} s")
+# one record of the result store (thesis_repro.cached): computed once, loaded by later runs and
+# by `thesis-repro figures`
+grid_params = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in GRIDS.items()}
+results = cached("ch2_verlet", {"scale": SCALE, "grids": grid_params}, va.run_chapter2, SCALE)
+print(f"measured {len(results)} systems (computed or loaded from the store) in "
+      f"{time.time() - t0:.1f} s")
 
 # %%
 def fmt(f):
@@ -140,7 +145,8 @@ for name, m in results.items():
 
 # %%
 control = va.central_impact_system(ContactModel(normal="hertz", kt=1.0))   # = hertz_tangential
-ctrl = va.local_errors(control, GRIDS["local_dts"])
+ctrl = cached("ch2_central_impact", {"scale": SCALE, "dts": GRIDS["local_dts"].tolist()},
+              va.local_errors, control, GRIDS["local_dts"])
 ctrl_fit = ctrl.fit("xi", floor=va.LOCAL_FLOOR, dt_max=va.ASYMPTOTIC / control.fastest_rate())
 print(f"central impact (dn/dt(0) = 0): local order of xi_T {fmt(ctrl_fit)} (derived 3); "
       f"oblique impact: {fmt(results['hertz_tangential'].fits[('local', 'xi', 'fresh')])} (derived 2)")

@@ -16,8 +16,10 @@
 
 # %%
 import numpy as np
+from matplotlib.ticker import NullFormatter
 
 from thesis_repro import ch3
+from thesis_repro.cached import cached
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
 
 SCALE = scale_from_env()
@@ -59,23 +61,40 @@ from thesis_repro.model import thesis_hertz  # noqa: E402
 packs = ch3.prepare_packings(N, PHIS, SEEDS[:1], increment=P["increment"],
                              tol_intermediate=P["tol_intermediate"])
 p = ch3.with_friction(packs[(SEEDS[0], PHI)])
+TARGETS = {kt: (np.sqrt(kt), 1.3e-2, 1.0) for kt in (1e-8, 1e-4)}
+
+
+def selected_modes():
+    """{kt: [(omega, unit right eigenvector (N, 3)) of the mode nearest each target]}."""
+    out = {}
+    for kt, targets in TARGETS.items():
+        mo = md.eigenmodes(mx.jacobian(p, thesis_hertz(kt)), md.mass_vector(p))
+        R = mo.unit_right()
+        om = mo.omega
+        out[kt] = []
+        for target in targets:
+            n_ = int(np.nanargmin(np.abs(np.log(np.where(mo.included(), om, np.nan) / target))))
+            out[kt].append((float(om[n_]), R[:, n_].reshape(-1, 3)))
+    return out
+
+
+# one record of the result store (computed once; loaded by later runs and `thesis-repro figures`)
+MODES = cached("ch3_fig33_modes", {**ch3.sample_params(N, PHI, 0.0, SEEDS[0], {}, P["increment"],
+                                                        P["tol_intermediate"], PHIS),
+                                   "targets": {f"{k:g}": v for k, v in TARGETS.items()}},
+               selected_modes)
 fig, ax = new_figure(2, 3, figsize=(11, 7))
 cols = {}
-for row, kt in enumerate((1e-8, 1e-4)):
-    mo = md.eigenmodes(mx.jacobian(p, thesis_hertz(kt)), md.mass_vector(p))
-    R = mo.unit_right()
-    om = mo.omega
-    for c, target in enumerate((np.sqrt(kt), 1.3e-2, 1.0)):
-        n_ = int(np.nanargmin(np.abs(np.log(np.where(mo.included(), om, np.nan) / target))))
-        v = R[:, n_].reshape(-1, 3)
+for row, kt in enumerate(TARGETS):
+    for c, (w, v) in enumerate(MODES[kt]):
         xy = p.q[:, :2] % p.L
         sc = ax[row, c].scatter(xy[:, 0], xy[:, 1], c=v[:, 2], cmap="coolwarm", s=30)
         ax[row, c].quiver(xy[:, 0], xy[:, 1], v[:, 0], v[:, 1], angles="xy")
-        ax[row, c].set_title(f"k_T={kt:g}  omega={om[n_]:.2g}")
+        ax[row, c].set_title(f"k_T={kt:g}  omega={w:.2g}")
         ax[row, c].set_aspect("equal")
-        cols[f"kt{kt:g}_w{om[n_]:.3g}_Rx"] = v[:, 0]
-        cols[f"kt{kt:g}_w{om[n_]:.3g}_Ry"] = v[:, 1]
-        cols[f"kt{kt:g}_w{om[n_]:.3g}_Rl"] = v[:, 2]
+        cols[f"kt{kt:g}_w{w:.3g}_Rx"] = v[:, 0]
+        cols[f"kt{kt:g}_w{w:.3g}_Ry"] = v[:, 1]
+        cols[f"kt{kt:g}_w{w:.3g}_Rl"] = v[:, 2]
 save_figure(fig, "fig_3_3", cols, {**META, "samples": 1})
 
 # %% [markdown]
@@ -94,6 +113,13 @@ for a4, a5, kt in zip(ax4, ax5, show):
     a4.semilogx(c[occ], pt[occ], "rs-", label="psi^T")
     a4.semilogx(c[occ], pr[occ], "bo-", label="psi^R")
     a5.loglog(c[D > 0], D[D > 0], "ko-")
+    # log axes spanning about a decade label their minor ticks too, and the labels overlap:
+    # minor labels off, limits widened to whole decades so every axis keeps two major labels
+    for get, set_ in ((a5.get_xlim, a5.set_xlim), (a5.get_ylim, a5.set_ylim)):
+        lo, hi = get()
+        set_(10.0 ** np.floor(np.log10(lo)), 10.0 ** np.ceil(np.log10(hi)))
+    a5.xaxis.set_minor_formatter(NullFormatter())
+    a5.yaxis.set_minor_formatter(NullFormatter())
     for a in (a4, a5):
         a.set_title(f"k_T/k_N={kt:g}")
         a.set_xlabel("omega t0")

@@ -144,9 +144,11 @@ def build_parser() -> argparse.ArgumentParser:
     f = sub.add_parser("figures", formatter_class=fmt,
                        help="regenerate figures from stored results (no recomputation)",
                        description="Execute the chapters with THESIS_REPRO_NO_COMPUTE=1: every "
-                                   "result a chapter takes from the store must be there (a "
-                                   "missing one fails the chapter, which says so); computations "
-                                   "a chapter does not keep in the store are redone.",
+                                   "computation of a chapter is a record of the result store "
+                                   "(packings, spectra, AQS runs, measurements), loaded here; a "
+                                   "missing record fails the chapter with NotComputedError naming "
+                                   "it (run `thesis-repro reproduce`).  Only plotting and small "
+                                   "analyses of the loaded results run.",
                        epilog="examples:\n  thesis-repro figures\n  thesis-repro figures --only ch4\n")
     common(f, chapters=True)
     f.add_argument("--only", type=_csv, metavar="LIST", help="comma-separated chapters")
@@ -455,6 +457,9 @@ def cmd_reproduce(args) -> int:
     (Path(args.results) / "_reproduce.json").write_text(json.dumps(log, indent=1))
     failed = [r["name"] for r in runs if not r["ok"]]
     bad_claims = [c for c, e in summary["claims"].items() if e["verdict"].startswith("FAIL")]
+    _say("chapter times [s]: " + ", ".join(
+        f"{r['name'].split('_')[0]} {'kept' if r.get('cached') else format(r['seconds'], '.1f')}"
+        for r in runs) + f"; validation {t_valid:.1f}")
     _say(f"done in {timings['total']:.1f} s: {len(runs) - len(failed)}/{len(runs)} chapters ok"
          + (f" (failed: {', '.join(failed)})" if failed else "")
          + (f"; failing claims: {', '.join(bad_claims)}" if bad_claims else ""))
@@ -473,6 +478,8 @@ def cmd_figures(args) -> int:
     t0 = time.perf_counter()
     runs = _run_chapters(chapters, args, _env(args, THESIS_REPRO_NO_COMPUTE=1))
     failed = [r["name"] for r in runs if not r["ok"]]
+    _say("chapter times [s]: " + ", ".join(f"{r['name'].split('_')[0]} {r['seconds']:.1f}"
+                                           for r in runs))
     summary = load_summary(args.results)
     if summary is not None:
         args.report = None

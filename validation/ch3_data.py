@@ -1,5 +1,6 @@
 """Shared Chapter-3 data for validation/test_ch3_*.py: computed once per session (lru_cache) and
-cached on disk under THESIS_REPRO_RESULTS, so the chapter scripts and the tests reuse it.
+stored as records of the result store under THESIS_REPRO_RESULTS (units ch3_packing and
+ch3_sample of thesis_repro.ch3), so the chapter scripts and the tests reuse it.
 
 Quick scale: N = 128, phi = 0.86, 0.90, seeds 1-3, k_T/k_N = 0 (frictionless), 1e-8, 1e-4, 1e-2,
 1, 2, 10, packings compressed with Phi = 1e-2 (intermediate increments to 1e-10, snapshots to

@@ -123,8 +123,56 @@ class Modes:
         return self.R / np.linalg.norm(self.R, axis=0)
 
 
+def _sparse_or_none(J, density: float = 0.1):
+    """CSR copy of J when it is sparse (a scipy.sparse input, or a dense array with at most
+    ``density`` n^2 nonzeros, as every Jacobian of a packing is); None for a full matrix."""
+    if sp.issparse(J):
+        return sp.csr_matrix(J, dtype=np.float64)
+    if np.count_nonzero(J) <= density * J.size:
+        return sp.csr_matrix(J)
+    return None
+
+
+def _scaled_dense(S, A, s, symmetrize: bool) -> np.ndarray:
+    """Fresh dense (s_i s_j A_ij), symmetrised (A + A^T)/2 first when asked; built from the
+    sparse copy S when there is one (no dense transposes or temporaries of the full size)."""
+    if S is not None:
+        B = 0.5 * (S + S.T) if symmetrize else S
+        if s is not None:
+            D = sp.diags(s)
+            B = D @ B @ D
+        return B.toarray(order="F")      # LAPACK's layout: overwrite_a then copies nothing
+    B = A + A.T if symmetrize else A.copy()
+    if symmetrize:
+        B *= 0.5
+    if s is not None:
+        B *= s[:, None]
+        B *= s[None, :]
+    return B
+
+
+def _residual(S, A, R, lam, m, chunk: int = 512) -> float:
+    """max_n ||J R_n - lambda_n M R_n|| / (||J||_1 ||R_n||), in column chunks (no n x n
+    temporaries); J R with the sparse copy S when there is one (O(nnz n) instead of O(n^3))."""
+    n = R.shape[0]
+    if S is not None:
+        Jn = float(abs(S).sum(axis=0).max()) if S.nnz else 0.0
+    else:
+        Jn = float(np.linalg.norm(A, 1))   # >= ||J||_2 for symmetric J
+    if Jn == 0.0 or R.shape[1] == 0:
+        return 0.0
+    mm = np.ones(n) if m is None else m
+    out = 0.0
+    for c0 in range(0, R.shape[1], chunk):
+        Rc = R[:, c0:c0 + chunk]
+        E = S @ Rc if S is not None else A @ Rc
+        E -= (mm[:, None] * Rc) * lam[None, c0:c0 + chunk]
+        out = max(out, float(np.max(np.linalg.norm(E, axis=0) / np.linalg.norm(Rc, axis=0))))
+    return out / Jn
+
+
 def eigenmodes(J, mass=None, *, symmetric: bool | None = None, sym_tol: float = 1e-12,
-               vectors: bool = True, check: bool = True) -> Modes:
+               vectors: bool = True, check: bool = True, left: bool = True) -> Modes:
     """Eigenvalues and biorthonormal right/left eigenvectors of M^{-1} J (Eqs. 3.23-3.24).
 
     Parameters
@@ -142,66 +190,87 @@ def eigenmodes(J, mass=None, *, symmetric: bool | None = None, sym_tol: float = 
         Compute eigenvectors (needed for psi, p_n, mode sums).
     check : bool
         Compute the residual max_n ||J R_n - lambda_n M R_n|| / (||J|| ||R_n||).
+    left : bool
+        Also return the left eigenvectors L (default; mode sums need them).  ``False`` leaves
+        ``L = None`` (the DOS, psi and p_n need only R): for ``eig`` LAPACK then skips them.
 
     Returns
     -------
     Modes
+
+    Notes
+    -----
+    Both solvers work on the standard problem of the similar matrix
+    C = M^{-1/2} J M^{-1/2} (one LAPACK call, ``overwrite_a``, no finite check of a matrix
+    built here): ``eigh`` (dsyevd) of (C + C^T)/2 gives R = M^{-1/2} V, L = M^{1/2} V;
+    ``eig`` (dgeev) of C gives R = M^{-1/2} v_R, L = M^{1/2} v_L, biorthonormalised (the
+    generalized dggev on (J, M) costs ~2-3x more for the same eigenpairs).  A sparse J (or a
+    dense one with <= 10 % nonzeros) is kept sparse for the asymmetry, the scaling and the
+    residual, which then cost O(nnz n) instead of O(n^3).
     """
-    A = _dense(J)
-    n = A.shape[0]
+    A = _dense(J) if not sp.issparse(J) else None
+    shape = J.shape if A is None else A.shape
+    if len(shape) != 2 or shape[0] != shape[1]:
+        raise ValueError(f"J must be a square matrix, got shape {shape}")
+    n = shape[0]
     m = _check_mass(mass, n)
-    asym = asymmetry(A)
     if not (sym_tol >= 0 and math.isfinite(sym_tol)):
         raise ValueError(f"sym_tol must be finite and >= 0, got {sym_tol}")
+    S = _sparse_or_none(J if A is None else A)
+    if S is None and A is None:
+        A = _dense(J)
+    asym = asymmetry(S if S is not None else A)
     use_eigh = (asym <= sym_tol) if symmetric is None else bool(symmetric)
+    s = None if m is None else 1.0 / np.sqrt(m)
+    C = _scaled_dense(S, A, s, symmetrize=use_eigh)
     R = Lv = None
     if use_eigh:
-        As = 0.5 * (A + A.T)
-        if m is not None:
-            s = 1.0 / np.sqrt(m)
-            As = As * s[:, None] * s[None, :]
         if vectors:
-            lam, V = sla.eigh(As, overwrite_a=True, check_finite=False, driver="evd")
-            if m is not None:
-                R = V * s[:, None]
-                Lv = V / s[:, None]
-            else:
-                R = V
-                Lv = V.copy()
+            lam, V = sla.eigh(C, overwrite_a=True, check_finite=False, driver="evd")
+            del C
+            R = V
+            if s is not None:
+                R *= s[:, None]                  # in place: R = M^{-1/2} V
+            if left:
+                Lv = R * m[:, None] if m is not None else R.copy()   # M^{1/2} V
         else:
-            lam = sla.eigh(As, eigvals_only=True, overwrite_a=True, check_finite=False,
+            lam = sla.eigh(C, eigvals_only=True, overwrite_a=True, check_finite=False,
                            driver="evd")
         method = "eigh"
         max_imag = 0.0
     else:
-        B = None if m is None else np.diag(m)
         if vectors:
-            lam, vl, vr = sla.eig(A, B, left=True, right=True, check_finite=False)
+            if left:
+                lam, vl, vr = sla.eig(C, left=True, right=True, overwrite_a=True,
+                                      check_finite=False)
+            else:
+                lam, vr = sla.eig(C, left=False, right=True, overwrite_a=True,
+                                  check_finite=False)
+                vl = None
         else:
-            lam = sla.eigvals(A, B, check_finite=False)
+            lam = sla.eigvals(C, overwrite_a=True, check_finite=False)
+        del C
         order = np.lexsort((np.imag(lam), np.real(lam)))
         lam = lam[order]
         if vectors:
-            vr = vr[:, order]
-            vl = vl[:, order]
-            # left eigenvector of M^{-1}J: L = M vl (vl^H J = lambda vl^H M); scale L^H R = 1
-            Lv = vl if m is None else vl * m[:, None]
-            R = vr
-            Lv = _biorthonormalise(Lv, R, lam)
+            R = vr[:, order]
+            if s is not None:
+                R *= s[:, None]                  # R = M^{-1/2} v_R
+            if vl is not None:
+                Lv = vl[:, order]
+                if s is not None:
+                    Lv /= s[:, None]             # L = M^{1/2} v_L; scale L^H R = 1
+                Lv = _biorthonormalise(Lv, R, lam)
         max_imag = float(np.max(np.abs(np.imag(lam)))) if lam.size else 0.0
         if max_imag == 0.0:
             lam = np.real(lam)
             if vectors:
                 R = np.real(R)
-                Lv = np.real(Lv)
+                Lv = None if Lv is None else np.real(Lv)
         method = "eig"
     res = float("nan")
     if vectors and check:
-        Jn = np.linalg.norm(A, 1)   # >= ||J||_2 for symmetric J
-        mm = np.ones(n) if m is None else m
-        Rres = A @ R - (mm[:, None] * R) * lam[None, :]
-        res = float(np.max(np.linalg.norm(Rres, axis=0) / np.linalg.norm(R, axis=0)) / Jn) \
-            if Jn > 0 else 0.0
+        res = _residual(S, A, R, lam, m)
     return Modes(lam, R, Lv, method, asym, res, max_imag, m)
 
 
@@ -347,37 +416,85 @@ class Spectrum:
     max_imag: float
 
 
+class UnjammedWarning(RuntimeWarning):
+    """The packing is not jammed: no force-bearing backbone, or floppy modes beyond the two
+    translations (and the rattlers' dof).  Its DOS and rigidity are then not those of a solid."""
+
+
+def _participation(R, keep=None):
+    """psi^T, psi^R (Eqs. 3.51-3.52) and p_n (Eq. D.1) of the columns of R from one pass over
+    |R|^2 (no normalised copy of R: all three are invariant under column scaling).  ``keep``:
+    the rows of R are these dof of the 3N (the others are zero)."""
+    w = np.abs(R) ** 2 if np.iscomplexobj(R) else np.square(R)
+    if keep is not None:
+        full = np.zeros((keep.size, w.shape[1]))
+        full[keep] = w
+        w = full
+    n = w.shape[0] // 3
+    col = np.sum(w, axis=0)
+    a2 = w.reshape(n, 3, -1).sum(axis=1)              # |R_n,i|^2 per grain
+    psi_r = np.sum(w[2::3], axis=0) / col
+    psi_t = (np.sum(w[0::3], axis=0) + np.sum(w[1::3], axis=0)) / col
+    p = col ** 2 / (n * np.sum(a2 ** 2, axis=0))
+    return psi_t, psi_r, p
+
+
 def spectrum(J, mass, *, threshold: float = ZERO_MODE_THRESHOLD, sym_tol: float = 1e-12,
-             keep=None, keep_vectors: bool = False):
+             keep=None, keep_vectors: bool = False, expected_zero_modes: int | None = None):
     """Eigen-decomposition of M^{-1}J plus psi^T, psi^R and p_n for every mode.
 
     Parameters
     ----------
-    J : (3N, 3N) matrix; mass : (3N,) diagonal of M
+    J : (3N, 3N) matrix (dense or sparse); mass : (3N,) diagonal of M
     keep : (3N,) bool, optional
         Decompose only the block of these dof (rattlers removed, or the 2N translational dof
         of a frictionless packing); psi and p_n are evaluated on the eigenvectors embedded back
         into the 3N dof (zeros elsewhere), so p_n keeps the 1/N scale of Eq. (D.1).
+    expected_zero_modes : int, optional
+        Number of zero modes (lambda t0^2/m <= ``threshold``) a jammed packing has in the
+        decomposed block: 2 (the translations, App. A) once the rattlers are removed with
+        ``keep``.  When given and more zero modes are found, an :class:`UnjammedWarning` says
+        how many extra (floppy) modes there are and what to change.
 
     Returns
     -------
     Spectrum, and the :class:`Modes` when ``keep_vectors`` (else None).
+
+    Warns
+    -----
+    UnjammedWarning
+        More zero modes than ``expected_zero_modes`` (see above).
+
+    Notes
+    -----
+    Cost: one LAPACK call (dsyevd / dgeev) on the mass-scaled matrix; the left vectors are not
+    formed unless ``keep_vectors`` (the DOS, psi and p_n need only R); the residual uses the
+    sparse J (O(nnz n)); psi and p_n come from one pass over |R|^2.
     """
+    n_full = J.shape[0]
     if keep is not None:
         keep = np.asarray(keep, bool)
-        A = _dense(J)
-        if keep.shape != (A.shape[0],):
-            raise ValueError(f"keep must have {A.shape[0]} entries")
-        J = A[np.ix_(keep, keep)]
+        if keep.shape != (n_full,):
+            raise ValueError(f"keep must have {n_full} entries")
+        idx = np.flatnonzero(keep)
+        if sp.issparse(J):
+            J = sp.csr_matrix(J)[idx][:, idx]
+        else:
+            J = _dense(J)[np.ix_(idx, idx)]
         mass = np.asarray(mass).ravel()[keep]
-    mo = eigenmodes(J, mass, sym_tol=sym_tol)
-    Ru = mo.unit_right()
-    if keep is not None:
-        full = np.zeros((keep.size, Ru.shape[1]), dtype=Ru.dtype)
-        full[keep] = Ru
-        Ru = full
-    psi_t, psi_r = participation_fractions(Ru)
-    p = participation_ratio(Ru)
-    out = Spectrum(mo.omega, np.real(mo.lam), mo.included(threshold), psi_t, psi_r, p,
+    mo = eigenmodes(J, mass, sym_tol=sym_tol, left=keep_vectors)
+    psi_t, psi_r, p = _participation(mo.R, keep)
+    inc = mo.included(threshold)
+    if expected_zero_modes is not None:
+        extra = int(np.sum(~inc)) - int(expected_zero_modes)
+        if extra > 0:
+            import warnings
+            warnings.warn(
+                f"the packing is not jammed: M^-1 J has {extra} zero mode(s) "
+                f"(lambda t0^2/m <= {threshold:.0e}) beyond the {expected_zero_modes} expected "
+                f"(translations, rattlers removed): floppy modes, no rigid backbone. Compress "
+                f"to a higher phi (or remove the rattlers' dof with `keep`)",
+                UnjammedWarning, stacklevel=2)
+    out = Spectrum(mo.omega, np.real(mo.lam), inc, psi_t, psi_r, p,
                    mo.residual, mo.asymmetry, mo.method, mo.max_imag)
     return out, (mo if keep_vectors else None)

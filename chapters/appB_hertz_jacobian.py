@@ -46,6 +46,7 @@ import numpy as np
 import thesis_repro as tr
 from thesis_repro import appendix_b as ab
 from thesis_repro import matrices as mx
+from thesis_repro.cached import cached
 from thesis_repro.figures import scale_from_env
 
 SCALE = scale_from_env()
@@ -57,8 +58,10 @@ print(f"scale {SCALE!r}: {PARAMS}, h = {H}")
 # %%
 thesis = tr.ContactModel(normal="hertz", kt=1.0)                 # projection on (Eq. 3.9)
 noproj = thesis.with_(projection=False)                          # App. B's own choice (B.3)
-p0 = tr.prepare(PARAMS["N"], [PARAMS["phi"]], thesis.with_(kt=1e-2), seed=PARAMS["seed"],
-                increment=PARAMS["increment"])[PARAMS["phi"]]
+# the FB packing is one record of the result store (computed once; loaded by later runs)
+p0 = cached("appB_packing", {"scale": SCALE, "params": PARAMS, "model": thesis.with_(kt=1e-2)},
+            lambda: tr.prepare(PARAMS["N"], [PARAMS["phi"]], thesis.with_(kt=1e-2),
+                               seed=PARAMS["seed"], increment=PARAMS["increment"])[PARAMS["phi"]])
 p0.contacts.xi[:] = 0.0
 
 
@@ -69,9 +72,15 @@ def strained(model):
     return q
 
 
+def stored_strained(model):
+    """:func:`strained` as one record of the result store (loaded by later runs)."""
+    return cached("appB_strained", {"scale": SCALE, "params": PARAMS, "model": model,
+                                    "dgamma": 1e-3, "tol": 1e-12}, strained, model)
+
+
 STATES = {"xi_T = 0": (p0, thesis),
-          "xi_T != 0, projection on": (strained(thesis), thesis),
-          "xi_T != 0, projection off": (strained(noproj), noproj)}
+          "xi_T != 0, projection on": (stored_strained(thesis), thesis),
+          "xi_T != 0, projection off": (stored_strained(noproj), noproj)}
 for name, (p, m) in STATES.items():
     ca = mx.contact_arrays(p, m)
     e = np.hypot(*ca.e0.T)
@@ -100,7 +109,9 @@ def table(p, model, part):
 results = {}
 for name, (p, m) in STATES.items():
     for part in ("N", "T"):
-        errs, bound = table(p, m, part)
+        # one record of the result store per (state, part): loaded by later runs and `figures`
+        errs, bound = cached("appB_table", {"scale": SCALE, "params": PARAMS, "state": name,
+                                            "part": part, "h": H, "model": m}, table, p, m, part)
         results[(name, part)] = errs
         print(f"\n{name}, J_{part} (FD error bound {bound:.1e} of max|J|)")
         print(f"{'eq.':>6s} {'block':>6s} " + " ".join(f"{k:>20s}" for k in errs))

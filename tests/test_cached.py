@@ -45,7 +45,8 @@ def _same(a, b):
     if isinstance(a, float):
         return isinstance(b, float) and (a == b or (math.isnan(a) and math.isnan(b)))
     if isinstance(a, dict):
-        return type(b) is dict and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+        return (type(b) is dict and list(a) == list(b)          # same keys in the same order
+                and all(_same(a[k], b[k]) for k in a))
     if isinstance(a, (list, tuple)):
         return type(a) is type(b) and len(a) == len(b) and all(map(_same, a, b))
     return a == b
@@ -55,6 +56,14 @@ def test_encode_decode_round_trip():
     v = _value()
     arrays, tree = encode(v)
     assert _same(v, decode(tree, arrays))
+
+
+def test_dict_order_survives_the_store(results):
+    """The sidecar is written with sorted keys; dict order (e.g. table rows) must not change."""
+    v = {"zeta": 1, "alpha": 2, "mid": {"b": 1, "a": 2}}
+    cached("unit_order", {}, lambda: v)
+    back = cached("unit_order", {}, lambda: pytest.fail("recomputed"))
+    assert list(back) == ["zeta", "alpha", "mid"] and list(back["mid"]) == ["b", "a"]
 
 
 def test_encode_rejects_what_it_cannot_restore():

@@ -22,8 +22,7 @@ numpy array                        ``{"__array__": "a3"}``
 numpy scalar                       ``{"__array__": "a3", "scalar": true}`` (0-d array)
 list                               list
 tuple                              ``{"__tuple__": [...]}``
-dict with str keys                 ``{"__map__": {key: node}}``
-dict with other keys               ``{"__dict__": [[key node, value node], ...]}``
+dict                               ``{"__dict__": [[key node, value node], ...]}`` (in order)
 dataclass / namedtuple of the      ``{"__dataclass__": "thesis_repro.mod:Class", "fields": {...}}``
 package                            (restored field by field, ``__post_init__`` not rerun)
 :class:`~thesis_repro.Packing`     ``{"__packing__": "pk0_"}`` (arrays of
@@ -86,10 +85,8 @@ class _Encoder:
             return {"__tuple__": [self(x) for x in v]}
         if isinstance(v, list):
             return [self(x) for x in v]
-        if isinstance(v, dict):
-            if all(isinstance(k, str) for k in v):
-                return {"__map__": {k: self(x) for k, x in v.items()}}
-            return {"__dict__": [[self(k), self(x)] for k, x in v.items()]}
+        if isinstance(v, dict):          # pairs keep the insertion order (the sidecar's JSON
+            return {"__dict__": [[self(k), self(x)] for k, x in v.items()]}   # sorts keys)
         if dataclasses.is_dataclass(v) and not isinstance(v, type):
             return self._object(v, {f.name: getattr(v, f.name) for f in dataclasses.fields(v)})
         raise ValueError(f"cannot store a value of type {type(v).__module__}."
@@ -136,7 +133,7 @@ def decode(tree, arrays):
         return float(tree["__float__"])
     if "__tuple__" in tree:
         return tuple(decode(x, arrays) for x in tree["__tuple__"])
-    if "__map__" in tree:
+    if "__map__" in tree:        # first records of encoding 1 (str keys; order not kept)
         return {k: decode(x, arrays) for k, x in tree["__map__"].items()}
     if "__dict__" in tree:
         return {_hashable(decode(k, arrays)): decode(x, arrays) for k, x in tree["__dict__"]}

@@ -3,6 +3,7 @@ bit for bit, atomic checkpoints, argument checks."""
 import glob
 import math
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -87,6 +88,26 @@ def test_resume_is_bit_for_bit(start, full_run, tmp_path):
             assert _same(a[k], b[k]), k
     # atomic writes leave no temporary files behind
     assert glob.glob(str(tmp_path / "*.tmp.npz")) == []
+
+
+def test_extend_is_bit_for_bit(start, full_run, tmp_path):
+    """A finished run to gamma_1 continued to gamma_2 (extend_from) equals the run to gamma_2."""
+    m, p = start
+    short = str(tmp_path / "short.npz")
+    r1 = aqs.run_aqs(p, m, replace(CFG, gamma_max=CFG.gamma_max / 2), checkpoint=short)
+    assert r1.finished and r1.meta["checkpoint"] == short
+    r2 = aqs.run_aqs(p, m, CFG, checkpoint=str(tmp_path / "long.npz"), extend_from=short)
+    assert r2.finished
+    for k in aqs.RECORD_FIELDS:
+        assert _same(r2.records[k], full_run.records[k]), k
+    assert np.array_equal(r2.packing.q, full_run.packing.q)
+    assert len(r2.events) == len(full_run.events)
+    with pytest.raises(ValueError, match="extend_from"):
+        aqs.run_aqs(p, m, replace(CFG, gamma_max=CFG.gamma_max / 4),
+                    checkpoint=str(tmp_path / "shorter.npz"), extend_from=short)
+    with pytest.raises(ValueError, match="extend_from"):
+        aqs.run_aqs(p, m, replace(CFG, gamma_max=CFG.gamma_max, dgamma_th=1e-5),
+                    checkpoint=str(tmp_path / "other.npz"), extend_from=short)
 
 
 def test_checkpoint_config_mismatch(start, tmp_path):

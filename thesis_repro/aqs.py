@@ -25,7 +25,7 @@ import json
 import math
 import os
 import tempfile
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -251,7 +251,8 @@ EVENT_SCALARS = ("gamma_minus", "gamma_plus", "sigma_minus", "sigma_plus", "g_mi
 
 def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig(), *,
             checkpoint: str | None = None, checkpoint_every: int = 50,
-            stop_after: int | None = None, progress: bool = False) -> AQSResult:
+            stop_after: int | None = None, progress: bool = False,
+            extend_from: str | None = None) -> AQSResult:
     """Athermal quasistatic shear from ``packing`` (an FB state) to ``config.gamma_max``.
 
     Parameters
@@ -267,6 +268,12 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
         ``checkpoint_every`` accepted steps and at exit.
     stop_after : int, optional
         Stop after this many accepted steps *in this call* (to test resuming).
+    extend_from : str, optional
+        Checkpoint of a run whose config differs from ``config`` only by a smaller (or equal)
+        ``gamma_max``.  Used when ``checkpoint`` does not exist yet: the run continues from that
+        run's last accepted state and driver state (backtracking levels included), so the result
+        equals an uninterrupted run to ``config.gamma_max`` bit for bit (tests/test_aqs.py); the
+        file ``extend_from`` is only read.
     progress : bool
         tqdm progress bar over strain.
 
@@ -288,6 +295,13 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
         if st["config"] != config:
             raise ValueError(f"checkpoint {checkpoint} was written with a different config: "
                              f"{st['config']} != {config}")
+    elif extend_from is not None:
+        st = _load(extend_from)
+        old = st["config"]
+        if replace(old, gamma_max=config.gamma_max) != config or old.gamma_max > config.gamma_max:
+            raise ValueError(f"extend_from {extend_from} must hold a run whose config differs "
+                             f"only by a gamma_max <= {config.gamma_max}: {old} vs {config}")
+        st["config"] = config
     else:
         p = packing.copy()
         ob = analyze_state(p, model, config)
@@ -369,4 +383,5 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
     if checkpoint is not None:
         _save(checkpoint, st)
     records = {k: np.array(v, float) for k, v in st["records"].items()}
-    return AQSResult(records, st["events"], p, config, finished, st["trials"])
+    return AQSResult(records, st["events"], p, config, finished, st["trials"],
+                     meta=dict(checkpoint=checkpoint))

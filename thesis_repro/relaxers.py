@@ -13,6 +13,14 @@
   iteration cap) the state is restored and FIRE finishes the job, so the result is always an FB
   state of the FIRE basin.
 
+Rigid translation: F~ depends on the relative positions r_ij and on xi_T only, and a uniform
+translation of all grains changes neither (dr_ij = 0, so the kernel adds nothing to xi_T), so the
+FB state is defined up to a global translation (an exact zero mode, C21).  Damped dynamics and
+Newton keep sum_i m_i q_i fixed; FIRE's mixing v <- (1 - a) v + a |v| F^ changes sum_i m_i v_i
+(sum_i m_i F_i != 0 for bidisperse masses), so FIRE states differ from them by a translation
+(measured ~3e-7 d after one 1e-4 strain step at N = 128), which carries no physics; comparisons of
+FB states remove it (the mass-weighted mean displacement).
+
 Path dependence: the tangential history is the integral of the tangential relative displacement
 along the relaxation path (Eq. 4.10); it is not a state function.  Different relaxers therefore
 reach FB states that differ at second order in the relaxation displacement (and contacts closing
@@ -99,8 +107,9 @@ def newton_polish(packing, model: ContactModel, tol: float, *, max_iter: int = 2
         step = np.zeros(3 * n)
         step[dofs[keep]] = dk
         step = step.reshape(n, 3)
-        # remove the rigid translation picked by the pin: keep sum_i m_i q_i fixed, as FIRE and
-        # the damped dynamics do (sum_i F_i = 0 conserves sum_i m_i v_i = 0)
+        # remove the rigid translation picked by the pin: keep sum_i m_i q_i fixed, as the damped
+        # dynamics does (sum_i F_i = 0 conserves sum_i m_i v_i = 0; FIRE's velocity mixing does
+        # not, see the module docstring)
         step[:, :2] -= (packing.mass @ step[:, :2]) / packing.mass.sum()
         packing.q += step
         evaluate_forces(packing, model, v=np.zeros_like(packing.v), dq=step, update=True)

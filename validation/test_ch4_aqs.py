@@ -78,25 +78,91 @@ def test_C14_sigma_th_matches_sigma_away_from_events(coarse):
     assert np.all(np.abs(R["sigma_th"] - R["sigma"])[ev] > 10 * taylor[ev])
 
 
-def test_C15_sigma_independent_of_dgamma_th_below_first_event(coarse, fine):
+#: Strain range of the thesis's C15 comparison (Fig. 4.2: "below gamma = 0.08").
+C15_GAMMA = 0.08
+
+
+@pytest.fixture(scope="session")
+def c15_runs(spec):
+    """Delta gamma_Th = 1e-4 and 1e-8 runs to gamma = 0.08 for C15 (store records; at paper
+    scale the spec's runs themselves, which reach 0.5).  Cost at quick scale, measured: 40 + 41
+    CPU-s once (N = 128, load ~10 on 2 cores), then loaded from the store."""
+    gmax = max(spec.gamma_max, C15_GAMMA)
+    c = runs.coarse_run("harmonic", spec.n, spec.seed, gmax)
+    rf, fev, _ = runs.branch_run("harmonic", spec.n, spec.seed, gmax, 1e-8, c)
+    return c, rf, fev
+
+
+def test_C15_sigma_independent_of_dgamma_th(c15_runs):
     """Fig. 4.2: sigma(gamma) for Delta gamma_Th = 1e-4 and 1e-8 coincide for gamma < 0.08.
-    On the common grid k Delta gamma_in the states are identical up to the first coarse event
-    by construction (bit for bit); after it we compare on the shared coarse grid points."""
-    Rc, (Rf, _, _) = coarse.records, fine
-    g_ev = coarse.events[0]["scalars"][0]
+
+    Up to the first coarse plastic step the two runs are the same computation (bit for bit).
+    After it they resolve each event at different strains (the coarse run within 1e-4 of
+    gamma_c, the fine one within 1e-8) and on different strain grids, so the fine stress is
+    interpolated at the coarse strains.  Asserted: (1) at every coarse point the difference is
+    bounded by events out of phase (derivation below); (2) on smooth points the typical (median)
+    difference is below a typical (median) event stress drop, i.e. the curves coincide on the
+    scale of the events that Fig. 4.2 shows.  MEASURED (quick scale, seed 1): identical up to
+    gamma = 0.0375; smooth-point median |Delta sigma| 2e-8 k_N up to the large event at 0.0675
+    (isolated points up to 4e-5 k_N where one run has resolved an event and the other not yet);
+    after it (and the fine run's cascade of small history-reset events near 0.0689) the runs sit
+    on branches offset by 5e-6 to 3e-5 k_N (median 6e-6, 0.04 % of sigma): the tangential
+    history is path dependent (Eq. 4.10) and the two runs' relaxation paths through the event
+    differ.  Hence "partly reproduced": the same curve on the scale of the events (median coarse
+    drop 2e-5 k_N), not the same state after gamma = 0.0675.
+    """
+    c, Rf, fev = c15_runs
+    Rc = c.records
+    g_ev = c.events[0]["scalars"][0]
     k = int(np.flatnonzero(np.isclose(Rc["gamma"], g_ev, rtol=0, atol=1e-12))[0])
     assert np.array_equal(Rc["sigma"][:k + 1], Rf["sigma"][:k + 1])
-    # after the first event: the fine path's sigma interpolated at the coarse strains
-    gc, sc = Rc["gamma"][k + 1:], Rc["sigma"][k + 1:]
-    sf = np.interp(gc, Rf["gamma"], Rf["sigma"])
-    d = np.abs(sc - sf)
-    print(f"C15: sigma identical (bit for bit) up to gamma = {g_ev:.4f}; after it "
-          f"max|Delta sigma| = {d.max():.3e} (sigma ~ {np.abs(sc).max():.3e}), median "
-          f"{np.median(d):.3e}")
-    # bound: the paths differ by where the events are resolved: stress drop of the largest
-    # event plus g * Delta gamma_in (the event's position uncertainty on the coarse grid)
-    drop = max(abs(e["scalars"][3] - e["scalars"][2]) for e in coarse.events)
-    assert d.max() <= 2 * (drop + np.nanmax(Rc["g_th"]) * 1e-4)
+    sel = np.arange(k + 1, len(Rc["gamma"]))
+    sel = sel[Rc["gamma"][sel] <= C15_GAMMA + 1e-12]
+    gc, sc = Rc["gamma"][sel], Rc["sigma"][sel]
+    gf, sf, evf = Rf["gamma"], Rf["sigma"], Rf["event"] > 0
+    # (1) every coarse point: the runs resolve each event at different strains (the coarse run
+    # within Delta gamma_in = 1e-4 of gamma_c), so between the two resolutions one run has
+    # dropped and the other not: |Delta sigma| <= drop + g Delta gamma_in per event out of phase;
+    # bound for two events out of phase at once (coarse events 0.0690/0.0691 are 1e-4 apart)
+    sf_at = np.interp(gc, gf, sf)
+    d_all = np.abs(sc - sf_at)
+    drops = np.array([abs(e["scalars"][3] - e["scalars"][2]) for e in c.events
+                      if e["scalars"][0] <= C15_GAMMA])
+    bound = 2 * (drops.max() + np.nanmax(Rc["g_th"]) * 1e-4)
+    assert d_all.max() <= bound, (d_all.max(), bound)
+    # (2) smooth points: coarse step (gamma_k - 1e-4, gamma_k] without a coarse event and the
+    # bracketing fine records joined by steps without a fine event; the fine stress is
+    # interpolated linearly (error <= |g'| h^2 / 8 <= 10 k_N * (1e-4)^2 / 8 ~ 1e-8 k_N)
+    b = np.searchsorted(gf, gc - 1e-13)
+    a = np.maximum(b - 1, 0)
+    exact = np.abs(gf[np.minimum(b, len(gf) - 1)] - gc) < 1e-12
+    smooth = (Rc["event"][sel] == 0) & (b < len(gf)) & (b > 0)
+    smooth &= ~evf[np.minimum(b, len(gf) - 1)] | exact
+    d = d_all[smooth]
+    med_drop = np.median(drops)
+    late = gc[smooth] > c.events[min(3, len(c.events) - 1)]["scalars"][1]
+    print(f"C15: sigma identical (bit for bit) up to gamma = {g_ev:.4f}; to gamma = "
+          f"{C15_GAMMA}: coarse {len(drops)} events, fine {int(evf[gf <= C15_GAMMA].sum())}; "
+          f"all points max|Delta sigma| = {d_all.max():.2e} <= {bound:.2e}; "
+          f"{smooth.sum()} smooth points: median {np.median(d):.2e}, max {d.max():.2e}; "
+          f"median coarse drop {med_drop:.2e}; sigma ~ {np.abs(sc).max():.2e}; smooth points "
+          f"before / after gamma = {c.events[min(3, len(c.events) - 1)]['scalars'][1]:.4f}: "
+          f"median {np.median(d[~late]):.2e} / {np.median(d[late]) if late.any() else np.nan:.2e}")
+    record_claim("C15", measured={
+        "gamma range": C15_GAMMA, "identical up to gamma": float(g_ev),
+        "max |Delta sigma| all points": float(d_all.max()),
+        "median |Delta sigma| smooth points": float(np.median(d)),
+        "max |Delta sigma| smooth points": float(d.max()),
+        "median |Delta sigma| smooth points after 4th coarse event":
+            float(np.median(d[late])) if late.any() else float("nan"),
+        "median coarse stress drop": float(med_drop)},
+        tolerance="all points <= 2 (max drop + g Delta gamma_in); smooth points: median < median "
+                  "coarse stress drop", verdict="partly reproduced", figures=["fig_4_2"],
+        note="bitwise equal before the first event; after the large event the runs sit on "
+             "branches offset by a fraction of a small drop (history path dependence)")
+    assert smooth.sum() >= 0.5 * len(gc)
+    # the curves coincide on the scale of the events: typical difference below a typical drop
+    assert np.median(d) < med_drop
 
 
 @pytest.fixture(scope="session")

@@ -6,10 +6,27 @@ of thesis_repro.relaxers; theory g by eigen-expansion vs sparse solve; lambda_mi
 shift-invert ARPACK.  N = 128 always, N = 1024 with THESIS_REPRO_BENCH_LARGE=1 (its start packing,
 ch4_runs.start_packing, takes minutes to prepare once).
 
-extra_info: converged, residual, iterations, and the accuracy against the FIRE+Newton reference
-(max |Delta q| [d], also after removing the rigid translation, |Delta sigma| [k_N]) or between the two solvers (|Delta g|, |Delta lambda|).
-The damped dynamics (the thesis's relaxer) is capped at DAMPED_CAP steps: it does not reach 1e-14
-there (see relaxers.py); the benchmark reports the residual it did reach.
+extra_info: converged, residual, iterations, and the accuracy against two references, the
+FIRE+Newton state and the damped-dynamics state (the thesis's relaxer, Sec. 2.3.2): max |Delta q|
+[d] raw and after removing the rigid translation, |Delta sigma| [k_N]; or between the two solvers
+(|Delta g|, |Delta lambda|).
+
+Why the rigid translation is removed: F~ depends on the relative positions r_ij (nearest
+Lees–Edwards image) and on xi_T, and a uniform translation of all grains changes neither (dr_ij = 0,
+so the kernel's history increment is zero).  A translation is an exact zero mode (Eq. 4.33's
+lambda = 0 pair, C21): the FB state is defined only up to it.  Damped dynamics and Newton (step
+projected to zero mean mass-weighted displacement) keep sum_i m_i q_i fixed; FIRE's velocity mixing
+v <- (1 - a) v + a |v| F^ does not (sum_i m_i F_i != 0 for bidisperse masses), so FIRE states sit
+~3e-7 d away from them along the translation, which has no physical content.  What remains after
+removing it is the path dependence of the tangential history (Eq. 4.10 integrates along the
+relaxation path, relaxers.py), of second order in the relaxation displacement.
+
+The damped dynamics is capped at DAMPED_CAP steps: it stalls near 1e-13 and does not reach 1e-14
+(measured: 8.7e-14 after 2e5 steps; consistent with round-off of the position update, whose
+increment dt * v ~ dt F / (eta m) is there ~1 ulp of |q| ~ L ~ 10 d); the benchmark reports the
+residual it reached.  The displacement that residual leaves is
+<= residual / lambda_min ~ 1e-12 d, small against the differences measured, so the damped state is
+a valid reference at the 1e-10 d level ("where the latter converges").
 """
 import os
 
@@ -39,6 +56,25 @@ def _start(n):
     return _cache[n]
 
 
+def _damped_ref(n):
+    """The damped-dynamics state of the same strain step (computed once per N)."""
+    key = ("damped", n)
+    if key not in _cache:
+        p, _ = _start(n)
+        q = p.copy()
+        tr.step_strain(q, 1e-4)
+        st = relax_to_fb(q, MODEL, tr.F_TH, method="damped", damped_max_steps=DAMPED_CAP)
+        _cache[key] = (q, st)
+    return _cache[key]
+
+
+def _mod_translation(p, d):
+    """Displacement difference with its mass-weighted mean (the rigid translation) removed."""
+    d = d.copy()
+    d[:, :2] -= (p.mass @ d[:, :2]) / p.mass.sum()
+    return d
+
+
 def _step(p, method):
     q = p.copy()
     tr.step_strain(q, 1e-4)
@@ -53,14 +89,20 @@ def _step(p, method):
 def test_bench_aqs_step(benchmark, n, method):
     p, ref = _start(n)
     q, st, g, lam = benchmark.pedantic(lambda: _step(p, method), rounds=1, iterations=1)
+    dref, dst = _damped_ref(n)
     d = q.q - ref.q
-    # FIRE's velocity mixing does not conserve momentum, so FIRE states can differ from the
-    # momentum-conserving damped dynamics / Newton by a rigid translation (seen: ~3e-7 d in y)
-    d[:, :2] -= (q.mass @ d[:, :2]) / q.mass.sum()
-    benchmark.extra_info.update(max_dq_mod_translation=float(np.abs(d).max()),
+    dd = q.q - dref.q
+    benchmark.extra_info.update(
         converged=bool(st.converged), residual=float(st.residual), iterations=int(st.iterations),
-        relaxer=st.method, max_dq_vs_fire_newton=float(np.abs(q.q - ref.q).max()),
+        relaxer=st.method,
+        max_dq_vs_fire_newton=float(np.abs(d).max()),
+        max_dq_vs_fire_newton_mod_translation=float(np.abs(_mod_translation(q, d)).max()),
         dsigma_vs_fire_newton=float(abs(ch4.stress(q, MODEL) - ch4.stress(ref, MODEL))),
+        max_dq_vs_damped=float(np.abs(dd).max()),
+        max_dq_vs_damped_mod_translation=float(np.abs(_mod_translation(q, dd)).max()),
+        dsigma_vs_damped=float(abs(ch4.stress(q, MODEL) - ch4.stress(dref, MODEL))),
+        damped_residual=float(dst.residual),
+        damped_dq_floor=float(dst.residual / lam),
         g=float(g), lambda_min=float(lam))
     if method != "damped":
         assert st.converged and st.residual < tr.F_TH

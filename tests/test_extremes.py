@@ -20,6 +20,7 @@ one, so the sparse path is checked against the N = 16 eigen-expansion at no prep
 from __future__ import annotations
 
 import math
+import re
 import resource
 import tracemalloc
 import warnings
@@ -360,3 +361,134 @@ def test_marginal_packing_with_history_passes_invariants(path32):
     out = check_invariants(p, m, simulate=False)
     print(f"phi_J={phi_j}: min xi_N {ca.xn.min():.3e}, max |xi_T| "
           f"{np.hypot(*ca.xi.T).max():.3e}: {out}")
+
+
+# ------------------------------------------------------------- jammed or not (issue 7, item 2)
+@pytest.fixture(scope="module", params=[(16, 3), (64, 0)], ids=["N16", "N64"])
+def below_above(request):
+    """One compression path per N (increments 1e-2 relaxed to 1e-10, snapshots to F_Th) with
+    snapshots at phi = 0.80 (below jamming: phi_J ~ 0.84 for this mixture; at N = 16 / 64 the
+    snapshot has no or only residual contacts, xi_N <~ 1e-9) and 0.90 (jammed)."""
+    n, seed = request.param
+    snaps = compress(random_start(n, FREE, seed=seed), FREE, [0.80, 0.90], increment=1e-2,
+                     tol_intermediate=1e-10)
+    return n, snaps[0.80][0], snaps[0.90][0]
+
+
+def xy_dof(n):
+    return np.tile([True, True, False], n)
+
+
+def test_below_jamming_is_reported_with_counts_and_fix(below_above):
+    """phi = 0.80: jamming_check says 'not jammed', gives Z found vs Z_iso needed and says to
+    compress further; linear_response raises that message (frictionless and k_T/k_N = 1);
+    modes.spectrum with expected_zero_modes = 2 warns with the number of extra zero modes."""
+    n, p80, _ = below_above
+    for model in (FREE, tr.thesis_hertz(1.0)):
+        p = state_for(p80, model.kt)
+        chk = tr.rigidity.jamming_check(p, model)
+        assert not chk.jammed
+        assert re.search(r"not jammed.*Z = .* vs Z_iso = .* needed.*Compress to a higher phi",
+                         chk.message), chk.message
+        with pytest.raises(ValueError, match=r"not jammed.*Compress to a higher phi"):
+            linear_response(p, model)
+    J = mx.jacobian(p80, FREE)
+    npairs = len(mx.contact_arrays(p80, FREE).i)
+    with pytest.warns(tr.modes.UnjammedWarning, match=r"not jammed: M\^-1 J has (\d+) zero") as w:
+        tr.modes.spectrum(J, p80.gmass.ravel(), keep=xy_dof(n), expected_zero_modes=2)
+    extra = int(re.search(r"has (\d+) zero", str(w[0].message)).group(1))
+    # each frictionless contact adds a 2x2 block (k n n^T + (f/r) P) to J: rank J <= 2 P, so
+    # at least 2N - 2P modes vanish, 2 of which are the translations
+    assert extra >= 2 * n - 2 * npairs - 2, (extra, npairs)
+    print(f"N={n} phi=0.80: {npairs} touching pairs, {extra} extra zero modes; {chk.message}")
+
+
+def test_jammed_packing_passes_every_check(below_above):
+    """phi = 0.90: jammed by all four tests (backbone, isostatic count, forces, and no zero mode
+    beyond the translations on the rattler-free dof), for the frictionless and the frictional
+    J; spectrum with expected_zero_modes = 2 stays silent."""
+    n, _, p90 = below_above
+    for model in (FREE, tr.thesis_hertz(1.0)):
+        p = state_for(p90, model.kt)
+        chk = tr.rigidity.jamming_check(p, model, spectral=True)
+        assert chk.jammed and chk.message is None, chk.message
+        assert chk.extra_zero_modes == 0
+        assert chk.n_contacts >= chk.contacts_needed and chk.mean_force > chk.force_floor
+        keep = find_rattlers(p, 2).dof_mask()
+        if not model.frictional:
+            keep &= xy_dof(n)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", tr.modes.UnjammedWarning)
+            s, _ = tr.modes.spectrum(mx.jacobian(p, model), p.gmass.ravel(), keep=keep,
+                                     expected_zero_modes=2)
+        assert int(np.sum(~s.included)) == 2
+
+
+def honeycomb(nx=7, ny=4, overlap=2e-3):
+    """Monodisperse disks (d = 1) on a honeycomb lattice squeezed into a square box: every disk
+    touches exactly 3 neighbours (Z = 3 > Z_Th = 2, so no rattler), below the frictionless
+    isostatic Z_iso = 4 - 4/N but at the frictional 3 - 2/N.  Not force balanced (the check
+    counts contacts; it does not need FB)."""
+    a = 1.0 / (1.0 + overlap)
+    cell = np.array([[0.0, 0.0], [math.sqrt(3) / 2, 0.5], [math.sqrt(3) / 2, 1.5], [0.0, 2.0]])
+    pts = [(cell + [i * math.sqrt(3), j * 3.0]) * a for i in range(nx) for j in range(ny)]
+    xy = np.concatenate(pts)
+    L = 3.0 * ny * a
+    xy[:, 0] *= L / (nx * math.sqrt(3) * a)          # square box: x squeezed by ~1 %
+    n = len(xy)
+    q = np.zeros((n, 3))
+    q[:, :2] = xy + 0.25
+    d = np.ones(n)
+    return tr.Packing(q, np.zeros((n, 3)), d, d.copy(), d / 8, L, 0.0,
+                      tr.neighbors.Contacts(0.3))
+
+
+def test_hypostatic_backbone_is_reported():
+    """Honeycomb (Z = 3 everywhere, nobody a rattler): the frictionless count reports a
+    hypostatic backbone with the number of missing contacts; the frictional count (2 constraints
+    per contact, 3 dof per grain) is satisfied, as for a frictional isostatic packing."""
+    p = honeycomb()
+    n = p.n
+    chk = tr.rigidity.jamming_check(p, FREE)
+    assert chk.n_backbone == n and chk.n_contacts == 3 * n // 2
+    assert not chk.jammed
+    need = 2 * n - 2
+    assert chk.contacts_needed == need
+    assert re.search(rf"hypostatic, Z = 3\.000 .*\({3 * n // 2} contacts found, {need} needed.*"
+                     rf"at least {need - 3 * n // 2} floppy", chk.message), chk.message
+    chk_f = tr.rigidity.jamming_check(p, tr.thesis_hertz(1.0))
+    assert chk_f.frictional and chk_f.contacts_needed == math.ceil((3 * n - 2) / 2)
+    assert chk_f.n_contacts >= chk_f.contacts_needed and chk_f.message is None
+
+
+def square_lattice(k=4, overlap=1e-3):
+    """k x k monodisperse disks on a square lattice, compressed by ``overlap`` along x and y:
+    force balanced by symmetry, Z = 4 >= Z_iso, but the rows (columns) slide freely along x
+    (y) — only the negative prestress term -f/r acts on these displacements."""
+    L = k * (1.0 - overlap)
+    a, b = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+    n = k * k
+    q = np.zeros((n, 3))
+    q[:, 0] = (a.ravel() + 0.5) * L / k
+    q[:, 1] = (b.ravel() + 0.5) * L / k
+    d = np.ones(n)
+    return tr.Packing(q, np.zeros((n, 3)), d, d.copy(), d / 8, L, 0.0,
+                      tr.neighbors.Contacts(0.3))
+
+
+def test_floppy_rows_found_by_zero_mode_count():
+    """Square lattice: backbone, isostatic count and forces all pass, yet the packing is not
+    jammed; the spectral test counts the zero/negative modes: the k rows sliding along x and
+    the k columns along y are 2k modes with lambda <= 0, minus the 2 translations: >= 2k - 2
+    extra."""
+    k = 4
+    p = square_lattice(k)
+    assert residual(p, FREE) < 1e-15          # FB by symmetry, to round-off
+    assert tr.rigidity.jamming_check(p, FREE).jammed          # the counting tests pass ...
+    chk = tr.rigidity.jamming_check(p, FREE, spectral=True)   # ... the zero-mode count does not
+    assert not chk.jammed and chk.extra_zero_modes >= 2 * k - 2, chk
+    assert re.search(r"not jammed: M\^-1 J has \d+ zero mode.*Compress to a higher phi",
+                     chk.message)
+    with pytest.warns(tr.modes.UnjammedWarning, match="beyond the 2 expected"):
+        tr.modes.spectrum(mx.jacobian(p, FREE), p.gmass.ravel(), keep=xy_dof(p.n),
+                          expected_zero_modes=2)

@@ -478,8 +478,9 @@ def jamming_check(packing, model=None, *, z_th: int = 2, tol: float | None = Non
     msg = None
     if nb == 0:
         msg = (head + f"iterated rattler removal (Z_Th = {z_th}, App. D.1) leaves no rigid "
-               f"backbone ({pi.size} touching pairs; {count}); its rigidity is zero and the "
-               "linear response is undefined" + fix)
+               f"backbone ({pi.size} touching pairs, Z = 0 on the backbone vs Z_iso = "
+               f"{z_need:.0f} needed); its rigidity is zero and the linear response is "
+               "undefined" + fix)
     elif nc < need:
         msg = (head + f"the backbone is hypostatic, {count}: at least {need - nc} floppy "
                "mode(s) beyond the translations" + fix)

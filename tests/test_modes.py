@@ -121,3 +121,25 @@ def test_bad_bins_and_shapes():
         md.participation_ratio(np.ones((4, 2)))
     with pytest.raises(ValueError):
         md.eigenmodes(np.ones((3, 4)))
+
+
+def test_sparse_dense_input_and_optional_left_vectors(packing):
+    """eigenmodes gives the same spectrum from a sparse or a dense J (both kept sparse for the
+    scaling and the residual), and left=False skips L for eigh and eig alike; spectrum's
+    one-pass psi and p_n equal the public functions on the unit right vectors."""
+    Js = mx.jacobian(packing, tr.thesis_hertz(1e-2))
+    m = md.mass_vector(packing)
+    a = md.eigenmodes(Js, m)
+    b = md.eigenmodes(Js.toarray(), m)
+    scale = np.abs(a.lam).max()
+    # same matrix, same LAPACK driver: identical up to a few eps * max|lambda|
+    assert np.allclose(a.lam, b.lam, atol=1e-12 * scale, rtol=0)
+    for sym in (True, False):
+        c = md.eigenmodes(Js, m, symmetric=sym, left=False)
+        assert c.L is None and c.R is not None and c.residual < 1e-12
+        assert np.allclose(np.sort(np.real(c.lam)), a.lam, atol=1e-12 * scale, rtol=0)
+    s, mo = md.spectrum(Js, m, keep_vectors=True)
+    Ru = mo.unit_right()
+    pt, pr = md.participation_fractions(Ru)
+    assert np.allclose(s.psi_t, pt, atol=1e-14) and np.allclose(s.psi_r, pr, atol=1e-14)
+    assert np.allclose(s.p, md.participation_ratio(Ru), rtol=1e-12)

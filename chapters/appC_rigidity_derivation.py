@@ -16,6 +16,7 @@
 import numpy as np
 
 from thesis_repro import ch3, rigidity as rg
+from thesis_repro.cached import cached
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
 from thesis_repro.model import thesis_hertz
 
@@ -26,36 +27,48 @@ packs = ch3.prepare_packings(P["n"], P["phis"], P["seeds"][:1], increment=P["inc
                              tol_intermediate=P["tol_intermediate"])
 p = ch3.with_friction(packs[(P["seeds"][0], PHI)])
 mass = p.gmass.ravel()
-rows = []
-for kt in P["kts"]:
-    m = thesis_hertz(kt)
-    d = rg.derivatives(p, m)
-    sim = rg.simulated_rigidity(p, m, 1e-6)
-    u_sim = rg._translation_project(sim.u_na, np.ones(3 * p.n, bool), mass)
-    J = d["J"].toarray()
-    Xi = rg.thesis_xi(d["JN"], p)
-    nb = np.linalg.norm(d["b"])
-    res_J = np.linalg.norm(J @ u_sim - d["b"]) / nb
-    res_339 = np.linalg.norm(rg.thesis_jtilde(J, p.n, "3.39") @ u_sim - Xi) / nb
-    res_C = np.linalg.norm(rg.thesis_jtilde(J, p.n, "C") @ u_sim - Xi) / nb
-    xi_b = np.abs(Xi - d["b"]).max() / np.abs(d["b"]).max()
-    th_J = np.abs(-rg.thesis_theta(J, p) / p.L ** 2 - d["s"]).max() / np.abs(d["s"]).max()
-    th_t = np.abs(-rg.thesis_theta(rg.thesis_jtilde(J, p.n, "3.39"), p) / p.L ** 2
-                  - d["s"]).max() / np.abs(d["s"]).max()
-    ga = rg.thesis_affine(d["JN"], p) / d["GA"]
-    dr = rg.nonaffine_direct(d["J"], d["b"], d["s"], mass=mass)
-    er = rg.nonaffine_eigen(d["J"], d["b"], d["s"], mass=mass)
-    t339, _ = rg.thesis_nonaffine(d["J"], d["JN"], p, variant="3.39")
-    tC, _ = rg.thesis_nonaffine(d["J"], d["JN"], p, variant="C")
-    rows.append((kt, res_J, res_339, res_C, xi_b, th_J, th_t, ga, sim.G - d["GA"], dr.G_NA,
-                 er.G_NA, t339.G_NA, tC.G_NA))
+
+
+def measure_rows():
+    rows = []
+    for kt in P["kts"]:
+        m = thesis_hertz(kt)
+        d = rg.derivatives(p, m)
+        sim = rg.simulated_rigidity(p, m, 1e-6)
+        u_sim = rg._translation_project(sim.u_na, np.ones(3 * p.n, bool), mass)
+        J = d["J"].toarray()
+        Xi = rg.thesis_xi(d["JN"], p)
+        nb = np.linalg.norm(d["b"])
+        res_J = np.linalg.norm(J @ u_sim - d["b"]) / nb
+        res_339 = np.linalg.norm(rg.thesis_jtilde(J, p.n, "3.39") @ u_sim - Xi) / nb
+        res_C = np.linalg.norm(rg.thesis_jtilde(J, p.n, "C") @ u_sim - Xi) / nb
+        xi_b = np.abs(Xi - d["b"]).max() / np.abs(d["b"]).max()
+        th_J = np.abs(-rg.thesis_theta(J, p) / p.L ** 2 - d["s"]).max() / np.abs(d["s"]).max()
+        th_t = np.abs(-rg.thesis_theta(rg.thesis_jtilde(J, p.n, "3.39"), p) / p.L ** 2
+                      - d["s"]).max() / np.abs(d["s"]).max()
+        ga = rg.thesis_affine(d["JN"], p) / d["GA"]
+        dr = rg.nonaffine_direct(d["J"], d["b"], d["s"], mass=mass)
+        er = rg.nonaffine_eigen(d["J"], d["b"], d["s"], mass=mass)
+        t339, _ = rg.thesis_nonaffine(d["J"], d["JN"], p, variant="3.39")
+        tC, _ = rg.thesis_nonaffine(d["J"], d["JN"], p, variant="C")
+        rows.append((kt, res_J, res_339, res_C, xi_b, th_J, th_t, ga, sim.G - d["GA"], dr.G_NA,
+                     er.G_NA, t339.G_NA, tC.G_NA))
+    return np.array(rows)
+
+
+# one record of the result store (computed once; loaded by later runs and `figures`)
+rows = cached("appC_rows", {**ch3.sample_params(P["n"], PHI, 0.0, P["seeds"][0], {},
+                                                 P["increment"], P["tol_intermediate"],
+                                                 P["phis"]),
+                            "kts": list(P["kts"]), "dgamma": 1e-6}, measure_rows)
+for (kt, res_J, res_339, res_C, xi_b, th_J, th_t, ga, gna_sim, gna_dr, gna_er, gna_339,
+     gna_C) in rows:
     print(f"k_T/k_N={kt:g}: C.14 residual |J u_sim - b|/|b| = {res_J:.1e}, printed J~ (3.39) "
           f"{res_339:.1e}, J~ (C.8-C.10) {res_C:.1e}; |Xi - b|/|b| = {xi_b:.1e}; "
           f"Theta(J) vs ds/dq {th_J:.1e}, Theta(J~) {th_t:.1e}; G_A(3.42)/G_A = {ga:.12f}")
-    print(f"     G_NA: simulation {sim.G - d['GA']:.8g}, direct {dr.G_NA:.8g}, eigen "
-          f"{er.G_NA:.8g} (|diff| {abs(dr.G_NA - er.G_NA):.1e}), printed J~ {t339.G_NA:.8g}, "
-          f"App. C J~ {tC.G_NA:.8g}")
-rows = np.array(rows)
+    print(f"     G_NA: simulation {gna_sim:.8g}, direct {gna_dr:.8g}, eigen "
+          f"{gna_er:.8g} (|diff| {abs(gna_dr - gna_er):.1e}), printed J~ {gna_339:.8g}, "
+          f"App. C J~ {gna_C:.8g}")
 
 # %%
 fig, ax = new_figure()

@@ -34,6 +34,7 @@ import time
 import numpy as np
 
 from thesis_repro import atlas
+from thesis_repro.cached import cached
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
 
 SCALE = scale_from_env()
@@ -59,6 +60,14 @@ T0 = time.time()
 print(f"scale {SCALE!r}: N = {P['n']}, phi = {P['phi']}, k_T/k_N = {P['kt']}")
 
 
+def measured(name, fn, *args, **kw):
+    """An atlas measurement as one record of the result store (thesis_repro.cached): computed
+    once (with its wall times), loaded by later runs and by `thesis-repro figures`.  Its inputs
+    all follow from the scale's parameters P, which are the record's key."""
+    return cached(f"appX_{name}", {"scale": SCALE, "P": P, "kw": kw}, fn, *args, **kw)
+
+
+
 def mark(ax, key, axis="x"):
     th, qu = MARK[key]
     f = ax.axvline if axis == "x" else ax.axhline
@@ -70,7 +79,7 @@ def meta(**kw):
     return {"scale": SCALE, "samples": 1, **kw}
 
 
-p0 = atlas.fb_packing(P["n"], P["phi"], P["seed"])
+p0 = atlas.fb_packing(P["n"], P["phi"], P["seed"])   # a ch3_packing record
 print(f"packing ready ({time.time() - T0:.1f} s)")
 
 # %% [markdown]
@@ -82,7 +91,7 @@ print(f"packing ready ({time.time() - T0:.1f} s)")
 # largest deviation of q from a run with dt_min/8.  Cost = steps.
 
 # %%
-r1 = atlas.knob_dt(p0, kt=1.0, dts=P["dts"])
+r1 = measured("dt", atlas.knob_dt, p0, kt=1.0, dts=P["dts"])
 for dt, e, s in zip(r1["dt"], r1["err_q"], r1["steps"]):
     print(f"dt = {dt:<7g} steps = {s:5d}  |q - q_ref|_max = {e:.3e} d")
 print(f"fitted global order of q: {r1['order']:.2f}")
@@ -107,7 +116,7 @@ save_figure(fig, "fig_X_1", dict(dt=r1["dt"], err_q=r1["err_q"], steps=r1["steps
 # linear-response theory (sparse solve); cost = FIRE iterations of the relaxation.
 
 # %%
-r2 = atlas.knob_fth(p0, kt=P["kt"], tols=P["tols"])
+r2 = measured("fth", atlas.knob_fth, p0, kt=P["kt"], tols=P["tols"])
 for t, e, et, it in zip(r2["F_th"], r2["err_ref"], r2["err_theory"], r2["iterations"]):
     print(f"F_Th = {t:.0e}: |G - G(1e-14)|/G = {e:.2e}, |G - G_theory|/G = {et:.2e}, "
           f"FIRE iterations {it}")
@@ -134,7 +143,7 @@ save_figure(fig, "fig_X_2", {k: r2[k] for k in ("F_th", "G", "err_ref", "err_the
 # ## X.3 Strain step Δγ of the finite-difference rigidity
 
 # %%
-r3 = atlas.knob_dgamma(p0, kt=P["kt"], dgammas=P["dgammas"])
+r3 = measured("dgamma", atlas.knob_dgamma, p0, kt=P["kt"], dgammas=P["dgammas"])
 for dg, e, it, c in zip(r3["dgamma"], r3["err"], r3["iterations"], r3["contacts_changed"]):
     print(f"dgamma = {dg:.0e}: |G_sim - G_theory|/G = {e:.2e} ({it} FIRE iterations, "
           f"{c} contacts changed)")
@@ -164,8 +173,8 @@ save_figure(fig, "fig_X_3", {k: r3[k] for k in ("dgamma", "G", "err", "iteration
 # ## X.4 Compression increment Φ
 
 # %%
-r4 = atlas.knob_compression(P["n"], P["seeds"], increments=P["increments"], phi=P["phi"],
-                            kt=P["kt"])
+r4 = measured("compression", atlas.knob_compression, P["n"], P["seeds"],
+              increments=P["increments"], phi=P["phi"], kt=P["kt"])
 for inc in P["increments"]:
     s = r4["increment"] == inc
     print(f"Phi = {inc:.0e}: G = {r4['G'][s]}, Z = {r4['Z'][s]}, omega_min = "
@@ -197,8 +206,8 @@ save_figure(fig, "fig_X_4", {k: r4[k] for k in ("increment", "seed", "wall", "G"
 # ## X.5 Backtracking floor Δγ_Th (AQS, App. G)
 
 # %%
-ph = atlas.harmonic_packing(P["n"], P["phi"], P["seed"])
-r5 = atlas.knob_backtracking(ph, dgamma_in=1e-3, floors=P["floors"])
+ph = measured("harmonic_packing", atlas.harmonic_packing, P["n"], P["phi"], P["seed"])
+r5 = measured("backtracking", atlas.knob_backtracking, ph, dgamma_in=1e-3, floors=P["floors"])
 for fl, gc, e, tr_, w in zip(r5["floor"], r5["gamma_c"], r5["err"], r5["trials"], r5["wall"]):
     print(f"Delta gamma_Th = {fl:.0e}: first gamma_c = {gc:.7f} (|error| {e:.1e}), "
           f"{tr_} trial steps, {w:.2f} s")
@@ -221,7 +230,7 @@ save_figure(fig, "fig_X_5", {k: r5[k] for k in ("floor", "gamma_c", "err", "tria
 # ## X.6 System size N
 
 # %%
-r6 = atlas.knob_size(P["sizes"], (P["seed"],), phi=P["phi"], kt=P["kt"])
+r6 = measured("size", atlas.knob_size, P["sizes"], (P["seed"],), phi=P["phi"], kt=P["kt"])
 for k in range(len(r6["N"])):
     print(f"N = {r6['N'][k]:5d}: G = {r6['G'][k]:.4f}, G_NA = {r6['GNA'][k]:.4f}, DOS peak "
           f"omega t0 = {r6['omega_peak'][k]:.3g}, prep {r6['t_prep'][k]:.1f} s, solve "
@@ -252,7 +261,7 @@ save_figure(fig, "fig_X_6", {k: r6[k] for k in ("N", "G", "GA", "GNA", "omega_pe
 
 # %%
 packs = [atlas.fb_packing(n, P["phi"], P["seed"]) for n in P["solver_sizes"]]
-r7 = atlas.knob_solver(packs, kt=P["kt"])
+r7 = measured("solver", atlas.knob_solver, packs, kt=P["kt"])
 for k in range(len(r7["N"])):
     print(f"N = {r7['N'][k]:4d}: sparse solve {r7['t_solve'][k]:.4f} s, eig {r7['t_eig'][k]:.3f} s"
           f" (G_NA rel. diff {r7['err_eig'][k]:.1e}), eigh {r7['t_eigh'][k]:.3f} s "
@@ -281,7 +290,7 @@ save_figure(fig, "fig_X_7", {k: r7[k] for k in ("N", "t_solve", "t_eig", "t_eigh
 # ## X.8 Relaxer: damped dynamics vs FIRE vs Newton (one AQS step, harmonic model)
 
 # %%
-r8 = atlas.knob_relaxer(ph, tols=P["relax_tols"])
+r8 = measured("relaxer", atlas.knob_relaxer, ph, tols=P["relax_tols"])
 for k in range(len(r8["method"])):
     print(f"{r8['method'][k]:12s} F_Th = {r8['tol'][k]:.0e}: {r8['iterations'][k]:7d} iterations, "
           f"{r8['wall'][k]:.4f} s, converged {r8['converged'][k]}, residual "

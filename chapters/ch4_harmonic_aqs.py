@@ -100,6 +100,7 @@ print(f"max |g_H - g_J| = {np.nanmax(np.abs(R['g_th'] - R['g_th_jac'])):.2e} k_N
 import thesis_repro as tr
 from thesis_repro import aqs, ch4
 from thesis_repro.relaxers import relax_to_fb
+from thesis_repro.cached import cached
 
 model = runs.model_for("harmonic")
 ev = fine_events[0]
@@ -133,9 +134,18 @@ print(f"Fig. 4.4: overlap |<v(gamma_c-)|v(gamma_c+)>| = {abs(vm @ vp):.3f} (1 = 
 
 g_th, parts = ch4.rigidity(pp, model, matrix="hessian", return_parts=True)
 u_th = _rm_translation(pp, parts["dqdgamma"])
-q2 = pp.copy()
-tr.step_strain(q2, 1e-8)
-assert relax_to_fb(q2, model, tr.F_TH).converged
+
+
+def _strained(p, dgamma=1e-8):
+    q = p.copy()
+    tr.step_strain(q, dgamma)
+    assert relax_to_fb(q, model, tr.F_TH).converged
+    return q
+
+
+# the relaxed strained state is one record of the result store (loaded by later runs)
+q2 = cached("ch4_fig45_strained", {"spec": spec, "gamma_plus": float(pp.gamma), "dgamma": 1e-8},
+            _strained, pp)
 du = (q2.q - pp.q) / 1e-8
 du[:, 0] -= pp.q[:, 1]                                  # affine rate (y_i, 0, 0)
 u_sim = _rm_translation(pp, du.ravel())

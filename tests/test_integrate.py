@@ -166,3 +166,71 @@ def test_fire_with_history_survives_rebuilds():
     assert out[0][1] == out[1][1] and out[0][2] == out[1][2]
     for a, b in zip(out[0][3], out[1][3]):
         assert np.array_equal(a, b)
+
+
+# --- fused loops == the literal three-pass loops of session 1 (tests/reference_loops.py) ------
+# The fused velocity-Verlet and FIRE loops perform the same floating-point operations in the same
+# order as the literal transcription of Eqs. (2.42)-(2.44) / Sec. 2.3.1, so the comparison is
+# exact (np.array_equal), not a tolerance.
+FUSED_CASES = {
+    "hertz_dashpots_slip_shear": (ContactModel("hertz", kt=2.0, tangential="hertz", mu=0.3,
+                                               damping="contact", eta=1.0), -2e-3, 0.01),
+    "hooke_drag_slip_shear": (ContactModel("hooke", kt=1.0, tangential="linear", mu=0.1,
+                                           damping="drag", eta=0.5), 1e-3, 0.02),
+    "hooke_unprojected": (ContactModel("hooke", kt=1.0, tangential="linear", projection=False),
+                          0.0, 0.01),
+}
+
+
+def _with_loop(monkeypatch, name, factory, fn):
+    import thesis_repro.integrate as integ
+    monkeypatch.setattr(integ, name, factory)
+    try:
+        return fn()
+    finally:
+        monkeypatch.undo()
+
+
+@pytest.mark.parametrize("case", sorted(FUSED_CASES))
+def test_fused_verlet_is_bit_identical_to_reference_loop(monkeypatch, case):
+    from reference_loops import reference_vv_loop
+    model, gdot, dt = FUSED_CASES[case]
+
+    def run():
+        p = random_state(n=32, phi=0.86, seed=4, xi_scale=0.01, v_scale=0.05, gamma=0.2)
+        p.contacts.skin = 0.02                      # rebuilds during the run
+        p.contacts.qref = None
+        traj = tr.velocity_verlet(p, model, dt, 203, gamma_dot=gdot, record_every=7)
+        return traj, p.q.copy(), p.v.copy(), p.gamma, p.contacts.touching(), p.contacts.nbuild
+
+    ref = _with_loop(monkeypatch, "_vv_loop", reference_vv_loop, run)
+    new = run()
+    assert new[5] > 2, "no neighbor rebuild happened: the test would not cover it"
+    assert new[0].shape == (29, 2, 32, 3)
+    for a, b in zip(ref[:3], new[:3]):
+        assert np.array_equal(a, b)
+    assert ref[3] == new[3] and ref[5] == new[5]
+    for a, b in zip(ref[4], new[4]):
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("kt", [0.0, 1.0])
+def test_fused_fire_is_bit_identical_to_reference_loop(monkeypatch, kt):
+    from reference_loops import reference_fire_loop
+    model = ContactModel("hertz", kt=kt)
+
+    def run():
+        p = random_state(n=32, phi=0.86, seed=13, xi_scale=0.0, v_scale=0.0)
+        p.contacts.clear_history()
+        p.contacts.skin = 0.02
+        p.contacts.qref = None
+        st = tr.fire(p, model, 1e-11, max_iter=20000)
+        return p.q.copy(), st.iterations, st.residual, st.converged, p.contacts.touching()
+
+    ref = _with_loop(monkeypatch, "_fire_loop", reference_fire_loop, run)
+    new = run()
+    assert new[3], "FIRE did not converge: compare a converged relaxation"
+    assert np.array_equal(ref[0], new[0])
+    assert ref[1:4] == new[1:4]
+    for a, b in zip(ref[4], new[4]):
+        assert np.array_equal(a, b)

@@ -24,7 +24,7 @@ from numba import njit
 
 from .forces import force_kernel, max_abs
 from .model import ContactModel
-from .neighbors import needs_rebuild, rebuild_pairs
+from .neighbors import rebuild_pairs
 
 
 @dataclass
@@ -90,6 +90,16 @@ def _check_count(name, value, minimum=0):
 
 @lru_cache(maxsize=None)
 def _vv_loop(static_key):
+    """Velocity-Verlet loop, one fused pass over the grains per step.
+
+    Per step: [second half-kick of the previous step, v = Q + dt F/(2M) (Eq. 2.44), recording,
+    half-kick Q = v + dt F/(2M) (Eq. 2.43), drift q += dq = dt Q (Eq. 2.42), and the largest
+    displacement since the neighbor build] in one loop; then the skin test on that maximum,
+    a rebuild if needed, and one force-kernel call.  Every floating-point operation is the one
+    of the literal three-pass transcription (kept in tests/reference_loops.py), in the same
+    order, so the results are bit-identical to it; F / M stays a division (a precomputed
+    inverse mass would round differently).
+    """
     kernel = force_kernel(static_key)
 
     @njit(nogil=True)
@@ -100,14 +110,33 @@ def _vv_loop(static_key):
         dq = np.empty_like(v)
         nreb = 0
         rec = 0
+        hdt = 0.5 * dt
         for s in range(nsteps):
+            dmax2 = 0.0
+            record = every > 0 and s > 0 and s % every == 0
             for i in range(n):
                 for a in range(3):
-                    Q[i, a] = v[i, a] + 0.5 * dt * acc[i, a]     # Eq. (2.43)
+                    if s > 0:
+                        ai = F[i, a] / gmass[i, a]
+                        v[i, a] = Q[i, a] + hdt * ai              # Eq. (2.44), step s - 1
+                        if record:
+                            traj[rec, 0, i, a] = q[i, a]
+                            traj[rec, 1, i, a] = v[i, a]
+                    else:
+                        ai = acc[i, a]
+                    Q[i, a] = v[i, a] + hdt * ai                  # Eq. (2.43)
                     dq[i, a] = dt * Q[i, a]
                     q[i, a] += dq[i, a]                           # Eq. (2.42)
+                dx = q[i, 0] - qref[i, 0]
+                dy = q[i, 1] - qref[i, 1]
+                d2 = dx * dx + dy * dy
+                if d2 > dmax2:
+                    dmax2 = d2
+            if record:
+                rec += 1
             gamma += gdot * dt
-            if needs_rebuild(q, qref, L, gamma, gref, skin):
+            # 2 max |Delta r| + |Delta gamma| L > skin (neighbors.needs_rebuild)
+            if 2.0 * np.sqrt(dmax2) + abs(gamma - gref) * L > skin:
                 pi, pj, xi, touch = rebuild_pairs(q, diam, L, gamma * L, skin, pi, pj, xi, touch)
                 for i in range(n):
                     qref[i, 0] = q[i, 0]
@@ -116,16 +145,14 @@ def _vv_loop(static_key):
                 nreb += 1
             kernel(q, Q, dq, diam, gmass, L, gamma * L, gdot * L, gdot * L * dt,
                    pi, pj, xi, touch, params, True, F, obs)
+        if nsteps > 0:
+            record = every > 0 and nsteps % every == 0
             for i in range(n):
                 for a in range(3):
-                    acc[i, a] = F[i, a] / gmass[i, a]
-                    v[i, a] = Q[i, a] + 0.5 * dt * acc[i, a]      # Eq. (2.44)
-            if every > 0 and (s + 1) % every == 0:
-                for i in range(n):
-                    for a in range(3):
+                    v[i, a] = Q[i, a] + hdt * (F[i, a] / gmass[i, a])   # Eq. (2.44)
+                    if record:
                         traj[rec, 0, i, a] = q[i, a]
                         traj[rec, 1, i, a] = v[i, a]
-                rec += 1
         return gamma, pi, pj, xi, touch, gref, nreb
 
     return loop
@@ -255,6 +282,14 @@ class FireParams:
 
 @lru_cache(maxsize=None)
 def _fire_loop(static_key):
+    """FIRE loop with two fused passes over the grains per iteration.
+
+    Pass 1: the velocity update decided at the end of the previous iteration (mixing toward
+    the force, or v = 0), the first half-kick, the drift, and the largest displacement since
+    the neighbor build.  Pass 2 (after the force): the second half-kick, the power P = F.v,
+    |v|^2, |F|^2 and max |F|.  The operations and their order are those of the literal
+    form (tests/reference_loops.py), so the iterates are bit-identical to it.
+    """
     kernel = force_kernel(static_key)
 
     @njit(nogil=True)
@@ -273,14 +308,30 @@ def _fire_loop(static_key):
         npos = 0
         it = 0
         fmax = max_abs(F)
+        mode = 0            # velocity update pending from the last iteration: 0 none, 1 mix, 2 zero
+        cmix = 0.0
+        scale = 0.0
         while it < maxiter and not (fmax < tol):
             it += 1
+            hdt = 0.5 * dt
+            dmax2 = 0.0
             for i in range(n):
                 for a in range(3):
-                    v[i, a] += 0.5 * dt * F[i, a] / gmass[i, a]   # (2.18)-(2.19), first half
+                    if mode == 1:
+                        # erratum of SPEC §2: mix toward the force direction
+                        v[i, a] = cmix * v[i, a] + scale * F[i, a]
+                    elif mode == 2:
+                        v[i, a] = 0.0
+                    v[i, a] += hdt * F[i, a] / gmass[i, a]   # (2.18)-(2.19), first half
                     dq[i, a] = dt * v[i, a]
                     q[i, a] += dq[i, a]
-            if needs_rebuild(q, qref, L, gamma, gref, skin):
+                dx = q[i, 0] - qref[i, 0]
+                dy = q[i, 1] - qref[i, 1]
+                d2 = dx * dx + dy * dy
+                if d2 > dmax2:
+                    dmax2 = d2
+            # 2 max |Delta r| + |Delta gamma| L > skin (neighbors.needs_rebuild)
+            if 2.0 * np.sqrt(dmax2) + abs(gamma - gref) * L > skin:
                 pi, pj, xi, touch = rebuild_pairs(q, diam, L, offset, skin, pi, pj, xi, touch)
                 for i in range(n):
                     qref[i, 0] = q[i, 0]
@@ -291,28 +342,28 @@ def _fire_loop(static_key):
             P = 0.0
             vv = 0.0
             ff = 0.0
+            fmax = 0.0
             for i in range(n):
                 for a in range(3):
-                    v[i, a] += 0.5 * dt * F[i, a] / gmass[i, a]
+                    v[i, a] += hdt * F[i, a] / gmass[i, a]
                     P += F[i, a] * v[i, a]
                     vv += v[i, a] * v[i, a]
                     ff += F[i, a] * F[i, a]
-            fmax = max_abs(F)
+                    x = abs(F[i, a])
+                    if x > fmax:
+                        fmax = x
             if P > 0.0:
-                # erratum of SPEC §2: mix toward the force direction
+                mode = 0
                 if ff > 0.0:
+                    mode = 1
+                    cmix = 1.0 - chi
                     scale = chi * np.sqrt(vv / ff)
-                    for i in range(n):
-                        for a in range(3):
-                            v[i, a] = (1.0 - chi) * v[i, a] + scale * F[i, a]
                 npos += 1
                 if npos > nmin:
                     dt = min(dt * finc, dtmax)
                     chi *= fchi
             else:
-                for i in range(n):
-                    for a in range(3):
-                        v[i, a] = 0.0
+                mode = 2
                 chi = chi0
                 dt *= fdec
                 npos = 0

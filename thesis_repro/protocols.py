@@ -60,7 +60,7 @@ def rescale_to(packing: Packing, phi_new: float) -> None:
 def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 1e-4,
              tol: float = F_TH, tol_intermediate: float | None = None,
              max_iter: int = 10_000_000, fire_params: FireParams = FireParams(),
-             progress: bool = False, on_snapshot=None) -> dict:
+             progress: bool = False, on_snapshot=None, on_increment=None) -> dict:
     """Compress from the packing's current phi through every target in ``phis``.
 
     Parameters
@@ -78,8 +78,20 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
     tol_intermediate : float, optional
         Looser threshold for the increments between snapshots (a speed/accuracy knob;
         default: ``tol``).
+    max_iter : int
+        FIRE iteration cap per increment.
+    fire_params : FireParams
+        FIRE constants (thesis: dt_max = 0.1 t0).  A larger ``dt_max`` is a speed knob for
+        the increments near jamming (phi ~ 0.83-0.845), where FIRE needs 1e5 iterations:
+        measured at N = 128, Phi = 1e-3, tol_intermediate = 1e-10 (2 seeds),
+        ``FireParams(dt_max=0.3)`` cut the CPU time 4-7x (16.0 -> 4.2 s, 21.9 -> 3.2 s) and
+        gave a different but statistically similar phi = 0.90 snapshot (Z 4.77/4.73 vs
+        4.89/4.81, G at k_T/k_N = 1 0.0619/0.0608 vs 0.0611/0.0584); not the thesis setting.
     on_snapshot : callable, optional
         Called as ``on_snapshot(phi, packing_copy, status)`` for each target.
+    on_increment : callable, optional
+        Called as ``on_increment(phi, status)`` after every increment's relaxation (snapshots
+        included), e.g. to log the cost per phi range; it must not modify the packing.
 
     Returns
     -------
@@ -112,6 +124,8 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
                   params=fire_params)
         if not st.converged:
             raise NotConvergedError(st)
+        if on_increment is not None:
+            on_increment(phi_new, st)
         if is_target:
             snap = packing.copy()
             out[phi_new] = (snap, st)

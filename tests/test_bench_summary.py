@@ -109,3 +109,20 @@ def test_measure_peak_memory():
     assert 64 <= info["traced_peak_MiB"] < 65
     assert info["peak_MiB"] >= info["traced_peak_MiB"]
     assert info["rss_hwm_MiB"] > 0 and info["rss_method"] in ("VmHWM reset", "ru_maxrss")
+
+
+def test_cli_runs_suite_with_cpu_timer(tmp_path, capsys):
+    """`bench --cpu-time` runs pytest-benchmark with time.process_time and says so."""
+    bdir = tmp_path / "benchmarks"
+    bdir.mkdir()
+    (bdir / "test_tiny.py").write_text(
+        "def test_tiny_stage(benchmark):\n"
+        "    benchmark.extra_info.update(stage='tiny', N=8)\n"
+        "    benchmark(sum, range(8))\n")
+    md = tmp_path / "bench.md"
+    assert main(["bench", "--benchmarks", str(bdir), "--cpu-time", "--results",
+                 str(tmp_path / "results"), "--markdown", str(md)]) == 0
+    data = json.loads((tmp_path / "results" / "_bench" / "benchmark.json").read_text())
+    assert data["benchmarks"][0]["options"]["timer"] == "process_time"
+    text = md.read_text()
+    assert "timer process_time" in text and "| tiny |" in text and "load average" in text

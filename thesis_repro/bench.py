@@ -126,6 +126,7 @@ class Record:
     stage: str | None
     extra: dict = field(default_factory=dict)
     group: str | None = None
+    options: dict = field(default_factory=dict)
 
     @property
     def function(self) -> str:
@@ -164,7 +165,8 @@ def load(data) -> list[Record]:
             name=bm.get("name", "?"), fullname=bm.get("fullname", bm.get("name", "?")),
             params=params, size=_size(params, extra), seconds=med / ops, median=med,
             stddev=float(st.get("stddev", float("nan"))), rounds=int(st.get("rounds", 0)),
-            ops=ops, stage=extra.get("stage"), extra=extra, group=bm.get("group")))
+            ops=ops, stage=extra.get("stage"), extra=extra, group=bm.get("group"),
+            options=dict(bm.get("options") or {})))
     return out
 
 
@@ -295,8 +297,12 @@ def _fmt_val(v) -> str:
         return str(v)
     if isinstance(v, float):
         return f"{v:.4g}"
-    if isinstance(v, (list, tuple)) and len(v) > 6:
-        return f"[{len(v)} values]"
+    if isinstance(v, (list, tuple)):
+        if len(v) > 6:
+            return f"[{len(v)} values]"
+        return "[" + ", ".join(_fmt_val(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k}: {_fmt_val(x)}" for k, x in v.items()) + "}"
     return str(v)
 
 
@@ -378,6 +384,10 @@ def format_markdown(summary: dict, machine: dict | None = None, title: str = "Be
         desc.append(f"date {date}")
     if mi.get("python_version"):
         desc.append(f"Python {mi['python_version']}")
+    timers = sorted({str((r.options or {}).get("timer")) for r in summary["records"]
+                     if (r.options or {}).get("timer")})
+    if timers:
+        desc.append("timer " + ", ".join(timers))
     out += ["Measured on: " + "; ".join(d for d in desc if d) + ".", ""]
     exps = {e["series"]: e for e in summary["exponents"]}
     stages = summary["stages"]

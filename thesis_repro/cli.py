@@ -174,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "alternatives side by side as time ratios with the accuracy "
                                    "each reached. Raw data: <results>/_bench/benchmark.json.",
                        epilog="examples:\n  thesis-repro bench\n  thesis-repro bench -k force\n"
-                              "  thesis-repro bench -k stages --markdown bench.md\n"
+                              "  thesis-repro bench -k stages --cpu-time --markdown bench.md\n"
                               "  thesis-repro bench --json results/_bench/benchmark.json "
                               "--markdown bench.md\n")
     common(b, scale=False, figures=False)
@@ -185,6 +185,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write the summary as Markdown (tables for the README)")
     b.add_argument("--json", metavar="FILE", dest="from_json", default=None,
                    help="summarise this pytest-benchmark JSON instead of running the suite")
+    b.add_argument("--cpu-time", action="store_true",
+                   help="time with time.process_time (CPU time of the process) instead of the "
+                        "wall clock: on a shared, loaded machine the wall time of a long call "
+                        "includes the time other processes held the core")
 
     n = sub.add_parser("notebook", formatter_class=fmt, help="execute one chapter into an .ipynb",
                        description="Execute one chapter (prefix, stem or path) as a notebook "
@@ -531,6 +535,8 @@ def cmd_bench(args) -> int:
                f"--benchmark-json={jpath}", "-p", "no:cacheprovider", "-p", "no:randomly"]
         if args.keyword:
             cmd += ["-k", args.keyword]
+        if args.cpu_time:
+            cmd += ["--benchmark-timer=time.process_time"]
         env = dict(os.environ)
         env.setdefault("OPENBLAS_NUM_THREADS", "1")
         machine["load_before"] = machine.pop("load")

@@ -12,21 +12,28 @@ FIRE+Newton state and the damped-dynamics state (the thesis's relaxer, Sec. 2.3.
 (|Delta g|, |Delta lambda|).
 
 Why the rigid translation is removed: F~ depends on the relative positions r_ij (nearest
-Lees–Edwards image) and on xi_T, and a uniform translation of all grains changes neither (dr_ij = 0,
-so the kernel's history increment is zero).  A translation is an exact zero mode (Eq. 4.33's
-lambda = 0 pair, C21): the FB state is defined only up to it.  Damped dynamics and Newton (step
+Lees–Edwards image) and on xi_T, and a uniform translation of all grains changes neither (dr_ij =
+0, so the kernel's history increment is zero). A translation is an exact zero mode (Eq. 4.33's
+lambda = 0 pair, C21): the FB state is defined only up to it. Damped dynamics and Newton (step
 projected to zero mean mass-weighted displacement) keep sum_i m_i q_i fixed; FIRE's velocity mixing
 v <- (1 - a) v + a |v| F^ does not (sum_i m_i F_i != 0 for bidisperse masses), so FIRE states sit
 ~3e-7 d away from them along the translation, which has no physical content.  What remains after
 removing it is the path dependence of the tangential history (Eq. 4.10 integrates along the
-relaxation path, relaxers.py), of second order in the relaxation displacement.
+relaxation path, relaxers.py), of second order in the relaxation displacement: measured at N = 128
+(seed 1), FIRE+Newton vs Newton modulo translation 2.6e-10 / 2.6e-12 / 3.7e-14 d after strain
+steps of 1e-4 / 1e-5 / 1e-6 (~ Delta gamma^2), the translation 3.4e-7 / 3.4e-8 / 3.4e-9 d
+(~ Delta gamma).
 
-The damped dynamics is capped at DAMPED_CAP steps: it stalls near 1e-13 and does not reach 1e-14
-(measured: 8.7e-14 after 2e5 steps; consistent with round-off of the position update, whose
-increment dt * v ~ dt F / (eta m) is there ~1 ulp of |q| ~ L ~ 10 d); the benchmark reports the
-residual it reached.  The displacement that residual leaves is
-<= residual / lambda_min ~ 1e-12 d, small against the differences measured, so the damped state is
-a valid reference at the 1e-10 d level ("where the latter converges").
+The damped dynamics does not reach F_Th = 1e-14: it stalls at 5e-14 .. 9e-14 (consistent with
+round-off of the position update, whose increment dt * v ~ dt F / (eta m) is there ~1 ulp of
+|q| ~ L ~ 10 d), so the timed damped step is capped at DAMPED_CAP steps and reports the residual
+it reached.  Stalled, it does not stay put: measured after a 1e-5 strain step at N = 128, its
+distance from the Newton state (modulo translation) grows linearly with the steps: 1.8e-11 d
+after 5e4 steps, 1.3e-10 after 2e5 (run in chunks of 5e4), 3.4e-10 after 4e5 (one run); mostly
+the rotational coordinates of grains with 3-4 contacts.  The damped reference state of the
+comparison is therefore the one at which it *converges*, the first state with
+|F~| < DAMPED_TOL = 1e-13 (the tolerance it reaches); there the displacement its residual leaves
+is <= DAMPED_TOL / lambda_min ~ 1e-12 d.
 """
 import os
 
@@ -41,6 +48,7 @@ from thesis_repro.relaxers import relax_to_fb
 
 SIZES = [128] + ([1024] if os.environ.get("THESIS_REPRO_BENCH_LARGE") else [])
 DAMPED_CAP = 200_000
+DAMPED_TOL = 1e-13      # what the damped dynamics reaches (module docstring)
 MODEL = tr.thesis_harmonic(1.0)
 _cache = {}
 
@@ -57,13 +65,15 @@ def _start(n):
 
 
 def _damped_ref(n):
-    """The damped-dynamics state of the same strain step (computed once per N)."""
+    """The damped-dynamics state of the same strain step at its convergence |F~| < DAMPED_TOL
+    (computed once per N)."""
     key = ("damped", n)
     if key not in _cache:
         p, _ = _start(n)
         q = p.copy()
         tr.step_strain(q, 1e-4)
-        st = relax_to_fb(q, MODEL, tr.F_TH, method="damped", damped_max_steps=DAMPED_CAP)
+        st = relax_to_fb(q, MODEL, DAMPED_TOL, method="damped", damped_max_steps=DAMPED_CAP)
+        assert st.converged, st
         _cache[key] = (q, st)
     return _cache[key]
 

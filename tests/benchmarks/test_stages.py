@@ -30,7 +30,10 @@ at the FB state so xi_T = 0):
   model: step strain 1e-4, FIRE+Newton to F_Th, theory g by the sparse Hessian solve, lambda_min
   by shift-invert ARPACK at every N so the exponent compares one method; N <= 4096, because
   at N = 16384 one call takes minutes on the loaded 2-core machine and the sparse paths at
-  N = 16384 are covered by the rigidity stage).
+  N = 16384 are covered by the rigidity stage).  Measured: at N = 4096 Newton stops at a force
+  residual of 1.55e-14 (3 iterations) - the round-off floor of forces computed from unwrapped
+  coordinates in a box of side ~60 d is ~1e-14 - so relax_to_fb falls back to FIRE, which takes
+  ~2000 more iterations to reach 1e-14; this, not the linear algebra, steepens the AQS exponent.
 
 Memory: thesis_repro.bench.measure_peak_memory on one extra call outside the timed rounds
 (tracemalloc peak and resident-set high-water rise); extra_info["peak_MiB"].  For the FIRE
@@ -39,9 +42,12 @@ no quick-scale stage above 2 GiB, the N = 1024 dense eigen unit within 4 GiB, th
 at N = 16384 within 4 GiB.  The benchmarks assert only that each relaxation converged to F_Th
 (the tile's G equals the base packing's G is recorded as an accuracy, not asserted).
 
-Run: ``OPENBLAS_NUM_THREADS=1 pytest tests/benchmarks/test_stages.py --benchmark-only -p no:randomly``
-(about 5-10 minutes on 2 loaded cores; the first run also prepares the two N = 256 packings,
-~1-2 min, cached under $THESIS_REPRO_BENCH_CACHE).
+Run: ``thesis-repro bench -k stages --cpu-time --markdown bench.md`` or
+``OPENBLAS_NUM_THREADS=1 pytest tests/benchmarks/test_stages.py --benchmark-only -p no:randomly``
+(6-12 minutes wall on 2 cores at load 8-12; the first run also prepares the two N = 256
+packings, ~1-2 min, cached under $THESIS_REPRO_BENCH_CACHE).  On a shared machine use the CPU
+timer (--cpu-time): wall medians of long calls include other processes' time slices and bend
+the exponents upwards (measured at load 11: force a = 1.49 wall vs 0.93 CPU).
 """
 import os
 

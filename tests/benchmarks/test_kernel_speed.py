@@ -11,11 +11,19 @@ Run: ``pytest tests/benchmarks/test_kernel_speed.py --benchmark-only``.
 Numba is warmed up outside the timed region in every benchmark.
 """
 import os
+import sys
+import time
+from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import pytest
+from numba import njit
 
 import thesis_repro as tr
+from thesis_repro.forces import force_kernel
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # tests/ (reference_loops)
 
 SIZES = [128, 1024, 4096, 16384]
 _RESULTS = {}
@@ -41,20 +49,84 @@ def test_force_evaluation(benchmark, packing_factory, n):
     _RESULTS[("force", n)] = ns
 
 
+def _cpu_rounds(fns, rounds):
+    """Interleaved CPU times (time.process_time) of several callables, ``rounds`` each, so
+    that they share the same machine load; returns {name: [seconds, ...]}."""
+    out = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, f in fns.items():
+            t0 = time.process_time()
+            f()
+            out[k].append(time.process_time() - t0)
+    return out
+
+
+@lru_cache(maxsize=None)
+def _kernel_repeat(static_key):
+    kern = force_kernel(static_key)
+
+    @njit
+    def many(k, q, v, dq, diam, gm, L, off, pi, pj, xi, touch, params, F, obs):
+        for _ in range(k):
+            kern(q, v, dq, diam, gm, L, off, 0.0, 0.0, pi, pj, xi, touch, params, True, F, obs)
+
+    return many
+
+
 @pytest.mark.parametrize("n", SIZES)
 def test_verlet_step(benchmark, packing_factory, n):
+    """One velocity-Verlet step (force included), Hertz + history + dashpots.
+
+    The package's fused loop is benchmarked; in the same run, interleaved round by round, the
+    session-1 three-pass loop (tests/reference_loops.py, bit-identical results) and the force
+    kernel alone are timed in CPU seconds, so the before/after ratio and the share of the
+    force kernel are measured under the same load (``extra_info``).
+    """
+    import thesis_repro.integrate as integ
+    from reference_loops import reference_vv_loop
+
     model = tr.thesis_hertz(1.0)
     p = _frictional(packing_factory, n)
     tr.velocity_verlet(p, model, 0.01, 10)                # compile
     steps = 200
+    p_ref, p_new = p.copy(), p.copy()
+    fused = integ._vv_loop
+
+    def run_reference(pp=p_ref, k=steps):
+        integ._vv_loop = reference_vv_loop
+        try:
+            tr.velocity_verlet(pp, model, 0.01, k)
+        finally:
+            integ._vv_loop = fused
+
+    def run_fused():
+        tr.velocity_verlet(p_new, model, 0.01, steps)
+
+    c = p.contacts
+    kargs = (p.q, p.v, np.full((n, 3), 1e-9), p.diam, p.gmass, p.L, p.offset, c.pi, c.pj,
+             c.xi.copy(), c.touch.copy(), model.params(), np.empty((n, 3)), np.zeros(4))
+    many = _kernel_repeat(model.static_key)
+    run_reference(p.copy(), 10)                           # compile
+    many(1, *kargs)                                       # compile
+    load0 = os.getloadavg()[0]
+    cpu = _cpu_rounds({"reference": lambda: run_reference(), "fused": run_fused,
+                       "kernel": lambda: many(steps, *kargs)}, rounds=5)
+    assert np.array_equal(p_ref.q, p_new.q) and np.array_equal(p_ref.v, p_new.v)
 
     def run():
         tr.velocity_verlet(p, model, 0.01, steps)
 
     benchmark.pedantic(run, rounds=5, iterations=1, warmup_rounds=1)
     ns = benchmark.stats.stats.median / steps / n * 1e9
-    benchmark.extra_info.update(N=n, steps=steps, ns_per_particle_step=ns,
-                                neighbor_builds=p.contacts.nbuild)
+    per = {k: min(v) / steps / n * 1e9 for k, v in cpu.items()}
+    benchmark.extra_info.update(
+        N=n, steps=steps, ns_per_particle_step=ns, neighbor_builds=p.contacts.nbuild,
+        cpu_ns_fused=per["fused"], cpu_ns_reference=per["reference"],
+        cpu_ns_force_kernel=per["kernel"], speedup_vs_reference=per["reference"] / per["fused"],
+        load_average=(load0, os.getloadavg()[0]))
+    print(f"\nN={n}: fused {per['fused']:.1f}, session-1 loop {per['reference']:.1f}, force "
+          f"kernel alone {per['kernel']:.1f} ns per particle-step (CPU, min of 5; load "
+          f"{load0:.1f}); wall median {ns:.1f}")
     _RESULTS[("step", n)] = ns
 
 

@@ -513,3 +513,19 @@ def test_fd_warns_near_contact_switch():
     p = two_disks(0.4, 1e-8)
     with pytest.warns(RuntimeWarning, match="straddle"):
         mx.jacobian_fd(p, model_of("hertz", "hertz", True, 1.0))
+
+
+@pytest.mark.parametrize("kt", [0.0, 1e-4, 1.0])
+def test_linear_response_terms_equal_the_separate_functions(relaxed_history, kt):
+    """The one-pass J, b, s, G_A (used by rigidity.derivatives) are the same arithmetic as
+    jacobian / affine_force_derivative / stress_gradient / affine_stress_derivative, on a state
+    with xi_T != 0: equal to round-off of the summation order (1e-14 relative)."""
+    m = ContactModel(normal="hertz") if kt == 0 else tr.thesis_hertz(kt)
+    p = relaxed_history
+    t = mx.linear_response_terms(p, m)
+    J = mx.jacobian(p, m)
+    assert abs(t["J"] - J).max() <= 1e-14 * abs(J).max()
+    for key, ref in (("b", mx.affine_force_derivative(p, m)), ("s", mx.stress_gradient(p, m))):
+        assert np.abs(t[key] - ref).max() <= 1e-14 * np.abs(ref).max(), key
+    GA = mx.affine_stress_derivative(p, m)
+    assert abs(t["GA"] - GA) <= 1e-14 * abs(GA)

@@ -333,6 +333,40 @@ def jacobian(packing, model: ContactModel, *, history: bool = True,
     return _assemble(ca, K, packing.n)
 
 
+def linear_response_terms(packing, model: ContactModel, *,
+                          xn_floor: float | None = None) -> dict:
+    """J, b, s and G_A of one state from a single pass over the contacts.
+
+    The same values as :func:`jacobian`, :func:`affine_force_derivative`,
+    :func:`stress_gradient` and :func:`affine_stress_derivative` (analytic forms; see those),
+    with the contact geometry computed once and the contact matrices K (with and without the
+    tangential increment) once each instead of four times: the assembly part of the
+    N = 16384 rigidity benchmark.
+
+    Returns
+    -------
+    dict with ``J`` (csr 3N x 3N), ``b`` (3N,), ``s`` (3N,), ``GA`` (float) [units as above].
+    """
+    _check_model(model)
+    n = packing.n
+    ca = contact_arrays(packing, model, xn_floor=xn_floor)
+    K = contact_matrices(ca, model, increment=True)
+    K0 = contact_matrices(ca, model, increment=False)
+    J = _assemble(ca, K, n)
+    col = K0[:, :, 0] * ca.ry[:, None]
+    b = np.zeros((n, 3))
+    np.add.at(b, ca.i, col)
+    np.add.at(b, ca.j, col * _D[None, :])
+    g = K[:, 0, :] * ca.ry[:, None]
+    g[:, 1] += ca.f[:, 0]
+    g *= -1.0 / packing.L**2
+    sg = np.zeros((n, 3))
+    np.add.at(sg, ca.i, g)
+    np.add.at(sg, ca.j, g * _D[None, :])
+    GA = float(-np.sum(ca.ry**2 * K0[:, 0, 0]) / packing.L**2)
+    return {"J": J, "b": b.ravel(), "s": sg.ravel(), "GA": GA}
+
+
 def history_terms(packing, model: ContactModel, **kw) -> sp.csr_matrix:
     """J - J(xi_T = 0) at the same geometry: the terms linear in xi_T (App. B, last note)."""
     return (jacobian(packing, model, **kw) - jacobian(packing, model, history=False, **kw)).tocsr()

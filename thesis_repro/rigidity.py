@@ -84,11 +84,17 @@ def derivatives(packing, model, provider=None, *, normal_part: bool = True) -> d
     """
     pr = _provider(provider)
     n3 = 3 * packing.n
-    J = _as_csr(pr.jacobian(packing, model), n3)
+    if hasattr(pr, "linear_response_terms"):     # one pass over the contacts
+        t = pr.linear_response_terms(packing, model)
+        J, b, s, GA = _as_csr(t["J"], n3), t["b"], t["s"], float(t["GA"])
+    else:
+        J = _as_csr(pr.jacobian(packing, model), n3)
+        b = pr.affine_force_derivative(packing, model)
+        s = pr.stress_gradient(packing, model)
+        GA = float(pr.affine_stress_derivative(packing, model))
     JN = _as_csr(pr.jacobian(packing, model.frictionless()), n3) if normal_part else None
-    b = np.asarray(pr.affine_force_derivative(packing, model), dtype=np.float64).ravel()
-    s = np.asarray(pr.stress_gradient(packing, model), dtype=np.float64).ravel()
-    GA = float(pr.affine_stress_derivative(packing, model))
+    b = np.asarray(b, dtype=np.float64).ravel()
+    s = np.asarray(s, dtype=np.float64).ravel()
     if b.shape != (n3,) or s.shape != (n3,):
         raise ValueError("affine_force_derivative and stress_gradient must return 3N values")
     return {"J": J, "JN": JN, "b": b, "s": s, "GA": GA}

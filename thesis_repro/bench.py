@@ -354,7 +354,8 @@ def format_text(summary: dict) -> str:
     if summary["comparisons"]:
         lines += ["", "alternatives (time ratio to the fastest, accuracy recorded):"]
         for c in summary["comparisons"]:
-            lines.append(f"  {c['function']} [{_fmt_params(c['fixed'])}] by {c['alternative']}:")
+            fixed = f" [{_fmt_params(c['fixed'])}]" if c["fixed"] else ""
+            lines.append(f"  {c['function']}{fixed} by {c['alternative']}:")
             for row in c["rows"]:
                 lines.append(f"    {str(row['value']):<16} {fmt_time(row['seconds']):>10} "
                              f"x{row['ratio']:<8.3g} {fmt_extra(row['accuracy'])}")

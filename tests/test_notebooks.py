@@ -5,7 +5,9 @@ interpreter (no kernelspec needed).
 Each chapter has a time limit (THESIS_REPRO_NOTEBOOK_TIMEOUT seconds, default 900): a chapter
 that is too slow at the quick scale fails here instead of slowing CI unboundedly.  Results and
 figures go to a temporary folder shared by the session (set THESIS_REPRO_RESULTS to reuse a
-store between runs).  The executed notebooks are kept beside the figures in that folder.
+store between runs).  The executed notebooks are kept beside the figures in that folder.  Each
+chapter is then executed a second time with THESIS_REPRO_NO_COMPUTE=1, as `thesis-repro figures`
+does: it must succeed from the stored records alone.
 """
 import os
 from pathlib import Path
@@ -39,3 +41,10 @@ def test_chapter_executes_as_notebook(chapter, outdirs):
     assert run.ok, (f"{chapter.name} failed as a notebook after {run.seconds:.1f} s: {run.error}"
                     f" (executed notebook with the traceback: {out})")
     assert out.exists()
+    # `thesis-repro figures`: the same chapter from stored results only.  A computation that does
+    # not go through the store's records raises NotComputedError here (issue 6: no recomputation)
+    again = Path(outdirs["THESIS_REPRO_FIGURES"]) / f"{chapter.stem}.from_store.ipynb"
+    run2 = execute_chapter(chapter, again, env={**outdirs, "THESIS_REPRO_NO_COMPUTE": "1"},
+                           timeout=TIMEOUT)
+    assert run2.ok, (f"{chapter.name} failed with THESIS_REPRO_NO_COMPUTE=1 (stored results only) "
+                     f"after {run2.seconds:.1f} s: {run2.error} (notebook: {again})")

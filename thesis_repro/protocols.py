@@ -86,7 +86,9 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
         measured at N = 128, Phi = 1e-3, tol_intermediate = 1e-10 (2 seeds),
         ``FireParams(dt_max=0.3)`` cut the CPU time 4-7x (16.0 -> 4.2 s, 21.9 -> 3.2 s) and
         gave a different but statistically similar phi = 0.90 snapshot (Z 4.77/4.73 vs
-        4.89/4.81, G at k_T/k_N = 1 0.0619/0.0608 vs 0.0611/0.0584); not the thesis setting.
+        4.89/4.81, G at k_T/k_N = 1 0.0619/0.0608 vs 0.0611/0.0584); at N = 1024 the whole
+        path 0.6 -> 0.90 with eight snapshots took 2.0 CPU-min with dt_max = 0.3, while the
+        thesis setting had not passed phi = 0.84 after 50 min wall.  Not the thesis setting.
     on_snapshot : callable, optional
         Called as ``on_snapshot(phi, packing_copy, status)`` for each target.
     on_increment : callable, optional

@@ -346,6 +346,10 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
         phi, kt, seed = missing[0]
         raise _not_computed(f"{SAMPLE_UNIT} N={n} phi={phi} kt={kt:g} seed={seed} opts={opts} "
                             f"({len(missing)} of {len(grid)} grid points missing)")
+    if missing and _parallel_requested():
+        _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, cache,
+                      progress, opts)
+        missing = []
     if missing:
         packs = prepare_packings(n, phis, sorted({g[2] for g in missing}), increment=increment,
                                  tol_intermediate=tol_intermediate, cache=cache)
@@ -367,6 +371,114 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
         if bar is not None:
             bar.close()
     return {g: out[g] for g in grid}
+
+
+def _parallel_requested() -> bool:
+    """True when the user asked for an executor (``thesis-repro --workers N`` with N > 1 or
+    ``--scheduler``, i.e. env ``THESIS_REPRO_WORKERS`` > 1 or ``THESIS_REPRO_SCHEDULER``).
+    Without them :func:`run` stays serial in the calling process (notebooks, tests)."""
+    if os.environ.get("THESIS_REPRO_SCHEDULER"):
+        return True
+    w = os.environ.get("THESIS_REPRO_WORKERS", "").strip()
+    return bool(w) and w.isdigit() and int(w) > 1
+
+
+def seed_unit(task: dict) -> dict:
+    """One seed's share of :func:`run`, executed on a worker (local process or Dask worker).
+
+    ``task``: ``n, phis, seed, increment, tol_intermediate, opts``, ``points`` (list of
+    ``(phi, kt)`` to analyse) and optionally ``packings`` ({phi: packing arrays}) when the
+    client already holds them.  Returns ``{"packings": {phi: arrays} or None (when given),
+    "samples": [((phi, kt, seed), arrays, wall_s)], "prep_wall_s": float}``.  The worker
+    touches no store: the client writes every record, so workers need no shared filesystem.
+    """
+    import time
+
+    from .store import packing_arrays, packing_from_arrays
+    n, phis, seed = task["n"], tuple(task["phis"]), task["seed"]
+    t0 = time.perf_counter()
+    if task.get("packings") is not None:
+        snaps = {phi: packing_from_arrays(a) for phi, a in task["packings"].items()}
+        made = None
+    else:
+        snaps = prepare(n, phis, ContactModel(normal="hertz"), seed=seed,
+                        increment=task["increment"], tol=F_TH,
+                        tol_intermediate=task["tol_intermediate"])
+        made = {phi: packing_arrays(p) for phi, p in snaps.items()}
+    prep = time.perf_counter() - t0
+    samples = []
+    for phi, kt in task["points"]:
+        t1 = time.perf_counter()
+        rec = analyse(snaps[phi], kt, **task["opts"])
+        samples.append(((phi, kt, seed), rec, time.perf_counter() - t1))
+    return {"packings": made, "samples": samples, "prep_wall_s": prep}
+
+
+def _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, cache,
+                  progress, opts):
+    """Missing grid points of :func:`run`, one :func:`seed_unit` per seed on the executor of
+    :mod:`thesis_repro.sweep` (local process pool or Dask); records are written here, on the
+    client, as each seed finishes, so an interrupted run keeps every finished seed."""
+    import concurrent.futures as cf
+
+    from .store import packing_arrays, packing_from_arrays
+    from .sweep import make_executor
+    free = ContactModel(normal="hertz")
+    by_seed: dict = {}
+    for phi, kt, seed in missing:
+        by_seed.setdefault(seed, []).append((phi, kt))
+    tasks = []
+    for seed, points in by_seed.items():
+        packs = None
+        if st is not None:
+            recs = [st.load(PACKING_UNIT, packing_params(n, phis, seed, increment,
+                                                         tol_intermediate, phi))
+                    for phi in phis]
+            if all(r is not None for r in recs):
+                packs = {phi: dict(r.arrays) for phi, r in zip(phis, recs)}
+                st.loaded += len(phis)
+        tasks.append(dict(n=n, phis=phis, seed=seed, increment=increment,
+                          tol_intermediate=tol_intermediate, opts=dict(opts), points=points,
+                          packings=packs))
+    fac = make_executor()
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=len(tasks), desc=f"ch3 N={n} ({fac.kind})", unit="seed", leave=False)
+    ex = fac.new()
+    try:
+        futs = {ex.submit(seed_unit, t): t for t in tasks}
+        for fut in cf.as_completed(futs):
+            t = futs[fut]
+            res = fut.result()   # a failing seed raises here, after earlier seeds were stored
+            if res["packings"] is not None:
+                for phi, arrays in res["packings"].items():
+                    p = packing_from_arrays(arrays)
+                    r = residual(p, free)
+                    if not r < F_TH:
+                        raise RuntimeError(f"packing N={n} seed={t['seed']} phi={phi} is not "
+                                           f"force balanced: residual {r:.3e} >= F_Th {F_TH:.1e}")
+                    if st is not None:
+                        st.save(PACKING_UNIT, packing_params(n, phis, t["seed"], increment,
+                                                             tol_intermediate, phi),
+                                packing_arrays(p),
+                                status=dict(converged=True, residual=float(r), tol=F_TH),
+                                wall_time_s=res["prep_wall_s"] / len(phis))
+                        st.computed += 1
+            for g, rec, wall in res["samples"]:
+                g = (float(g[0]), float(g[1]), g[2])
+                if st is not None:
+                    st.save(SAMPLE_UNIT, pars[g], rec, status=_sample_status(rec),
+                            wall_time_s=wall)
+                    st.computed += 1
+                out[g] = rec
+            if bar is not None:
+                bar.update(1)
+    finally:
+        ex.shutdown(wait=True)
+        fac.close()
+        if bar is not None:
+            bar.close()
 
 
 # --- aggregation helpers ---------------------------------------------------------------------

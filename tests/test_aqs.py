@@ -128,3 +128,92 @@ def test_config_validation():
         aqs.AQSConfig(relaxer="cg")
     with pytest.raises(ValueError, match="gamma_max"):
         aqs.AQSConfig(gamma_max=-1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# plastic criterion (thesis Sec. 4.2 / SPEC §2 by default; opt-in "rearrangement")
+def _thesis_decision(R, g_drop):
+    """The thesis's criterion written out on the records (independent of aqs.is_plastic)."""
+    s, g = R["sigma"], R["g_th"]
+    return (s[1:] - s[:-1] < 0) | (g[:-1] - g[1:] > g_drop)
+
+
+def test_default_criterion_is_the_thesis_one(full_run):
+    """Default config = thesis criterion on every accepted step: a step is accepted as an event
+    exactly when the thesis's criterion holds (events only at dgamma_th, so every accepted step
+    larger than dgamma_th must fail the criterion)."""
+    assert aqs.AQSConfig().plastic_criterion == "thesis"
+    assert CFG.plastic_criterion == "thesis"
+    R = full_run.records
+    dec = _thesis_decision(R, CFG.g_drop)
+    assert np.array_equal(dec, R["event"][1:] > 0)
+    # the forced g-drop criterion leaves sigma-decrease steps without contact change in this
+    # run, so the two criteria are really distinguished by the run below
+    assert dec.sum() >= 1
+
+
+def test_rearrangement_criterion_on_the_records(start):
+    """Under "rearrangement" a step is an event exactly when (sigma decreases and contacts were
+    created or broken) or g drops by more than g_drop; every accepted state is FB."""
+    m, p = start
+    cfg = replace(CFG, plastic_criterion="rearrangement")
+    r = aqs.run_aqs(p, m, cfg)
+    R = r.records
+    assert r.finished and np.all(R["residual"] < tr.F_TH)
+    s, g = R["sigma"], R["g_th"]
+    change = (R["created"][1:] + R["broken"][1:]) > 0
+    dec = ((s[1:] - s[:-1] < 0) & change) | (g[:-1] - g[1:] > cfg.g_drop)
+    assert np.array_equal(dec, R["event"][1:] > 0)
+    dg = R["dgamma"][1:]
+    assert np.allclose(dg[R["event"][1:] > 0], cfg.dgamma_th)
+
+
+def test_is_plastic_decision():
+    gd = 1e-2
+    # sigma decreases by 1e-9, g unchanged, no contact change
+    args = (1.0, 1.0 - 1e-9, 0.5, 0.5, gd)
+    assert aqs.is_plastic(*args, 0, 0, "thesis")
+    assert not aqs.is_plastic(*args, 0, 0, "rearrangement")
+    # same decrease with a contact created / broken: plastic under both
+    for c, b in ((1, 0), (0, 1), (2, 3)):
+        assert aqs.is_plastic(*args, c, b, "thesis")
+        assert aqs.is_plastic(*args, c, b, "rearrangement")
+    # stress increase with a contact change: not plastic under either (no g drop)
+    up = (1.0, 1.0 + 1e-9, 0.5, 0.5, gd)
+    assert not aqs.is_plastic(*up, 1, 1, "thesis")
+    assert not aqs.is_plastic(*up, 1, 1, "rearrangement")
+    # g drop larger than g_drop with rising stress and no contact change: plastic under both
+    gdrop = (1.0, 1.0 + 1e-9, 0.5, 0.5 - 2 * gd, gd)
+    assert aqs.is_plastic(*gdrop, 0, 0, "thesis")
+    assert aqs.is_plastic(*gdrop, 0, 0, "rearrangement")
+    # a g drop below g_drop is not plastic
+    small = (1.0, 1.0 + 1e-9, 0.5, 0.5 - 0.5 * gd, gd)
+    assert not aqs.is_plastic(*small, 0, 0, "thesis")
+    assert not aqs.is_plastic(*small, 0, 0, "rearrangement")
+    assert not aqs.is_plastic(1.0, 1.0, 0.5, 0.5, gd, 0, 0, "thesis")   # equal stress
+    with pytest.raises(ValueError, match="criterion"):
+        aqs.is_plastic(*args, 0, 0, "energy")
+    with pytest.raises(ValueError, match="created"):
+        aqs.is_plastic(*args, -1, 0, "rearrangement")
+
+
+def test_plastic_criterion_validation():
+    with pytest.raises(ValueError, match="plastic_criterion.*thesis.*rearrangement"):
+        aqs.AQSConfig(plastic_criterion="energy")
+    assert aqs.AQSConfig(plastic_criterion="rearrangement").plastic_criterion == "rearrangement"
+
+
+def test_checkpoint_remembers_the_criterion(start, tmp_path):
+    """A checkpoint written under one criterion cannot be resumed or extended under the other."""
+    m, p = start
+    ck = str(tmp_path / "c.npz")
+    cfg = aqs.AQSConfig(gamma_max=2e-4, jacobian_g=False)
+    aqs.run_aqs(p, m, cfg, checkpoint=ck)
+    other = replace(cfg, plastic_criterion="rearrangement")
+    with pytest.raises(ValueError, match="different config"):
+        aqs.run_aqs(p, m, other, checkpoint=ck)
+    with pytest.raises(ValueError, match="extend_from"):
+        aqs.run_aqs(p, m, replace(other, gamma_max=3e-4), checkpoint=str(tmp_path / "e.npz"),
+                    extend_from=ck)
+    with np.load(ck) as d:
+        assert '"plastic_criterion": "thesis"' in str(d["config"])

@@ -14,6 +14,10 @@ found again (if the end of the coarse step is reached without it, the coarser st
 at Delta gamma_Th the plastic step is accepted and recorded as an event (states at gamma_c- and
 gamma_c+, contacts created and broken), and the step returns to Delta gamma_in.
 
+That is the thesis's criterion (``AQSConfig.plastic_criterion = "thesis"``, the default).  An
+opt-in alternative, ``"rearrangement"`` (NOT the thesis's protocol), counts a stress decrease as
+plastic only if the contact network changed during the step; see :func:`is_plastic`.
+
 Resumable: :func:`run_aqs` with ``checkpoint=path`` writes the complete driver state (packing,
 neighbor list, backtracking stack, records, events) atomically every ``checkpoint_every`` accepted
 steps and at exit; a later call with the same path continues from the last accepted state and
@@ -39,7 +43,10 @@ from .protocols import F_TH, step_strain
 from .relaxers import METHODS, relax_to_fb
 
 __all__ = ["AQSConfig", "AQSResult", "run_aqs", "analyze_state", "RECORD_FIELDS",
-           "pack_state", "unpack_state"]
+           "pack_state", "unpack_state", "is_plastic", "PLASTIC_CRITERIA"]
+
+#: Allowed values of ``AQSConfig.plastic_criterion`` ("thesis" = Sec. 4.2 / SPEC §2, the default).
+PLASTIC_CRITERIA = ("thesis", "rearrangement")
 
 RECORD_FIELDS = ("gamma", "dgamma", "sigma", "sigma_xy", "g_sim", "g_th", "g_th_eig",
                  "g_th_jac", "g_A", "g_NA", "sigma_th", "lambda_min", "contacts", "created",
@@ -55,6 +62,18 @@ class AQSConfig:
     relaxers.METHODS; g_drop : rigidity-drop criterion [k_N]; eig_expansion : also evaluate g by
     the eigen-expansion (dense, small N); jacobian_g : also evaluate g with the exact kernel
     Jacobian; lambda_method : "auto" | "dense" | "shift-invert"; max_steps : cap on trial steps.
+
+    plastic_criterion : "thesis" (default) | "rearrangement".  "thesis" is the criterion of thesis
+    Sec. 4.2 / App. G and SPEC §2: a step is plastic if sigma decreases or g drops by more than
+    g_drop.  "rearrangement" is an opt-in alternative that is NOT the thesis's protocol: a stress
+    decrease is plastic only if the set of touching contacts changed during the step (contacts
+    created or broken between the accepted state and the trial state), the g-drop condition is
+    unchanged.  It exists because a smooth, stable branch with slightly negative rigidity
+    (g < 0, lambda_min > 0, no contact change) makes every step "plastic" under the thesis's
+    criterion, so every step is refined to Delta gamma_Th (the N = 128 paper-scale run stalls at
+    gamma = 0.3127, /work/notes/readme_D.md).  See :func:`is_plastic`.  The criterion is part of
+    the config, so it is stored in checkpoints and a run cannot be resumed or extended under
+    another criterion.
     """
 
     dgamma_in: float = 1e-4
@@ -67,6 +86,7 @@ class AQSConfig:
     jacobian_g: bool = True
     lambda_method: str = "auto"
     max_steps: int = 1_000_000
+    plastic_criterion: str = "thesis"
 
     def __post_init__(self):
         for name in ("dgamma_in", "dgamma_th", "gamma_max", "tol", "g_drop"):
@@ -82,6 +102,9 @@ class AQSConfig:
             raise ValueError(f"relaxer must be one of {METHODS}, got {self.relaxer!r}")
         if self.lambda_method not in ("auto", "dense", "shift-invert"):
             raise ValueError("lambda_method must be 'auto', 'dense' or 'shift-invert'")
+        if self.plastic_criterion not in PLASTIC_CRITERIA:
+            raise ValueError(f"plastic_criterion must be one of {PLASTIC_CRITERIA}, got "
+                             f"{self.plastic_criterion!r}")
 
     @property
     def levels(self) -> int:
@@ -99,6 +122,51 @@ class AQSResult:
     finished: bool
     trials: int = 0
     meta: dict = field(default_factory=dict)
+
+
+def is_plastic(sigma_prev: float, sigma: float, g_prev: float, g: float, g_drop: float,
+               created: int, broken: int, criterion: str = "thesis") -> bool:
+    """Plastic-step decision of the AQS driver (thesis Sec. 4.2, App. G; SPEC §2).
+
+    Parameters
+    ----------
+    sigma_prev, sigma : float
+        Shear stress (Eq. 4.15) [k_N / d] of the accepted state at gamma - Delta gamma and of the
+        trial state at gamma.
+    g_prev, g : float
+        Theory rigidity (Eqs. 4.42–4.48, Hessian solve) [k_N] of the same two states.
+    g_drop : float
+        Rigidity-drop threshold [k_N] (> 0).
+    created, broken : int
+        Number of touching contacts (pair keys i N + j) present in the trial state but not in the
+        accepted one, and vice versa (the counts the driver records).  A contact opened by the
+        affine step and closed again by the relaxation (tangential history reset by the kernel)
+        is in both key sets and counts as *no* change.
+    criterion : {"thesis", "rearrangement"}
+        "thesis": plastic if sigma - sigma_prev < 0 or g_prev - g > g_drop (the thesis's
+        protocol).  "rearrangement" (opt-in, NOT the thesis's protocol): plastic if
+        (sigma - sigma_prev < 0 and created + broken > 0) or g_prev - g > g_drop; a plastic event
+        is a rearrangement of the contact network, and a stress decrease on a smooth stable
+        branch with g < 0 (no contact change) is elastic.
+
+    Returns
+    -------
+    bool
+
+    Raises
+    ------
+    ValueError
+        If ``criterion`` is not one of PLASTIC_CRITERIA or a count is negative.
+    """
+    if criterion not in PLASTIC_CRITERIA:
+        raise ValueError(f"criterion must be one of {PLASTIC_CRITERIA}, got {criterion!r}")
+    if created < 0 or broken < 0:
+        raise ValueError(f"created and broken must be >= 0, got {created}, {broken}")
+    g_dropped = bool(g_prev - g > g_drop)
+    decrease = bool(sigma - sigma_prev < 0)
+    if criterion == "thesis":
+        return decrease or g_dropped
+    return (decrease and created + broken > 0) or g_dropped
 
 
 # ----------------------------------------------------------------------------------------------
@@ -345,14 +413,15 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
                 raise RuntimeError(f"relaxation failed at gamma = {trial.gamma:.10g}: {rs}")
             ob = analyze_state(trial, model, config)
             prev = st["prev"]
-            plastic = (ob["sigma"] - prev["sigma"] < 0) or (prev["g_th"] - ob["g_th"]
-                                                             > config.g_drop)
-            if plastic and step > config.dgamma_th * (1 + 1e-9):
-                levels.append((step / 10.0, p.gamma + step))
-                continue
             keys = ch4.contact_keys(trial)
             created = np.setdiff1d(keys, st["prev_keys"])
             broken = np.setdiff1d(st["prev_keys"], keys)
+            plastic = is_plastic(prev["sigma"], ob["sigma"], prev["g_th"], ob["g_th"],
+                                 config.g_drop, len(created), len(broken),
+                                 config.plastic_criterion)
+            if plastic and step > config.dgamma_th * (1 + 1e-9):
+                levels.append((step / 10.0, p.gamma + step))
+                continue
             row = dict(ob, gamma=trial.gamma, dgamma=step,
                        g_sim=(ob["sigma"] - prev["sigma"]) / step,
                        sigma_th=ch4.sigma_theory(prev["sigma"], prev["g_th"], step),

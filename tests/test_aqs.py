@@ -147,25 +147,52 @@ def test_default_criterion_is_the_thesis_one(full_run):
     R = full_run.records
     dec = _thesis_decision(R, CFG.g_drop)
     assert np.array_equal(dec, R["event"][1:] > 0)
-    # the forced g-drop criterion leaves sigma-decrease steps without contact change in this
-    # run, so the two criteria are really distinguished by the run below
     assert dec.sum() >= 1
 
 
-def test_rearrangement_criterion_on_the_records(start):
-    """Under "rearrangement" a step is an event exactly when (sigma decreases and contacts were
-    created or broken) or g drops by more than g_drop; every accepted state is FB."""
-    m, p = start
-    cfg = replace(CFG, plastic_criterion="rearrangement")
-    r = aqs.run_aqs(p, m, cfg)
-    R = r.records
-    assert r.finished and np.all(R["residual"] < tr.F_TH)
+# N = 24, seed 2: the first stress decrease without contact change comes at gamma ~ 0.013 (a
+# contact opened by the affine step and closed again by the relaxation, history reset; found by
+# scanning small samples), so a short run separates the two criteria.
+CFG2 = aqs.AQSConfig(dgamma_in=1e-4, dgamma_th=1e-6, gamma_max=0.0135, jacobian_g=False,
+                     lambda_method="dense")
+
+
+@pytest.fixture(scope="module")
+def two_criteria():
+    m = tr.thesis_harmonic(1.0)
+    p = tr.prepare(24, [0.90], m, seed=2, increment=1e-2, tol_intermediate=1e-10,
+                   relax_method="fire")[0.9]
+    return {c: aqs.run_aqs(p, m, replace(CFG2, plastic_criterion=c))
+            for c in aqs.PLASTIC_CRITERIA}
+
+
+def test_rearrangement_criterion_on_the_records(two_criteria):
+    """Both criteria decide on every accepted step exactly as written on the records; the runs
+    are identical up to the first step the criteria judge differently, which is a stress decrease
+    without contact change accepted as elastic under "rearrangement"."""
+    th, re_ = two_criteria["thesis"], two_criteria["rearrangement"]
+    for r in (th, re_):
+        assert r.finished and np.all(r.records["residual"] < tr.F_TH)
+    R = re_.records
     s, g = R["sigma"], R["g_th"]
     change = (R["created"][1:] + R["broken"][1:]) > 0
-    dec = ((s[1:] - s[:-1] < 0) & change) | (g[:-1] - g[1:] > cfg.g_drop)
+    dec = ((s[1:] - s[:-1] < 0) & change) | (g[:-1] - g[1:] > CFG2.g_drop)
     assert np.array_equal(dec, R["event"][1:] > 0)
-    dg = R["dgamma"][1:]
-    assert np.allclose(dg[R["event"][1:] > 0], cfg.dgamma_th)
+    assert np.allclose(R["dgamma"][1:][R["event"][1:] > 0], CFG2.dgamma_th)
+    T = th.records
+    assert np.array_equal(_thesis_decision(T, CFG2.g_drop), T["event"][1:] > 0)
+    # the thesis run has events that are stress decreases without any contact change
+    ts = T["sigma"][1:] - T["sigma"][:-1]
+    nochange = (T["created"][1:] + T["broken"][1:]) == 0
+    assert np.any((T["event"][1:] > 0) & (ts < 0) & nochange)
+    # first divergence of the two runs
+    n = min(T["gamma"].size, R["gamma"].size)
+    same = (T["gamma"][:n] == R["gamma"][:n]) & (T["sigma"][:n] == R["sigma"][:n])
+    k = int(np.argmin(same))
+    assert not same[k] and np.all(same[:k])
+    assert R["sigma"][k] < R["sigma"][k - 1], "rearrangement accepted a stress decrease ..."
+    assert R["created"][k] + R["broken"][k] == 0 and R["event"][k] == 0, "... without a contact change"
+    assert R["dgamma"][k] > CFG2.dgamma_th, "... which the thesis criterion would have refined"
 
 
 def test_is_plastic_decision():

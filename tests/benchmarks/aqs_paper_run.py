@@ -9,6 +9,10 @@ states, trials, events, CPU seconds of this process (time.process_time, includes
 I/O), wall seconds, load average, max residual of the accepted states.  At the end the records
 and the event scalars are written to ``--out`` (npz).
 
+``--compare A.npz B.npz --upto G`` prints the comparison of two such runs on gamma <= G: events,
+events that are stress decreases without contact change, sigma on the common coarse grid
+(gamma = k Delta gamma_in, which both runs visit), max residual, CPU seconds.
+
 Regenerate the measurement of /work/notes/readme_F.md::
 
     OPENBLAS_NUM_THREADS=1 THESIS_REPRO_RESULTS=/tmp/F_results timeout 3000 \\
@@ -26,18 +30,69 @@ import numpy as np
 from thesis_repro import aqs, ch4_runs
 
 
+def _log_cpu_at(log, gamma):
+    """CPU seconds at ``gamma`` interpolated linearly between the log lines of a run."""
+    rows = np.array([[float(x) for x in ln.split()[:5]] for ln in open(log)
+                     if ln.strip() and not ln.startswith("#")])
+    return float(np.interp(gamma, rows[:, 0], rows[:, 4])), float(rows[-1, 0])
+
+
+def compare(a_path, b_path, upto, logs=(None, None)):
+    """Print the comparison of two runs written by :func:`main` on gamma <= upto."""
+    runs = []
+    for path, log in zip((a_path, b_path), logs):
+        with np.load(path) as d:
+            R = {k[4:]: d[k] for k in d.files if k.startswith("rec_")}
+            runs.append((str(d["criterion"]), R, float(d["cpu_s"]), log))
+    grids = []
+    for crit, R, cpu, log in runs:
+        m = R["gamma"] <= upto + 1e-12
+        s, ev = R["sigma"][m], R["event"][m] > 0
+        ds = np.diff(s)
+        nochange = (R["created"][m] + R["broken"][m])[1:] == 0
+        ev1 = ev[1:]
+        cpu_at = _log_cpu_at(log, upto)[0] if log else float("nan")
+        print(f"{crit}: gamma <= {upto}: accepted {m.sum() - 1}, events {ev1.sum()}, of which "
+              f"sigma decrease without contact change {(ev1 & (ds < 0) & nochange).sum()} "
+              f"(with a contact opened by the affine step "
+              f"{(ev1 & (ds < 0) & nochange & (R['affine_broken'][m][1:] > 0)).sum()}); accepted "
+              f"non-event steps with a stress decrease {(~ev1 & (ds < 0)).sum()}; max residual "
+              f"{np.nanmax(R['residual'][m]):.3e}; CPU to {upto} {cpu_at:.1f} s "
+              f"(run total {cpu:.1f} s to gamma = {R['gamma'][-1]:.6f})")
+        k = np.round(R["gamma"] / 1e-4)
+        on = np.abs(R["gamma"] - k * 1e-4) < 1e-10
+        grids.append(dict(zip(k[on & m].astype(int), R["sigma"][on & m])))
+    common = sorted(set(grids[0]) & set(grids[1]))
+    sa = np.array([grids[0][k] for k in common])
+    sb = np.array([grids[1][k] for k in common])
+    d = np.abs(sa - sb)
+    first = next((f"{c * 1e-4:.4f}" for c, x in zip(common, d) if x > 0), "the end")
+    print(f"sigma on {len(common)} common grid points gamma = k 1e-4 <= {upto}: max |dsigma| = "
+          f"{d.max():.3e} k_N, median {np.median(d):.3e}, median |sigma| {np.median(np.abs(sa)):.3e};"
+          f" first different at gamma = {first}")
+    return d
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--compare", nargs=2, default=None)
+    ap.add_argument("--compare-logs", nargs=2, default=(None, None))
+    ap.add_argument("--upto", type=float, default=0.3)
     ap.add_argument("--criterion", default="thesis", choices=aqs.PLASTIC_CRITERIA)
     ap.add_argument("--gamma-max", type=float, default=0.5)
     ap.add_argument("--dgamma-th", type=float, default=1e-8)
     ap.add_argument("--n", type=int, default=128)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--chunk", type=int, default=300)
-    ap.add_argument("--log", required=True)
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--log")
+    ap.add_argument("--out")
     ap.add_argument("--checkpoint", default=None)
     a = ap.parse_args(argv)
+    if a.compare:
+        compare(*a.compare, a.upto, a.compare_logs)
+        return
+    if not (a.log and a.out):
+        ap.error("--log and --out are required for a run")
     model = ch4_runs.model_for("harmonic")
     start = ch4_runs.start_packing("harmonic", a.n, a.seed)
     cfg = aqs.AQSConfig(dgamma_in=1e-4, dgamma_th=a.dgamma_th, gamma_max=a.gamma_max,

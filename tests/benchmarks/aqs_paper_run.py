@@ -44,32 +44,42 @@ def compare(a_path, b_path, upto, logs=(None, None)):
         with np.load(path) as d:
             R = {k[4:]: d[k] for k in d.files if k.startswith("rec_")}
             runs.append((str(d["criterion"]), R, float(d["cpu_s"]), log))
-    grids = []
+    recs = []
     for crit, R, cpu, log in runs:
         m = R["gamma"] <= upto + 1e-12
         s, ev = R["sigma"][m], R["event"][m] > 0
         ds = np.diff(s)
         nochange = (R["created"][m] + R["broken"][m])[1:] == 0
         ev1 = ev[1:]
+        gdrop = (R["g_th"][m][:-1] - R["g_th"][m][1:]) > 1e-2
         cpu_at = _log_cpu_at(log, upto)[0] if log else float("nan")
-        print(f"{crit}: gamma <= {upto}: accepted {m.sum() - 1}, events {ev1.sum()}, of which "
-              f"sigma decrease without contact change {(ev1 & (ds < 0) & nochange).sum()} "
-              f"(with a contact opened by the affine step "
+        print(f"{crit}: gamma <= {upto}: accepted {m.sum() - 1}, events {ev1.sum()} (g drop "
+              f"> 1e-2: {(ev1 & gdrop).sum()}), of which sigma decrease without contact change "
+              f"{(ev1 & (ds < 0) & nochange).sum()} (with a contact opened by the affine step "
               f"{(ev1 & (ds < 0) & nochange & (R['affine_broken'][m][1:] > 0)).sum()}); accepted "
-              f"non-event steps with a stress decrease {(~ev1 & (ds < 0)).sum()}; max residual "
+              f"non-event steps with a stress decrease {(~ev1 & (ds < 0)).sum()} (sum of those "
+              f"decreases {-ds[~ev1 & (ds < 0)].sum():.3e} k_N); max residual "
               f"{np.nanmax(R['residual'][m]):.3e}; CPU to {upto} {cpu_at:.1f} s "
               f"(run total {cpu:.1f} s to gamma = {R['gamma'][-1]:.6f})")
-        k = np.round(R["gamma"] / 1e-4)
-        on = np.abs(R["gamma"] - k * 1e-4) < 1e-10
-        grids.append(dict(zip(k[on & m].astype(int), R["sigma"][on & m])))
-    common = sorted(set(grids[0]) & set(grids[1]))
-    sa = np.array([grids[0][k] for k in common])
-    sb = np.array([grids[1][k] for k in common])
-    d = np.abs(sa - sb)
-    first = next((f"{c * 1e-4:.4f}" for c, x in zip(common, d) if x > 0), "the end")
-    print(f"sigma on {len(common)} common grid points gamma = k 1e-4 <= {upto}: max |dsigma| = "
-          f"{d.max():.3e} k_N, median {np.median(d):.3e}, median |sigma| {np.median(np.abs(sa)):.3e};"
-          f" first different at gamma = {first}")
+        recs.append({k: v[m] for k, v in R.items()})
+    # sigma of run B linearly interpolated at the accepted strains of run A (after the first
+    # event the runs do not visit the same strains: the coarse steps restart at gamma_c+)
+    A, B = recs
+    inside = (A["gamma"] >= B["gamma"][0]) & (A["gamma"] <= B["gamma"][-1])
+    A = {k: v[inside] for k, v in A.items()}
+    sb = np.interp(A["gamma"], B["gamma"], B["sigma"])
+    d = np.abs(A["sigma"] - sb)
+    gev = np.concatenate([A["gamma"][A["event"] > 0], B["gamma"][B["event"] > 0]])
+    far = np.array([np.all(np.abs(g - gev) > 2e-4) for g in A["gamma"]])
+    first = A["gamma"][np.argmax(d > 0)] if np.any(d > 0) else float("nan")
+    print(f"sigma({runs[1][0]}) interpolated at the {d.size} accepted strains of {runs[0][0]} "
+          f"(gamma <= {upto}): max |dsigma| = {d.max():.3e} k_N, median {np.median(d):.3e}; "
+          f"at the {far.sum()} strains > 2e-4 from any event of either run: max {d[far].max():.3e},"
+          f" median {np.median(d[far]):.3e}; median |sigma| {np.median(np.abs(A['sigma'])):.3e} k_N;"
+          f" first difference at gamma = {first:.6f}")
+    for g0 in [x for x in (0.05, 0.1, 0.15, 0.2, 0.25, 0.3) if x <= upto]:
+        k = np.argmin(np.abs(A["gamma"] - g0))
+        print(f"  gamma = {A['gamma'][k]:.5f}: sigma {A['sigma'][k]:.6e} vs {sb[k]:.6e}")
     return d
 
 

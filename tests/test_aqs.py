@@ -244,3 +244,17 @@ def test_checkpoint_remembers_the_criterion(start, tmp_path):
                     extend_from=ck)
     with np.load(ck) as d:
         assert '"plastic_criterion": "thesis"' in str(d["config"])
+
+
+def test_config_params_keep_default_store_keys():
+    """Store parameters of a default config are those of the layout before the option (no
+    plastic_criterion key); a non-default criterion is part of them."""
+    from dataclasses import asdict
+    d = aqs.config_params(aqs.AQSConfig())
+    assert "plastic_criterion" not in d
+    assert d == {k: v for k, v in asdict(aqs.AQSConfig()).items() if k != "plastic_criterion"}
+    assert aqs.AQSConfig(**d) == aqs.AQSConfig()
+    r = aqs.config_params(aqs.AQSConfig(plastic_criterion="rearrangement"))
+    assert r["plastic_criterion"] == "rearrangement"
+    with pytest.raises(ValueError, match="config"):
+        aqs.config_params({"gamma_max": 1.0})

@@ -43,7 +43,7 @@ from .protocols import F_TH, step_strain
 from .relaxers import METHODS, relax_to_fb
 
 __all__ = ["AQSConfig", "AQSResult", "run_aqs", "analyze_state", "RECORD_FIELDS",
-           "pack_state", "unpack_state", "is_plastic", "PLASTIC_CRITERIA"]
+           "pack_state", "unpack_state", "is_plastic", "PLASTIC_CRITERIA", "config_params"]
 
 #: Allowed values of ``AQSConfig.plastic_criterion`` ("thesis" = Sec. 4.2 / SPEC §2, the default).
 PLASTIC_CRITERIA = ("thesis", "rearrangement")
@@ -122,6 +122,19 @@ class AQSResult:
     finished: bool
     trials: int = 0
     meta: dict = field(default_factory=dict)
+
+
+def config_params(config: AQSConfig) -> dict:
+    """``dataclasses.asdict(config)`` without ``plastic_criterion`` when it is the default
+    "thesis", for result-store parameters: a key computed from it for a default config equals
+    the key of the layout before the option existed, so stored default runs stay valid.  (The
+    checkpoints of run_aqs store the full config, criterion included.)"""
+    if not isinstance(config, AQSConfig):
+        raise ValueError("config must be an AQSConfig")
+    d = asdict(config)
+    if d["plastic_criterion"] == "thesis":
+        del d["plastic_criterion"]
+    return d
 
 
 def is_plastic(sigma_prev: float, sigma: float, g_prev: float, g: float, g_drop: float,

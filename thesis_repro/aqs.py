@@ -63,17 +63,24 @@ class AQSConfig:
     the eigen-expansion (dense, small N); jacobian_g : also evaluate g with the exact kernel
     Jacobian; lambda_method : "auto" | "dense" | "shift-invert"; max_steps : cap on trial steps.
 
-    plastic_criterion : "thesis" (default) | "rearrangement".  "thesis" is the criterion of thesis
-    Sec. 4.2 / App. G and SPEC §2: a step is plastic if sigma decreases or g drops by more than
-    g_drop.  "rearrangement" is an opt-in alternative that is NOT the thesis's protocol: a stress
-    decrease is plastic only if the set of touching contacts changed during the step (contacts
-    created or broken between the accepted state and the trial state), the g-drop condition is
-    unchanged.  It exists because a smooth, stable branch with slightly negative rigidity
-    (g < 0, lambda_min > 0, no contact change) makes every step "plastic" under the thesis's
-    criterion, so every step is refined to Delta gamma_Th (the N = 128 paper-scale run stalls at
-    gamma = 0.3127, /work/notes/readme_D.md).  See :func:`is_plastic`.  The criterion is part of
-    the config, so it is stored in checkpoints and a run cannot be resumed or extended under
-    another criterion.
+    plastic_criterion : "thesis" (default) | "rearrangement".  "thesis" is the criterion of the
+    thesis (Sec. 4.4, conditions (i) sigma decrease, (ii) G drop > 1e-2 k_N; backtracking of
+    Sec. 4.2 and App. G; SPEC §2).  "rearrangement" is an opt-in alternative that is NOT the
+    thesis's protocol: a stress decrease is plastic only if the set of touching contacts changed
+    during the step (contacts created or broken between the accepted state and the trial
+    state); the g-drop condition is unchanged.  Argument: a plastic event is a rearrangement
+    (the thesis itself "verif[ies] the creation and annihilation of contacting pairs at the
+    stress drop points", Sec. 4.4, Fig. 4.8), while on a smooth, stable branch with slightly
+    negative rigidity (g < 0, lambda_min > 0, no contact change) the thesis's condition (i)
+    flags every step, so every step is refined to Delta gamma_Th: the N = 128 paper-scale run
+    (seed 1, Delta gamma_Th = 1e-8) stalls at gamma = 0.3127 under "thesis" and reaches
+    gamma = 0.5 under "rearrangement" (45 events, 7,165 trials, 146 CPU-s on one core; README).
+    Contacts opened by the affine step and closed again by the relaxation (their tangential
+    history reset by the kernel) do not count as a change, so their stress drops (the
+    history-reset cascades) are accepted as elastic steps at the current step size.  See
+    :func:`is_plastic`.  The criterion is part of the config, so it is stored in checkpoints and
+    a run cannot be resumed or extended under another criterion; :func:`config_params` gives
+    store parameters that omit it for the default.
     """
 
     dgamma_in: float = 1e-4
@@ -139,7 +146,8 @@ def config_params(config: AQSConfig) -> dict:
 
 def is_plastic(sigma_prev: float, sigma: float, g_prev: float, g: float, g_drop: float,
                created: int, broken: int, criterion: str = "thesis") -> bool:
-    """Plastic-step decision of the AQS driver (thesis Sec. 4.2, App. G; SPEC §2).
+    """Plastic-step decision of the AQS driver (thesis Sec. 4.4 conditions (i)/(ii), used by the
+    backtracking of Sec. 4.2 and App. G; SPEC §2), or the opt-in "rearrangement" variant.
 
     Parameters
     ----------

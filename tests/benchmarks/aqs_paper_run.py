@@ -10,8 +10,9 @@ I/O), wall seconds, load average, max residual of the accepted states.  At the e
 and the event scalars are written to ``--out`` (npz).
 
 ``--compare A.npz B.npz --upto G`` prints the comparison of two such runs on gamma <= G: events,
-events that are stress decreases without contact change, sigma on the common coarse grid
-(gamma = k Delta gamma_in, which both runs visit), max residual, CPU seconds.
+events that are stress decreases without contact change, sigma of B linearly interpolated at the
+accepted strains of A (after the first event the runs do not visit the same strains), max
+residual, CPU seconds (from the logs given with ``--compare-logs``).
 
 Regenerate the measurement of /work/notes/readme_F.md::
 

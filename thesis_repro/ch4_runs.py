@@ -23,12 +23,13 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import aqs
+from .aqs import config_params
 from .model import ContactModel, thesis_harmonic
 from .protocols import F_TH, prepare
 from .store import NotComputedError, Store, compute_enabled, unit_key
@@ -181,7 +182,7 @@ def _stored_run(unit: str, par: dict, legacy_name: str, start, model, cfg) -> aq
         r = aqs.run_aqs(start(), model, cfg, checkpoint=use)
     wall = time.perf_counter() - t0
     st.save(unit, par, result_arrays(r),
-            scalars=dict(config=asdict(cfg), finished=r.finished, trials=r.trials,
+            scalars=dict(config=config_params(cfg), finished=r.finished, trials=r.trials,
                          n_events=len(r.events)),
             status=dict(converged=bool(r.finished), finished=bool(r.finished), trials=r.trials,
                         events=len(r.events), checkpoint=os.path.relpath(use, st.root)),
@@ -210,7 +211,7 @@ def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
     m = model_for(kind)
     cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig)
     name = f"aqs_{kind}_N{n}_s{seed}_g{gamma_max:g}_in{dgamma_in:g}_th{dgamma_th:g}_e{int(eig)}"
-    par = dict(kind=kind, n=int(n), seed=int(seed), config=asdict(cfg),
+    par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
                start=start_params(kind, n, seed))
     return _stored_run(RUN_UNIT, par, name, lambda: start_packing(kind, n, seed), m, cfg)
 
@@ -240,8 +241,8 @@ def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
     cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig)
     name = (f"branch_{kind}_N{n}_s{seed}_at{g0:.6f}_g{gamma_max:g}_in{dgamma_in:g}"
             f"_th{dgamma_th:g}_e{int(eig)}")
-    par = dict(kind=kind, n=int(n), seed=int(seed), config=asdict(cfg),
-               start=start_params(kind, n, seed), branch_from=asdict(coarse.config),
+    par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
+               start=start_params(kind, n, seed), branch_from=config_params(coarse.config),
                at=round(g0, 12))
     r = _stored_run(BRANCH_UNIT, par, name, lambda: aqs.unpack_state(ev, "minus_"), m, cfg)
     k = int(np.flatnonzero(np.isclose(coarse.records["gamma"], g0, rtol=0, atol=1e-12))[0])

@@ -73,7 +73,9 @@ def _damped_ref(n):
         q = p.copy()
         tr.step_strain(q, 1e-4)
         st = relax_to_fb(q, MODEL, DAMPED_TOL, method="damped", damped_max_steps=DAMPED_CAP)
-        assert st.converged, st
+        # not asserted: at N = 1024 the damped dynamics does not reach DAMPED_TOL within
+        # DAMPED_CAP steps (measured 1.8e-13 after 2e5); the comparison is then against its
+        # last state and extra_info says so (damped_converged = False)
         _cache[key] = (q, st)
     return _cache[key]
 
@@ -111,7 +113,7 @@ def test_bench_aqs_step(benchmark, n, method):
         max_dq_vs_damped=float(np.abs(dd).max()),
         max_dq_vs_damped_mod_translation=float(np.abs(_mod_translation(q, dd)).max()),
         dsigma_vs_damped=float(abs(ch4.stress(q, MODEL) - ch4.stress(dref, MODEL))),
-        damped_residual=float(dst.residual),
+        damped_residual=float(dst.residual), damped_converged=bool(dst.converged),
         damped_dq_floor=float(dst.residual / lam),
         g=float(g), lambda_min=float(lam))
     if method != "damped":

@@ -16,6 +16,19 @@ from numba import njit
 from .geometry import minimum_image, wrap_positions
 
 
+@njit(cache=True, inline="always")
+def _append_pair(pi, pj, npair, i, j):
+    """Store pair (i, j) at index ``npair``, doubling the arrays when full; returns the arrays
+    (possibly new) and the new count."""
+    if npair == pi.shape[0]:
+        cap = 2 * pi.shape[0]
+        pi = np.concatenate((pi, np.empty(cap - pi.shape[0], np.int64)))
+        pj = np.concatenate((pj, np.empty(cap - pj.shape[0], np.int64)))
+    pi[npair] = i
+    pj[npair] = j
+    return pi, pj, npair + 1
+
+
 @njit(cache=True)
 def _candidate_pairs(q, diam, L, offset, skin):
     """All pairs i < j with minimum-image distance < (d_i + d_j)/2 + skin, sorted by i N + j."""
@@ -26,7 +39,7 @@ def _candidate_pairs(q, diam, L, offset, skin):
             dmax = diam[i]
     rc = dmax + skin
     nc = int(np.floor(L / rc))
-    cap = 16 * n + 16
+    cap = 16 * n + 16       # initial capacity; _append_pair doubles it when full
     pi = np.empty(cap, dtype=np.int64)
     pj = np.empty(cap, dtype=np.int64)
     npair = 0
@@ -36,13 +49,7 @@ def _candidate_pairs(q, diam, L, offset, skin):
                 rx, ry, k = minimum_image(q[i, 0] - q[j, 0], q[i, 1] - q[j, 1], L, offset)
                 cut = 0.5 * (diam[i] + diam[j]) + skin
                 if rx * rx + ry * ry < cut * cut:
-                    if npair == cap:
-                        cap *= 2
-                        pi = np.concatenate((pi, np.empty(cap - pi.shape[0], np.int64)))
-                        pj = np.concatenate((pj, np.empty(cap - pj.shape[0], np.int64)))
-                    pi[npair] = i
-                    pj[npair] = j
-                    npair += 1
+                    pi, pj, npair = _append_pair(pi, pj, npair, i, j)
     else:
         cw = L / nc
         off = offset - L * np.floor(offset / L)
@@ -85,13 +92,7 @@ def _candidate_pairs(q, diam, L, offset, skin):
                         rx, ry, k = minimum_image(q[i, 0] - q[j, 0], q[i, 1] - q[j, 1], L, offset)
                         cut = 0.5 * (diam[i] + diam[j]) + skin
                         if rx * rx + ry * ry < cut * cut:
-                            if npair == cap:
-                                cap *= 2
-                                pi = np.concatenate((pi, np.empty(cap - pi.shape[0], np.int64)))
-                                pj = np.concatenate((pj, np.empty(cap - pj.shape[0], np.int64)))
-                            pi[npair] = i
-                            pj[npair] = j
-                            npair += 1
+                            pi, pj, npair = _append_pair(pi, pj, npair, i, j)
     pi = pi[:npair]
     pj = pj[:npair]
     key = pi * n + pj

@@ -120,6 +120,35 @@ def packing_params(n, phis, seed, increment, tol_intermediate, phi) -> dict:
                 tol=F_TH, phi=float(phi), model="hertz_frictionless", protocol="prepare")
 
 
+def _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps, *, wall=None,
+                    adopted=None):
+    """Write ``snaps`` ({phi: Packing}) as ``ch3_packing`` records with their residual as
+    status; ``wall`` [s] is the path's wall time (shared over the phis); ``adopted`` names a
+    former cache the packings came from (not counted as computed)."""
+    from .store import packing_arrays
+    free = ContactModel(normal="hertz")
+    for phi, p in snaps.items():
+        res = residual(p, free)
+        status = dict(converged=bool(res < F_TH), residual=float(res), tol=F_TH)
+        if adopted is not None:
+            status["adopted"] = adopted
+        st.save(PACKING_UNIT, packing_params(n, phis, seed, increment, tol_intermediate, phi),
+                packing_arrays(p), status=status,
+                wall_time_s=None if wall is None else wall / len(snaps))
+        if adopted is None:
+            st.computed += 1
+
+
+def _check_force_balanced(snaps, n, seed):
+    """RuntimeError if a packing of ``snaps`` ({phi: Packing}) is not at F_Th."""
+    free = ContactModel(normal="hertz")
+    for phi, p in snaps.items():
+        res = residual(p, free)
+        if not res < F_TH:
+            raise RuntimeError(f"packing N={n} seed={seed} phi={phi} is not force balanced: "
+                               f"residual {res:.3e} >= F_Th {F_TH:.1e}")
+
+
 def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
                      tol_intermediate: float | None = 1e-10, cache: bool = True) -> dict:
     """Frictionless Hertzian FB packings ``{(seed, phi): Packing}`` (Sec. 2.3, SPEC §2).
@@ -139,7 +168,7 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
     """
     import time
 
-    from .store import compute_enabled, packing_arrays, packing_from_arrays
+    from .store import compute_enabled, packing_from_arrays
     phis = tuple(sorted(float(p) for p in phis))
     free = ContactModel(normal="hertz")
     st = _store() if cache else None
@@ -156,11 +185,8 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
         if snaps is None and st is not None:
             snaps = _legacy_packings(n, phis, seed, increment, tol_intermediate)
             if snaps is not None:
-                for phi, p in snaps.items():
-                    res = residual(p, free)
-                    st.save(PACKING_UNIT, pars[phi], packing_arrays(p),
-                            status=dict(converged=bool(res < F_TH), residual=float(res),
-                                        tol=F_TH, adopted="ch3_packings (former cache)"))
+                _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps,
+                                adopted="ch3_packings (former cache)")
         if snaps is None:
             if not compute_enabled():
                 raise _not_computed(f"{PACKING_UNIT} N={n} seed={seed} phis={list(phis)} "
@@ -170,20 +196,11 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
                             tol_intermediate=tol_intermediate)
             wall = time.perf_counter() - t0
             if st is not None:
-                for phi, p in snaps.items():
-                    res = residual(p, free)
-                    st.save(PACKING_UNIT, pars[phi], packing_arrays(p),
-                            status=dict(converged=bool(res < F_TH), residual=float(res),
-                                        tol=F_TH),
-                            wall_time_s=wall / len(phis))
-                    st.computed += 1
+                _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps,
+                                wall=wall)
+        _check_force_balanced(snaps, n, seed)
         for phi in phis:
-            p = snaps[phi]
-            res = residual(p, free)
-            if not res < F_TH:
-                raise RuntimeError(f"packing N={n} seed={seed} phi={phi} is not force balanced: "
-                                   f"residual {res:.3e} >= F_Th {F_TH:.1e}")
-            out[(seed, phi)] = p
+            out[(seed, phi)] = snaps[phi]
     return out
 
 
@@ -347,8 +364,8 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
         raise _not_computed(f"{SAMPLE_UNIT} N={n} phi={phi} kt={kt:g} seed={seed} opts={opts} "
                             f"({len(missing)} of {len(grid)} grid points missing)")
     if missing and _parallel_requested():
-        _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, cache,
-                      progress, opts)
+        _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, progress,
+                      opts)
         missing = []
     if missing:
         packs = prepare_packings(n, phis, sorted({g[2] for g in missing}), increment=increment,
@@ -414,16 +431,15 @@ def seed_unit(task: dict) -> dict:
     return {"packings": made, "samples": samples, "prep_wall_s": prep}
 
 
-def _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, cache,
-                  progress, opts):
+def _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, progress,
+                  opts):
     """Missing grid points of :func:`run`, one :func:`seed_unit` per seed on the executor of
     :mod:`thesis_repro.sweep` (local process pool or Dask); records are written here, on the
     client, as each seed finishes, so an interrupted run keeps every finished seed."""
     import concurrent.futures as cf
 
-    from .store import packing_arrays, packing_from_arrays
+    from .store import packing_from_arrays
     from .sweep import make_executor
-    free = ContactModel(normal="hertz")
     by_seed: dict = {}
     for phi, kt, seed in missing:
         by_seed.setdefault(seed, []).append((phi, kt))
@@ -436,6 +452,9 @@ def _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, 
                     for phi in phis]
             if all(r is not None for r in recs):
                 packs = {phi: dict(r.arrays) for phi, r in zip(phis, recs)}
+                # the same check as prepare_packings applies to loaded packings
+                _check_force_balanced({phi: packing_from_arrays(a) for phi, a in packs.items()},
+                                      n, seed)
                 st.loaded += len(phis)
         tasks.append(dict(n=n, phis=phis, seed=seed, increment=increment,
                           tol_intermediate=tol_intermediate, opts=dict(opts), points=points,
@@ -452,19 +471,11 @@ def _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, 
             t = futs[fut]
             res = fut.result()   # a failing seed raises here, after earlier seeds were stored
             if res["packings"] is not None:
-                for phi, arrays in res["packings"].items():
-                    p = packing_from_arrays(arrays)
-                    r = residual(p, free)
-                    if not r < F_TH:
-                        raise RuntimeError(f"packing N={n} seed={t['seed']} phi={phi} is not "
-                                           f"force balanced: residual {r:.3e} >= F_Th {F_TH:.1e}")
-                    if st is not None:
-                        st.save(PACKING_UNIT, packing_params(n, phis, t["seed"], increment,
-                                                             tol_intermediate, phi),
-                                packing_arrays(p),
-                                status=dict(converged=True, residual=float(r), tol=F_TH),
-                                wall_time_s=res["prep_wall_s"] / len(phis))
-                        st.computed += 1
+                snaps = {phi: packing_from_arrays(a) for phi, a in res["packings"].items()}
+                if st is not None:
+                    _store_packings(st, n, phis, t["seed"], increment, tol_intermediate, snaps,
+                                    wall=res["prep_wall_s"])
+                _check_force_balanced(snaps, n, t["seed"])
             for g, rec, wall in res["samples"]:
                 g = (float(g[0]), float(g[1]), g[2])
                 if st is not None:

@@ -490,6 +490,29 @@ def shear_stress(packing, model: ContactModel) -> float:
     return float(-np.sum(ca.f[:, 0] * ca.ry) / packing.L**2)
 
 
+def stress_tensor(packing, model: ContactModel) -> np.ndarray:
+    """Contact (virial) stress sigma_ab = -(1/L^2) sum_{i<j} f^a_ij r^b_ij, shape (2, 2)
+    [force/d]; its xy element is Eq. (3.16).
+
+    f_ij is the contact force on i from j (normal and tangential, at zero velocity) and
+    r_ij = r_i - r_j the minimum-image separation.  The sign is that of Eq. (3.16): tension
+    positive, so a compressed packing has sigma_xx, sigma_yy < 0.  Static packings only (no
+    kinetic term).
+    """
+    ca = contact_arrays(packing, model)
+    f = ca.f
+    r = np.stack([ca.rx, ca.ry], axis=1)
+    return -(f.T @ r) / packing.L**2
+
+
+def pressure(packing, model: ContactModel) -> float:
+    """Virial pressure P = -(sigma_xx + sigma_yy) / 2 = (1/(2 L^2)) sum_{i<j} f_ij . r_ij
+    [force/d], half the trace of :func:`stress_tensor` with the sign that makes P > 0 for a
+    compressed packing (the stress of Eq. 3.16 is tension-positive)."""
+    s = stress_tensor(packing, model)
+    return float(-0.5 * (s[0, 0] + s[1, 1]))
+
+
 def stress_gradient(packing, model: ContactModel, h: float | None = None) -> np.ndarray:
     """s = d sigma_xy / dq (3N,), with xi_T advanced by the kernel's increment rule.
 

@@ -58,7 +58,8 @@ class RattlerResult:
         return np.repeat(~self.rattler, 3)
 
 
-def find_rattlers(packing, z_th: int = 2, *, max_passes: int | None = None) -> RattlerResult:
+def find_rattlers(packing, z_th: int = 2, *, max_passes: int | None = None,
+                  pairs=None) -> RattlerResult:
     """Iterated rattler removal with threshold Z_Th (App. D.1).
 
     Parameters
@@ -68,6 +69,9 @@ def find_rattlers(packing, z_th: int = 2, *, max_passes: int | None = None) -> R
         Z_Th >= 0; grains with Z_i <= Z_Th are rattlers (thesis: 2).
     max_passes : int, optional
         Cap on the passes (default N + 1; each pass removes at least one grain or stops).
+    pairs : (pi, pj) index arrays, optional
+        The contacts to count (default :func:`touching_pairs`), e.g. only those carrying a
+        force above the force-balance noise.
 
     Raises
     ------
@@ -80,7 +84,8 @@ def find_rattlers(packing, z_th: int = 2, *, max_passes: int | None = None) -> R
     cap = n + 1 if max_passes is None else int(max_passes)
     if cap < 1:
         raise ValueError(f"max_passes must be >= 1, got {max_passes}")
-    pi, pj = touching_pairs(packing)
+    pi, pj = touching_pairs(packing) if pairs is None else (np.asarray(pairs[0], np.int64),
+                                                             np.asarray(pairs[1], np.int64))
     active = np.ones(n, bool)
     removed = []
     for it in range(1, cap + 1):

@@ -9,6 +9,11 @@ from .integrate import (evaluate_forces, velocity_verlet, fire, FireParams, Rela
                         NotConvergedError)
 from .protocols import (F_TH, random_start, compress, switch_on_friction, relax, relax_damped,
                         step_strain, shear_stress, residual, prepare, rescale_to)
+from .matrices import stress_tensor, pressure
+from .interchange import (load, read_packing, save, write_lammps_data, read_lammps_data,
+                          write_lammps_dump, read_lammps_dump, write_gsd, read_gsd,
+                          InterchangeError)
+from .analysis import analyze, Analysis, AnalysisError
 
 __version__ = "0.1.0"
 
@@ -17,5 +22,7 @@ __all__ = [
     "bidisperse_diameters", "box_side", "evaluate_forces", "velocity_verlet", "fire",
     "FireParams", "RelaxStatus", "NotConvergedError", "F_TH", "random_start", "compress",
     "switch_on_friction", "relax", "relax_damped", "step_strain", "shear_stress", "residual",
-    "prepare", "rescale_to", "__version__",
+    "prepare", "rescale_to", "stress_tensor", "pressure", "load", "read_packing", "save",
+    "write_lammps_data", "read_lammps_data", "write_lammps_dump", "read_lammps_dump", "write_gsd",
+    "read_gsd", "InterchangeError", "analyze", "Analysis", "AnalysisError", "__version__",
 ]

@@ -10,6 +10,7 @@ Verbs
 ``notebook``   execute one chapter into an ``.ipynb`` with outputs.
 ``report``     rewrite report.md / report.html from the last validation summary.
 ``results``    list (and verify) the records of the result store.
+``analyze``    analyse a packing from a LAMMPS data/dump or GSD file into a report folder.
 
 Exit codes: 0 success, 1 something failed (listed in the output and the report), 2 bad input
 (one line on stderr, no traceback), 130 interrupted.
@@ -37,6 +38,7 @@ examples:
   thesis-repro validate --only C7,C9             # verdicts of two claims
   thesis-repro notebook ch3                      # figures/ch3_....ipynb with outputs
   thesis-repro results --verify                  # what is stored, checksums checked
+  thesis-repro analyze packing.data --relax      # a LAMMPS/GSD packing: jamming, DOS, G
 """
 
 
@@ -214,7 +216,75 @@ def build_parser() -> argparse.ArgumentParser:
     common(rs, scale=False, figures=False)
     rs.add_argument("--verify", action="store_true", help="verify every record's checksum/schema")
     rs.add_argument("--clean", action="store_true", help="remove temporary files of killed writers")
+    _add_analyze_parser(sub, fmt)
     return p
+
+
+def _add_analyze_parser(sub, fmt):
+    a = sub.add_parser("analyze", formatter_class=fmt, help="analyse a packing from a LAMMPS "
+                       "data/dump or GSD file",
+                       description="Analyse any 2D disk packing: force balance, jamming "
+                                   "(rattlers, isostatic count), phi, pressure, Z, the frictional "
+                                   "Jacobian's DOS with psi^T/psi^R and p_n, G = G_A + G_NA by the "
+                                   "direct solve (optionally simulated), lambda_min. Writes "
+                                   "summary.json, CSV tables and PNG figures into --out.",
+                       epilog="examples:\n  thesis-repro analyze packing.data\n"
+                              "  thesis-repro analyze traj.gsd --frame -1 --model harmonic "
+                              "--kt 0.5\n"
+                              "  thesis-repro analyze lammps.data --relax --simulate --out rep/\n")
+    a.add_argument("file", metavar="FILE", help="LAMMPS data file (atom_style sphere), LAMMPS "
+                   "custom dump or GSD file")
+    a.add_argument("--format", choices=("lammps-data", "lammps-dump", "gsd"), default=None,
+                   help="file format (default: from the suffix or the content)")
+    a.add_argument("--frame", type=int, default=-1, help="frame of a dump or GSD file (default "
+                   "-1, the last)")
+    a.add_argument("--model", choices=("hertz", "harmonic"), default="hertz",
+                   help="contact model of the Jacobian (default hertz, Chapter 3)")
+    a.add_argument("--kt", type=float, default=1.0, metavar="KT",
+                   help="k_T / k_N >= 0 (default 1; 0 is frictionless)")
+    a.add_argument("--relax", action="store_true", help="relax to |F| < F_Th with the model first")
+    a.add_argument("--tol", type=_positive_float, default=None, metavar="F",
+                   help="F_Th in units of k_N d^(3/2) (hertz) or k_N d (harmonic); default 1e-14")
+    a.add_argument("--simulate", action="store_true",
+                   help="also measure G by a step strain and relaxation (Eq. 3.18)")
+    a.add_argument("--dgamma", type=_positive_float, default=1e-6,
+                   help="strain step of --simulate (default 1e-6)")
+    a.add_argument("--out", metavar="DIR", default=None,
+                   help="report folder (default ./<FILE stem>_analysis)")
+
+
+def cmd_analyze(args) -> int:
+    """``thesis-repro analyze FILE``: one line per headline number; exit 2 when the packing
+    cannot be analysed (the reason in one line)."""
+    from .analysis import AnalysisError, analyze
+    out = Path(args.out) if args.out else Path(f"{Path(args.file).stem}_analysis")
+    try:
+        res = analyze(args.file, args.model, kt=args.kt, relax=args.relax, tol=args.tol,
+                      simulate=args.simulate, dgamma=args.dgamma, out=out,
+                      format=args.format, frame=args.frame)
+    except (AnalysisError, ValueError) as exc:
+        print(f"thesis-repro: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    n = res.numbers
+    jm, rg, lm = n["jamming"], n["rigidity"], n["lambda_min"]
+    _say(f"{args.file}: N = {n['N']}, phi = {n['phi']:.6f}, gamma = {n['gamma']:.6g}")
+    _say(f"force balance: max |F| = {n['force_balance']['residual']:.3e}"
+         + (" (relaxed)" if n["force_balance"]["relaxed"] else ""))
+    _say(f"jammed: Z = {jm['Z']:.4f} (touching {jm['Z_touching']:.4f}), backbone Z = "
+         f"{jm['Z_backbone']:.4f} vs Z_iso = {jm['Z_iso']:.4f}, {jm['n_rattlers']} rattlers")
+    _say(f"pressure P = {n['pressure']:.6g}, sigma_xy = {n['sigma_xy']:.6g}")
+    _say(f"G = {rg['G']:.6g} (G_A = {rg['G_A']:.6g}, G_NA = {rg['G_NA']:.6g}; eigen-expansion "
+         f"G = {rg['G_eigen']:.6g})")
+    if "simulation" in n:
+        sim = n["simulation"]
+        _say(f"simulated G = {sim['G']:.6g}" if "G" in sim else f"simulation: {sim['error']}")
+    _say(f"lambda_min(M^-1 J) = {lm['lambda_min_MJ']:.6g}"
+         + (f", lambda_min(H) = {lm['lambda_min_hessian']:.6g}"
+            if lm.get("lambda_min_hessian") is not None else ""))
+    for w in n["spectrum"]["warnings"]:
+        _say(f"warning: {w}")
+    _say(f"report: {out}/ ({', '.join(sorted(res.files))})")
+    return 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -636,7 +706,8 @@ def cmd_results(args) -> int:
 
 
 VERBS = {"reproduce": cmd_reproduce, "figures": cmd_figures, "validate": cmd_validate,
-         "bench": cmd_bench, "notebook": cmd_notebook, "report": cmd_report, "results": cmd_results}
+         "bench": cmd_bench, "notebook": cmd_notebook, "report": cmd_report, "results": cmd_results,
+         "analyze": cmd_analyze}
 
 
 def main(argv=None) -> int:

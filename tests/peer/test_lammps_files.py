@@ -1,0 +1,162 @@
+"""Packings written by LAMMPS itself (write_data, write_dump) read by thesis_repro.interchange.
+
+A 2D granular system is made natively in LAMMPS (random insertion of a 50:50 mixture of
+diameters 1 and 1/1.4 at phi = 0.85 in a sheared triclinic box, tilt xy = 0.2 L, 100 steps of
+gran/hooke/history dynamics with viscous damping), written with ``write_data`` and
+``write_dump``, read back by our readers, and the forces compared with those LAMMPS computes
+from the same file in a fresh instance (``read_data`` + ``run 0``; the data file holds no shear
+history, so both codes start with xi_T = 0) and after one further step.
+
+Tolerance 1e-12 relative: the same floating-point expressions in a different order agree to
+round-off, and the positions in the file are LAMMPS's own doubles written with 17 significant
+digits, so they are read exactly; measured: 4e-15 at the setup force and after one step
+(84 contacts; the agreement tests of test_lammps_agreement.py see 1e-14..1e-12 over 200 steps).
+"""
+import math
+
+import numpy as np
+import pytest
+
+import thesis_repro as tr
+from thesis_repro.interchange import InterchangeError, read_lammps_data, read_lammps_dump
+from lammps_bridge import final_force, new_lammps, pair_style_args
+
+TOL = 1e-12
+DT = 0.01
+MODEL = tr.ContactModel(normal="hooke", kt=1.0)
+N = 64
+PHI = 0.85
+TILT = 0.2
+
+
+def _setup(lmp, L):
+    lmp.commands_list([
+        "units lj", "dimension 2", "atom_style sphere", "atom_modify map array sort 0 0.0",
+        "boundary p p p", "comm_modify vel yes", "newton off",
+    ])
+
+
+def _pair_and_fixes(lmp, packing_for_args):
+    lmp.commands_list([
+        "neighbor 0.3 bin", "neigh_modify delay 0 every 1 check yes",
+        "pair_style gran/hooke/history " + " ".join(
+            repr(a) for a in pair_style_args(MODEL, packing_for_args)),
+        "pair_coeff * *", f"timestep {DT!r}",
+        "fix integ all nve/sphere disc", "fix twod all enforce2d",
+    ])
+
+
+def _by_id(lmp, n):
+    ids = lmp.numpy.extract_atom("id")[:n]
+    idx = np.empty(n, dtype=np.int64)
+    idx[ids - 1] = np.arange(n)
+    f = lmp.numpy.extract_atom("f")[idx, :2].copy()
+    tq = lmp.numpy.extract_atom("torque")[idx, 2].copy()
+    rm = lmp.numpy.extract_atom("rmass")[idx].copy()
+    return f, tq, rm
+
+
+@pytest.fixture(scope="module")
+def lammps_files(tmp_path_factory):
+    """A data file and a dump written by LAMMPS from its own 2D granular run."""
+    d = tmp_path_factory.mktemp("lammps_files")
+    area = (N // 2) * math.pi / 4 * (1.0 + 1.0 / 1.4**2)
+    L = math.sqrt(area / PHI)
+    lmp = new_lammps()
+    try:
+        _setup(lmp, L)
+        lmp.commands_list([
+            f"region box prism 0 {L!r} 0 {L!r} -0.5 0.5 {TILT * L!r} 0 0 units box",
+            "create_box 2 box",
+            f"create_atoms 1 random {N} 4321 box overlap 0.3",
+            "set type 1 type/ratio 2 0.5 987",
+            "set type 1 diameter 1.0", f"set type 2 diameter {1 / 1.4!r}",
+            "set type 1 mass 1.0", f"set type 2 mass {1 / 1.4**2!r}",
+            "velocity all create 1e-3 55 dist gaussian",
+        ])
+        _pair_and_fixes(lmp, None)
+        lmp.commands_list(["fix visc all viscous 0.5", "run 100 post no", "unfix visc",
+                           f"write_data {d / 'lmp.data'}",
+                           f"write_dump all custom {d / 'lmp.dump'} id type x y z ix iy radius "
+                           "mass vx vy omegaz modify format float %.17g"])
+        n = lmp.get_natoms()
+    finally:
+        lmp.close()
+    assert n == N
+    return d / "lmp.data", d / "lmp.dump"
+
+
+def _lammps_forces(data, nsteps):
+    """Forces, torques and masses LAMMPS computes after read_data + run nsteps."""
+    lmp = new_lammps()
+    try:
+        _setup(lmp, None)
+        lmp.command(f"read_data {data}")
+        _pair_and_fixes(lmp, None)
+        lmp.command(f"run {nsteps} post no")
+        return _by_id(lmp, N)
+    finally:
+        lmp.close()
+
+
+def test_read_lammps_data_same_forces(lammps_files):
+    """Our reading of LAMMPS's write_data file gives LAMMPS's forces (setup, xi_T = 0) to 1e-12:
+    positions, diameters, box and tilt (gamma = xy / L) are read as LAMMPS holds them."""
+    data, _ = lammps_files
+    imp = read_lammps_data(data)
+    p = imp.packing
+    assert p.n == N and abs(p.gamma - TILT) < 1e-14
+    f, tq, rm = _lammps_forces(data, 0)
+    F, obs = tr.evaluate_forces(p.copy(), MODEL)
+    assert obs["contacts"] > 60                       # a dense contact network was compared
+    scale = np.abs(F).max()
+    assert np.abs(F[:, :2] - f).max() < TOL * scale
+    assert np.abs(F[:, 2] - 2 * tq / p.diam).max() < TOL * scale
+    # LAMMPS's read_data sets m = density (4/3) pi r^3 also in 2D; our reader does the same
+    # (products in a different order: a few ulp)
+    assert np.abs(p.mass - rm).max() <= 4 * np.finfo(float).eps * rm.max()
+
+
+def test_read_lammps_data_one_step(lammps_files):
+    """One velocity-Verlet step from the file (velocities and angular velocities from its
+    Velocities section) agrees with LAMMPS's step: tangential history and torques included."""
+    data, _ = lammps_files
+    p = read_lammps_data(data).packing
+    f, tq, _ = _lammps_forces(data, 1)
+    tr.velocity_verlet(p, MODEL, DT, 1)
+    F = final_force(p, MODEL, DT)
+    scale = np.abs(F).max()
+    assert np.abs(F[:, 2]).max() > 1e-6 * scale       # the step built tangential forces
+    assert np.abs(F[:, :2] - f).max() < TOL * scale
+    assert np.abs(F[:, 2] - 2 * tq / p.diam).max() < TOL * scale
+
+
+def test_read_lammps_dump_same_state(lammps_files):
+    """LAMMPS's own custom dump (radius, mass, omegaz columns; 17 digits) reads to the same
+    packing as its data file: positions and diameters bit for bit, masses as written, forces
+    equal to LAMMPS's to 1e-12."""
+    data, dump = lammps_files
+    pd = read_lammps_data(data).packing
+    imp = read_lammps_dump(dump)
+    pu = imp.packing
+    assert np.array_equal(pu.q, pd.q) and np.array_equal(pu.diam, pd.diam)
+    assert pu.L == pd.L and abs(pu.gamma - pd.gamma) <= 4e-16
+    f, tq, rm = _lammps_forces(data, 0)
+    assert np.abs(pu.mass - rm).max() <= 4 * np.finfo(float).eps * rm.max()
+    F, _ = tr.evaluate_forces(pu.copy(), MODEL)
+    assert np.abs(F[:, :2] - f).max() < TOL * np.abs(F).max()
+
+
+def test_lammps_3d_data_is_rejected(tmp_path):
+    """A 3D system written by LAMMPS is refused with one line naming the file."""
+    lmp = new_lammps()
+    try:
+        lmp.commands_list(["units lj", "atom_style sphere", "boundary p p p",
+                           "region box block 0 5 0 5 0 5", "create_box 1 box",
+                           "create_atoms 1 random 10 11 box", "set type 1 mass 1.0",
+                           f"write_data {tmp_path / 'd3.data'}"])
+    finally:
+        lmp.close()
+    with pytest.raises(InterchangeError, match="3D") as exc:
+        read_lammps_data(tmp_path / "d3.data")
+    assert "\n" not in str(exc.value) and "d3.data" in str(exc.value)

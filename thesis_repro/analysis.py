@@ -58,7 +58,13 @@ MODELS = ("hertz", "harmonic")
 
 
 class AnalysisError(ValueError):
-    """The packing cannot be analysed; the message is one line saying why."""
+    """The packing cannot be analysed; the message is one line saying why.  ``numbers`` holds
+    what was measured before the failure (e.g. the force-balance residual, the contact counts
+    of an unjammed packing), or None."""
+
+    def __init__(self, message, numbers=None):
+        super().__init__(message)
+        self.numbers = numbers
 
 
 @dataclass
@@ -117,8 +123,8 @@ def to_internal_units(packing: Packing) -> tuple[Packing, dict]:
     return p, {"length": d0, "mass": m0}
 
 
-def _fail(msg):
-    raise AnalysisError(" ".join(str(msg).split()))
+def _fail(msg, numbers=None):
+    raise AnalysisError(" ".join(str(msg).split()), numbers)
 
 
 def analyze(source, model="hertz", *, kt: float = 1.0, relax: bool = False,
@@ -222,6 +228,7 @@ def _force_balance(p, mdl, tol, relax, max_iter, numbers):
     from .protocols import residual
     r0 = residual(p, mdl)
     fb = {"residual_input": r0}
+    numbers["force_balance"] = fb
     if relax:
         st = relax_fn(p, mdl, tol, method="fire", raise_on_failure=False, max_iter=max_iter)
         fb.update(relaxed=True, converged=bool(st.converged), iterations=int(st.iterations),
@@ -229,14 +236,13 @@ def _force_balance(p, mdl, tol, relax, max_iter, numbers):
         if not st.converged:
             _fail(f"relaxation to F_Th = {tol:.1e} did not converge: max |F~| = "
                   f"{st.residual:.3e} after {st.iterations} FIRE iterations (raise max_iter, "
-                  f"or a looser --tol)")
+                  f"or a looser --tol)", numbers)
     else:
         fb.update(relaxed=False, residual=r0)
         if not r0 < tol:
             _fail(f"not force-balanced: max |F~| = {r0:.3e} >= F_Th = {tol:.1e} (internal "
                   "units d = k_N = 1); relax first (--relax / relax=True) or give the "
-                  "tolerance the packing was prepared to (--tol)")
-    numbers["force_balance"] = fb
+                  "tolerance the packing was prepared to (--tol)", numbers)
 
 
 def _jamming(p, mdl, tol, z_th, numbers):
@@ -279,10 +285,10 @@ def _jamming(p, mdl, tol, z_th, numbers):
     numbers["jamming"] = jam
     if not jam["jammed"]:
         if jc.message:
-            _fail(jc.message)
+            _fail(jc.message, numbers)
         _fail(f"packing (N = {n}, phi = {p.phi:.5f}) is not jammed: counting only contacts with "
               f"f_N > 100 F_Th = {floor:.1e}, the backbone has Z = {jam['Z_backbone']:.3f} < "
-              f"Z_iso = {z_iso:.3f} ({nc} contacts, {need} needed on {nb} grains)")
+              f"Z_iso = {z_iso:.3f} ({nc} contacts, {need} needed on {nb} grains)", numbers)
     keep = rat.dof_mask()
     if not mdl.frictional:
         keep &= np.tile([True, True, False], n)

@@ -461,7 +461,7 @@ def _write_report(out: Path, res: Analysis, contacts) -> dict:
     # the packing: backbone and rattlers, force-bearing contacts with width ~ f_N
     from matplotlib.collections import LineCollection, PatchCollection
     from matplotlib.patches import Circle
-    fig, ax = new_figure(figsize=(5.2, 5.0))
+    fig, ax = new_figure(figsize=(5.2, 5.6))
     x, _ = _folded(p)
     rat = contacts["rattler"]
     pats = [Circle((x[k, 0], x[k, 1]), 0.5 * p.diam[k]) for k in range(p.n)]
@@ -485,7 +485,7 @@ def _write_report(out: Path, res: Analysis, contacts) -> dict:
     ax.set_ylim(-1, L + 1)
     ax.set_xlabel("x [d]")
     ax.set_ylabel("y [d]")
-    ax.legend(loc="upper left", fontsize=6, framealpha=0.8)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=6)
     ax.set_title(f"Z = {n['jamming']['Z']:.3f}, {n['jamming']['n_rattlers']} rattlers, "
                  f"P = {n['pressure']:.3g}", fontsize=9)
     fig.tight_layout()

@@ -114,7 +114,7 @@ def test_report_files(report):
     assert {"versions", "git_commit", "host"} <= set(s["provenance"])
     assert s["rigidity"]["G"] == res.numbers["rigidity"]["G"]
     rows = (out / "modes.csv").read_text().splitlines()
-    assert len(rows) == 1 + 3 * res.packing.n
+    assert len(rows) == 1 + res.spectrum.lam.size
 
 
 def test_analyze_file_equals_packing(report, jammed, tmp_path):

@@ -16,15 +16,18 @@
 4. **stress**: area fraction phi, virial pressure and shear stress
    (:func:`thesis_repro.matrices.stress_tensor`, Eq. 3.16);
 5. **spectrum**: the frictional Jacobian J (Eq. 3.20) of the chosen contact model with the
-   packing's tangential history, the eigenmodes of M^{-1} J on the backbone (rattlers removed),
-   the DOS on the thesis's logarithmic bins (Eq. 3.25), psi^T, psi^R (Eqs. 3.51-3.52) and p_n
-   (Eq. D.1) per mode and binned;
+   packing's tangential history, the eigenmodes of M^{-1} J of all coordinates that carry
+   stiffness and of the backbone alone (rattlers' coordinates removed, App. D.1, as in
+   Fig. D.1), the DOS on the thesis's logarithmic bins (Eq. 3.25), psi^T, psi^R
+   (Eqs. 3.51-3.52) and p_n (Eq. D.1) per mode and binned;
 6. **rigidity**: G = G_A + G_NA by the direct solve J u = b (Eq. 3.33, G_A of Eq. 3.42 from the
-   kernel), the eigen-expansion of the same modes (Eq. 3.40, Regions I/II at omega_c), and
+   kernel), the eigen-expansion of all modes (Eq. 3.40, Regions I/II at omega_c), and
    optionally the simulated G of Eq. (3.18) (step strain 1e-6 and relaxation);
-7. **lambda_min**: the smallest non-zero eigenvalue of M^{-1} J on the backbone, and for the
-   harmonic model (linear tangential spring) that of the Hessian, Eq. (4.33)
+7. **lambda_min**: the smallest non-zero eigenvalue of M^{-1} J (with and without rattlers),
+   and for the harmonic model (linear tangential spring) that of the Hessian, Eq. (4.33)
    (:func:`thesis_repro.ch4.lambda_min`).
+
+Cost: two dense eigen-decompositions of size <= 3N (O(N^3); seconds at N = 1024).
 
 With ``out`` a report folder gets ``summary.json`` (every number, the parameters, the input
 file's SHA-256 and what it did not hold, and the package's provenance as in the result store),
@@ -73,8 +76,10 @@ class Analysis:
 
     numbers : dict of everything written to summary.json (floats, ints, strings, lists);
     packing : the analysed packing in internal units (relaxed when asked);
-    model : the ContactModel used; spectrum : :class:`thesis_repro.modes.Spectrum` of the
-    backbone; dos : dict of binned arrays (omega, D, psi_t, psi_r, p); files : written paths.
+    model : the ContactModel used; spectrum : :class:`thesis_repro.modes.Spectrum` of all
+    coordinates with stiffness; spectrum_no_rattlers : that of the backbone (rattlers'
+    coordinates removed, App. D.1); dos : dict of binned arrays (omega, D, psi_t, psi_r, p, and
+    the same with suffix ``_nr`` without rattlers); files : written paths.
     """
 
     numbers: dict
@@ -82,6 +87,7 @@ class Analysis:
     model: ContactModel
     spectrum: object
     dos: dict
+    spectrum_no_rattlers: object = None
     files: dict = field(default_factory=dict)
 
 
@@ -211,11 +217,11 @@ def analyze(source, model="hertz", *, kt: float = 1.0, relax: bool = False,
     _force_balance(p, mdl, tol, relax, max_iter, numbers)
     contacts = _jamming(p, mdl, tol, z_th, numbers)
     _stress(p, mdl, numbers)
-    spec, dos, lr = _spectrum_and_rigidity(p, mdl, contacts["keep"], numbers)
+    spec, spec_nr, dos = _spectrum_and_rigidity(p, mdl, contacts["keep"], numbers)
     if simulate:
         _simulate(p, mdl, dgamma, tol, max_iter, numbers)
-    _lambda_min(p, mdl, contacts["keep"], spec, numbers)
-    res = Analysis(numbers, p, mdl, spec, dos)
+    _lambda_min(p, mdl, spec, spec_nr, numbers)
+    res = Analysis(numbers, p, mdl, spec, dos, spec_nr)
     if out is not None:
         res.files = _write_report(Path(out), res, contacts)
     return res
@@ -276,6 +282,9 @@ def _jamming(p, mdl, tol, z_th, numbers):
         "n_rattlers": int(rat.count), "rattler_passes": int(rat.passes),
         "n_rattlers_touching_count": int(rat_all.count),
         "n_backbone": nb, "contacts_backbone": nc,
+        # touching rattler-backbone pairs: with them the backbone spectrum (rattlers'
+        # coordinates removed) has no exact translational zero modes
+        "contacts_rattler_backbone": int(np.sum(rat.rattler[ca.i] != rat.rattler[ca.j])),
         "Z_backbone": 2.0 * nc / nb if nb else 0.0,
         "Z_iso": z_iso, "contacts_needed": need,
         "isostatic_count": "frictional" if mdl.frictional else "frictionless",
@@ -304,46 +313,71 @@ def _stress(p, mdl, numbers):
     numbers["stress_tensor"] = s.tolist()
 
 
+def _binned(md, spec, n3, edges):
+    inc = spec.included
+    om = spec.omega[inc]
+    return {"D": md.density_of_states(om, n3, edges),
+            "psi_t": md.binned_average(om, spec.psi_t[inc], edges),
+            "psi_r": md.binned_average(om, spec.psi_r[inc], edges),
+            "p": md.binned_average(om, spec.p[inc], edges)}
+
+
+def _spectrum_numbers(spec, warn):
+    inc = spec.included
+    om = spec.omega[inc]
+    return {"modes": int(inc.size), "modes_included": int(inc.sum()),
+            "zero_modes": int((~inc).sum()), "method": spec.method,
+            "eig_residual": float(spec.residual), "asymmetry_J": float(spec.asymmetry),
+            "max_imag_lambda": float(spec.max_imag),
+            "omega_min": float(np.min(om)) if om.size else None,
+            "omega_max": float(np.max(om)) if om.size else None,
+            "mean_psi_r": float(np.mean(spec.psi_r[inc])) if om.size else None,
+            "mean_p": float(np.mean(spec.p[inc])) if om.size else None,
+            "warnings": warn}
+
+
 def _spectrum_and_rigidity(p, mdl, keep, numbers):
+    """Two spectra, as in the thesis (Figs. 3.4-3.7 and D.1): of every coordinate that carries
+    stiffness ("all modes") and of the backbone, with the rattlers' coordinates removed
+    (App. D.1; their contacts then hold the neighbours as fixed springs would, so the two
+    translations are exact zero modes only when no rattler touches the backbone).  G by the
+    direct solve and by the eigen-expansion uses all coordinates, the system that the
+    simulated G of Eq. (3.18) relaxes."""
     from . import modes as md
     from . import rigidity as rg
     d = rg.derivatives(p, mdl, normal_part=False)
-    J = d["J"]
+    J, b, s = d["J"], d["b"], d["s"]
     mass = p.gmass.ravel()
+    a = abs(J)
+    stiff = (np.asarray(a.sum(axis=1)).ravel() > 0) | (np.asarray(a.sum(axis=0)).ravel() > 0)
+    spec, mo = md.spectrum(J, mass, keep=stiff, keep_vectors=True)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", md.UnjammedWarning)
-        spec, mo = md.spectrum(J, mass, keep=keep, keep_vectors=True, expected_zero_modes=2)
-    warn = [str(w.message) for w in caught if issubclass(w.category, md.UnjammedWarning)]
-    inc = spec.included
-    om = spec.omega[inc]
+        spec_nr, _ = md.spectrum(J, mass, keep=keep, expected_zero_modes=2)
+    warn = [" ".join(str(w.message).split()) for w in caught
+            if issubclass(w.category, md.UnjammedWarning)]
     edges = md.log_bin_edges()
-    centers = md.bin_centers(edges)
     n3 = 3 * p.n
-    dos = {"omega_lo": edges[:-1], "omega_hi": edges[1:], "omega": centers,
-           "D": md.density_of_states(om, n3, edges),
-           "psi_t": md.binned_average(om, spec.psi_t[inc], edges),
-           "psi_r": md.binned_average(om, spec.psi_r[inc], edges),
-           "p": md.binned_average(om, spec.p[inc], edges)}
-    numbers["spectrum"] = {
-        "modes_backbone": int(inc.size), "modes_included": int(inc.sum()),
-        "zero_modes": int((~inc).sum()), "method": spec.method,
-        "eig_residual": float(spec.residual), "asymmetry_J": float(spec.asymmetry),
-        "max_imag_lambda": float(spec.max_imag),
-        "omega_min": float(np.min(om)) if om.size else None,
-        "omega_max": float(np.max(om)) if om.size else None,
-        "mean_psi_r": float(np.mean(spec.psi_r[inc])) if om.size else None,
-        "mean_p": float(np.mean(spec.p[inc])) if om.size else None,
-        "warnings": warn}
-    lr = rg.linear_response(p, mdl, keep=keep, mass=mass, eigen=False, thesis=False, derivs=d)
-    idx = np.flatnonzero(keep)
-    er = rg.nonaffine_eigen(J[idx][:, idx], d["b"][idx], d["s"][idx], mass=mass[idx], modes=mo)
-    numbers["rigidity"] = {
-        "G_A": float(lr["GA"]), "G_NA": float(lr["GNA_direct"]), "G": float(lr["G_direct"]),
-        "residual_direct": float(lr["residual_direct"]),
-        "G_NA_eigen": er.G_NA, "G_NA_region_I": er.G_I, "G_NA_region_II": er.G_II,
-        "G_eigen": float(lr["GA"]) + er.G_NA, "omega_c": rg.OMEGA_C,
-        "modes_excluded_eigen": er.n_excluded}
-    return spec, dos, lr
+    dos = {"omega_lo": edges[:-1], "omega_hi": edges[1:], "omega": md.bin_centers(edges)}
+    dos.update(_binned(md, spec, n3, edges))
+    dos.update({k + "_nr": v for k, v in _binned(md, spec_nr, n3, edges).items()})
+    numbers["spectrum"] = _spectrum_numbers(spec, [])
+    numbers["spectrum_no_rattlers"] = _spectrum_numbers(spec_nr, warn)
+    idx = np.flatnonzero(stiff)
+    er = rg.nonaffine_eigen(J[idx][:, idx], b[idx], s[idx], mass=mass[idx], modes=mo)
+    GA = float(d["GA"])
+    rig = {"G_A": GA, "G_NA_eigen": er.G_NA, "G_NA_region_I": er.G_I,
+           "G_NA_region_II": er.G_II, "G_eigen": GA + er.G_NA, "omega_c": rg.OMEGA_C,
+           "modes_excluded_eigen": er.n_excluded}
+    try:
+        lr = rg.linear_response(p, mdl, mass=mass, eigen=False, thesis=False, derivs=d)
+        rig.update(G_NA=float(lr["GNA_direct"]), G=float(lr["G_direct"]),
+                   residual_direct=float(lr["residual_direct"]), G_from="direct solve")
+    except ValueError as exc:        # floppy rattlers: J singular beyond the translations
+        rig.update(G_NA=er.G_NA, G=GA + er.G_NA, residual_direct=None,
+                   G_from="eigen-expansion (direct solve: " + " ".join(str(exc).split()) + ")")
+    numbers["rigidity"] = rig
+    return spec, spec_nr, dos
 
 
 def _simulate(p, mdl, dgamma, tol, max_iter, numbers):
@@ -361,10 +395,13 @@ def _simulate(p, mdl, dgamma, tol, max_iter, numbers):
                              "relative_difference_to_direct": (sim.G - g) / g if g else None}
 
 
-def _lambda_min(p, mdl, keep, spec, numbers):
+def _lambda_min(p, mdl, spec, spec_nr, numbers):
     lam = spec.lam[spec.included]
+    lam_nr = spec_nr.lam[spec_nr.included]
     out = {"lambda_min_MJ": float(np.min(lam)) if lam.size else None,
-           "lambda_min_MJ_units": "1/t0^2 (eigenvalue of M^-1 J on the backbone)"}
+           "lambda_min_MJ_no_rattlers": float(np.min(lam_nr)) if lam_nr.size else None,
+           "lambda_min_MJ_units": "1/t0^2 (smallest eigenvalue of M^-1 J above the zero-mode "
+                                  "threshold 1e-12)"}
     if mdl.frictional and mdl.tangential != "linear":
         out["lambda_min_hessian"] = None
         out["lambda_min_hessian_note"] = ("the Hessian of Eq. (4.33) is defined for the linear "
@@ -372,8 +409,9 @@ def _lambda_min(p, mdl, keep, spec, numbers):
     else:
         from .ch4 import lambda_min
         try:
-            out["lambda_min_hessian"] = lambda_min(p, mdl, dofs=np.flatnonzero(keep))
-            out["lambda_min_hessian_units"] = "k_N (Hessian of Eq. 4.33 on the backbone)"
+            out["lambda_min_hessian"] = lambda_min(p, mdl)
+            out["lambda_min_hessian_units"] = ("k_N (Hessian of Eq. 4.33 on the coordinates of "
+                                               "grains with contacts, ch4.active_dofs)")
         except (RuntimeError, ValueError) as exc:
             out["lambda_min_hessian"] = None
             out["lambda_min_hessian_note"] = " ".join(str(exc).split())
@@ -426,9 +464,11 @@ def _write_report(out: Path, res: Analysis, contacts) -> dict:
         files[name] = path
 
     p, spec, dos = res.packing, res.spectrum, res.dos
+    keys = ("omega_lo", "omega_hi", "omega", "D", "psi_t", "psi_r", "p", "D_nr", "psi_t_nr",
+            "psi_r_nr", "p_nr")
     put("dos.csv", _csv_bytes(["omega_lo", "omega_hi", "omega_center", "D", "psi_T", "psi_R",
-                               "p"], [dos[k] for k in ("omega_lo", "omega_hi", "omega", "D",
-                                                       "psi_t", "psi_r", "p")]))
+                               "p", "D_no_rattlers", "psi_T_no_rattlers", "psi_R_no_rattlers",
+                               "p_no_rattlers"], [dos[k] for k in keys]))
     put("modes.csv", _csv_bytes(["lambda", "omega", "included", "psi_T", "psi_R", "p"],
                                 [spec.lam, spec.omega, spec.included.astype(int), spec.psi_t,
                                  spec.psi_r, spec.p]))
@@ -440,7 +480,9 @@ def _write_report(out: Path, res: Analysis, contacts) -> dict:
     # DOS, psi and p_n against omega
     fig, ax = new_figure(1, 3, figsize=(11.0, 3.4))
     ok = dos["D"] > 0
-    ax[0].loglog(dos["omega"][ok], dos["D"][ok], "o-", label="D(omega), Eq. (3.25)")
+    ax[0].loglog(dos["omega"][ok], dos["D"][ok], "o-", label="all modes, Eq. (3.25)")
+    okn = dos["D_nr"] > 0
+    ax[0].loglog(dos["omega"][okn], dos["D_nr"][okn], "^--", label="without rattlers (App. D.1)")
     ax[0].set_xlabel(r"$\omega\, t_0$")
     ax[0].set_ylabel(r"$D(\omega)\; [t_0]$")
     ax[0].legend()

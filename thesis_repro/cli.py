@@ -281,7 +281,7 @@ def cmd_analyze(args) -> int:
     _say(f"lambda_min(M^-1 J) = {lm['lambda_min_MJ']:.6g}"
          + (f", lambda_min(H) = {lm['lambda_min_hessian']:.6g}"
             if lm.get("lambda_min_hessian") is not None else ""))
-    for w in n["spectrum"]["warnings"]:
+    for w in n["spectrum_no_rattlers"]["warnings"]:
         _say(f"warning: {w}")
     _say(f"report: {out}/ ({', '.join(sorted(res.files))})")
     return 0

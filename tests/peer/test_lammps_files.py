@@ -11,6 +11,11 @@ Tolerance 1e-12 relative: the same floating-point expressions in a different ord
 round-off, and the positions in the file are LAMMPS's own doubles written with 17 significant
 digits, so they are read exactly; measured: 4e-15 at the setup force and after one step
 (84 contacts; the agreement tests of test_lammps_agreement.py see 1e-14..1e-12 over 200 steps).
+
+The last two tests run ``analyze`` on a packing jammed by LAMMPS (64 disks compressed to
+phi = 0.88 and sheared to gamma = 0.05 with fix deform and viscous damping; measured after
+--relax: Z = 4.72, no rattlers, G = 0.30485 with k_T = k_N, simulated G within 6e-9 of the direct
+solve) and on the same packing as a HOOMD-style float32 GSD frame.
 """
 import math
 
@@ -160,3 +165,104 @@ def test_lammps_3d_data_is_rejected(tmp_path):
     with pytest.raises(InterchangeError, match="3D") as exc:
         read_lammps_data(tmp_path / "d3.data")
     assert "\n" not in str(exc.value) and "d3.data" in str(exc.value)
+
+
+JAM_SCRIPT = """
+region box block 0 {L0!r} 0 {L0!r} -0.5 0.5
+create_box 2 box
+create_atoms 1 random {n} 24680 box overlap 0.75 maxtry 1000
+set type 1 type/ratio 2 0.5 1357
+set type 1 diameter 1.0
+set type 2 diameter {d2!r}
+set type 1 mass 1.0
+set type 2 mass {m2!r}
+pair_style gran/hooke/history 1.0 0.0 1.0 0.0 0.0 0
+pair_coeff * *
+neighbor 0.3 bin
+neigh_modify delay 0 every 1 check yes
+timestep 0.01
+fix nve all nve/sphere disc
+fix twod all enforce2d
+fix damp all viscous 0.5
+fix comp all deform 1 x final 0 {L!r} y final 0 {L!r} remap x
+run 10000
+unfix comp
+change_box all triclinic
+fix shear all deform 1 xy final {xy!r} remap x
+run 2000
+unfix shear
+run 10000
+write_data {path}
+"""
+
+
+@pytest.fixture(scope="module")
+def lammps_jammed(tmp_path_factory):
+    """A frictionless packing jammed by LAMMPS: 64 disks compressed to phi = 0.88 by fix deform
+    with viscous damping, sheared to gamma = 0.05, written by write_data."""
+    n, phi = 64, 0.88
+    area = (n // 2) * math.pi / 4 * (1.0 + 1.0 / 1.4**2)
+    L = math.sqrt(area / phi)
+    path = tmp_path_factory.mktemp("lammps_jammed") / "jammed.data"
+    lmp = new_lammps()
+    try:
+        _setup(lmp, None)
+        lmp.commands_list(JAM_SCRIPT.format(L0=L * math.sqrt(phi / 0.55), L=L, n=n,
+                                            d2=1 / 1.4, m2=1 / 1.4**2, xy=0.05 * L,
+                                            path=path).strip().splitlines())
+    finally:
+        lmp.close()
+    return path
+
+
+def test_analyze_packing_jammed_by_lammps(lammps_jammed, tmp_path):
+    """thesis-repro analyze on LAMMPS's file: LAMMPS's damped run is not at F_Th (refused
+    without relax), with --relax it is analysed into numbers and figures; the direct solve
+    and the eigen-expansion agree (same linear system: cond(J) eps ~ 1e-10), and the simulated
+    G agrees with them to 1e-4 (tests/test_rigidity.py's bound)."""
+    from thesis_repro.analysis import AnalysisError, analyze
+    from thesis_repro.cli import main
+    with pytest.raises(AnalysisError, match="not force-balanced"):
+        analyze(lammps_jammed, "harmonic", kt=1.0)
+    res = analyze(lammps_jammed, "harmonic", kt=1.0, relax=True, simulate=True,
+                  out=tmp_path / "rep")
+    n = res.numbers
+    assert n["jamming"]["jammed"] and abs(n["gamma"] - 0.05) < 1e-12
+    assert n["input"]["format"] == "lammps-data"
+    rg = n["rigidity"]
+    assert rg["G_from"] == "direct solve" and rg["G"] > 0
+    assert rg["G_eigen"] == pytest.approx(rg["G"], rel=1e-8)
+    assert n["simulation"]["G"] == pytest.approx(rg["G"], rel=1e-4)
+    for name in ("summary.json", "dos.png", "packing.png", "dos.csv"):
+        assert (tmp_path / "rep" / name).is_file()
+    assert main(["analyze", str(lammps_jammed), "--model", "harmonic", "--relax",
+                 "--out", str(tmp_path / "cli")]) == 0
+
+
+def test_analyze_hoomd_style_gsd(lammps_jammed, tmp_path):
+    """The same packing as a GSD frame of HOOMD's float32 fields only (as other code writes
+    one): analysed after --relax, G agrees with the data file's to 1e-3 — float32 moves each
+    coordinate by <= 2^-24 L ~ 4e-7 d, i.e. ~1e-4 of the overlaps (~1e-2 d) that set G."""
+    import gsd.hoomd
+    from thesis_repro.analysis import analyze
+    from thesis_repro.interchange import fold_into_cell
+    p = read_lammps_data(lammps_jammed).packing
+    L = p.L
+    x, _ = fold_into_cell(p.q, L, p.offset)
+    f = gsd.hoomd.Frame()
+    f.configuration.dimensions = 2
+    f.configuration.box = [L, L, 0.0, p.gamma, 0.0, 0.0]
+    f.particles.N = p.n
+    pos = np.zeros((p.n, 3))
+    pos[:, 0] = x[:, 0] - 0.5 * L - 0.5 * p.offset
+    pos[:, 1] = x[:, 1] - 0.5 * L
+    f.particles.position = pos.astype(np.float32)
+    f.particles.diameter = p.diam.astype(np.float32)
+    f.particles.mass = p.mass.astype(np.float32)
+    with gsd.hoomd.open(str(tmp_path / "h.gsd"), "w") as fh:
+        fh.append(f)
+    g = analyze(tmp_path / "h.gsd", "harmonic", kt=1.0, relax=True).numbers
+    d = analyze(lammps_jammed, "harmonic", kt=1.0, relax=True).numbers
+    assert any("float32" in a for a in g["assumptions"])
+    assert g["rigidity"]["G"] == pytest.approx(d["rigidity"]["G"], rel=1e-3)
+    assert g["jamming"]["Z"] == d["jamming"]["Z"]

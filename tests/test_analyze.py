@@ -194,3 +194,24 @@ def test_cli_analyze(jammed, tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "3D" in err
     assert main(["analyze", str(tmp_path / "missing.gsd")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_polydisperse_is_analysed():
+    """A continuous size distribution (d uniform in [0.5, 1]) needs nothing the contact laws
+    lack (no size-dependent stiffness): it is analysed like the bidisperse mixture, with the
+    direct solve and the eigen-expansion agreeing (same bound as above)."""
+    rng = np.random.default_rng(8)
+    n = 32
+    d = rng.uniform(0.5, 1.0, n)
+    d[0] = 1.0
+    L = math.sqrt(np.sum(np.pi * d**2 / 4) / 0.6)
+    q = np.zeros((n, 3))
+    q[:, :2] = rng.uniform(0, L, (n, 2))
+    p = Packing(q, np.zeros((n, 3)), d, d**2, d**4 / 8, L, 0.0, Contacts())
+    model = tr.ContactModel("hertz")
+    tr.fire(p, model, 1e-14, raise_on_failure=True)
+    snap, _ = tr.compress(p, model, [0.90], increment=2e-2, tol_intermediate=1e-10)[0.90]
+    tr.switch_on_friction(snap)
+    num = analyze(snap, "hertz", kt=1.0).numbers
+    assert num["diameters"]["distinct"] == n and num["jamming"]["jammed"]
+    assert num["rigidity"]["G_eigen"] == pytest.approx(num["rigidity"]["G"], rel=1e-8)

@@ -294,6 +294,15 @@ def test_garbage(tmp_path, content, match):
         ic.load(path)
 
 
+def test_box_too_small(tmp_path):
+    """L must exceed twice the largest diameter (one image per pair within the cutoff)."""
+    txt = ("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS pp pp pp\n"
+           "0 1.5\n0 1.5\n-0.5 0.5\nITEM: ATOMS id x y diameter\n1 0.2 0.2 1\n2 1 1 1\n")
+    (tmp_path / "small.dump").write_text(txt)
+    with pytest.raises(ic.InterchangeError, match="twice the largest diameter"):
+        ic.load(tmp_path / "small.dump")
+
+
 def test_missing_file_and_dump_without_sizes(tmp_path):
     with pytest.raises(ic.InterchangeError, match="no such file"):
         ic.load(tmp_path / "nope.data")

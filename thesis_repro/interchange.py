@@ -272,7 +272,9 @@ _SECTIONS = {"Atoms", "Velocities", "Masses", "Ellipsoids", "Lines", "Triangles"
 def read_lammps_data(path, *, unwrap: bool = False) -> Imported:
     """Read a LAMMPS data file of ``atom_style sphere`` in 2D (e.g. from ``write_data``).
 
-    Columns of ``Atoms # sphere``: ``id type diameter density x y z [ix iy iz]``; masses are
+    Columns of ``Atoms # sphere``: ``id type diameter density x y z [ix iy iz]`` (LAMMPS's
+    write_data names the style in that comment; a section without the comment is read with
+    these columns); masses are
     m = density (4/3) pi r^3 as LAMMPS's read_data sets them (also in 2D), I = m d^2 / 8; the
     ``Velocities`` section, if present, gives (vx, vy) and qdot_l = d omega_z / 2.  Atoms are
     ordered by id.  The file holds no angular coordinate (l = 0) and no tangential history

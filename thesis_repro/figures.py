@@ -274,18 +274,25 @@ def _in_kernel() -> bool:
     return shell is not None and getattr(shell, "kernel", None) is not None
 
 
-def _show_in_notebook(name: str, png: Path, caption: str):
-    """Display the saved PNG inline with its caption and links to the files beside it."""
-    from IPython.display import display
-    data = base64.b64encode(png.read_bytes()).decode("ascii")
+def figure_output(name: str, png: Path, caption: str) -> tuple[dict, dict]:
+    """Notebook display data of a saved figure: the PNG inline (base64) in an HTML
+    ``<figure id=name>`` with its caption and links to the PNG/PDF/CSV files beside the
+    notebook; returns (data by MIME type, metadata)."""
+    data = base64.b64encode(Path(png).read_bytes()).decode("ascii")
     links = " · ".join(f"<a href='{html.escape(name)}.{ext}'>{ext}</a>"
                        for ext in ("png", "pdf", "csv"))
     body = (f"<figure class='thesis-figure' id='{html.escape(name)}'>"
             f"<img src='data:image/png;base64,{data}' alt='{html.escape(figure_label(name))}' "
             "style='max-width:100%;height:auto'>"
             f"<figcaption>{html.escape(caption)} ({links})</figcaption></figure>")
-    display({"text/html": body, "text/plain": caption}, raw=True,
-            metadata={"thesis_repro": {"figure": name, "caption": caption}})
+    return ({"text/html": body, "text/plain": caption},
+            {"thesis_repro": {"figure": name, "caption": caption}})
+
+
+def _show_in_notebook(name: str, png: Path, caption: str):
+    from IPython.display import display
+    data, md = figure_output(name, png, caption)
+    display(data, raw=True, metadata=md)
 
 
 def save_figure(fig, name: str, columns: dict, meta: dict, outdir=None, *,

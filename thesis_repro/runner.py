@@ -15,17 +15,31 @@ A chapter reads its configuration from the environment:
 
 The kernel is started with the *current* interpreter (``sys.executable -m ipykernel_launcher``),
 so no kernelspec needs to be installed and a fresh virtual environment works as it is.
+
+A failed execution never replaces good output: the chapter writes its figures into a private
+staging folder inside the figure folder, and only a chapter that ran to its end has them (and its
+executed notebook) moved into place; a failed one leaves the previous figures and notebook as
+they were, writes its notebook with the traceback as ``<chapter>.failed.ipynb`` and is reported
+as failed.
+
+Progress: tqdm bars inside the kernel (the package's own, e.g. ``ch3.run(progress=True)``, and
+:func:`progress` in a chapter) report to a small file instead of the notebook; while a chapter
+runs for more than a few seconds the runner shows them on the terminal with rate and ETA per
+unit, under a bar of the chapter's cells.  Quiet when stderr is not a terminal or ``CI`` is set.
 """
 from __future__ import annotations
 
 import asyncio
 import atexit
 import contextlib
+import json
 import os
-import signal
-import threading
 import re
+import shutil
+import signal
 import sys
+import tempfile
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -36,6 +50,7 @@ _ORDER = (["ch2", "ch3"] + [f"app{c}" for c in "ABCDE"] + ["ch4"]
 _PREFIX = re.compile(r"^(ch\d+|app[A-Z])(?=_|$)")
 LAST = "ch5"
 INTERRUPTED = [False]   # set by the command's SIGINT/SIGTERM handler
+PROGRESS_DELAY_S = 3.0  # a chapter shorter than this shows no progress bar
 
 
 def chapter_prefix(path) -> str | None:
@@ -150,17 +165,197 @@ def _kernel_manager_class():
 
 
 def chapter_notebook(path):
-    """The chapter as a notebook (jupytext), with a first cell defining ``__file__``."""
+    """The chapter as a notebook (jupytext), with a first cell defining ``__file__`` (and sending
+    tqdm bars to the runner's progress file when it runs under :func:`execute_chapter`)."""
     import jupytext
     import nbformat
     nb = jupytext.read(str(path))
     cell = nbformat.v4.new_code_cell(
         f"# injected by thesis-repro: the chapter's path, as when run as a script\n"
-        f"__file__ = {str(Path(path).resolve())!r}")
+        f"__file__ = {str(Path(path).resolve())!r}\n"
+        "import thesis_repro.runner as _thesis_repro_runner\n"
+        "_forwarded = _thesis_repro_runner.forward_progress()")
     cell.metadata["tags"] = ["injected-parameters"]
     nb.cells.insert(0, cell)
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
     return nb
+
+
+# --------------------------------------------------------------------------------------------
+# progress: kernel side (tqdm -> JSON file) and runner side (JSON file -> tqdm on the terminal)
+# --------------------------------------------------------------------------------------------
+_OPEN_BARS: dict = {}
+_BARS_LOCK = threading.Lock()
+
+
+def _write_progress():
+    path = os.environ.get("THESIS_REPRO_PROGRESS")
+    if not path:
+        return
+    with _BARS_LOCK:
+        bars = [dict(b) for b in _OPEN_BARS.values()]
+    tmp = f"{path}.{os.getpid()}.tmp"
+    try:
+        with open(tmp, "w") as fh:
+            json.dump(bars, fh)
+        os.replace(tmp, path)
+    except OSError:          # progress is a courtesy: never fail a chapter over it
+        pass
+
+
+def _file_tqdm_class():
+    from tqdm.std import tqdm as std_tqdm
+
+    class FileTqdm(std_tqdm):
+        """tqdm whose display is a JSON line in ``THESIS_REPRO_PROGRESS`` (read by the runner),
+        not text in the notebook."""
+
+        def __init__(self, *a, **kw):
+            kw.pop("delay", None)
+            if kw.get("disable") is None:     # tqdm's "auto" would disable on a non-terminal
+                kw["disable"] = False
+            if not kw["disable"]:
+                kw["file"] = open(os.devnull, "w")   # noqa: SIM115 - closed in close()
+            super().__init__(*a, **kw)
+
+        def display(self, msg=None, pos=None):
+            if self.disable:
+                return True
+            d = self.format_dict
+            with _BARS_LOCK:
+                _OPEN_BARS[id(self)] = {"id": id(self), "desc": str(d.get("prefix") or ""),
+                                        "n": float(d.get("n") or 0), "total": d.get("total"),
+                                        "unit": str(d.get("unit") or "it"),
+                                        "elapsed": float(d.get("elapsed") or 0.0)}
+            _write_progress()
+            return True
+
+        def close(self):
+            if getattr(self, "disable", True):
+                return super().close()
+            with _BARS_LOCK:
+                _OPEN_BARS.pop(id(self), None)
+            _write_progress()
+            fp = self.fp
+            super().close()
+            with contextlib.suppress(Exception):
+                fp.close()
+
+    return FileTqdm
+
+
+def forward_progress() -> bool:
+    """In a chapter kernel run by :func:`execute_chapter`: make ``tqdm.auto.tqdm`` (which the
+    package's progress bars import when they start) report to the runner's progress file.
+    Does nothing (returns False) outside such a kernel."""
+    if not os.environ.get("THESIS_REPRO_PROGRESS"):
+        return False
+    import warnings
+
+    import tqdm as tqdm_pkg
+    with warnings.catch_warnings():     # "IProgress not found": no widgets needed here
+        warnings.simplefilter("ignore")
+        import tqdm.auto
+    cls = _file_tqdm_class()
+    tqdm.auto.tqdm = cls
+    tqdm_pkg.tqdm = cls
+    with contextlib.suppress(ImportError):
+        import tqdm.autonotebook
+        tqdm.autonotebook.tqdm = cls
+    return True
+
+
+def progress(iterable=None, *, total=None, desc: str = "", unit: str = "it"):
+    """A progress bar for a chapter's own long loop: forwarded to the runner's terminal under
+    ``thesis-repro``; a plain tqdm bar on stderr when the chapter runs as a script on a terminal;
+    silent otherwise."""
+    from tqdm.auto import tqdm
+    enabled = bool(os.environ.get("THESIS_REPRO_PROGRESS")) or (
+        sys.stderr.isatty() and not os.environ.get("CI"))
+    return tqdm(iterable, total=total, desc=desc, unit=unit, leave=False, disable=not enabled)
+
+
+def terminal_progress_enabled() -> bool:
+    """Runner-side bars: only on a terminal and not in CI."""
+    return sys.stderr.isatty() and not os.environ.get("CI")
+
+
+class _ProgressWatcher:
+    """Runner side: after ``PROGRESS_DELAY_S`` seconds shows a bar of the chapter's cells and
+    one bar per open tqdm bar of the kernel (from the progress file), with rate and ETA."""
+
+    def __init__(self, name, ncells, path, enabled, poll=0.5):
+        self.name, self.ncells, self.path = name, ncells, path
+        self.enabled, self.poll = enabled, poll
+        self.cell = 0
+        self.t0 = time.monotonic()
+        self._stop = threading.Event()
+        self._bars = {}
+        self._cellbar = None
+        self._thread = None
+
+    def __enter__(self):
+        if self.enabled:
+            self._thread = threading.Thread(target=self._run, daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        for b in [self._cellbar, *self._bars.values()]:
+            if b is not None:
+                b.close()
+
+    def _run(self):
+        from tqdm import tqdm
+        while not self._stop.wait(self.poll):
+            if time.monotonic() - self.t0 < PROGRESS_DELAY_S:
+                continue
+            if self._cellbar is None:
+                self._cellbar = tqdm(total=self.ncells, desc=self.name, unit="cell", leave=False,
+                                     file=sys.stderr, position=0,
+                                     bar_format="{desc}: cell {n_fmt}/{total_fmt} [{elapsed}]")
+                self._cellbar.start_t -= time.monotonic() - self.t0   # the chapter's elapsed time
+            self._cellbar.n = self.cell
+            self._cellbar.refresh()
+            try:
+                with open(self.path) as fh:
+                    state = json.load(fh)
+            except (OSError, ValueError):
+                state = []
+            seen = set()
+            for i, b in enumerate(state[:3]):
+                key = (b["id"], b["desc"], b["total"])
+                seen.add(key)
+                bar = self._bars.get(key)
+                if bar is None:
+                    bar = self._bars[key] = tqdm(
+                        total=b["total"], desc=f"  {b['desc'] or 'work'}", unit=b["unit"],
+                        leave=False, file=sys.stderr, position=1 + i, initial=b["n"])
+                    bar.start_t -= b["elapsed"]     # rate and ETA over the kernel's whole loop
+                    bar.last_print_t = bar.start_t
+                bar.update(b["n"] - bar.n)
+            for key in [k for k in self._bars if k not in seen]:
+                self._bars.pop(key).close()
+
+
+def _figure_dir_of(env, cwd) -> Path:
+    d = Path(env.get("THESIS_REPRO_FIGURES", "figures")).expanduser()
+    return d if d.is_absolute() else Path(cwd) / d
+
+
+def _publish(staging: Path, dest: Path) -> list:
+    """Move every file of ``staging`` into ``dest`` (atomic per file); names moved."""
+    moved = []
+    for f in sorted(staging.rglob("*")):
+        if f.is_file():
+            target = dest / f.relative_to(staging)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(f, target)
+            moved.append(str(f.relative_to(staging)))
+    return moved
 
 
 def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout: float = 1800,
@@ -172,7 +367,10 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
     path : path
         The jupytext percent script.
     notebook_out : path, optional
-        Where to write the executed notebook (written also when a cell fails, with the error).
+        Where to write the executed notebook.  Only a successful run writes it (and moves its
+        figures from the staging folder into the figure folder); a failed run writes
+        ``<name>.failed.ipynb`` beside it, with the traceback, and leaves the previous notebook
+        and figures untouched.
     env : dict, optional
         Extra environment variables for the kernel (on top of ``os.environ``).
     timeout : float
@@ -184,7 +382,8 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
     -------
     ChapterRun
         ``ok`` False with the error's last line in ``error`` if a cell raised or time ran out
-        (no allow-errors: execution stops at the first failing cell).
+        (no allow-errors: execution stops at the first failing cell); ``figures`` lists the
+        files the run published into the figure folder.
     """
     import nbformat
     from nbclient import NotebookClient
@@ -195,8 +394,18 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
     cwd = Path(cwd) if cwd is not None else path.resolve().parent.parent
     full_env = {**os.environ, **(env or {})}
     full_env.setdefault("MPLBACKEND", "Agg")
+    fig_dir = _figure_dir_of(full_env, cwd)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    # figures go to a staging folder beside their destination (same filesystem: moves are atomic)
+    staging = Path(tempfile.mkdtemp(prefix=f".tmp-{path.stem}-", dir=fig_dir))
+    progress_dir = tempfile.mkdtemp(prefix="thesis-repro-progress-")
+    progress_file = os.path.join(progress_dir, "progress.json")
+    full_env["THESIS_REPRO_FIGURES"] = str(staging)
+    full_env["THESIS_REPRO_PROGRESS"] = progress_file
     nb = chapter_notebook(path)
     deadline = time.monotonic() + timeout
+    watcher = _ProgressWatcher(path.stem, len(nb.cells), progress_file,
+                               terminal_progress_enabled())
 
     class DeadlineClient(NotebookClient):
         @contextlib.asynccontextmanager
@@ -225,6 +434,7 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
             if left <= 0:
                 raise TimeoutError(f"notebook time limit of {timeout:g} s exceeded")
             self.timeout = max(1, int(left))
+            watcher.cell = cell_index
             return await super().async_execute_cell(cell, cell_index, execution_count,
                                                     store_history)
 
@@ -237,27 +447,43 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
     handlers = {}
     if threading.current_thread() is threading.main_thread():
         handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    published = []
     try:
-        client.execute(env=full_env, cwd=str(cwd))
-        ok = True
-    except BaseException as exc:  # noqa: BLE001 - reported per chapter
-        if INTERRUPTED[0] or isinstance(exc, (KeyboardInterrupt, SystemExit)):
-            raise KeyboardInterrupt from None   # stopped by the user / scheduler, not a failure
-        ok = False
-        error = _one_line_error(exc)
+        try:
+            with watcher:
+                client.execute(env=full_env, cwd=str(cwd))
+            ok = True
+        except BaseException as exc:  # noqa: BLE001 - reported per chapter
+            if INTERRUPTED[0] or isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                raise KeyboardInterrupt from None   # stopped by the user / scheduler
+            ok = False
+            error = _one_line_error(exc)
+        finally:
+            for sig, h in handlers.items():       # nbclient resets them to the defaults
+                if h is not None:
+                    signal.signal(sig, h)
+        seconds = time.perf_counter() - t0
+        written = None
+        if notebook_out is not None:
+            notebook_out = Path(notebook_out)
+            notebook_out.parent.mkdir(parents=True, exist_ok=True)
+            failed_nb = notebook_out.with_name(f"{notebook_out.stem}.failed.ipynb")
+            written = notebook_out if ok else failed_nb
+            tmp = written.with_name(f".tmp-{written.name}")
+            nbformat.write(nb, str(tmp))
+            if ok:
+                published = _publish(staging, fig_dir)
+            os.replace(tmp, written)
+            if ok and failed_nb.exists():
+                failed_nb.unlink()        # the failure it recorded is no longer the latest run
+        elif ok:
+            published = _publish(staging, fig_dir)
     finally:
-        for sig, h in handlers.items():       # nbclient resets them to the defaults
-            if h is not None:
-                signal.signal(sig, h)
-    seconds = time.perf_counter() - t0
-    if notebook_out is not None:
-        notebook_out = Path(notebook_out)
-        notebook_out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = notebook_out.with_name(f".tmp-{notebook_out.name}")
-        nbformat.write(nb, str(tmp))
-        os.replace(tmp, notebook_out)
+        shutil.rmtree(staging, ignore_errors=True)
+        shutil.rmtree(progress_dir, ignore_errors=True)
     return ChapterRun(name=path.stem, path=str(path), ok=ok, seconds=seconds,
-                      notebook=None if notebook_out is None else str(notebook_out), error=error)
+                      notebook=None if written is None else str(written), error=error,
+                      figures=published)
 
 
 def _one_line_error(exc) -> str:
@@ -272,4 +498,5 @@ def _one_line_error(exc) -> str:
 
 
 __all__ = ["discover_chapters", "select_chapters", "resolve_chapter", "execute_chapter",
-           "chapter_prefix", "ChapterRun", "default_dir", "repo_root", "chapter_notebook"]
+           "chapter_prefix", "ChapterRun", "default_dir", "repo_root", "chapter_notebook",
+           "progress", "forward_progress"]

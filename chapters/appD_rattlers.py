@@ -35,12 +35,14 @@ for a1, a2, kt in zip(np.atleast_1d(ax1), np.atleast_1d(ax2), KT2):
     a2.axhline(1 / N, ls="--", color="gray")
     for a in (a1, a2):
         a.set_title(f"k_T/k_N={kt:g}")
-        a.set_xlabel("omega t0")
+        a.set_xlabel("omega [1/t0]")
+    a1.set_ylabel("D(omega) [t0]")
+    a2.set_ylabel("participation ratio p (dashed: 1/N)")
     c1[f"D_{kt:g}"], c1[f"Dnr_{kt:g}"], c2[f"p_{kt:g}"] = D, Dn, pw
 np.atleast_1d(ax1)[0].legend()
 c1["omega"] = c2["omega"] = c
-save_figure(fig1, "fig_D_1", c1, META)
-save_figure(fig2, "fig_D_2", c2, META)
+save_figure(fig1, "fig_D_1", c1, META, caption="DOS with and without rattlers (Z_Th = 2)")
+save_figure(fig2, "fig_D_2", c2, META, caption="participation ratio p of the modes per bin")
 
 # %%
 nrat = [int(r["rattler"].sum()) for (ph, k, s), r in S.items() if ph == PHI and k == KT2[0]]

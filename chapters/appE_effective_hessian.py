@@ -42,11 +42,15 @@ for a, kt in zip(ax, KTS):
     a.loglog(c[Dc > 0], Dc[Dc > 0], "r^", mfc="none", label="D_H contact")
     a.loglog(c[Dl > 0], Dl[Dl > 0], "bs", mfc="none", label="D_H literal")
     a.set_title(f"k_T/k_N={kt:g}")
+    a.set_xlabel("omega [1/t0]")
+    a.set_ylabel("D(omega) [t0]")
     cols[f"D_{kt:g}"], cols[f"DHc_{kt:g}"], cols[f"DHl_{kt:g}"] = D, Dc, Dl
 ax[0].legend()
 cols["omega"] = c
 save_figure(fig, "fig_3_8", cols, dict(N=N, samples=len(SEEDS), scale=SCALE, phi=PHI,
-                                       readings="contact and literal"))
+                                       readings="contact and literal"),
+            caption="DOS of the Jacobian D vs effective Hessian D_H (Eq. E.2, contact and "
+                    "literal readings)")
 
 # %% [markdown]
 # **What Fig. 3.8 can and cannot mean.**  With the thesis's protocol (friction switched on at

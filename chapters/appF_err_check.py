@@ -39,7 +39,8 @@ ax.semilogy(R1["gamma"], np.maximum(R1["err"], 1e-18), ".", ms=2, label="with pr
 ax.axhline(3e-16, color="k", lw=0.6, ls="--", label="thesis bound 3e-16")
 ax.set_xlabel("gamma"); ax.set_ylabel("max Err (Eq. F.1)"); ax.legend(fontsize=7)
 save_figure(fig, "fig_F_1", dict(gamma_noproj=R0["gamma"], err_noproj=R0["err"],
-                                 gamma_proj=R1["gamma"], err_proj=R1["err"]), meta)
+                                 gamma_proj=R1["gamma"], err_proj=R1["err"]), meta,
+            caption="Err of Eq. (F.1) along the AQS path, with and without the projection")
 for name, R in (("without projection", R0), ("with projection", R1)):
     e = R["err"]
     print(f"{name}: gamma <= {R['gamma'][-1]:.3f}, max Err = {np.nanmax(e):.3e}; Err at gamma = 0: "
@@ -67,12 +68,13 @@ ok = nrm > 0
 err_c = np.abs(xi[ok, 0] * ge["nx"][ie][ok] + xi[ok, 1] * ge["ny"][ie][ok]) / nrm[ok]
 rot = np.abs(ge["nx"][ie][ok] * g0["ny"][i0][ok] - ge["ny"][ie][ok] * g0["nx"][i0][ok])
 fig, ax = new_figure()
-ax.loglog(rot, err_c, "o", ms=3)
+ax.loglog(rot, err_c, "o", ms=3, label="contacts, Eq. (4.10) without projection")
 lim = np.array([max(rot.min(), 1e-8), rot.max()])
 ax.loglog(lim, lim, "k--", lw=0.6, label="Err = |sin(rotation)|")
 ax.set_xlabel("|sin| of the rotation of n since gamma = 0"); ax.set_ylabel("Err per contact")
 ax.legend(fontsize=7)
-save_figure(fig, "fig_F_1_rotation", dict(sin_rotation=rot, err=err_c), meta)
+save_figure(fig, "fig_F_1_rotation", dict(sin_rotation=rot, err=err_c), meta,
+            caption="Err per contact against the rotation of its normal since gamma = 0")
 print(f"{ok.sum()} contacts present at gamma = 0 and {p_end.gamma:.3f}: median Err {np.median(err_c):.2e}, "
       f"median |sin rotation| {np.median(rot):.2e}; correlation of logs "
       f"{np.corrcoef(np.log(err_c + 1e-30), np.log(rot + 1e-30))[0, 1]:.2f}")

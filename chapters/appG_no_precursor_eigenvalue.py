@@ -61,7 +61,7 @@ sp_ = np.r_[harm["path_sigma"], harm["sigma_plus"]]
 ax.plot(gp, sp_, "k.", ms=3, label="1e-10 (to gamma_c+)")
 cols["gamma_th1e-10"], cols["sigma_th1e-10"] = gp, sp_
 ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend(title="Delta gamma_Th", fontsize=7)
-save_figure(fig, "fig_G_1", cols, meta)
+save_figure(fig, "fig_G_1", cols, meta, caption="stress near the first event for several Delta gamma_Th")
 
 # %% [markdown]
 # ## Fig. G.2 — gamma_c against Delta gamma_Th
@@ -78,7 +78,8 @@ ths, gcs = ths[o], gcs[o]
 fig, ax = new_figure()
 ax.semilogx(ths, gcs, "o-")
 ax.set_xlabel("Delta gamma_Th"); ax.set_ylabel("gamma_c")
-save_figure(fig, "fig_G_2", dict(dgamma_th=ths, gamma_c=gcs), meta)
+save_figure(fig, "fig_G_2", dict(dgamma_th=ths, gamma_c=gcs), meta,
+            caption="location gamma_c of the first event against Delta gamma_Th")
 ref = gcs[0]
 for t, g in zip(ths, gcs):
     print(f"Delta gamma_Th = {t:.0e}: gamma_c = {g:.11f}, |gamma_c - gamma_c(1e-10)| = "
@@ -90,20 +91,24 @@ for t, g in zip(ths, gcs):
 # at gamma_c+. Right: the same for the frictionless Hertz control.
 
 # %%
-fig, axs = new_figure(1, 2)
+fig, axs = new_figure(1, 2, figsize=(9, 3.6))
 cols = {}
 for ax, (name, d) in zip(axs, (("harmonic", harm), ("hertz0", hertz))):
     gc = float(d["gamma_c"])
     ax.plot(d["path_gamma"] - gc, d["path_lambda_min"], "o", ms=3, mfc="none", label="decimal path")
     ax.plot(d["app_gamma"] - gc, d["app_lambda_min"], ".", ms=4, label="approach states")
     ax.plot([float(d["gamma_plus"]) - gc], [float(d["lambda_plus"])], "r^", label="gamma_c+")
-    ax.set_xlabel("gamma - gamma_c"); ax.set_ylabel("lambda_min"); ax.set_title(name, fontsize=8)
+    # label at the left end: the axis multiplier (e.g. 1e-5) sits at the right end
+    ax.set_xlabel("gamma - gamma_c", loc="left"); ax.set_ylabel("lambda_min [k_N]")
+    ax.set_title(name, fontsize=8)
     ax.legend(fontsize=6)
     cols[f"{name}_path_dgamma"] = d["path_gamma"] - gc
     cols[f"{name}_path_lambda"] = d["path_lambda_min"]
     cols[f"{name}_app_dgamma"] = d["app_gamma"] - gc
     cols[f"{name}_app_lambda"] = d["app_lambda_min"]
-save_figure(fig, "fig_G_3", cols, dict(meta, control="frictionless Hertz N=64 seed 2"))
+save_figure(fig, "fig_G_3", cols, dict(meta, control="frictionless Hertz N=64 seed 2"),
+            caption="lambda_min near gamma_c (Delta gamma_Th = 1e-10): harmonic sample and "
+                    "frictionless Hertz control")
 
 # %% [markdown]
 # ## The fit behind Fig. 4.3: lambda_min against s = gamma_c - gamma (log–log)
@@ -111,7 +116,7 @@ save_figure(fig, "fig_G_3", cols, dict(meta, control="frictionless Hertz N=64 se
 # lambda = A s^beta (1 + B s^{1/2}) on 1e-9 <= s <= 1e-6. (Figure `fig_G_3_fit`, not in the thesis.)
 
 # %%
-fig, axs = new_figure(1, 2)
+fig, axs = new_figure(1, 2, figsize=(9, 3.6))
 fits = {}
 for name, d in (("harmonic", harm), ("hertz0", hertz)):
     w1 = (d["s"] >= 0.99e-9) & (d["s"] <= 1.01e-7)
@@ -120,7 +125,8 @@ for name, d in (("harmonic", harm), ("hertz0", hertz)):
                   pc.fit_power_corrected(d["s"][w2], d["app_lambda_min"][w2]))
     f1, f2 = fits[name]
     axs[0].loglog(d["s"], d["app_lambda_min"], "o", ms=3, label=f"{name}: beta = {f1['beta']:.3f}")
-    axs[0].loglog(d["s"], f1["A"] * d["s"] ** f1["beta"], "k-", lw=0.5)
+    axs[0].loglog(d["s"], f1["A"] * d["s"] ** f1["beta"], "k-", lw=0.5,
+                  label=f"{name}: fit A s^beta")
     # g approach (Fig. 4.3 b): g - g(s = max)
     axs[1].semilogx(d["s"], d["app_g"] - d["app_g"][0], "o", ms=3, label=name)
     print(f"{name}: gamma_c in ({float(d['gamma_minus']):.11f}, {float(d['gamma_plus']):.11f}]; "
@@ -129,12 +135,14 @@ for name, d in (("harmonic", harm), ("hertz0", hertz)):
           f"{float(d['lambda_minus']):.4e} -> {float(d['lambda_plus']):.4e}; g "
           f"{float(d['g_minus']):.4e} -> {float(d['g_plus']):.4e}; contacts created "
           f"{int(d['created'])}, broken {int(d['broken'])}; {int(d['trials'])} relaxations")
-axs[0].set_xlabel("gamma_c - gamma"); axs[0].set_ylabel("lambda_min"); axs[0].legend(fontsize=6)
-axs[1].set_xlabel("gamma_c - gamma"); axs[1].set_ylabel("g - g(s_max)"); axs[1].legend(fontsize=6)
+axs[0].set_xlabel("s = gamma_c - gamma"); axs[0].set_ylabel("lambda_min [k_N]")
+axs[0].legend(fontsize=6)
+axs[1].set_xlabel("s = gamma_c - gamma"); axs[1].set_ylabel("g - g(s_max) [k_N]")
+axs[1].legend(fontsize=6)
 save_figure(fig, "fig_G_3_fit", {"harmonic_s": harm["s"], "harmonic_lambda": harm["app_lambda_min"],
                                  "harmonic_g": harm["app_g"], "hertz_s": hertz["s"],
                                  "hertz_lambda": hertz["app_lambda_min"], "hertz_g": hertz["app_g"]},
-            meta)
+            meta, caption="power-law fit of lambda_min against s = gamma_c - gamma, and g")
 
 # %% [markdown]
 # ## Verdict (numbers printed above)

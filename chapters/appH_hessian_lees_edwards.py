@@ -132,12 +132,15 @@ for gg in gam:
 el, el_rel, sym = np.array(el), np.array(el_rel), np.array(sym)
 fig, ax = new_figure()
 for kk, name in enumerate(("xx", "xy", "yy", "xl")):
-    line, = ax.plot(gam, el[:, kk], "-", label=f"H_ij^{name}")
-    ax.plot(gam, el_rel[:, kk], "o", ms=3, mfc="none", color=line.get_color())
+    line, = ax.plot(gam, el[:, kk], "-", label=f"H_ij^{name} through the sheared image")
+    ax.plot(gam, el_rel[:, kk], "o", ms=3, mfc="none", color=line.get_color(),
+            label=f"H_ij^{name} relabelled interior pair")
 ax.set_xlabel("gamma (affine)"); ax.set_ylabel("H_ij [k_N]"); ax.legend(fontsize=7)
 save_figure(fig, "fig_H_2", dict(gamma=gam, xx=el[:, 0], xy=el[:, 1], yy=el[:, 2], xl=el[:, 3],
                                  xx_relabelled=el_rel[:, 0], xy_relabelled=el_rel[:, 1],
-                                 yy_relabelled=el_rel[:, 2], xl_relabelled=el_rel[:, 3], asym=sym), meta)
+                                 yy_relabelled=el_rel[:, 2], xl_relabelled=el_rel[:, 3], asym=sym), meta,
+            caption="Hessian block of a pair across the Lees-Edwards boundary vs the same pair "
+                    "relabelled inside the box")
 print(f"pair ({i}, {j}) through the sheared image (k = {k}): max|H_ij - H_ji^T| = {sym.max():.1e}; "
       f"max|H_ij - H_ij(relabelled interior pair)| = {np.abs(el - el_rel).max():.1e}; "
       f"H_ij^xy varies {el[:, 1].min():.6f}..{el[:, 1].max():.6f}, H_ij^xx {el[:, 0].min():.6f}..{el[:, 0].max():.6f} over the strain range")

@@ -80,7 +80,8 @@ dg = np.abs(R["g_th"] - R["g_th_jac"])
 axs[1].semilogy(R["gamma"], np.maximum(dg, 1e-17), ".", ms=2)
 axs[1].set_xlabel("gamma"); axs[1].set_ylabel("|g_H - g_J| [k_N]")
 save_figure(fig, "fig_I_1", dict(gamma=R["gamma"], jh_diff=R["jh_diff"], g_H=R["g_th"],
-                                 g_J=R["g_th_jac"]), meta)
+                                 g_J=R["g_th_jac"]), meta,
+            caption="harmonic Jacobian vs Hessian and their rigidities along the AQS path")
 print(f"along the path (gamma <= {R['gamma'][-1]:.3f}): max|J - H| = {np.nanmax(R['jh_diff']):.2e} k_N, "
       f"median {np.nanmedian(R['jh_diff'][1:]):.2e}; |g_H - g_J| max {np.nanmax(dg):.2e}, relative "
       f"{np.nanmax(dg / np.abs(R['g_th'])):.1e}")

@@ -37,7 +37,8 @@ for phi in np.unique(T["phi"]):
     ax.semilogx(T["kt"][s], T["G_hessian"][s], "s", ms=7, mfc="none", color=line.get_color(),
                 label=f"phi = {phi:.2f} theory (H)")
 ax.set_xlabel("k_T / k_N"); ax.set_ylabel("G0 [k_N]"); ax.legend(fontsize=6)
-save_figure(fig, "fig_J_1", T, meta)
+save_figure(fig, "fig_J_1", T, meta,
+            caption="harmonic linear-response G0 against k_T/k_N: simulation vs theory (H)")
 for row in zip(T["phi"], T["kt"], T["G_sim"], T["G_hessian"], T["G_jacobian"], T["contacts"]):
     phi, kt, gs, gh, gj, z = row
     print(f"phi = {phi:.2f}, k_T/k_N = {kt:g}: G0 sim {gs:.8f}, theory H {gh:.8f} (diff {gh - gs:+.1e}), "

@@ -149,7 +149,7 @@ for dg, e, it, c in zip(r3["dgamma"], r3["err"], r3["iterations"], r3["contacts_
           f"{c} contacts changed)")
 print(f"optimum dgamma = {r3['dgamma_opt']:.0e} with error {r3['err_opt']:.2e}")
 fig, (a, b) = new_figure(1, 2)
-a.loglog(r3["dgamma"], r3["err"], "o-")
+a.loglog(r3["dgamma"], r3["err"], "o-", label="measured")
 g = np.logspace(-10, -3, 50)
 k_lo = r3["err"][0] * r3["dgamma"][0]
 k_hi = r3["err"][-1] / r3["dgamma"][-1]
@@ -180,16 +180,19 @@ for inc in P["increments"]:
     print(f"Phi = {inc:.0e}: G = {r4['G'][s]}, Z = {r4['Z'][s]}, omega_min = "
           f"{r4['omega_min'][s]}, fraction omega < 0.1 = {r4['frac_low'][s]}, "
           f"wall {r4['wall'][s].sum():.2f} s")
-fig, axs = new_figure(1, 3)
+fig, axs = new_figure(1, 3, figsize=(12, 3.6))
+# lines: one per seed; markers: the increment Φ (annotating each point made the labels collide)
+inc_marker = dict(zip(sorted(set(r4["increment"].tolist())), "o^sDv<>ph"))
 for ax, key, lab in zip(axs, ("G", "Z", "frac_low"),
                         ("G [G*]", "contact number Z", "fraction of modes ω t0 < 0.1")):
     for seed in P["seeds"]:
         s = r4["seed"] == seed
-        ax.semilogx(r4["wall"][s], r4[key][s], "o-", label=f"seed {seed}")
-        for x, y, inc in zip(r4["wall"][s], r4[key][s], r4["increment"][s]):
-            ax.annotate(f"Φ={inc:.0e}", (x, y), fontsize=5)
+        ax.semilogx(r4["wall"][s], r4[key][s], "-", lw=0.8, label=f"seed {seed}")
+    for inc, mk in inc_marker.items():
+        s = r4["increment"] == inc
+        ax.scatter(r4["wall"][s], r4[key][s], marker=mk, s=18, color="k", label=f"Φ={inc:.0e}")
     ax.set(xlabel="cost: preparation wall time [s]", ylabel=lab)
-axs[0].legend(fontsize=6)
+axs[0].legend(fontsize=6, ncol=2)
 save_figure(fig, "fig_X_4", {k: r4[k] for k in ("increment", "seed", "wall", "G", "Z",
                                                 "omega_min", "frac_low", "n_rattlers")},
             meta(N=P["n"], samples=len(P["seeds"]), kt=P["kt"],

@@ -177,11 +177,16 @@ for r, kind in enumerate(("local", "global")):
             ax.loglog(curve.dt, err, marker=markers.get(name, "x"), ms=3.5, lw=0.9,
                       color=colors.get(name, "k"), mfc=None if filled else "none", label=name)
         x = np.array([1e-5, 1e-1])
+        # the three reference slopes as one curve (NaN breaks it), named once in the legend
+        ref_x, ref_y = [], []
         for p, y0 in ((1, 1e-2), (2, 1e-3), (3, 1e-4)):
-            ax.loglog(x, y0 * (x / 0.1) ** p, color="0.6", lw=0.7, ls="--")
+            ref_x += [*x, np.nan]
+            ref_y += [*(y0 * (x / 0.1) ** p), np.nan]
             ax.text(1.2e-5, y0 * (1.2e-4) ** p, f"dt$^{p}$", fontsize=7, color="0.4",
                     va="bottom")
+        ax.loglog(ref_x, ref_y, color="0.6", lw=0.7, ls="--", label="slopes 1, 2, 3")
         ax.set_title(f"{kind} error of {dict(q='q', qdot='q̇', xi='ξ_T')[var]}")
+        ax.set_ylabel(f"max |error| [{dict(q='d, rad', qdot='d/t0, rad/t0', xi='d')[var]}]")
         if r == 1:
             ax.set_xlabel("dt [t0]")
 axes[0, 0].legend(fontsize=6, loc="lower right")
@@ -199,7 +204,9 @@ paths = save_figure(fig, "fig_2_1", columns,
                     {"N": 2, "samples": 1, "scale": SCALE, "systems": list(results),
                      "t_final": GRIDS["t_final"], "error_norm": "max over components",
                      "reference": "exact (1-dof); solve_ivp DOP853 rtol=atol=1e-13 (two disks)",
-                     "fitted_orders": fits_meta})
+                     "fitted_orders": fits_meta},
+                    caption="local (one step) and global (to t_final) error of velocity Verlet "
+                            "against dt, per system")
 print({k: str(v) for k, v in paths.items()})
 
 # %% [markdown]

@@ -16,11 +16,11 @@
 
 # %%
 import numpy as np
-from matplotlib.ticker import NullFormatter
 
 from thesis_repro import ch3
 from thesis_repro.cached import cached
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.runner import progress_wanted
 
 SCALE = scale_from_env()
 P = ch3.parameters(SCALE)
@@ -28,7 +28,7 @@ N, PHIS, KTS, SEEDS = P["n"], P["phis"], P["kts"], P["seeds"]
 PHI = max(PHIS)
 S = ch3.run(N, PHIS, (0.0,) + tuple(KTS), SEEDS, increment=P["increment"],
             tol_intermediate=P["tol_intermediate"], spectra=True, rigidity=True, simulate=True,
-            hessian=True)
+            hessian=True, progress=progress_wanted())   # ETA per sample on the terminal
 META = dict(N=N, samples=len(SEEDS), scale=SCALE, phi=PHI, frequencies="M^-1 J")
 print(f"scale={SCALE}: N={N}, phi={PHIS}, k_T/k_N={KTS}, seeds={SEEDS}")
 
@@ -48,8 +48,12 @@ ax[1].quiver(xy[:, 0], xy[:, 1], un[:, 0], un[:, 1], angles="xy")
 ax[1].set_title("(b) non-affine (simulation)")
 for a in ax:
     a.set_aspect("equal")
+    a.set_xlabel("x [d]")
+    a.set_ylabel("y [d]")
 save_figure(fig, "fig_3_2", dict(x=xy[:, 0], y=xy[:, 1], ua_x=ua[:, 0], ua_y=ua[:, 1],
-                                 un_x=un[:, 0], un_y=un[:, 1]), {**META, "kt": 1e-4})
+                                 un_x=un[:, 0], un_y=un[:, 1]), {**META, "kt": 1e-4},
+            caption="affine and non-affine displacement per unit strain [d] of a step strain, "
+                    "k_T/k_N = 1e-4, seed 1")
 
 # %% [markdown]
 # ## Fig. 3.3 — typical right eigenvectors (rotational, coupled/translational, translational)
@@ -83,19 +87,30 @@ MODES = cached("ch3_fig33_modes", {**ch3.sample_params(N, PHI, 0.0, SEEDS[0], {}
                                                         P["tol_intermediate"], PHIS),
                                    "targets": {f"{k:g}": v for k, v in TARGETS.items()}},
                selected_modes)
-fig, ax = new_figure(2, 3, figsize=(11, 7))
+fig, ax = new_figure(2, 3, figsize=(11, 7), sharex=True, sharey=True)
 cols = {}
+# one colour scale for all panels (unit eigenvectors), symmetric about 0
+vmax = max(float(np.abs(v[:, 2]).max()) for kt in TARGETS for _, v in MODES[kt])
 for row, kt in enumerate(TARGETS):
     for c, (w, v) in enumerate(MODES[kt]):
         xy = p.q[:, :2] % p.L
-        sc = ax[row, c].scatter(xy[:, 0], xy[:, 1], c=v[:, 2], cmap="coolwarm", s=30)
+        sc = ax[row, c].scatter(xy[:, 0], xy[:, 1], c=v[:, 2], cmap="coolwarm", s=30,
+                                vmin=-vmax, vmax=vmax)
         ax[row, c].quiver(xy[:, 0], xy[:, 1], v[:, 0], v[:, 1], angles="xy")
-        ax[row, c].set_title(f"k_T={kt:g}  omega={w:.2g}")
+        ax[row, c].set_title(f"k_T/k_N={kt:g}, omega={w:.2g} [1/t0]")
         ax[row, c].set_aspect("equal")
+        if row == 1:
+            ax[row, c].set_xlabel("x [d]")
+        if c == 0:
+            ax[row, c].set_ylabel("y [d]")
         cols[f"kt{kt:g}_w{w:.3g}_Rx"] = v[:, 0]
         cols[f"kt{kt:g}_w{w:.3g}_Ry"] = v[:, 1]
         cols[f"kt{kt:g}_w{w:.3g}_Rl"] = v[:, 2]
-save_figure(fig, "fig_3_3", cols, {**META, "samples": 1})
+fig.colorbar(sc, ax=ax.ravel().tolist(), shrink=0.8,
+             label="rotational component R_theta of the unit eigenvector")
+save_figure(fig, "fig_3_3", cols, {**META, "samples": 1},
+            caption="right eigenvectors near omega_R, 1.3e-2 and 1 [1/t0]: arrows translation, "
+                    "colour rotation; seed 1")
 
 # %% [markdown]
 # ## Figs. 3.4 and 3.5 — psi^T, psi^R and D(omega) at phi = 0.90
@@ -112,22 +127,18 @@ for a4, a5, kt in zip(ax4, ax5, show):
     occ = (pt + pr) > 0
     a4.semilogx(c[occ], pt[occ], "rs-", label="psi^T")
     a4.semilogx(c[occ], pr[occ], "bo-", label="psi^R")
-    a5.loglog(c[D > 0], D[D > 0], "ko-")
-    # log axes spanning about a decade label their minor ticks too, and the labels overlap:
-    # minor labels off, limits widened to whole decades so every axis keeps two major labels
-    for get, set_ in ((a5.get_xlim, a5.set_xlim), (a5.get_ylim, a5.set_ylim)):
-        lo, hi = get()
-        set_(10.0 ** np.floor(np.log10(lo)), 10.0 ** np.ceil(np.log10(hi)))
-    a5.xaxis.set_minor_formatter(NullFormatter())
-    a5.yaxis.set_minor_formatter(NullFormatter())
+    a5.loglog(c[D > 0], D[D > 0], "ko-")   # minor-label rule of log axes: figures.tidy_log_axes
     for a in (a4, a5):
         a.set_title(f"k_T/k_N={kt:g}")
-        a.set_xlabel("omega t0")
+        a.set_xlabel("omega [1/t0]")
+    a4.set_ylabel("participation psi^T, psi^R")
+    a5.set_ylabel("D(omega) [t0]")
     c4[f"psiT_{kt:g}"], c4[f"psiR_{kt:g}"], c5[f"D_{kt:g}"] = pt, pr, D
 ax4[0].legend()
 c4["omega"] = c5["omega"] = c
-save_figure(fig4, "fig_3_4", c4, META)
-save_figure(fig5, "fig_3_5", c5, META)
+save_figure(fig4, "fig_3_4", c4, META,
+            caption=f"translational and rotational participation psi^T, psi^R per bin, phi = {PHI}")
+save_figure(fig5, "fig_3_5", c5, META, caption=f"density of states D(omega) of M^-1 J, phi = {PHI}")
 
 # %% [markdown]
 # ## Fig. 3.6 — scaling omega_R D(omega) vs omega/omega_R, and Fig. 3.7 — frictionless DOS
@@ -142,9 +153,9 @@ for kt in [k for k in KTS if k <= 1e-2]:
     ax.loglog(c[m] / wR, wR * D[m], "o-", label=f"{kt:g}")
     c6[f"x_{kt:g}"], c6[f"wRD_{kt:g}"] = c[m] / wR, wR * D[m]
 ax.set_xlabel("omega/omega_R")
-ax.set_ylabel("omega_R D")
+ax.set_ylabel("omega_R D(omega)")
 ax.legend(title="k_T/k_N")
-save_figure(fig, "fig_3_6", c6, META)
+save_figure(fig, "fig_3_6", c6, META, caption="scaling collapse omega_R D vs omega/omega_R")
 
 fig, ax = new_figure()
 c, D0 = ch3.dos(S, PHI, 0.0)
@@ -152,9 +163,11 @@ _, D0nr = ch3.dos(S, PHI, 0.0, "nr_")
 ax.loglog(c[D0 > 0], D0[D0 > 0], "ro", label="all modes")
 ax.loglog(c[D0nr > 0], D0nr[D0nr > 0], "b^", label="rattlers removed")
 ax.legend()
-ax.set_xlabel("omega t0")
+ax.set_xlabel("omega [1/t0]")
+ax.set_ylabel("D(omega) [t0]")
 save_figure(fig, "fig_3_7", dict(omega=c, D=D0, D_no_rattlers=D0nr),
-            {**META, "matrix": "frictionless Hessian, 2N translational dof"})
+            {**META, "matrix": "frictionless Hessian, 2N translational dof"},
+            caption="frictionless DOS with and without rattlers")
 
 # %% [markdown]
 # ## Fig. 3.8 — D (Jacobian) vs D_H (effective Hessian, App. E)
@@ -172,10 +185,13 @@ for a, kt in zip(ax, show):
     a.loglog(c[Dc > 0], Dc[Dc > 0], "r^", mfc="none", label="D_H contact")
     a.loglog(c[Dl > 0], Dl[Dl > 0], "bs", mfc="none", label="D_H literal")
     a.set_title(f"k_T/k_N={kt:g}")
+    a.set_xlabel("omega [1/t0]")
+    a.set_ylabel("D(omega) [t0]")
     c8[f"D_{kt:g}"], c8[f"DHc_{kt:g}"], c8[f"DHl_{kt:g}"] = D, Dc, Dl
 ax[0].legend()
 c8["omega"] = c
-save_figure(fig, "fig_3_8", c8, META)
+save_figure(fig, "fig_3_8", c8, META,
+            caption="DOS of the Jacobian D vs effective Hessian D_H (App. E, both readings)")
 
 # %% [markdown]
 # ## Fig. 3.9 — non-affine displacement: simulation (LHS of 3.40) vs mode sum (RHS), N, seed 1
@@ -193,10 +209,12 @@ u_eig = r["u_eigen"]
 fig, ax = new_figure()
 ax.plot(u_sim, "ko", ms=3, label="simulation (3.12-3.13)")
 ax.plot(u_eig, "r.", ms=2, label="mode sum (3.40, J)")
-ax.set_xlabel("component (3.35 order)")
+ax.set_xlabel("component index (3.35 order)")
+ax.set_ylabel("non-affine displacement per strain [d]")
 ax.legend()
 err = np.linalg.norm(u_sim - u_eig) / np.linalg.norm(u_eig)
-save_figure(fig, "fig_3_9", dict(u_sim=u_sim, u_modes=u_eig), {**META, "samples": 1, "kt": 1e-4})
+save_figure(fig, "fig_3_9", dict(u_sim=u_sim, u_modes=u_eig), {**META, "samples": 1, "kt": 1e-4},
+            caption="non-affine displacement: simulation vs mode sum, k_T/k_N = 1e-4, seed 1")
 print(f"Fig 3.9: ||u_sim - u_modes|| / ||u_modes|| = {err:.2e}")
 
 # %% [markdown]
@@ -212,19 +230,21 @@ for kt in KTS:
     gna = [ch3.per_seed(S, ph, kt, "GNA_direct").mean() for ph in PHIS]
     gna_e = [ch3.per_seed(S, ph, kt, "GNA_direct").std(ddof=1) / np.sqrt(len(SEEDS))
              for ph in PHIS]
-    ax10.plot(PHIS, gs, "o-", label=f"sim {kt:g}")
-    ax10.plot(PHIS, gt, "x--", color=ax10.lines[-1].get_color())
+    ax10.plot(PHIS, gs, "o-", label=f"{kt:g} simulation")
+    ax10.plot(PHIS, gt, "x--", color=ax10.lines[-1].get_color(), label=f"{kt:g} theory")
     ax12.errorbar(PHIS, gna, yerr=gna_e, fmt="o-", label=f"{kt:g}")
     c10[f"Gth_{kt:g}"], c10[f"Gsim_{kt:g}"], c12[f"GNA_{kt:g}"] = gt, gs, gna
 ax10.set_xlabel("phi")
 ax10.set_ylabel("G/G*")
-ax10.legend(fontsize=6)
+ax10.legend(fontsize=6, ncol=2, title="k_T/k_N", title_fontsize=6)
 ax12.axhline(0, color="k", lw=0.5)
 ax12.set_xlabel("phi")
 ax12.set_ylabel("G_NA/G*")
 ax12.legend(title="k_T/k_N", fontsize=6)
-save_figure(fig10, "fig_3_10", c10, META)
-save_figure(fig12, "fig_3_12", c12, META)
+save_figure(fig10, "fig_3_10", c10, META,
+            caption="shear modulus: simulation (Eq. 3.18) vs theory (Eq. 3.41, direct solve)")
+save_figure(fig12, "fig_3_12", c12, META,
+            caption="non-affine part G_NA vs phi (mean and standard error over samples)")
 
 fig, ax = new_figure()
 c11 = {"kt": np.array(KTS)}
@@ -238,7 +258,7 @@ for ph in PHIS:
 ax.set_xlabel("k_T/k_N")
 ax.set_ylabel("G/G* (dotted: frictionless)")
 ax.legend()
-save_figure(fig, "fig_3_11", c11, META)
+save_figure(fig, "fig_3_11", c11, META, caption="simulated G vs k_T/k_N; dotted: frictionless G")
 
 # %% [markdown]
 # ## Fig. 3.13 — Region I / II contributions at k_T/k_N = 1e-8, phi = 0.90
@@ -252,9 +272,11 @@ x = np.arange(len(gI))
 ax.plot(x, gI, "bo", label="g_NA^I")
 ax.plot(x, gII, "rs", label="g_NA^II")
 ax.plot(x, gNA, "k+", ms=10, label="g_NA")
-ax.set_xlabel("sample")
+ax.set_xlabel("sample index")
+ax.set_ylabel("non-affine contribution [G*]")
 ax.legend()
-save_figure(fig, "fig_3_13", dict(sample=x, gI=gI, gII=gII, gNA=gNA), META)
+save_figure(fig, "fig_3_13", dict(sample=x, gI=gI, gII=gII, gNA=gNA), META,
+            caption=f"Region I and II contributions to G_NA, k_T/k_N = 1e-8, phi = {PHI}")
 
 # %% [markdown]
 # ## Verdicts (numbers computed above; the validation suite asserts them)

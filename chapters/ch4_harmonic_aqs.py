@@ -54,7 +54,7 @@ ax.plot(R["gamma"], R["sigma"], "o", ms=2, label="simulation")
 ax.plot(R["gamma"], R["sigma_th"], "-", lw=0.8, label="theory (Eq. 4.51, Hessian)")
 ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend()
 save_figure(fig, "fig_4_1", dict(gamma=R["gamma"], sigma=R["sigma"], sigma_th=R["sigma_th"]),
-            meta)
+            meta, caption="stress-strain curve, simulation and theory, Delta gamma_Th = 1e-4")
 ok = (R["event"] == 0) & (R["created"] == 0) & (R["broken"] == 0) & (R["affine_broken"] == 0)
 ok[0] = False
 err = np.abs(R["sigma_th"] - R["sigma"])
@@ -69,7 +69,8 @@ fig, ax = new_figure()
 ax.plot(R["gamma"], R["sigma"], "o", ms=2, label="Delta gamma_Th = 1e-4")
 ax.plot(fine["gamma"], fine["sigma"], "^", ms=2, label="Delta gamma_Th = 1e-8")
 ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend()
-save_figure(fig, "fig_4_2", dict(gamma=fine["gamma"], sigma=fine["sigma"]), meta)
+save_figure(fig, "fig_4_2", dict(gamma=fine["gamma"], sigma=fine["sigma"]), meta,
+            caption="stress-strain curve for Delta gamma_Th = 1e-4 and 1e-8")
 
 # %% [markdown]
 # ## Figs. 4.3 / 4.7 — lambda_min and g near the events (Delta gamma_Th = 1e-8)
@@ -80,16 +81,21 @@ fig, axs = new_figure(1, 2)
 for ev in fine_events:
     gc = ev["scalars"][1]
     sel = np.abs(fine["gamma"] - gc) < 3e-4
-    axs[0].plot(fine["gamma"][sel] - gc, fine["lambda_min"][sel], "o", ms=3)
-    axs[1].plot(fine["gamma"][sel] - gc, fine["g_th"][sel], "o", ms=3, mfc="none")
-    axs[1].plot(fine["gamma"][sel] - gc, fine["g_sim"][sel], ".", ms=3)
+    axs[0].plot(fine["gamma"][sel] - gc, fine["lambda_min"][sel], "o", ms=3,
+                label=f"gamma_c = {gc:.6f}")
+    axs[1].plot(fine["gamma"][sel] - gc, fine["g_th"][sel], "o", ms=3, mfc="none",
+                label=f"theory, gamma_c = {gc:.6f}")
+    axs[1].plot(fine["gamma"][sel] - gc, fine["g_sim"][sel], ".", ms=3,
+                label=f"simulation, gamma_c = {gc:.6f}")
     print(f"gamma_c = {gc:.10f}: lambda_min {ev['scalars'][6]:.6e} -> {ev['scalars'][7]:.6e}, "
           f"g {ev['scalars'][4]:.5f} -> {ev['scalars'][5]:.5f}, contacts created "
           f"{len(ev['created'])}, broken {len(ev['broken'])}")
 axs[0].set_xlabel("gamma - gamma_c"); axs[0].set_ylabel("lambda_min [k_N]")
 axs[1].set_xlabel("gamma - gamma_c"); axs[1].set_ylabel("g [k_N]")
+axs[0].legend(fontsize=6); axs[1].legend(fontsize=6)
 save_figure(fig, "fig_4_3", dict(gamma=fine["gamma"], lambda_min=fine["lambda_min"],
-                                 g_th=fine["g_th"], g_sim=fine["g_sim"]), meta)
+                                 g_th=fine["g_th"], g_sim=fine["g_sim"]), meta,
+            caption="lambda_min and g near each resolved event, Delta gamma_Th = 1e-8")
 
 # %% [markdown]
 # ## Fig. 4.9-like — rigidity along the path (one sample at quick scale)
@@ -101,7 +107,8 @@ ax.plot(R["gamma"], R["g_th"], "-", lw=0.8, label="theory, Hessian")
 ax.plot(R["gamma"], R["g_th_jac"], "--", lw=0.8, label="theory, kernel Jacobian")
 ax.set_xlabel("gamma"); ax.set_ylabel("g [k_N]"); ax.legend()
 save_figure(fig, "fig_4_9", dict(gamma=R["gamma"], g_sim=R["g_sim"], g_th=R["g_th"],
-                                 g_th_jac=R["g_th_jac"]), meta)
+                                 g_th_jac=R["g_th_jac"]), meta,
+            caption="rigidity g along the AQS path: simulation vs theory")
 print(f"max |g_H - g_J| = {np.nanmax(np.abs(R['g_th'] - R['g_th_jac'])):.2e} k_N "
       "(the projection's history term dropped by App. I)")
 
@@ -125,13 +132,20 @@ ev = fine_events[0]
 pm, pp = aqs.unpack_state(ev, "minus_"), aqs.unpack_state(ev, "plus_")
 
 
-def _quiver(ax, p, vec, scale, title):
+def _quiver(ax, p, vec, scale, title, vlim):
+    """Arrows: x, y components; colour: rotational component (one scale +-vlim per figure)."""
     v = vec.reshape(p.n, 3)
     x = np.mod(p.q[:, 0] - p.q[:, 1] * p.gamma, p.L)     # Lees–Edwards frame folded into the box
     y = np.mod(p.q[:, 1], p.L)
-    ax.scatter(x, y, s=8, c=v[:, 2], cmap="coolwarm")
+    sc = ax.scatter(x, y, s=8, c=v[:, 2], cmap="coolwarm", vmin=-vlim, vmax=vlim)
     ax.quiver(x, y, v[:, 0], v[:, 1], angles="xy", scale_units="xy", scale=1.0 / scale, width=0.004)
     ax.set_aspect("equal"); ax.set_title(title, fontsize=8)
+    ax.set_xlabel("x - gamma y (mod L) [d]"); ax.set_ylabel("y [d]")
+    return sc
+
+
+def _vlim(*vecs):
+    return max(max(float(np.abs(v.reshape(-1, 3)[:, 2]).max()) for v in vecs), 1e-300)
 
 
 def _rm_translation(p, u):
@@ -142,11 +156,15 @@ def _rm_translation(p, u):
 
 lm, vm = ch4.lambda_min(pm, model, return_vector=True)
 lp, vp = ch4.lambda_min(pp, model, return_vector=True)
-fig, axs = new_figure(1, 2)
-_quiver(axs[0], pm, vm, 3 * pm.L / 10, f"gamma_c- = {pm.gamma:.8f}, lambda = {lm:.4f}")
-_quiver(axs[1], pp, vp, 3 * pp.L / 10, f"gamma_c+ = {pp.gamma:.8f}, lambda = {lp:.4f}")
+fig, axs = new_figure(1, 2, figsize=(9, 4))
+_quiver(axs[0], pm, vm, 3 * pm.L / 10, f"gamma_c-: lambda_min = {lm:.4f} [k_N]", _vlim(vm, vp))
+sc = _quiver(axs[1], pp, vp, 3 * pp.L / 10, f"gamma_c+: lambda_min = {lp:.4f} [k_N]",
+             _vlim(vm, vp))
+fig.colorbar(sc, ax=list(axs), shrink=0.8, label="rotational component l of the eigenvector")
 save_figure(fig, "fig_4_4", dict(minus_vec=vm, plus_vec=vp), dict(meta, gamma_minus=pm.gamma,
-                                                                   gamma_plus=pp.gamma))
+                                                                   gamma_plus=pp.gamma),
+            caption=f"eigenvector of lambda_min at gamma_c- = {pm.gamma:.8f} and gamma_c+ = "
+                    f"{pp.gamma:.8f}")
 print(f"Fig. 4.4: overlap |<v(gamma_c-)|v(gamma_c+)>| = {abs(vm @ vp):.3f} (1 = same mode); "
       f"lambda_min {lm:.5f} -> {lp:.5f}")
 
@@ -167,10 +185,15 @@ q2 = cached("ch4_fig45_strained", {"spec": spec, "gamma_plus": float(pp.gamma), 
 du = (q2.q - pp.q) / 1e-8
 du[:, 0] -= pp.q[:, 1]                                  # affine rate (y_i, 0, 0)
 u_sim = _rm_translation(pp, du.ravel())
-fig, axs = new_figure(1, 2)
-_quiver(axs[0], pp, u_th, 10 * pp.L / 100 / max(np.abs(u_th).max(), 1e-30) * 0.5, "theory |dq/dgamma>")
-_quiver(axs[1], pp, u_sim, 10 * pp.L / 100 / max(np.abs(u_th).max(), 1e-30) * 0.5, "simulation")
-save_figure(fig, "fig_4_5", dict(theory=u_th, simulation=u_sim), dict(meta, gamma=pp.gamma))
+fig, axs = new_figure(1, 2, figsize=(9, 4))
+_quiver(axs[0], pp, u_th, 10 * pp.L / 100 / max(np.abs(u_th).max(), 1e-30) * 0.5,
+        "theory |dq/dgamma>", _vlim(u_th, u_sim))
+sc = _quiver(axs[1], pp, u_sim, 10 * pp.L / 100 / max(np.abs(u_th).max(), 1e-30) * 0.5,
+             "simulation", _vlim(u_th, u_sim))
+fig.colorbar(sc, ax=list(axs), shrink=0.8, label="rotational component dl/dgamma [d]")
+save_figure(fig, "fig_4_5", dict(theory=u_th, simulation=u_sim), dict(meta, gamma=pp.gamma),
+            caption=f"non-affine relaxation rate at gamma_c+ = {pp.gamma:.8f}: theory vs "
+                    "simulation")
 rel = np.linalg.norm(u_sim - u_th) / np.linalg.norm(u_th)
 _, parts_j = ch4.rigidity(pp, model, matrix="jacobian", return_parts=True)
 u_j = _rm_translation(pp, parts_j["dqdgamma"])
@@ -182,8 +205,11 @@ dq = pp.q - pm.q
 dq[:, 0] -= (pp.gamma - pm.gamma) * pm.q[:, 1]
 dqc = _rm_translation(pm, dq.ravel())
 fig, ax = new_figure()
-_quiver(ax, pp, dqc, 0.5 * pp.L / 10 / max(np.abs(dqc).max(), 1e-30), "non-affine displacement at gamma_c")
-save_figure(fig, "fig_4_6", dict(dq=dqc), dict(meta, gamma_minus=pm.gamma, gamma_plus=pp.gamma))
+sc = _quiver(ax, pp, dqc, 0.5 * pp.L / 10 / max(np.abs(dqc).max(), 1e-30),
+             "non-affine displacement at gamma_c", _vlim(dqc))
+fig.colorbar(sc, ax=ax, shrink=0.8, label="rotational component Delta l [d]")
+save_figure(fig, "fig_4_6", dict(dq=dqc), dict(meta, gamma_minus=pm.gamma, gamma_plus=pp.gamma),
+            caption="non-affine displacement across the first resolved plastic event")
 nrm = np.linalg.norm(dqc.reshape(-1, 3)[:, :2], axis=1)
 print(f"Fig. 4.6: max |Delta q_c| = {nrm.max():.2e} d, participation "
       f"{(nrm ** 2).sum() ** 2 / (pp.n * (nrm ** 4).sum()):.2f}; max |Delta l| = "
@@ -199,7 +225,7 @@ print(f"Fig. 4.6: max |Delta q_c| = {nrm.max():.2e} d, participation "
 gev = [e["scalars"][1] for e in coarse.events]
 win = (R["gamma"] >= min(gev) - 2e-3) & (R["gamma"] <= max(gev) + 1.5e-3)
 okw = win & ok
-fig, axs = new_figure(1, 2)
+fig, axs = new_figure(1, 2, figsize=(9, 3.6))
 axs[0].plot(R["gamma"][okw], R["g_sim"][okw], ".", ms=3, label="simulation")
 axs[0].plot(R["gamma"][win & (R["event"] == 0)], R["g_th"][win & (R["event"] == 0)], "o", ms=3,
             mfc="none", label="theory (H)")
@@ -207,16 +233,22 @@ axs[0].set_xlabel("gamma"); axs[0].set_ylabel("g [k_N]"); axs[0].legend(fontsize
 axs[1].plot(R["gamma"][win], R["lambda_min"][win], ".", ms=3)
 axs[1].set_xlabel("gamma"); axs[1].set_ylabel("lambda_min [k_N]")
 save_figure(fig, "fig_4_7", dict(gamma=R["gamma"][win], g_sim=R["g_sim"][win], g_th=R["g_th"][win],
-                                 lambda_min=R["lambda_min"][win], event=R["event"][win]), meta)
+                                 lambda_min=R["lambda_min"][win], event=R["event"][win]), meta,
+            caption="rigidity g and lambda_min through the two plastic events")
 fig, ax = new_figure()
 ax.plot(R["gamma"][win], R["sigma"][win], "o", ms=2, label="simulation")
 ax.plot(R["gamma"][win], R["sigma_th"][win], "-", lw=0.8, label="theory (Eq. 4.51)")
 ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend(fontsize=7)
 ins = ax.inset_axes([0.58, 0.1, 0.38, 0.38])
 ze = np.abs(R["gamma"] - gev[0]) < 4e-4
-ins.plot(R["gamma"][ze], R["sigma"][ze], "o", ms=2); ins.plot(R["gamma"][ze], R["sigma_th"][ze], "-", lw=0.8)
+ins.plot(R["gamma"][ze], R["sigma"][ze], "o", ms=2, label="simulation")
+ins.plot(R["gamma"][ze], R["sigma_th"][ze], "-", lw=0.8, label="theory (Eq. 4.51)")
+ins.set_xlabel("gamma", fontsize=6); ins.set_ylabel("sigma [k_N]", fontsize=6)
+ins.tick_params(labelsize=5)
+ins.xaxis.get_offset_text().set_fontsize(5); ins.yaxis.get_offset_text().set_fontsize(5)
 save_figure(fig, "fig_4_8", dict(gamma=R["gamma"][win], sigma=R["sigma"][win],
-                                 sigma_th=R["sigma_th"][win]), meta)
+                                 sigma_th=R["sigma_th"][win]), meta,
+            caption="stress through the two plastic events; inset: around the first")
 for e in coarse.events:
     print(f"event at gamma_c = {e['scalars'][1]:.4f}: stress drop {e['scalars'][2] - e['scalars'][3]:.2e} k_N, "
           f"g {e['scalars'][4]:.4f} -> {e['scalars'][5]:.4f}, lambda_min {e['scalars'][6]:.4f} -> "

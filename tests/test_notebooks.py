@@ -25,8 +25,9 @@ def outdirs(tmp_path_factory):
     base = tmp_path_factory.mktemp("notebooks")
     results = Path(os.environ["THESIS_REPRO_RESULTS"]) if os.environ.get("THESIS_REPRO_RESULTS") \
         else base / "results"
+    # every figure of every chapter is checked at save time (tests/test_figure_labels.py)
     return {"THESIS_REPRO_SCALE": "quick", "THESIS_REPRO_FIGURES": str(base / "figures"),
-            "THESIS_REPRO_RESULTS": str(results)}
+            "THESIS_REPRO_RESULTS": str(results), "THESIS_REPRO_FIGURE_CHECK": "error"}
 
 
 def test_chapters_present():

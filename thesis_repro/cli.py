@@ -119,7 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
                                    "last successful run, with its notebook and figures present, "
                                    "is not executed again), the validation suite (verdicts "
                                    "reused while the sources are unchanged), then Chapter 5, and "
-                                   "write report.md and report.html.",
+                                   "write report.md, report.html and the HTML book (index.html "
+                                   "with the claims table, one page per chapter) beside the "
+                                   "figures.  Measured time of the quick scale on 2 cores, fresh "
+                                   "store: 428 s wall (7.1 min) at load 1-3 (README, fresh-clone "
+                                   "run); 735 s wall, 287 CPU-s at load 4-8.  A second run with "
+                                   "nothing changed: about 20 s.",
                        epilog="examples:\n  thesis-repro reproduce\n"
                               "  thesis-repro reproduce --only ch2,ch3 --workers 2\n"
                               "  thesis-repro reproduce --scale paper --scheduler tcp://host:8786\n"
@@ -148,7 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(packings, spectra, AQS runs, measurements), loaded here; a "
                                    "missing record fails the chapter with NotComputedError naming "
                                    "it (run `thesis-repro reproduce`).  Only plotting and small "
-                                   "analyses of the loaded results run.",
+                                   "analyses of the loaded results run.  Writes the HTML book "
+                                   "(index.html, one page per chapter) beside the figures.",
                        epilog="examples:\n  thesis-repro figures\n  thesis-repro figures --only ch4\n")
     common(f, chapters=True)
     f.add_argument("--only", type=_csv, metavar="LIST", help="comma-separated chapters")
@@ -402,6 +408,18 @@ def _print_table(summary):
         _say(f"{r[0]:<{w0}}  {r[1][:w1]:<{w1}}  {meas:<70}  {tol}")
 
 
+def _write_book(args, summary, runs) -> bool:
+    """index.html and one page per executed chapter, beside the figures (thesis_repro.book)."""
+    from .book import write_book
+    try:
+        index = write_book(args.figures, summary, runs)
+    except Exception as exc:  # noqa: BLE001 - the figures and report are written already
+        _say(f"book: FAILED: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+        return False
+    _say(f"book: {index}")
+    return True
+
+
 def _write_report(args, summary, chapters=None, timings=None):
     from .report import write_report
     out = Path(args.report).resolve() if getattr(args, "report", None) else Path(args.figures)
@@ -456,6 +474,7 @@ def cmd_reproduce(args) -> int:
     timings = {"chapters": t_chapters, "validation": t_valid,
                "total": time.perf_counter() - t_all}
     _write_report(args, summary, runs, timings)
+    book_ok = _write_book(args, summary, runs)
     log = {"scale": args.scale, "chapters": runs, "timings": timings,
            "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
     (Path(args.results) / "_reproduce.json").write_text(json.dumps(log, indent=1))
@@ -467,7 +486,8 @@ def cmd_reproduce(args) -> int:
     _say(f"done in {timings['total']:.1f} s: {len(runs) - len(failed)}/{len(runs)} chapters ok"
          + (f" (failed: {', '.join(failed)})" if failed else "")
          + (f"; failing claims: {', '.join(bad_claims)}" if bad_claims else ""))
-    return 1 if failed or bad_claims or (summary.get("pytest_exit") not in (None, 0, 5)) else 0
+    return 1 if failed or bad_claims or not book_ok or (
+        summary.get("pytest_exit") not in (None, 0, 5)) else 0
 
 
 def cmd_figures(args) -> int:
@@ -488,11 +508,12 @@ def cmd_figures(args) -> int:
     if summary is not None:
         args.report = None
         _write_report(args, summary, runs, {"figures": time.perf_counter() - t0})
+    book_ok = _write_book(args, summary, runs)
     _say(f"figures regenerated in {time.perf_counter() - t0:.1f} s: "
          f"{len(runs) - len(failed)}/{len(runs)} chapters ok"
          + (f" (failed: {', '.join(failed)}; run `thesis-repro reproduce` for missing results)"
             if failed else ""))
-    return 1 if failed else 0
+    return 1 if failed or not book_ok else 0
 
 
 def cmd_validate(args) -> int:

@@ -42,6 +42,8 @@ STYLE = {
     "grid.alpha": 0.3,
     "legend.fontsize": 7,
     "lines.markersize": 4,
+    # panels, colour bars and legends laid out so that their texts do not collide
+    "figure.constrained_layout.use": True,
 }
 
 
@@ -259,6 +261,30 @@ def check_figure(fig, *, margin_px: float = 0.5) -> list[str]:
     return problems
 
 
+def tidy_log_axes(fig):
+    """The package's rule for log axes (applied by :func:`save_figure`): no labels on minor
+    ticks (on a narrow panel spanning about a decade they run into each other), and an axis
+    showing fewer than two labelled decades is widened to whole decades so that it keeps two
+    labels to read the scale by."""
+    from matplotlib.ticker import NullFormatter
+    for ax in fig.axes:
+        for axis, get, set_ in ((ax.xaxis, ax.get_xlim, ax.set_xlim),
+                                (ax.yaxis, ax.get_ylim, ax.set_ylim)):
+            if axis.get_scale() != "log":
+                continue
+            axis.set_minor_formatter(NullFormatter())
+            lo, hi = get()
+            a, b = sorted((lo, hi))
+            if not (a > 0 and np.isfinite(b)):
+                continue
+            majors = [t for t in axis.get_majorticklocs() if a * (1 - 1e-9) <= t <= b * (1 + 1e-9)]
+            if len(majors) < 2:
+                na, nb = 10.0 ** np.floor(np.log10(a)), 10.0 ** np.ceil(np.log10(b))
+                if nb <= na * 1.0001:
+                    nb = na * 10.0
+                set_((na, nb) if lo <= hi else (nb, na))
+
+
 def _check_mode() -> str:
     mode = os.environ.get("THESIS_REPRO_FIGURE_CHECK", "warn")
     if mode not in ("warn", "error", "off"):
@@ -327,6 +353,7 @@ def save_figure(fig, name: str, columns: dict, meta: dict, outdir=None, *,
             raise ValueError(f"meta must contain {key!r} (SPEC §4)")
     from . import __version__
     mode = _check_mode()
+    tidy_log_axes(fig)
     problems = check_figure(fig) if mode != "off" else []
     if problems:
         text = f"{name}: " + "; ".join(problems)

@@ -224,7 +224,7 @@ def _file_tqdm_class():
             d = self.format_dict
             with _BARS_LOCK:
                 _OPEN_BARS[id(self)] = {"id": id(self), "desc": str(d.get("prefix") or ""),
-                                        "n": float(d.get("n") or 0), "total": d.get("total"),
+                                        "n": d.get("n") or 0, "total": d.get("total"),
                                         "unit": str(d.get("unit") or "it"),
                                         "elapsed": float(d.get("elapsed") or 0.0)}
             _write_progress()
@@ -265,14 +265,20 @@ def forward_progress() -> bool:
     return True
 
 
+def progress_wanted() -> bool:
+    """Should a chapter turn on the package's progress bars (``progress=`` arguments)?  Under
+    :func:`execute_chapter` (they are forwarded to the runner) or in a script on a terminal."""
+    return bool(os.environ.get("THESIS_REPRO_PROGRESS")) or (
+        sys.stderr.isatty() and not os.environ.get("CI"))
+
+
 def progress(iterable=None, *, total=None, desc: str = "", unit: str = "it"):
     """A progress bar for a chapter's own long loop: forwarded to the runner's terminal under
     ``thesis-repro``; a plain tqdm bar on stderr when the chapter runs as a script on a terminal;
     silent otherwise."""
     from tqdm.auto import tqdm
-    enabled = bool(os.environ.get("THESIS_REPRO_PROGRESS")) or (
-        sys.stderr.isatty() and not os.environ.get("CI"))
-    return tqdm(iterable, total=total, desc=desc, unit=unit, leave=False, disable=not enabled)
+    return tqdm(iterable, total=total, desc=desc, unit=unit, leave=False,
+                disable=not progress_wanted())
 
 
 def terminal_progress_enabled() -> bool:
@@ -280,13 +286,38 @@ def terminal_progress_enabled() -> bool:
     return sys.stderr.isatty() and not os.environ.get("CI")
 
 
-class _ProgressWatcher:
-    """Runner side: after ``PROGRESS_DELAY_S`` seconds shows a bar of the chapter's cells and
-    one bar per open tqdm bar of the kernel (from the progress file), with rate and ETA."""
+def cell_seconds(nb, previous) -> list:
+    """Seconds each cell of ``nb`` took in ``previous`` (an executed notebook recorded with
+    nbclient's timing metadata), matched by source; None where unknown."""
+    import datetime as dt
 
-    def __init__(self, name, ncells, path, enabled, poll=0.5):
+    def dur(c):
+        ex = c.get("metadata", {}).get("execution", {})
+        try:
+            t0 = dt.datetime.fromisoformat(ex["iopub.execute_input"].replace("Z", "+00:00"))
+            t1 = dt.datetime.fromisoformat(ex["shell.execute_reply"].replace("Z", "+00:00"))
+        except (KeyError, ValueError, AttributeError):
+            return None
+        return max((t1 - t0).total_seconds(), 0.0)
+
+    by_source = {}
+    for c in previous.get("cells", []):
+        if c.get("cell_type") == "code":
+            by_source.setdefault(c.get("source", ""), dur(c))
+    return [by_source.get(c.source) if c.cell_type == "code" else 0.0 for c in nb.cells]
+
+
+class _ProgressWatcher:
+    """Runner side: after ``PROGRESS_DELAY_S`` seconds shows a bar of the chapter's cells (with
+    the time left estimated from the same cells' times in the last executed notebook, when there
+    is one) and one bar per open tqdm bar of the kernel (from the progress file), with rate and
+    ETA per unit."""
+
+    def __init__(self, name, ncells, path, enabled, poll=0.5, last_seconds=None):
         self.name, self.ncells, self.path = name, ncells, path
         self.enabled, self.poll = enabled, poll
+        self.last = last_seconds
+        self._cell_t0 = time.monotonic()
         self.cell = 0
         self.t0 = time.monotonic()
         self._stop = threading.Event()
@@ -316,9 +347,15 @@ class _ProgressWatcher:
             if self._cellbar is None:
                 self._cellbar = tqdm(total=self.ncells, desc=self.name, unit="cell", leave=False,
                                      file=sys.stderr, position=0,
-                                     bar_format="{desc}: cell {n_fmt}/{total_fmt} [{elapsed}]")
+                                     bar_format="{desc}: cell {n_fmt}/{total_fmt} "
+                                                "[{elapsed}{postfix}]")
                 self._cellbar.start_t -= time.monotonic() - self.t0   # the chapter's elapsed time
             self._cellbar.n = self.cell
+            left = self.seconds_left()
+            if left is not None:
+                m, s = divmod(int(round(left)), 60)
+                self._cellbar.set_postfix_str(f"<~{m:02d}:{s:02d} left as in the last run",
+                                              refresh=False)
             self._cellbar.refresh()
             try:
                 with open(self.path) as fh:
@@ -339,6 +376,18 @@ class _ProgressWatcher:
                 bar.update(b["n"] - bar.n)
             for key in [k for k in self._bars if k not in seen]:
                 self._bars.pop(key).close()
+
+    def set_cell(self, index):
+        self.cell = index
+        self._cell_t0 = time.monotonic()
+
+    def seconds_left(self):
+        """The last run's time of the cells not yet finished, less the current cell's time so
+        far; None without a complete last run."""
+        if not self.last or any(t is None for t in self.last[self.cell:]):
+            return None
+        in_cell = time.monotonic() - self._cell_t0
+        return max(self.last[self.cell] - in_cell, 0.0) + sum(self.last[self.cell + 1:])
 
 
 def _figure_dir_of(env, cwd) -> Path:
@@ -404,8 +453,12 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
     full_env["THESIS_REPRO_PROGRESS"] = progress_file
     nb = chapter_notebook(path)
     deadline = time.monotonic() + timeout
+    last = None
+    if notebook_out is not None and Path(notebook_out).exists() and terminal_progress_enabled():
+        with contextlib.suppress(Exception):
+            last = cell_seconds(nb, nbformat.read(str(notebook_out), as_version=4))
     watcher = _ProgressWatcher(path.stem, len(nb.cells), progress_file,
-                               terminal_progress_enabled())
+                               terminal_progress_enabled(), last_seconds=last)
 
     class DeadlineClient(NotebookClient):
         @contextlib.asynccontextmanager
@@ -434,7 +487,7 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
             if left <= 0:
                 raise TimeoutError(f"notebook time limit of {timeout:g} s exceeded")
             self.timeout = max(1, int(left))
-            watcher.cell = cell_index
+            watcher.set_cell(cell_index)
             return await super().async_execute_cell(cell, cell_index, execution_count,
                                                     store_history)
 
@@ -499,4 +552,4 @@ def _one_line_error(exc) -> str:
 
 __all__ = ["discover_chapters", "select_chapters", "resolve_chapter", "execute_chapter",
            "chapter_prefix", "ChapterRun", "default_dir", "repo_root", "chapter_notebook",
-           "progress", "forward_progress"]
+           "progress", "progress_wanted", "forward_progress"]

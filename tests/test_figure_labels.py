@@ -88,7 +88,7 @@ def test_overlapping_tick_labels_are_found():
     ax.loglog([2e-3, 8e-3], [1, 2])
     ax.set_xlabel("t [s]")
     ax.set_ylabel("err [1]")
-    ax.tick_params(which="both", labelsize=14)
+    ax.tick_params(axis="x", which="both", labelsize=14)
     probs = check_figure(fig)
     assert any(p.startswith("overlapping text") and "tick label" in p for p in probs), probs
 
@@ -136,3 +136,18 @@ def test_bad_check_mode_is_rejected(tmp_path, monkeypatch):
 def test_caption_line_names_n_samples_scale():
     assert caption_line("fig_X_1", dict(N=128, samples=1, scale="paper")) == \
         "Fig. X.1. N = 128, 1 sample, paper scale."
+
+
+def test_log_axis_rule_removes_minor_label_collisions():
+    """save_figure applies tidy_log_axes: the colliding minor labels of the figure above are
+    gone, and the axis still shows two labelled decades."""
+    from thesis_repro.figures import tidy_log_axes
+    fig, ax = new_figure(figsize=(2.0, 2.0))
+    ax.loglog([2e-3, 8e-3], [1, 2])
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("err [1]")
+    ax.tick_params(axis="x", which="both", labelsize=14)
+    tidy_log_axes(fig)
+    assert not [p for p in check_figure(fig) if "tick label" in p]
+    lo, hi = ax.get_xlim()
+    assert lo <= 1e-3 and hi >= 1e-2

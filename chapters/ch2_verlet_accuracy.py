@@ -207,7 +207,7 @@ paths = save_figure(fig, "fig_2_1", columns,
                      "fitted_orders": fits_meta},
                     caption="local (one step) and global (to t_final) error of velocity Verlet "
                             "against dt, per system")
-print({k: str(v) for k, v in paths.items()})
+print("written:", ", ".join(p.name for p in paths.values()))
 
 # %% [markdown]
 # ## Verdict

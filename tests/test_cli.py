@@ -125,6 +125,7 @@ def test_reproduce(project, reproduced):
     assert "not yet computed" in md                      # C2..C20 have no tests here
     html = (fig / "report.html").read_text()
     assert "<table>" in html and "fig_2_1.png" in html
+    assert "ch2_dummy.html" in (fig / "index.html").read_text()     # the HTML book
     summary = json.loads((project / "results" / "_validation" / "summary.json").read_text())
     assert summary["claims"]["C21"]["verdict"] == "PASS"
     # ch5 ran after the validation and printed the stored verdict

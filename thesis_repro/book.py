@@ -22,7 +22,8 @@ links to its files.
 The claim data are the validation summary of :mod:`thesis_repro.report` (``build_summary``):
 per claim the verdict, the recorded measurements (``record_claim``), tolerances, notes, tests and
 figures.  The "headline number" of a claim is the first value of its first recorded measurement
-(tests record the decisive number first); everything else is in the details block.
+(tests record the decisive number first; a claim whose tests record no number says so and how
+many of its tests passed); everything else is in the details block.
 """
 from __future__ import annotations
 
@@ -159,13 +160,20 @@ def headline(entry: dict, limit: int = 90) -> str:
     for r in entry.get("records", []):
         m = r.get("measured")
         if isinstance(m, dict) and m:
-            k, v = next(iter(m.items()))
-            text = f"{k} = {fmt_value(v)}"
+            names = []
+            while isinstance(m, dict) and m:       # nested records: follow the first entry
+                k, m = next(iter(m.items()))
+                names.append(str(k))
+            text = f"{', '.join(names)} = {fmt_value(m)}"
         elif m not in (None, "", {}):
             text = fmt_value(m)
         else:
             continue
         return text if len(text) <= limit else text[:limit - 3] + "..."
+    tests = entry.get("tests", [])
+    if tests:
+        passed = sum(t.get("outcome") == "passed" for t in tests)
+        return f"no number recorded; {passed} of {len(tests)} tests passed"
     return ""
 
 

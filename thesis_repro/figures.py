@@ -68,6 +68,16 @@ def new_figure(nrows=1, ncols=1, **kw):
         return plt.subplots(nrows, ncols, **kw)
 
 
+class SavedFigure(dict):
+    """Paths written by :func:`save_figure` (``{"png": ..., "pdf": ..., "csv": ...}``), shown in
+    a notebook as one short line rather than the paths (under ``thesis-repro`` they are in the
+    chapter's staging folder until the chapter has run to its end)."""
+
+    def __repr__(self):
+        name = Path(next(iter(self.values()))).stem if self else "?"
+        return f"<figure {name}: {', '.join(self)}>"
+
+
 class FigureCheckError(ValueError):
     """A figure a reader cannot read (missing label or legend entry, colour without a colour
     bar, overlapping text); raised by :func:`save_figure` when ``THESIS_REPRO_FIGURE_CHECK=error``."""
@@ -341,7 +351,8 @@ def save_figure(fig, name: str, columns: dict, meta: dict, outdir=None, *,
 
     Returns
     -------
-    dict of str -> Path
+    SavedFigure
+        dict of str -> Path.
 
     Raises
     ------
@@ -366,7 +377,7 @@ def save_figure(fig, name: str, columns: dict, meta: dict, outdir=None, *,
         meta["figure_check"] = problems
     outdir = Path(outdir) if outdir is not None else figure_dir()
     outdir.mkdir(parents=True, exist_ok=True)
-    paths = {}
+    paths = SavedFigure()
     desc = json.dumps(meta, default=str)
     for ext in ("png", "pdf"):
         path = outdir / f"{name}.{ext}"

@@ -121,10 +121,13 @@ def build_parser() -> argparse.ArgumentParser:
                                    "reused while the sources are unchanged), then Chapter 5, and "
                                    "write report.md, report.html and the HTML book (index.html "
                                    "with the claims table, one page per chapter) beside the "
-                                   "figures.  Measured time of the quick scale on 2 cores, fresh "
-                                   "store: 428 s wall (7.1 min) at load 1-3 (README, fresh-clone "
-                                   "run); 735 s wall, 287 CPU-s at load 4-8.  A second run with "
-                                   "nothing changed: about 20 s.",
+                                   "figures.\n\n"
+                                   "Measured time of the quick scale on a 2-core machine, empty "
+                                   "store:\n"
+                                   "  428 s wall (7.1 min) at load 1-3 (the README's fresh-clone "
+                                   "run);\n"
+                                   "  735 s wall, 287 CPU-s at load 4-8 (other jobs running);\n"
+                                   "  about 20 s for a second run with nothing changed (README).",
                        epilog="examples:\n  thesis-repro reproduce\n"
                               "  thesis-repro reproduce --only ch2,ch3 --workers 2\n"
                               "  thesis-repro reproduce --scale paper --scheduler tcp://host:8786\n"

@@ -69,7 +69,7 @@ def _browse(page: Path, shot: Path) -> dict:
                probe_page.as_uri()]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     probe_page.unlink()
-    m = re.search(r'<pre id="thesis-repro-probe">(.*?)</pre>', proc.stdout, re.S)
+    m = re.search(r'<pre id="thesis-repro-probe"[^>]*>(.*?)</pre>', proc.stdout, re.S)
     assert m, f"no probe output from Chromium (exit {proc.returncode}): {proc.stderr[-1500:]}"
     keep = os.environ.get("THESIS_REPRO_SCREENSHOTS")
     if keep:

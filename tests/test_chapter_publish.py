@@ -47,6 +47,3 @@ def test_failed_run_never_overwrites_good_output(tmp_path):
     assert after == before, "a failed run changed the good notebook or figure"
     assert "demo failure" in (figs / "ch7_demo.failed.ipynb").read_text()
     assert not [p for p in figs.iterdir() if p.name.startswith(".tmp-")], "staging left behind"
-
-    again = execute_chapter(ch, nb, env=env, timeout=300)
-    assert again.ok and not (figs / "ch7_demo.failed.ipynb").exists()

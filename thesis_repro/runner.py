@@ -12,6 +12,10 @@ A chapter reads its configuration from the environment:
 ``THESIS_REPRO_RESULTS``  result store / cache folder
 ``THESIS_REPRO_WORKERS``, ``THESIS_REPRO_SCHEDULER``   executor of sweeps (:mod:`thesis_repro.sweep`)
 ``THESIS_REPRO_NO_COMPUTE=1``  only stored results may be used (``thesis-repro figures``)
+``THESIS_REPRO_FIGURE_CHECK``  ``warn`` | ``error`` | ``off`` (:func:`thesis_repro.figures.check_figure`)
+
+Set by :func:`execute_chapter` for the kernel: ``THESIS_REPRO_FIGURES`` (the chapter's staging
+folder) and ``THESIS_REPRO_PROGRESS`` (the file its progress bars report to).
 
 The kernel is started with the *current* interpreter (``sys.executable -m ipykernel_launcher``),
 so no kernelspec needs to be installed and a fresh virtual environment works as it is.

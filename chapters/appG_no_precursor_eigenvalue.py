@@ -24,7 +24,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 from thesis_repro import ch4_runs as runs, precursor as pc
-from thesis_repro.cached import cached
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
 
 SCALE = scale_from_env()
@@ -38,8 +37,8 @@ for th in [t for t in spec.th_list if t < 1e-4]:
     rec, evs, _ = runs.branch_run("harmonic", spec.n, spec.seed, g0 + 2e-4, th, coarse)
     branches[th] = (rec, evs)
 # each study is one record of the result store (computed once; loaded by later runs)
-harm = cached("appG_precursor", {"spec": specs["harmonic"]}, pc.precursor_study, specs["harmonic"])
-hertz = cached("appG_precursor", {"spec": specs["hertz0"]}, pc.precursor_study, specs["hertz0"])
+harm = pc.precursor_study(specs["harmonic"])
+hertz = pc.precursor_study(specs["hertz0"])
 meta = dict(N=spec.n, samples=1, scale=SCALE, seed=spec.seed, phi=0.90, kt=1.0,
             relaxer="fire+newton")
 

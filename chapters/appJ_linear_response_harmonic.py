@@ -15,14 +15,13 @@
 import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
-from thesis_repro.cached import cached
 from thesis_repro.ch4_linear import g0_table
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
 
 SCALE = scale_from_env()
 N, SEED = (64, 7) if SCALE == "quick" else (128, 7)
 # one record of the result store (computed once; loaded by later runs)
-T = cached("appJ_g0_table", {"n": N, "seed": SEED}, g0_table, N, SEED)
+T = g0_table(N, SEED)
 meta = dict(N=N, samples=1, scale=SCALE, seed=SEED, relaxer="fire (state), fire+newton (step)",
             dgamma=1e-7)
 

@@ -39,3 +39,27 @@ def test_bad_input():
         pc.refine_event(None, None, 1e-3, 1e-5, dgamma_th=3e-9)
     with pytest.raises(ValueError, match="scale"):
         pc.study_specs("huge")
+
+
+#: a tiny frictionless Hertz study: N = 16, seed 4, scan 1e-3 to 0.05 (a stress drop at
+#: gamma ~ 0.0446), refined to 1e-5 (~3 s on 2 shared cores)
+TINY = pc.StudySpec("hertz0", 16, 4, 1e-3, 0.05, 1e-5)
+
+
+@pytest.fixture
+def results(tmp_path, monkeypatch):
+    monkeypatch.setenv("THESIS_REPRO_RESULTS", str(tmp_path))
+    monkeypatch.delenv("THESIS_REPRO_NO_COMPUTE", raising=False)
+    return tmp_path
+
+
+def test_store_path_equals_file_cache_to_the_bit(results):
+    from thesis_repro.store import Store
+    old = pc._precursor_study_npz(TINY)
+    st = Store(results)
+    new = pc.precursor_study(TINY, store=st)
+    again = pc.precursor_study(TINY, store=st)
+    assert list(new) == list(old) == list(again)
+    for k in old:                     # same computation, same order of operations: bit-equal
+        assert new[k].dtype == old[k].dtype and np.array_equal(new[k], old[k]), k
+        assert np.array_equal(again[k], old[k]), k

@@ -40,7 +40,8 @@ from .protocols import F_TH, step_strain
 from .relaxers import relax_to_fb
 
 __all__ = ["StateObs", "observe", "RefinedEvent", "refine_event", "approach_states",
-           "fit_power", "fit_sqrt_law"]
+           "fit_power", "fit_sqrt_law", "fit_power_corrected", "StudySpec", "study_specs",
+           "PRECURSOR_UNIT", "precursor_params", "precursor_study"]
 
 
 @dataclass
@@ -271,7 +272,7 @@ def fit_power_corrected(s, lam):
 
 
 # ----------------------------------------------------------------------------------------------
-# cached studies shared by chapters/appG_no_precursor_eigenvalue.py and the validation tests
+# studies shared by chapters/appG_no_precursor_eigenvalue.py and the validation tests (store records)
 #: distances s = gamma_c - gamma of the approach states: 10^{-k/4}, 1e-4 >= s >= 1e-9
 APPROACH_S = 10.0 ** (-np.arange(16, 37) / 4.0)
 
@@ -304,7 +305,141 @@ def _obs_arrays(prefix, obs):
             for k in ("gamma", "sigma", "lambda_min", "g", "residual")}
 
 
-def precursor_study(spec: StudySpec, *, force: bool = False) -> dict:
+#: store unit of the precursor studies
+PRECURSOR_UNIT = "ch4_precursor"
+
+#: the refinement's drop threshold as a fraction of the coarse run's largest stress drop
+DROP_FRACTION = 0.1
+
+
+def precursor_params(spec: StudySpec) -> dict:
+    """Store parameters of one precursor study: the fields of ``spec``, the approach distances
+    :data:`APPROACH_S`, the drop fraction and the force threshold F_Th.
+
+    Raises
+    ------
+    ValueError
+        If ``spec.kind`` is not "hertz0" or "harmonic".
+    """
+    if not isinstance(spec, StudySpec):
+        raise ValueError(f"spec must be a StudySpec, got {type(spec).__name__}")
+    if spec.kind not in ("hertz0", "harmonic"):
+        raise ValueError(f"spec.kind must be 'hertz0' or 'harmonic', got {spec.kind!r}")
+    return dict(kind=spec.kind, n=int(spec.n), seed=int(spec.seed),
+                scan_step=float(spec.scan_step), scan_max=float(spec.scan_max),
+                dgamma_th=float(spec.dgamma_th), approach_s=[float(x) for x in APPROACH_S],
+                drop_fraction=DROP_FRACTION, tol=F_TH)
+
+
+def precursor_study(spec: StudySpec, *, force: bool = False, store=None) -> dict:
+    """Locate the largest stress drop of a run, refine it to ``spec.dgamma_th`` and relax states
+    at gamma_c - s for s in :data:`APPROACH_S` (above the refinement start).
+
+    One study is one record of the result store (unit :data:`PRECURSOR_UNIT`, parameters
+    :func:`precursor_params`): computed once, loaded afterwards.
+
+    Event selection: the step with the largest stress drop of the coarse run (hertz0: own scan
+    with step ``scan_step`` to ``scan_max`` from the FB start packing of ch4_runs.start_packing;
+    harmonic: the stored Chapter 4 run ch4_runs.coarse_run).  The drop threshold of the
+    refinement is :data:`DROP_FRACTION` = 1/10 of that drop: far above the smooth stress change
+    |g| Delta gamma of the refined steps (<= 1e-4) and far below the event itself.
+
+    Parameters
+    ----------
+    spec : StudySpec
+        The study (:func:`study_specs`).
+    force : bool
+        Recompute and overwrite the record even when it is stored.
+    store : Store, optional
+        Result store; default ``Store()`` (``THESIS_REPRO_RESULTS`` or ``./results``).
+
+    Returns
+    -------
+    dict of arrays: scan_* (gamma, sigma, lambda_min), path_* and app_* (gamma, sigma,
+    lambda_min, g, residual), ``s`` (distances of the approach states to gamma_c), and 0-d
+    arrays gamma_minus, gamma_plus, gamma_c, sigma_drop, coarse_drop, lambda_minus,
+    lambda_plus, g_minus, g_plus, sigma_minus, sigma_plus, created, broken, trials, dgamma_th.
+    Stresses and eigenvalues in the units of the model (module docstring).
+
+    Raises
+    ------
+    NotComputedError
+        If the record is missing (or ``force``) and ``THESIS_REPRO_NO_COMPUTE`` is set.
+    RuntimeError
+        If the coarse run has no stress drop or a relaxation fails.
+    """
+    from .store import NotComputedError, Store, canonical, compute_enabled
+    params = precursor_params(spec)
+    st = store if store is not None else Store()
+    if not force:
+        return dict(st.get_or_compute(PRECURSOR_UNIT, params, _precursor_unit).arrays)
+    if not compute_enabled():
+        raise NotComputedError(f"{PRECURSOR_UNIT} {canonical(params)} cannot be recomputed "
+                               "(THESIS_REPRO_NO_COMPUTE is set)")
+    res = _precursor_unit(params)
+    return dict(st.save(PRECURSOR_UNIT, params, res.arrays, status=res.status).arrays)
+
+
+def _precursor_unit(params: dict):
+    """Compute the study of :func:`precursor_study` for the parameters of
+    :func:`precursor_params`; returns a :class:`~thesis_repro.store.UnitResult`."""
+    from . import aqs
+    from . import ch4_runs as runs
+    from .store import UnitResult
+    kind, tol = params["kind"], params["tol"]
+    model = runs.model_for(kind)
+    out = {}
+    if kind == "hertz0":
+        p = runs.start_packing("hertz0", params["n"], params["seed"])
+        states, obs = [p.copy()], [observe(p, model, rigidity=False)]
+        nsteps = int(round(params["scan_max"] / params["scan_step"]))
+        for _ in range(nsteps):
+            step_strain(p, params["scan_step"])
+            st = relax_to_fb(p, model, tol)
+            if not st.converged:
+                raise RuntimeError(f"scan relaxation failed at gamma = {p.gamma}: {st}")
+            states.append(p.copy())
+            obs.append(observe(p, model, rigidity=False))
+        sig = np.array([o.sigma for o in obs])
+        k = int(np.argmin(np.diff(sig)))
+        start, dgamma, drop = states[k], params["scan_step"], -float(np.diff(sig)[k])
+        out.update({f"scan_{a}": v for a, v in _obs_arrays("", obs).items()
+                    if a in ("gamma", "sigma", "lambda_min")})
+    else:                                                   # "harmonic" (precursor_params)
+        c = runs.coarse_run("harmonic", params["n"], params["seed"], params["scan_max"])
+        drops = [e["scalars"][2] - e["scalars"][3] for e in c.events]
+        e = c.events[int(np.argmax(drops))]
+        start = aqs.unpack_state(e, "minus_")
+        dgamma = float(e["scalars"][1] - e["scalars"][0])
+        dgamma = 10.0 ** round(math.log10(dgamma))
+        drop = float(max(drops))
+        R = c.records
+        out.update(scan_gamma=R["gamma"], scan_sigma=R["sigma"], scan_lambda_min=R["lambda_min"])
+    if not drop > 0:
+        raise RuntimeError(f"no stress drop in the coarse run of {params}")
+    frac = params["drop_fraction"]
+    ev = refine_event(start, model, dgamma, frac * drop, dgamma_th=params["dgamma_th"])
+    approach = np.asarray(params["approach_s"], float)
+    s = approach[ev.gamma_c - approach > ev.path[0].gamma]
+    app = approach_states(ev, model, s)
+    from .ch4 import contact_keys
+    km, kp = contact_keys(ev.minus), contact_keys(ev.plus)
+    out.update(_obs_arrays("path_", ev.path))
+    out.update(_obs_arrays("app_", app))
+    out["s"] = ev.gamma_c - out["app_gamma"]
+    om, op = ev.obs_minus, ev.obs_plus
+    out.update({k: np.array(v, float) for k, v in dict(
+        gamma_minus=ev.minus.gamma, gamma_plus=ev.plus.gamma, gamma_c=ev.gamma_c,
+        sigma_drop=frac * drop, coarse_drop=drop, lambda_minus=om.lambda_min,
+        lambda_plus=op.lambda_min, g_minus=om.g, g_plus=op.g, sigma_minus=om.sigma,
+        sigma_plus=op.sigma, created=len(np.setdiff1d(kp, km)),
+        broken=len(np.setdiff1d(km, kp)), trials=ev.trials, dgamma_th=params["dgamma_th"]).items()})
+    residual = float(max(np.max(out["path_residual"]), np.max(out["app_residual"], initial=0.0)))
+    return UnitResult(arrays=out, status=dict(converged=bool(residual < tol), residual=residual,
+                                              tol=tol, trials=int(ev.trials)))
+
+
+def _precursor_study_npz(spec: StudySpec, *, force: bool = False) -> dict:
     """Locate the largest stress drop of a run, refine it to ``spec.dgamma_th`` and relax states
     at gamma_c - s for s in :data:`APPROACH_S` (above the refinement start).  Cached as npz under
     ``ch4_runs.results_dir()``.

@@ -53,13 +53,42 @@ def results(tmp_path, monkeypatch):
     return tmp_path
 
 
-def test_store_path_equals_file_cache_to_the_bit(results):
+def test_one_record_computed_once_then_loaded(results, monkeypatch):
+    import json
     from thesis_repro.store import Store
-    old = pc._precursor_study_npz(TINY)
     st = Store(results)
     new = pc.precursor_study(TINY, store=st)
+    monkeypatch.setenv("THESIS_REPRO_NO_COMPUTE", "1")       # the second call must not compute
     again = pc.precursor_study(TINY, store=st)
-    assert list(new) == list(old) == list(again)
-    for k in old:                     # same computation, same order of operations: bit-equal
-        assert new[k].dtype == old[k].dtype and np.array_equal(new[k], old[k]), k
-        assert np.array_equal(again[k], old[k]), k
+    assert (st.computed, st.loaded) == (1, 1)
+    assert list(new) == list(again)
+    for k in new:
+        assert new[k].dtype == again[k].dtype and np.array_equal(new[k], again[k]), k
+    sidecars = list((results / pc.PRECURSOR_UNIT).glob("*.json"))
+    assert len(sidecars) == 1 and not (results / "ch4").exists()
+    meta = json.loads(sidecars[0].read_text())
+    assert meta["params"] == pc.precursor_params(TINY) and meta["seed"] == TINY.seed
+    assert meta["git_commit"] and meta["versions"]["numpy"] and meta["npz_sha256"]
+    assert meta["status"]["residual"] == max(new["path_residual"].max(), new["app_residual"].max())
+    # decimal refinement brackets the event within Delta gamma_Th (rounding of the strain sums
+    # ~1e-16), and the accepted plastic step drops by more than the threshold
+    gm, gp = float(new["gamma_minus"]), float(new["gamma_plus"])
+    assert 0 < gp - gm <= TINY.dgamma_th * (1 + 1e-9)
+    assert float(new["sigma_minus"] - new["sigma_plus"]) > float(new["sigma_drop"])
+    # approach states lie at gamma_c - s for the grid values above the refinement start
+    assert np.all(np.isin(new["s"].round(15), pc.APPROACH_S.round(15)))
+
+
+def test_force_recomputes_and_no_compute_refuses(results, monkeypatch):
+    from thesis_repro.store import NotComputedError, Store
+    st = Store(results)
+    first = pc.precursor_study(TINY, store=st)
+    forced = pc.precursor_study(TINY, store=st, force=True)    # deterministic: same bits
+    assert all(np.array_equal(first[k], forced[k]) for k in first)
+    monkeypatch.setenv("THESIS_REPRO_NO_COMPUTE", "1")
+    with pytest.raises(NotComputedError, match="ch4_precursor"):
+        pc.precursor_study(TINY, store=st, force=True)
+    with pytest.raises(NotComputedError, match=r"ch4_precursor .*'seed': 5"):
+        pc.precursor_study(pc.StudySpec("hertz0", 16, 5, 1e-3, 0.05, 1e-5), store=st)
+    with pytest.raises(ValueError, match="spec.kind"):
+        pc.precursor_study(pc.StudySpec("hooke", 16, 5, 1e-3, 0.05, 1e-5), store=st)

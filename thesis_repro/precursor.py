@@ -272,7 +272,7 @@ def fit_power_corrected(s, lam):
 
 
 # ----------------------------------------------------------------------------------------------
-# studies shared by chapters/appG_no_precursor_eigenvalue.py and the validation tests (store records)
+# studies shared by chapters/appG_no_precursor_eigenvalue.py and the validation (store records)
 #: distances s = gamma_c - gamma of the approach states: 10^{-k/4}, 1e-4 >= s >= 1e-9
 APPROACH_S = 10.0 ** (-np.arange(16, 37) / 4.0)
 

@@ -160,7 +160,7 @@ def derived_orders(velocity_dependent: bool, history: bool = False,
             "global_xi": g if history else nan}
 
 def expected_orders(system) -> dict:
-    """:func:`derived_orders` for a system of :func:`~thesis_repro.verlet_reference.standard_systems`.
+    """:func:`derived_orders` for a system of :func:`thesis_repro.verlet_reference.standard_systems`.
 
     Every :class:`~thesis_repro.verlet_reference.TwoDiskContact` is taken to have a rotating
     normal (``rotating_normal=True``).  For a

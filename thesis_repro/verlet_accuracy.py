@@ -54,8 +54,10 @@ __all__ = [
     "order_tolerance",
 ]
 
+
 ASYMPTOTIC = 0.1
 """Fits use dt <= ASYMPTOTIC / rate, rate = :meth:`fastest_rate` of the system (dt rate <= 0.1)."""
+
 
 @dataclass
 class Measurement:
@@ -112,6 +114,7 @@ class Measurement:
                         "derived": self.expected[f"{kind}_{var}"]})
         return out
 
+
 def measure(system, *, local_dts=None, t_final: float = 1.0, nsteps=None,
             conventions=CONVENTIONS) -> Measurement:
     """Local errors (both conventions), global errors at ``t_final``, and their fitted orders.
@@ -158,6 +161,7 @@ def measure(system, *, local_dts=None, t_final: float = 1.0, nsteps=None,
                        fits, expected_orders(system), ratio, bool(system.velocity_dependent),
                        bool(system.has_history))
 
+
 def scale_grids(scale: str) -> dict:
     """dt grids of Chapter 2 per scale ('quick': 16 local / 10 global points, no variants;
     'paper': 31 / 19 points and the variant systems).
@@ -181,6 +185,7 @@ def scale_grids(scale: str) -> dict:
                 "nsteps": step_counts(1.0, 0.1, 1e-4, 10), "t_final": 1.0, "variants": False}
     return {"local_dts": np.geomspace(0.1, 1e-5, 31),
             "nsteps": step_counts(1.0, 0.1, 1e-4, 19), "t_final": 1.0, "variants": True}
+
 
 def run_chapter2(scale: str = "quick") -> dict:
     """:func:`measure` for every system of :func:`standard_systems` on the grids of the scale.

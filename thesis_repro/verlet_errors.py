@@ -49,6 +49,7 @@ the step and the reference's accuracy (DOP853 at rtol = atol = 1e-13 over one st
 GLOBAL_FLOOR = 1e-11
 """Global errors below this are not fitted: the reference over T = 1 is accurate to ~1e-12."""
 
+
 def state_errors(a: State, b: State) -> tuple[float, float, float]:
     """Max-norm differences of two states.
 
@@ -60,6 +61,7 @@ def state_errors(a: State, b: State) -> tuple[float, float, float]:
     ev = float(np.max(np.abs(a.qdot - b.qdot)))
     ex = float(np.max(np.abs(a.xi - b.xi))) if a.xi.size else math.nan
     return eq, ev, ex
+
 
 @dataclass
 class ErrorCurve:
@@ -93,16 +95,19 @@ class ErrorCurve:
             raise ValueError(f"variable must be 'q', 'qdot' or 'xi', got {variable!r}")
         return fit_order(self.dt, getattr(self, variable), **kw)
 
+
 def _check_dts(dts, name="dts"):
     dts = np.atleast_1d(np.asarray(dts, dtype=float))
     if dts.ndim != 1 or dts.size == 0 or not np.all(np.isfinite(dts)) or np.any(dts <= 0):
         raise ValueError(f"{name} must be a non-empty 1-D array of finite values > 0")
     return dts
 
+
 def _check_convention(convention):
     if convention not in CONVENTIONS:
         raise ValueError(f"convention must be one of {CONVENTIONS}, got {convention!r}")
     return convention
+
 
 def first_step_acceleration(system, dt: float, convention: str):
     """Acceleration used by the first step from the exact state at t = 0.
@@ -130,6 +135,7 @@ def first_step_acceleration(system, dt: float, convention: str):
     Qm = sm.qdot + 0.5 * dt * system.acceleration(sm)
     return system.acceleration(system.initial(), v=Qm)
 
+
 def local_errors(system, dts, *, convention: str = "fresh") -> ErrorCurve:
     """One-step errors of q, q-dot, xi_T from the exact state at t = 0 (module docstring).
 
@@ -155,6 +161,7 @@ def local_errors(system, dts, *, convention: str = "fresh") -> ErrorCurve:
         out[k] = state_errors(num, system.reference(dt))
     return ErrorCurve("local", dts, out[:, 0], out[:, 1], out[:, 2], convention)
 
+
 def step_counts(t_final: float, dt_max: float = 0.1, dt_min: float = 3e-4, n: int = 11):
     """Integer step counts giving about ``n`` log-spaced dt = t_final / nsteps in [dt_min, dt_max].
 
@@ -175,6 +182,7 @@ def step_counts(t_final: float, dt_max: float = 0.1, dt_min: float = 3e-4, n: in
         raise ValueError("need t_final > 0 and 0 < dt_min < dt_max")
     counts = np.unique(np.round(np.geomspace(t_final / dt_max, t_final / dt_min, n)).astype(int))
     return counts[counts >= 1]
+
 
 def global_errors(system, t_final: float = 1.0, nsteps=None) -> ErrorCurve:
     """Errors at the fixed final time T = nsteps dt, from the exact state at t = 0.
@@ -204,6 +212,7 @@ def global_errors(system, t_final: float = 1.0, nsteps=None) -> ErrorCurve:
         out[k] = state_errors(system.integrate(s0, dt, int(n)), ref)
     return ErrorCurve("global", dts, out[:, 0], out[:, 1], out[:, 2], "fresh", float(t_final))
 
+
 def predicted_qdot_coefficient(system, convention: str = "fresh", h: float = 1e-6) -> float:
     """Leading coefficient C of the local q-dot error |e| ~ C dt^2 predicted by the derivation.
 
@@ -224,6 +233,7 @@ def predicted_qdot_coefficient(system, convention: str = "fresh", h: float = 1e-
     jp = system.acceleration(s, v=s.qdot + h * a)
     jm = system.acceleration(s, v=s.qdot - h * a)
     return float(np.max(np.abs(c * (jp - jm) / (2 * h))))
+
 
 def measured_qdot_coefficient(curve: ErrorCurve, floor: float = LOCAL_FLOOR) -> float:
     """err_qdot / dt^2 [d/t0^3] at the smallest dt of a local curve whose error exceeds ``floor``.

@@ -62,6 +62,7 @@ class OrderFit:
         """|slope(large-dt half) - slope(small-dt half)| (NaN with fewer than 6 points)."""
         return abs(self.half_slopes[0] - self.half_slopes[1])
 
+
 def _lsq(x, y):
     n = x.size
     xm, ym = x.mean(), y.mean()
@@ -74,6 +75,7 @@ def _lsq(x, y):
     else:
         se = math.nan
     return slope, se, icpt
+
 
 def fit_order(dt, err, *, floor: float = 1e-13, dt_max: float = math.inf) -> OrderFit:
     """Order p of err ~ C dt^p by least squares on log-log.
@@ -120,6 +122,7 @@ def fit_order(dt, err, *, floor: float = 1e-13, dt_max: float = math.inf) -> Ord
     return OrderFit(slope, se, icpt, int(x.size), float(np.exp(x[0])), float(np.exp(x[-1])),
                     half)
 
+
 def derived_orders(velocity_dependent: bool, history: bool = False,
                    rotating_normal: bool = True) -> dict:
     """Orders p of err ~ dt^p derived in Chapter 2 for Eqs. (2.42)–(2.44).
@@ -159,8 +162,10 @@ def derived_orders(velocity_dependent: bool, history: bool = False,
             "local_xi": xi_local, "global_q": g, "global_qdot": g,
             "global_xi": g if history else nan}
 
+
 def expected_orders(system) -> dict:
-    """:func:`derived_orders` for a system of :func:`thesis_repro.verlet_reference.standard_systems`.
+    """:func:`derived_orders` of a system of
+    :func:`thesis_repro.verlet_reference.standard_systems`.
 
     Every :class:`~thesis_repro.verlet_reference.TwoDiskContact` is taken to have a rotating
     normal (``rotating_normal=True``).  For a
@@ -170,10 +175,12 @@ def expected_orders(system) -> dict:
     return derived_orders(system.velocity_dependent, system.has_history,
                           rotating_normal=isinstance(system, TwoDiskContact))
 
+
 ORDER_ALLOWANCE = 0.05
 """Allowance added to a fitted order's tolerance for the next term of the error expansion that
 the least-squares slope cannot resolve inside the window (dt rate <= 0.1 bends a log-log slope
 by <~ 0.05 when the next coefficient is of the order of the leading one)."""
+
 
 def order_tolerance(fit: OrderFit) -> float:
     """Tolerance on |fitted - derived order|: 3 stderr + pre-asymptotic curvature + allowance.

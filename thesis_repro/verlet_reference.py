@@ -74,6 +74,7 @@ class State:
         """An independent copy (arrays copied)."""
         return State(self.q.copy(), self.qdot.copy(), self.xi.copy())
 
+
 @dataclass(frozen=True)
 class Oscillator:
     """x'' = -omega^2 x - gamma x' (unit mass), with its exact solution.
@@ -144,6 +145,7 @@ class Oscillator:
         (:func:`verlet_1dof`; ``acc0``: first-step acceleration [d/t0^2], default fresh)."""
         return verlet_1dof(self, state, dt, nsteps, acc0=acc0)
 
+
 def verlet_1dof(osc: Oscillator, state: State, dt: float, nsteps: int, *, acc0=None) -> State:
     """Velocity Verlet of Eqs. (2.42)–(2.44) for an :class:`Oscillator`.
 
@@ -181,6 +183,7 @@ def verlet_1dof(osc: Oscillator, state: State, dt: float, nsteps: int, *, acc0=N
         v = Q + 0.5 * dt * a                 # Eq. (2.44)
     return State(x, v)
 
+
 def default_two_disk_state(overlap: float = 0.04, angle: float = math.pi / 6) -> tuple:
     """Oblique impact with spin used by the chapter (large disk d = 1 and small d = 1/1.4).
 
@@ -208,6 +211,7 @@ def default_two_disk_state(overlap: float = 0.04, angle: float = math.pi / 6) ->
     v0 = np.array([[-0.15, 0.25, 0.2], [0.2, -0.1, -0.3]])
     xi0 = 0.01 * np.array([n[1], -n[0]])
     return diam, q0, v0, xi0
+
 
 class TwoDiskContact:
     """Two disks in contact in a periodic box large enough that no image interacts.
@@ -470,6 +474,7 @@ class TwoDiskContact:
         if not np.allclose(F, Fc, rtol=1e-12, atol=1e-15):
             raise RuntimeError(f"independent force law disagrees with the kernel: {F} vs {Fc}")
 
+
 def kernel_step(p: Packing, model: ContactModel, dt: float, acc0) -> Packing:
     """One step of Eqs. (2.42)–(2.44) on ``p`` (in place) with first-step acceleration ``acc0``.
 
@@ -506,6 +511,7 @@ def kernel_step(p: Packing, model: ContactModel, dt: float, acc0) -> Packing:
     p.v[:] = Q + 0.5 * dt * (F / gm)
     return p
 
+
 def central_impact_system(model: ContactModel, name: str = "central_impact") -> TwoDiskContact:
     """Control for the history update: central approach with spins, so dn/dt = 0 at t = 0.
 
@@ -529,6 +535,7 @@ def central_impact_system(model: ContactModel, name: str = "central_impact") -> 
     diam, q0, _, xi0 = default_two_disk_state(angle=0.0)
     v0 = np.array([[-0.1, 0.0, 0.2], [0.1, 0.0, 0.3]])
     return TwoDiskContact(model, q0, v0, xi0, diam, name=name)
+
 
 def standard_systems(include_variants: bool = True) -> dict:
     """The systems of Chapter 2, by name.

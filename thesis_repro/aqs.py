@@ -376,6 +376,8 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
     """
     if not isinstance(config, AQSConfig):
         raise ValueError("config must be an AQSConfig")
+    from .guards import check_packing
+    check_packing(packing)
     checkpoint_every = int(checkpoint_every)
     if checkpoint_every < 1:
         raise ValueError("checkpoint_every must be >= 1")

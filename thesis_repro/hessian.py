@@ -49,6 +49,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .guards import check_no_coincident, check_packing
 from .integrate import evaluate_forces
 from .model import ContactModel
 
@@ -77,6 +78,7 @@ def pair_geometry(packing, model: ContactModel | None = None) -> dict:
         ``nx, ny``, ``xn`` (xi_N) [d], ``xi`` (P, 2) stored tangential history [d] (zero for a
         pair whose touch flag is off), ``k`` (image index in y).
     """
+    check_packing(packing)
     packing.ensure_contacts()
     c = packing.contacts
     q = packing.q
@@ -92,6 +94,7 @@ def pair_geometry(packing, model: ContactModel | None = None) -> dict:
     m = r < dsum
     xi = c.xi[m] * (c.touch[m, None] > 0)
     r = r[m]
+    check_no_coincident(r, c.pi[m], c.pj[m], packing)
     return dict(i=c.pi[m], j=c.pj[m], rx=rx[m], ry=ry[m], r=r, nx=rx[m] / r, ny=ry[m] / r,
                 xn=dsum[m] - r, xi=xi, k=k[m])
 

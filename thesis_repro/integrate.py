@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from .forces import force_kernel, max_abs
+from .guards import check_packing, check_real, raise_if_coincident
 from .model import ContactModel
 from .neighbors import rebuild_pairs
 
@@ -161,6 +162,7 @@ def _vv_loop(static_key):
 def _prepare(packing, model):
     if not isinstance(model, ContactModel):
         raise ValueError(f"model must be a ContactModel, got {type(model).__name__}")
+    check_packing(packing)          # the kernels do not check: a NaN grain loses its contacts
     packing.ensure_contacts()
     return packing.contacts
 
@@ -192,6 +194,7 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
         ``contacts`` (number of touching pairs).
     """
     c = _prepare(packing, model)
+    gamma_dot, doffset = check_real("gamma_dot", gamma_dot), check_real("doffset", doffset)
     n = packing.n
     v = packing.v if v is None else np.ascontiguousarray(v, dtype=np.float64)
     dq = np.zeros((n, 3)) if dq is None else np.ascontiguousarray(dq, dtype=np.float64)
@@ -202,9 +205,13 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
     F = np.empty((n, 3))
     obs = np.zeros(4)
     kernel = force_kernel(model.static_key)
-    kernel(packing.q, v, dq, packing.diam, packing.gmass, packing.L, packing.offset,
-           gamma_dot * packing.L, doffset, c.pi, c.pj, c.xi, c.touch, model.params(),
-           bool(update), F, obs)
+    try:
+        kernel(packing.q, v, dq, packing.diam, packing.gmass, packing.L, packing.offset,
+               gamma_dot * packing.L, doffset, c.pi, c.pj, c.xi, c.touch, model.params(),
+               bool(update), F, obs)
+    except ZeroDivisionError:       # r_ij = 0: name the pair instead of a bare division error
+        raise_if_coincident(packing)
+        raise
     L2 = packing.L**2
     return F, {"energy": obs[0], "sigma_xy": -obs[1] / L2,
                "sigma_sym": -0.5 * (obs[1] + obs[2]) / L2, "contacts": int(obs[3])}
@@ -405,6 +412,7 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
             c.xi, c.touch, model.params(), c.qref, c.gref, c.skin_used, tol, max_iter, p.dt_ini,
             p.dt_max, p.f_inc, p.f_dec, p.f_chi, p.chi_start, p.n_min, obs)
     except ZeroDivisionError:
+        raise_if_coincident(packing)        # the real cause before blaming dt_max
         it, fmax = -1, math.inf
     if not math.isfinite(fmax) or not np.all(np.isfinite(packing.q)):
         # an explicit step above the stability limit 2/omega_max blows the state up

@@ -89,6 +89,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .guards import check_no_coincident, check_packing
 from .integrate import _check_dt, evaluate_forces
 from .model import ContactModel
 
@@ -173,6 +174,7 @@ def contact_arrays(packing, model: ContactModel, *, xn_floor: float | None = Non
         Lower clip of xi_N in the xi_N^{-1/2} factor [d]; default :func:`default_xn_floor`.
     """
     _check_model(model)
+    check_packing(packing)
     packing.ensure_contacts()
     c = packing.contacts
     if xn_floor is None:
@@ -197,6 +199,7 @@ def contact_arrays(packing, model: ContactModel, *, xn_floor: float | None = Non
     i, j = pi[m], pj[m]
     rx, ry, k, dsum = rx[m], ry[m], k[m], dsum[m]
     r = np.sqrt(r2[m])
+    check_no_coincident(r, i, j, packing)
     n = np.stack([rx / r, ry / r], axis=1)
     u = np.stack([n[:, 1], -n[:, 0]], axis=1)
     xn = dsum - r

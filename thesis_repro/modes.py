@@ -27,6 +27,8 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from .guards import check_masses, check_matrix
+
 #: zero-mode threshold lambda t0^2/m (Sec. 3.3.2)
 ZERO_MODE_THRESHOLD = 1e-12
 #: Delta omega t0 of the logarithmic bins (Sec. 3.4.1)
@@ -50,9 +52,7 @@ def _check_mass(mass, n):
     m = np.asarray(mass, dtype=np.float64).ravel()
     if m.shape != (n,):
         raise ValueError(f"mass must have {n} entries (one per degree of freedom), got {m.shape}")
-    if not np.all(np.isfinite(m)) or np.any(m <= 0):
-        raise ValueError("mass must be finite and > 0")
-    return m
+    return check_masses("mass", m)
 
 
 def mass_vector(packing) -> np.ndarray:
@@ -212,6 +212,7 @@ def eigenmodes(J, mass=None, *, symmetric: bool | None = None, sym_tol: float = 
     shape = J.shape if A is None else A.shape
     if len(shape) != 2 or shape[0] != shape[1]:
         raise ValueError(f"J must be a square matrix, got shape {shape}")
+    check_matrix("J", J if A is None else A)     # LAPACK below runs with check_finite=False
     n = shape[0]
     m = _check_mass(mass, n)
     if not (sym_tol >= 0 and math.isfinite(sym_tol)):

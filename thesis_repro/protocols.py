@@ -179,7 +179,7 @@ def relax_damped(packing: Packing, model: ContactModel, tol: float = F_TH, *, dt
     ``check_every`` steps; velocities are zeroed on exit.  This is the thesis's relaxation
     (Sec. 2.3.2, dt = 0.01 t0); it converges at a rate ~ lambda_min / eta and can be slow.
     """
-    dt = _check_dt(dt)
+    dt, tol = _check_dt(dt), _check_dt(tol, "tol")
     max_steps = _check_count("max_steps", max_steps, 1)
     check_every = _check_count("check_every", check_every, 1)
     if not model.velocity_dependent:

@@ -12,10 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import pair_separation
+from .guards import check_packing
 
 
 def touching_pairs(packing) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (i < j) whose minimum-image distance is below (d_i + d_j)/2, i.e. xi_N > 0."""
+    check_packing(packing)          # a NaN grain would silently have no contacts
     packing.ensure_contacts()
     c = packing.contacts
     pi, pj = np.asarray(c.pi), np.asarray(c.pj)

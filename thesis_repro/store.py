@@ -12,10 +12,10 @@ where ``canonical`` turns tuples into lists, numpy scalars into Python numbers, 
 into the strings ``"inf"``, ``"-inf"``, ``"nan"`` and dataclasses (e.g. ``ContactModel``) into
 their field dicts.  The same parameters give the same key on every machine.
 
-Sidecar schema (``schema = "thesis_repro.store/1"``; plain JSON, no NaN/Infinity literals)::
+Sidecar schema (``schema = "thesis_repro.store/2"``; plain JSON, no NaN/Infinity literals)::
 
     {
-      "schema":   "thesis_repro.store/1",
+      "schema":   "thesis_repro.store/2",
       "name":     "ch3_dos",                 # unit name (folder)
       "key":      "3f2a...",                 # file stem, = hash of canonical params
       "params":   {...},                     # canonical parameters (what the key hashes)
@@ -29,13 +29,28 @@ Sidecar schema (``schema = "thesis_repro.store/1"``; plain JSON, no NaN/Infinity
       "versions": {"thesis_repro": "0.1.0", "python": "3.11.7", "numpy": ..., "scipy": ...,
                    "numba": ...},
       "git_commit": "02641ef..." | null,     # commit of the package's checkout, "+dirty" if modified
-      "host":     "machine name"
+      "host":     "machine name",
+      "meta_sha256": "..."                   # SHA-256 of every other field (below)
     }
 
-A record is *valid* only if the sidecar parses, has this schema, its ``key`` matches the hash of
-its ``params``, the ``.npz`` exists with the SHA-256 recorded, and the arrays listed are in it
-with the recorded dtype and shape.  Anything else is *corrupt*: :meth:`Store.load` reports it
-(``None`` and a warning) and :meth:`Store.get_or_compute` recomputes it — never trusted.
+``meta_sha256`` is the SHA-256 of ``json.dumps(sidecar without meta_sha256, sort_keys=True,
+separators=(",", ":"), allow_nan=False)``: every value of the sidecar (parameters, scalars,
+status, provenance, and through ``npz_sha256`` every byte of the arrays) is under one checksum,
+while the sidecar's whitespace is not (Python's JSON round-trips floats exactly, so the text
+re-serialised from the parsed sidecar is the text that was hashed).
+
+A record is *valid* only if the sidecar parses, has this schema, its ``meta_sha256`` matches,
+its ``key`` matches the hash of its ``params``, the ``.npz`` exists with the SHA-256 recorded,
+and the arrays listed are in it with the recorded dtype and shape.  Anything else is *corrupt*:
+:meth:`Store.load` reports it (``None`` and a warning naming ``name/key`` and the reason),
+:meth:`Store.get_or_compute` recomputes it, and with computing switched off it is refused
+(:class:`NotComputedError` naming the record and why) — never used.
+
+Records of the previous schema ``thesis_repro.store/1`` (written before the sidecar values were
+hashed) stay readable: they pass every check above except the one they cannot have, and at
+their first read the sidecar is rewritten atomically with schema /2 and its ``meta_sha256``
+(the values as they are then are adopted; an edit made *before* that read cannot be detected,
+only the arrays' checksum was recorded).  On a read-only store they are served unchanged.
 
 Writes are atomic: the ``.npz`` is written to a temporary file in the same folder, flushed,
 fsync'ed and moved into place with ``os.replace``; then the sidecar likewise.  The sidecar is
@@ -79,7 +94,8 @@ from pathlib import Path
 
 import numpy as np
 
-SCHEMA = "thesis_repro.store/1"
+SCHEMA = "thesis_repro.store/2"
+LEGACY_SCHEMAS = ("thesis_repro.store/1",)      # read, re-hashed to SCHEMA at the first read
 KEY_LENGTH = 24
 _NAME_OK = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.")
 
@@ -276,6 +292,13 @@ def _atomic_write_bytes(path: Path, data: bytes):
         raise
 
 
+def meta_digest(meta: dict) -> str:
+    """SHA-256 of the sidecar's values without ``meta_sha256`` (module docstring)."""
+    body = {k: v for k, v in meta.items() if k != "meta_sha256"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def default_root() -> Path:
     """``THESIS_REPRO_RESULTS`` or ``./results``."""
     return Path(os.environ.get("THESIS_REPRO_RESULTS", "results"))
@@ -357,6 +380,7 @@ class Store:
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "versions": prov["versions"], "git_commit": prov["git_commit"], "host": prov["host"],
         }
+        meta["meta_sha256"] = meta_digest(meta)
         text = json.dumps(meta, indent=1, sort_keys=True, allow_nan=False)
         _atomic_write_bytes(js, text.encode())
         return Record(name, key, cparams, clean, meta)
@@ -375,8 +399,17 @@ class Store:
             meta = json.loads(js.read_text())
         except (OSError, ValueError) as exc:
             return False, f"sidecar unreadable ({exc.__class__.__name__})", None
-        if not isinstance(meta, dict) or meta.get("schema") != SCHEMA:
+        if not isinstance(meta, dict) or meta.get("schema") not in (SCHEMA, *LEGACY_SCHEMAS):
             return False, f"schema is not {SCHEMA!r}", None
+        legacy = meta["schema"] != SCHEMA
+        if not legacy:
+            if "meta_sha256" not in meta:
+                return False, "sidecar lacks 'meta_sha256'", None
+            try:
+                if meta_digest(meta) != meta["meta_sha256"]:
+                    return False, "sidecar values checksum mismatch (a value was edited)", None
+            except (TypeError, ValueError):
+                return False, "sidecar values not JSON-canonical", None
         for fld in ("name", "key", "params", "arrays", "npz_sha256"):
             if fld not in meta:
                 return False, f"sidecar lacks {fld!r}", None
@@ -393,6 +426,8 @@ class Store:
             return False, f"arrays unreadable ({exc})", None
         if hashlib.sha256(data).hexdigest() != meta["npz_sha256"]:
             return False, "arrays checksum mismatch", None
+        if legacy:
+            meta = self._rehash(js, meta)
         if not load_arrays:
             return True, "ok", None
         try:
@@ -407,6 +442,25 @@ class Store:
             if arrays[k].dtype.str != s.get("dtype") or list(arrays[k].shape) != s.get("shape"):
                 return False, f"array {k!r} dtype/shape differ from the sidecar", None
         return True, "ok", Record(name, key, meta["params"], arrays, meta)
+
+    @staticmethod
+    def _rehash(js: Path, meta: dict) -> dict:
+        """Upgrade a verified legacy sidecar to SCHEMA with its meta_sha256 (module docstring);
+        on a read-only store the legacy sidecar is served as it is."""
+        new = {**meta, "schema": SCHEMA}
+        new["meta_sha256"] = meta_digest(new)
+        try:
+            _atomic_write_bytes(js, json.dumps(new, indent=1, sort_keys=True,
+                                               allow_nan=False).encode())
+        except OSError:
+            return meta
+        return new
+
+    def lookup(self, name: str, params: dict) -> tuple[Record | None, str]:
+        """``(record, "ok")``, ``(None, "missing")`` or ``(None, reason)`` for a corrupt one."""
+        key = unit_key(name, params)
+        ok, reason, rec = self._read(name, key)
+        return (rec if ok else None), reason
 
     def load(self, name: str, params: dict) -> Record | None:
         """The valid record of ``(name, params)`` or None (missing or corrupt; corrupt warns)."""
@@ -434,13 +488,21 @@ class Store:
         NotComputedError
             If the record is missing and ``THESIS_REPRO_NO_COMPUTE`` is set.
         """
-        rec = self.load(name, params)
+        rec, reason = self.lookup(name, params)
         if rec is not None:
             self.loaded += 1
             return rec
         if not compute_enabled():
+            if reason != "missing":
+                raise NotComputedError(
+                    f"record {name}/{unit_key(name, params)} of the store {self.root} is corrupt "
+                    f"({reason}) and is not used (THESIS_REPRO_NO_COMPUTE is set; run "
+                    "`thesis-repro reproduce` to recompute it)")
             raise NotComputedError(f"{name} {canonical(params)} is not in the store {self.root} "
                                    "(THESIS_REPRO_NO_COMPUTE is set; run `thesis-repro reproduce`)")
+        if reason != "missing":
+            warnings.warn(f"store record {name}/{unit_key(name, params)} is corrupt ({reason}): "
+                          "recomputed", CorruptRecordWarning, stacklevel=2)
         t0 = time.perf_counter()
         res = as_unit_result(fn(params, *args, **kwargs))
         wall = time.perf_counter() - t0
@@ -513,7 +575,7 @@ def packing_from_arrays(arrays, prefix: str = ""):
                    np.array(a["inertia"]), float(a["L"]), float(a["gamma"]), c)
 
 
-__all__ = ["SCHEMA", "Store", "Record", "UnitResult", "NotComputedError", "CorruptRecordWarning",
+__all__ = ["SCHEMA", "LEGACY_SCHEMAS", "meta_digest", "Store", "Record", "UnitResult", "NotComputedError", "CorruptRecordWarning",
            "canonical", "unit_key", "provenance", "default_root", "compute_enabled",
            "packing_arrays", "packing_from_arrays"]
 

@@ -43,12 +43,14 @@ import os
 import sys
 import time
 import traceback
+import warnings
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .store import Store, UnitResult, as_unit_result, canonical, unit_key
+from .store import (CorruptRecordWarning, Store, UnitResult, as_unit_result, canonical,
+                    compute_enabled, unit_key)
 
 
 # --------------------------------------------------------------------------------------------
@@ -286,22 +288,30 @@ def run_sweep(fn, points, *, name: str, store: Store | None = None, executor=Non
     records = {}
     cached = 0
     todo = {}
+    corrupt = {}
     for k, p in zip(keys, points):
         if k in records or k in todo:
             continue
-        rec = store.load(name, p)
+        rec, reason = store.lookup(name, p)
         if rec is not None:
             records[k] = rec
             cached += 1
         else:
             todo[k] = p
+            if reason != "missing":
+                corrupt[k] = reason
+    if corrupt and compute_enabled():
+        warnings.warn(f"{len(corrupt)} corrupt store records of {name!r} are recomputed: "
+                      + "; ".join(f"{name}/{k}: {r}" for k, r in corrupt.items()),
+                      CorruptRecordWarning, stacklevel=2)
     failures = {}
     computed = 0
     if todo:
-        from .store import compute_enabled, NotComputedError
+        from .store import NotComputedError
         if not compute_enabled():
+            bad = "".join(f"; corrupt, not used: {name}/{k} ({r})" for k, r in corrupt.items())
             raise NotComputedError(f"{len(todo)} units of {name!r} are not in the store "
-                                   f"{store.root} (THESIS_REPRO_NO_COMPUTE is set)")
+                                   f"{store.root} (THESIS_REPRO_NO_COMPUTE is set){bad}")
     own = executor is None or isinstance(executor, ExecutorFactory)
     factory = executor if isinstance(executor, ExecutorFactory) else (
         make_executor(workers, scheduler) if executor is None else None)

@@ -1,0 +1,199 @@
+"""Entry guards of the public functions: finite state, positive sizes, no coincident grains.
+
+The numba kernels do no checking (a NaN coordinate makes ``r^2 < ((d_i + d_j)/2)^2`` False, so
+the grain silently loses its contacts; two grains at the same point divide by r = 0).  Every
+public function that takes a :class:`~thesis_repro.packing.Packing` or arrays therefore calls
+one of these guards first.  They are O(N): the fast path is one pairwise sum per array (a sum is
+finite only if every element is finite; NaN and inf propagate), and only when that sum is not
+finite is the array scanned for the first offending index.  Coincident grains (r_ij = 0 for a
+touching pair) are diagnosed where the distances are computed anyway (the numpy assembly of
+matrices) or when a kernel raises ``ZeroDivisionError`` (so the kernels keep their speed).
+
+Every guard raises ``ValueError`` naming the array, the first bad index and how to fix it.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["check_finite", "check_packing", "check_matrix", "check_positive", "check_real",
+           "check_masses", "coincident_pair", "check_no_coincident", "raise_if_coincident",
+           "coincident_message"]
+
+_STATE_HINT = ("pass a finite state: restart from a finite copy of the packing (a state turns "
+               "non-finite when an explicit integration or relaxation diverged, time step above "
+               "~2/omega_max, or after an edit of its arrays)")
+
+
+def _first_bad(a: np.ndarray, bad: np.ndarray):
+    idx = np.unravel_index(int(np.flatnonzero(bad.ravel())[0]), a.shape)
+    return tuple(int(i) for i in idx), a[idx]
+
+
+def check_finite(name: str, a, *, hint: str | None = None) -> np.ndarray:
+    """Raise ValueError if the array ``a`` holds NaN or inf; returns ``a`` as an ndarray.
+
+    The message names ``name``, the first bad index and ``hint`` (how to fix it).
+    """
+    a = np.asarray(a)
+    if a.dtype.kind not in "fc":
+        if a.dtype.kind in "iub":
+            return a
+        raise ValueError(f"{name} must be a numeric array, got dtype {a.dtype}")
+    if a.size == 0 or math.isfinite(float(np.abs(np.sum(a))) if a.dtype.kind == "c"
+                                    else float(np.sum(a))):
+        return a
+    bad = ~np.isfinite(a)
+    if not bad.any():            # only an overflow of the sum: every element is finite
+        return a
+    idx, val = _first_bad(a, bad)
+    where = idx[0] if len(idx) == 1 else list(idx)
+    raise ValueError(f"{name}{where} is {val} ({int(bad.sum())} non-finite entries); "
+                     + (hint or "pass finite values"))
+
+
+def check_real(name: str, value, *, allow_inf: bool = False) -> float:
+    """A finite real number (``ValueError`` naming ``name`` otherwise)."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if math.isnan(x) or (math.isinf(x) and not allow_inf):
+        raise ValueError(f"{name} must be finite, got {x}")
+    return x
+
+
+def check_positive(name: str, value) -> float:
+    """A finite real number > 0 (``ValueError`` naming ``name`` otherwise)."""
+    x = check_real(name, value)
+    if not x > 0:
+        raise ValueError(f"{name} must be > 0, got {x}")
+    return x
+
+
+def check_masses(name: str, mass, n: int | None = None) -> np.ndarray:
+    """Finite, strictly positive masses of shape (n,) or (n, 3) (or any shape if n is None)."""
+    mass = check_finite(name, np.asarray(mass, dtype=np.float64))
+    if n is not None and mass.shape[0] != n:
+        raise ValueError(f"{name} must have {n} rows (one per grain or DOF), got shape "
+                         f"{mass.shape}")
+    if mass.size and not mass.min() > 0:
+        idx, val = _first_bad(mass, ~(mass > 0))
+        where = idx[0] if len(idx) == 1 else list(idx)
+        raise ValueError(f"{name}{where} is {val}: masses must be > 0")
+    return mass
+
+
+def check_packing(packing, name: str = "packing"):
+    """Validate a Packing's state before a kernel sees it (O(N); module docstring).
+
+    Checks the type, consistent shapes, finite q, v and tangential histories xi, finite
+    positive diam, mass, inertia and L, and a finite gamma.  Returns ``packing``.
+    """
+    from .packing import Packing
+    if not isinstance(packing, Packing):
+        raise ValueError(f"{name} must be a Packing, got {type(packing).__name__}")
+    q = packing.q
+    n = q.shape[0] if q.ndim == 2 else -1
+    if q.ndim != 2 or q.shape[1] != 3:
+        raise ValueError(f"{name}.q must have shape (N, 3), got {q.shape}")
+    if packing.v.shape != (n, 3):
+        raise ValueError(f"{name}.v must have shape ({n}, 3), got {packing.v.shape}")
+    check_finite(f"{name}.q", q, hint=_STATE_HINT)
+    check_finite(f"{name}.v", packing.v, hint=_STATE_HINT)
+    for attr in ("diam", "mass", "inertia"):
+        a = getattr(packing, attr)
+        if np.shape(a) != (n,):
+            raise ValueError(f"{name}.{attr} must have shape ({n},), got {np.shape(a)}")
+        a = check_finite(f"{name}.{attr}", a, hint=f"{attr} must be finite and > 0")
+        if n and not a.min() > 0:
+            i = int(np.flatnonzero(~(a > 0))[0])
+            raise ValueError(f"{name}.{attr}[{i}] is {a[i]}: {attr} must be > 0")
+    L = packing.L
+    if not (isinstance(L, (int, float, np.floating, np.integer)) and math.isfinite(L) and L > 0):
+        raise ValueError(f"{name}.L must be finite and > 0, got {L!r}")
+    g = packing.gamma
+    if not (isinstance(g, (int, float, np.floating, np.integer)) and math.isfinite(g)):
+        raise ValueError(f"{name}.gamma must be finite, got {g!r} (the strain sets the "
+                         "Lees-Edwards offset gamma L)")
+    xi = packing.contacts.xi
+    if xi.size:
+        check_finite(f"{name}.contacts.xi", xi,
+                     hint="the tangential history must be finite; reset it with "
+                          "packing.contacts.xi[:] = 0 or rebuild the packing")
+    return packing
+
+
+def check_matrix(name: str, A, shape: tuple | None = None):
+    """A finite dense or scipy.sparse matrix (of ``shape`` if given); returns ``A``."""
+    import scipy.sparse as sp
+    if sp.issparse(A):
+        if shape is not None and A.shape != tuple(shape):
+            raise ValueError(f"{name} must have shape {tuple(shape)}, got {A.shape}")
+        data = A.data
+        if data.size and not math.isfinite(float(np.sum(data))):
+            Acoo = A.tocoo()
+            bad = ~np.isfinite(Acoo.data)
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise ValueError(f"{name}[{int(Acoo.row[k])}, {int(Acoo.col[k])}] is "
+                                 f"{Acoo.data[k]} ({int(bad.sum())} non-finite entries); "
+                                 "the matrix of a non-finite state is meaningless: check the "
+                                 "packing (thesis_repro.guards.check_packing)")
+        return A
+    try:
+        a = np.asarray(A)
+    except Exception:  # noqa: BLE001
+        raise ValueError(f"{name} must be a matrix, got {type(A).__name__}") from None
+    if a.ndim != 2:
+        raise ValueError(f"{name} must be a 2-d matrix, got shape {a.shape}")
+    if shape is not None and a.shape != tuple(shape):
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got {a.shape}")
+    check_finite(name, a, hint="the matrix of a non-finite state is meaningless: check the "
+                               "packing (thesis_repro.guards.check_packing)")
+    return A
+
+
+# --- coincident grains ---------------------------------------------------------------------
+def coincident_message(i: int, j: int, packing=None) -> str:
+    where = ""
+    if packing is not None:
+        where = f" at ({packing.q[i, 0]:.6g}, {packing.q[i, 1]:.6g})"
+    return (f"grains {i} and {j} of the packing coincide{where} (r_ij = 0, the contact normal "
+            "is undefined): move one of them (e.g. a random start from new_packing with "
+            "another seed, or packing.q[j, :2] += 1e-3) before computing forces")
+
+
+def coincident_pair(packing):
+    """First neighbor pair (i, j) at zero distance through the Lees-Edwards images, or None."""
+    packing.ensure_contacts()
+    c = packing.contacts
+    if c.pi.size == 0:
+        return None
+    q, L = packing.q, packing.L
+    rx = q[c.pi, 0] - q[c.pj, 0]
+    ry = q[c.pi, 1] - q[c.pj, 1]
+    k = np.floor(ry / L + 0.5)                   # minimum image, as in geometry.minimum_image
+    ry = ry - k * L
+    rx = rx - k * packing.offset
+    rx = rx - L * np.floor(rx / L + 0.5)
+    zero = (rx * rx + ry * ry) == 0.0
+    if not zero.any():
+        return None
+    p = int(np.flatnonzero(zero)[0])
+    return int(c.pi[p]), int(c.pj[p])
+
+
+def raise_if_coincident(packing):
+    """Raise ValueError if two neighbor grains coincide (called when a kernel divided by 0)."""
+    pair = coincident_pair(packing)
+    if pair is not None:
+        raise ValueError(coincident_message(*pair, packing))
+
+
+def check_no_coincident(r, i, j, packing=None):
+    """Raise ValueError if an already computed contact distance array ``r`` has a zero."""
+    if r.size and not r.min() > 0:
+        k = int(np.flatnonzero(~(r > 0))[0])
+        raise ValueError(coincident_message(int(i[k]), int(j[k]), packing))

@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
+SCALES = ("quick", "paper")
 
 EPILOG_MAIN = """\
 examples:
@@ -91,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def common(sp, *, scale=True, results=True, figures=True, chapters=False, validation=False):
         if scale:
-            sp.add_argument("--scale", choices=("quick", "paper"),
+            sp.add_argument("--scale", choices=SCALES,
                             default=os.environ.get("THESIS_REPRO_SCALE", "quick"),
                             help="quick (small N, minutes; default) or paper (thesis sizes)")
         if results:
@@ -229,6 +230,65 @@ def _dir(path, what, *, must_exist=False) -> Path:
     return p.resolve()
 
 
+def _writable(path, what) -> Path:
+    """Prove that the folder ``path`` exists and is writable, or can be created: a probe file is
+    written (and removed) in it or in its nearest existing ancestor, so that a bad or read-only
+    path fails in one line before any long work starts; nothing is created."""
+    import tempfile
+    p = Path(path).expanduser().absolute()
+    base = p
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        raise UsageError(f"{what} folder {str(p)!r} cannot be created: {str(base)!r} is not a "
+                         "folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".tmp-probe-", dir=base)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise UsageError(f"{what} folder {str(p)!r} is not writable ({str(base)!r}: "
+                         f"{exc.strerror or type(exc).__name__})") from None
+    return p
+
+
+def _check_paths(args):
+    """Scale from the environment and the folders each verb writes, checked up front."""
+    scale = getattr(args, "scale", None)
+    if scale is not None and scale not in SCALES:      # argparse does not check a default
+        raise UsageError(f"unknown scale {scale!r} (from THESIS_REPRO_SCALE); expected one of "
+                         f"{', '.join(SCALES)}")
+    verb = args.verb
+    if verb in ("reproduce", "validate", "bench"):
+        _writable(args.results, "results")
+    if verb in ("reproduce", "figures", "validate", "report"):
+        _writable(args.report if getattr(args, "report", None) else args.figures,
+                  "report" if getattr(args, "report", None) else "figures")
+    if verb == "reproduce" and args.report:
+        _writable(args.figures, "figures")
+    if verb == "bench" and args.markdown:
+        _writable(Path(args.markdown).expanduser().resolve().parent, "--markdown")
+    if verb == "notebook":
+        if args.out:
+            out = Path(args.out).expanduser()
+            if out.is_dir():
+                raise UsageError(f"--out {str(out)!r} is a folder; give the notebook's file name")
+            _writable(out.resolve().parent, "--out")
+        else:
+            _writable(args.figures, "figures")
+
+
+def _failure_text(run, timeout) -> str:
+    """One line for a failed chapter; a time-out names the chapter and the limit."""
+    err = (run.error or "").strip()
+    timed_out = ("timed out" in err.lower() or "time limit" in err.lower()
+                 or (err and not err.strip("-")) or run.seconds >= timeout)
+    if timed_out:
+        return (f"{run.name} exceeded the time limit of {timeout:g} s (--timeout) after "
+                f"{run.seconds:.1f} s")
+    return err
+
+
 def _chapters_dir(args) -> Path:
     from .runner import default_dir
     return _dir(args.chapters if args.chapters else default_dir("chapters"), "chapters",
@@ -323,6 +383,8 @@ def _run_chapters(chapters, args, env, label="", *, cache=False) -> list:
         _say(f"[{i}/{len(chapters)}] {label}{ch.stem} ...")
         before = _figure_files(fig)
         run = execute_chapter(ch, nb, env=env, timeout=args.timeout)
+        if not run.ok:
+            run.error = _failure_text(run, args.timeout)
         after = _figure_files(fig)
         run.figures = sorted(f for f, t in after.items() if before.get(f) != t)
         _say(f"    {'ok' if run.ok else 'FAILED'} in {run.seconds:.1f} s"
@@ -357,6 +419,7 @@ def source_digest(validation_dir: Path, scale: str, package_dir=None) -> str:
 def run_validation(validation_dir: Path, args, *, only_claims=None, keyword=None) -> dict:
     """Run pytest on ``validation_dir`` with the claims plugin; write and return the summary."""
     from .report import build_summary, read_claims
+    partial = bool(only_claims or keyword)
     vdir = Path(args.results) / "_validation"
     vdir.mkdir(parents=True, exist_ok=True)
     claims_path, outcomes_path = vdir / "claims.jsonl", vdir / "outcomes.json"
@@ -377,14 +440,22 @@ def run_validation(validation_dir: Path, args, *, only_claims=None, keyword=None
     outcomes = json.loads(outcomes_path.read_text()) if outcomes_path.exists() else None
     if outcomes is None and proc.returncode not in (0, 5):
         raise RuntimeError(f"the validation suite did not run (pytest exit code {proc.returncode})")
+    if partial and proc.returncode == 5:          # pytest: no test collected
+        sel = " and ".join(x for x in (f"--only {','.join(only_claims)}" if only_claims else "",
+                                       f"-k {keyword!r}" if keyword else "") if x)
+        raise UsageError(f"{sel} selects no test of the validation suite {validation_dir}")
     summary = build_summary(outcomes, read_claims(claims_path), args.figures, scale=args.scale)
     summary["seconds"] = seconds
     summary["pytest_exit"] = proc.returncode
     summary["digest"] = source_digest(validation_dir, args.scale)
     summary["only_claims"] = only_claims
-    tmp = vdir / ".tmp-summary.json"
+    summary["keyword"] = keyword
+    summary["partial"] = partial
+    # a partial run never replaces the full verdicts that `reproduce` and `report` reuse
+    name = "partial.json" if partial else "summary.json"
+    tmp = vdir / f".tmp-{name}"
     tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, vdir / "summary.json")
+    os.replace(tmp, vdir / name)
     return summary
 
 
@@ -414,7 +485,7 @@ def _write_report(args, summary, chapters=None, timings=None):
 # verbs
 # --------------------------------------------------------------------------------------------
 def cmd_reproduce(args) -> int:
-    from .report import build_summary, load_summary
+    from .report import build_summary, is_partial, load_summary
     from .runner import LAST, chapter_prefix, discover_chapters, select_chapters
     t_all = time.perf_counter()
     chdir = _chapters_dir(args)
@@ -441,7 +512,7 @@ def cmd_reproduce(args) -> int:
         old = load_summary(args.results)
         digest = source_digest(vdir, args.scale)
         if (old is not None and not args.revalidate and old.get("digest") == digest
-                and not old.get("only_claims")):
+                and not is_partial(old)):
             _say(f"validation: sources unchanged since its run of {old.get('time')} at scale "
                  f"{args.scale}: verdicts reused (--revalidate to rerun)")
             summary = old
@@ -507,7 +578,11 @@ def cmd_validate(args) -> int:
     if args.only:
         shown["claims"] = {c: e for c, e in summary["claims"].items() if c in args.only}
     _print_table(shown)
-    _write_report(args, summary)
+    if summary["partial"]:
+        _say(f"partial run (--only/-k): verdicts in {Path(args.results) / '_validation'}"
+             "/partial.json; the full verdicts (summary.json) and the report are unchanged")
+    else:
+        _write_report(args, summary)
     _say(f"validation took {summary['seconds']:.1f} s (pytest exit code {summary['pytest_exit']})")
     return 0 if summary["pytest_exit"] in (0, 5) else 1
 
@@ -574,6 +649,8 @@ def cmd_notebook(args) -> int:
         raise UsageError(str(exc)) from None
     out = Path(args.out) if args.out else Path(args.figures) / f"{ch.stem}.ipynb"
     run = execute_chapter(ch, out, env=_env(args), timeout=args.timeout)
+    if not run.ok:
+        run.error = _failure_text(run, args.timeout)
     _say(f"{ch.stem}: {'ok' if run.ok else 'FAILED'} in {run.seconds:.1f} s"
          + (f": {run.error}" if run.error else "") + f" -> {run.notebook}")
     return 0 if run.ok else 1
@@ -606,6 +683,7 @@ def cmd_results(args) -> int:
     from .store import SCHEMA
     bad = 0
     foreign = []
+    corrupt = []
     _say(f"{'unit':<32} {'records':>7} {'corrupt':>7} {'total [s]':>10} {'per unit [s]':>12}")
     for name in names:
         keys = st.keys(name)
@@ -618,8 +696,11 @@ def cmd_results(args) -> int:
             if isinstance(meta, dict) and "schema" not in meta:
                 continue            # some other program's JSON file, not a store record
             nrec += 1
-            if meta is None or (args.verify and not st.verify(name, k)[0]):
+            ok, reason = (False, "sidecar unreadable") if meta is None else (
+                st.verify(name, k) if args.verify else (True, "ok"))
+            if not ok:
                 ncor += 1
+                corrupt.append(f"{name}/{k}: {reason}")
                 continue
             if meta.get("wall_time_s") is not None:
                 walls.append(float(meta["wall_time_s"]))
@@ -632,6 +713,8 @@ def cmd_results(args) -> int:
         _say(f"{name:<32} {nrec:>7} {ncor if args.verify else '-':>7} {tot:>10.1f} {per:>12.2f}")
     if foreign:
         _say(f"folders without store records (caches of other code): {', '.join(foreign)}")
+    for line in corrupt:
+        _say(f"corrupt (never used; recomputed by `thesis-repro reproduce`): {line}")
     return 1 if bad else 0
 
 
@@ -672,8 +755,12 @@ def _main(parser, argv) -> int:
         for attr in ("results", "figures"):
             if hasattr(args, attr):
                 setattr(args, attr, _dir(getattr(args, attr), attr))
+        _check_paths(args)
         return VERBS[args.verb](args)
     except UsageError as exc:
+        print(f"thesis-repro: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:            # a path that became unusable during the run: one line
         print(f"thesis-repro: error: {exc}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, asyncio.CancelledError):

@@ -334,17 +334,31 @@ def build_summary(outcomes: dict | None, claims: list[dict], figures_dir=None, *
             "time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
 
 
-def load_summary(results_dir=None) -> dict | None:
-    """The last validation summary (``<results>/_validation/summary.json``) or None."""
+def is_partial(summary: dict | None) -> bool:
+    """True for the summary of a validation run restricted by ``--only`` or ``-k``."""
+    return bool(summary) and bool(summary.get("partial") or summary.get("only_claims")
+                                  or summary.get("keyword"))
+
+
+def load_summary(results_dir=None, *, partial: bool = False) -> dict | None:
+    """The last full validation summary (``<results>/_validation/summary.json``) or None.
+
+    A summary of a partial run (``--only`` / ``-k``, :func:`is_partial`) never stands for the
+    full verdicts: it is returned only with ``partial=True`` (then from ``partial.json``, where
+    ``thesis-repro validate`` keeps it).
+    """
     root = Path(results_dir if results_dir is not None else
                 os.environ.get("THESIS_REPRO_RESULTS", "results"))
-    p = root / "_validation" / "summary.json"
+    p = root / "_validation" / ("partial.json" if partial else "summary.json")
     if not p.exists():
         return None
     try:
-        return json.loads(p.read_text())
+        s = json.loads(p.read_text())
     except ValueError:
         return None
+    if not isinstance(s, dict) or (not partial and is_partial(s)):
+        return None
+    return s
 
 
 def describe_claim(summary: dict | None, claim_id: str) -> str:

@@ -6,8 +6,11 @@ public function that takes a :class:`~thesis_repro.packing.Packing` or arrays th
 one of these guards first.  They are O(N): the fast path is one pairwise sum per array (a sum is
 finite only if every element is finite; NaN and inf propagate), and only when that sum is not
 finite is the array scanned for the first offending index.  Coincident grains (r_ij = 0 for a
-touching pair) are diagnosed where the distances are computed anyway (the numpy assembly of
-matrices) or when a kernel raises ``ZeroDivisionError`` (so the kernels keep their speed).
+touching pair) are diagnosed when a kernel raises ``ZeroDivisionError`` (so the kernels keep
+their speed) and where the distances are computed anyway (the numpy assembly of matrices), which
+also refuse nearly coincident grains (r_ij < ``NEAR_COINCIDENT`` (d_i + d_j)/2, whose normal is
+round-off).  A force kernel given nearly coincident grains returns the full-overlap repulsion
+along that round-off normal, which a relaxation then resolves like any other overlap.
 
 Every guard raises ``ValueError`` naming the array, the first bad index and how to fix it.
 """
@@ -31,6 +34,10 @@ def _first_bad(a: np.ndarray, bad: np.ndarray):
     return tuple(int(i) for i in idx), a[idx]
 
 
+def _fmt(idx) -> str:
+    return "[" + ", ".join(str(i) for i in idx) + "]"
+
+
 def check_finite(name: str, a, *, hint: str | None = None) -> np.ndarray:
     """Raise ValueError if the array ``a`` holds NaN or inf; returns ``a`` as an ndarray.
 
@@ -48,8 +55,7 @@ def check_finite(name: str, a, *, hint: str | None = None) -> np.ndarray:
     if not bad.any():            # only an overflow of the sum: every element is finite
         return a
     idx, val = _first_bad(a, bad)
-    where = idx[0] if len(idx) == 1 else list(idx)
-    raise ValueError(f"{name}{where} is {val} ({int(bad.sum())} non-finite entries); "
+    raise ValueError(f"{name}{_fmt(idx)} is {val} ({int(bad.sum())} non-finite entries); "
                      + (hint or "pass finite values"))
 
 
@@ -80,8 +86,7 @@ def check_masses(name: str, mass, n: int | None = None) -> np.ndarray:
                          f"{mass.shape}")
     if mass.size and not mass.min() > 0:
         idx, val = _first_bad(mass, ~(mass > 0))
-        where = idx[0] if len(idx) == 1 else list(idx)
-        raise ValueError(f"{name}{where} is {val}: masses must be > 0")
+        raise ValueError(f"{name}{_fmt(idx)} is {val}: {name} must be > 0")
     return mass
 
 
@@ -156,12 +161,13 @@ def check_matrix(name: str, A, shape: tuple | None = None):
 
 
 # --- coincident grains ---------------------------------------------------------------------
-def coincident_message(i: int, j: int, packing=None) -> str:
+def coincident_message(i: int, j: int, packing=None, r: float = 0.0) -> str:
     where = ""
     if packing is not None:
         where = f" at ({packing.q[i, 0]:.6g}, {packing.q[i, 1]:.6g})"
-    return (f"grains {i} and {j} of the packing coincide{where} (r_ij = 0, the contact normal "
-            "is undefined): move one of them (e.g. a random start from new_packing with "
+    what = ("coincide" + where + " (r_ij = 0, the contact normal is undefined)" if r == 0 else
+            f"nearly coincide{where} (r_ij = {r:.3g} d, the contact normal is round-off)")
+    return (f"grains {i} and {j} of the packing {what}: move one of them (e.g. a random start from new_packing with "
             "another seed, or packing.q[j, :2] += 1e-3) before computing forces")
 
 
@@ -192,8 +198,19 @@ def raise_if_coincident(packing):
         raise ValueError(coincident_message(*pair, packing))
 
 
-def check_no_coincident(r, i, j, packing=None):
-    """Raise ValueError if an already computed contact distance array ``r`` has a zero."""
-    if r.size and not r.min() > 0:
-        k = int(np.flatnonzero(~(r > 0))[0])
-        raise ValueError(coincident_message(int(i[k]), int(j[k]), packing))
+#: Relative distance r_ij / ((d_i + d_j)/2) below which the matrix assemblies refuse a contact:
+#: the normal n = r_ij / |r_ij| then carries the round-off eps L of the coordinates magnified by
+#: L / r_ij >~ 1e7 (a relative error of the normal above ~1e-8 for L ~ 5 d).
+NEAR_COINCIDENT = 1e-8
+
+
+def check_no_coincident(r, i, j, packing=None, dsum=None):
+    """Raise ValueError if a computed contact distance array ``r`` has a zero, or (with the
+    contact diameters ``dsum``) an entry below ``NEAR_COINCIDENT * dsum``."""
+    if not r.size:
+        return
+    bound = 0.0 if dsum is None else NEAR_COINCIDENT * dsum
+    bad = ~(r > bound)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise ValueError(coincident_message(int(i[k]), int(j[k]), packing, float(r[k])))

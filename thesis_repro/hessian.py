@@ -94,7 +94,7 @@ def pair_geometry(packing, model: ContactModel | None = None) -> dict:
     m = r < dsum
     xi = c.xi[m] * (c.touch[m, None] > 0)
     r = r[m]
-    check_no_coincident(r, c.pi[m], c.pj[m], packing)
+    check_no_coincident(r, c.pi[m], c.pj[m], packing, dsum[m])
     return dict(i=c.pi[m], j=c.pj[m], rx=rx[m], ry=ry[m], r=r, nx=rx[m] / r, ny=ry[m] / r,
                 xn=dsum[m] - r, xi=xi, k=k[m])
 

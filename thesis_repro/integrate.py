@@ -253,10 +253,16 @@ def velocity_verlet(packing, model: ContactModel, dt: float, nsteps: int, *,
     traj = np.zeros((max(nrec, 1), 2, n, 3))
     obs = np.zeros(4)
     loop = _vv_loop(model.static_key)
-    gamma, c.pi, c.pj, c.xi, c.touch, c.gref, nreb = loop(
-        packing.q, packing.v, acc, F, packing.diam, gm, packing.L, packing.gamma,
-        float(gamma_dot), dt, nsteps, c.pi, c.pj, c.xi, c.touch, model.params(), c.qref,
-        c.gref, c.skin_used, obs, traj, record_every)
+    try:
+        gamma, c.pi, c.pj, c.xi, c.touch, c.gref, nreb = loop(
+            packing.q, packing.v, acc, F, packing.diam, gm, packing.L, packing.gamma,
+            float(gamma_dot), dt, nsteps, c.pi, c.pj, c.xi, c.touch, model.params(), c.qref,
+            c.gref, c.skin_used, obs, traj, record_every)
+    except ZeroDivisionError:   # entry state checked above: grains met at r = 0 while blowing up
+        raise FloatingPointError(
+            f"velocity Verlet diverged (the packing is left in an invalid state): dt = {dt} t0 "
+            "is above the stability limit ~2/omega_max of the stiffest contact; use a smaller dt "
+            "and restart from a copy") from None
     packing.gamma = gamma
     c.nbuild += nreb
     return traj[:nrec] if record_every else None
@@ -379,6 +385,15 @@ def _fire_loop(static_key):
     return loop
 
 
+def _raise_if_coincident_at_entry(packing, q_entry):
+    """ValueError if two grains coincided in the state a loop started from (not one it reached)."""
+    from .neighbors import Contacts
+    start = packing.copy()
+    start.q[:] = q_entry
+    start.contacts = Contacts(packing.contacts.skin)
+    raise_if_coincident(start)
+
+
 def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000,
          params: FireParams = FireParams(), raise_on_failure: bool = False) -> RelaxStatus:
     """Relax ``packing`` in place with FIRE until max |F~_i^alpha| < tol (Sec. 2.3.1).
@@ -406,13 +421,14 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
     obs = np.zeros(4)
     loop = _fire_loop(model.static_key)
     p = params
+    q_entry = packing.q.copy()      # O(N): tells a bad input from a divergence if r_ij = 0 occurs
     try:
         it, fmax, c.pi, c.pj, c.xi, c.touch, c.gref = loop(
             packing.q, F, packing.diam, packing.gmass, packing.L, packing.gamma, c.pi, c.pj,
             c.xi, c.touch, model.params(), c.qref, c.gref, c.skin_used, tol, max_iter, p.dt_ini,
             p.dt_max, p.f_inc, p.f_dec, p.f_chi, p.chi_start, p.n_min, obs)
     except ZeroDivisionError:
-        raise_if_coincident(packing)        # the real cause before blaming dt_max
+        _raise_if_coincident_at_entry(packing, q_entry)  # the real cause before blaming dt_max
         it, fmax = -1, math.inf
     if not math.isfinite(fmax) or not np.all(np.isfinite(packing.q)):
         # an explicit step above the stability limit 2/omega_max blows the state up

@@ -199,7 +199,7 @@ def contact_arrays(packing, model: ContactModel, *, xn_floor: float | None = Non
     i, j = pi[m], pj[m]
     rx, ry, k, dsum = rx[m], ry[m], k[m], dsum[m]
     r = np.sqrt(r2[m])
-    check_no_coincident(r, i, j, packing)
+    check_no_coincident(r, i, j, packing, dsum)
     n = np.stack([rx / r, ry / r], axis=1)
     u = np.stack([n[:, 1], -n[:, 0]], axis=1)
     xn = dsum - r

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .guards import check_finite, check_masses, check_real
 from .neighbors import Contacts
 
 SIZE_RATIO = 1.4
@@ -105,18 +106,15 @@ class Packing:
             a = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
             if a.shape != (n,):
                 raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
-            if not np.all(np.isfinite(a)) or np.any(a <= 0):
-                raise ValueError(f"{name} must be finite and > 0")
+            check_masses(name, a)               # finite and > 0, first bad index named
             setattr(self, name, a)
         for name in ("q", "v"):
-            if not np.all(np.isfinite(getattr(self, name))):
-                raise ValueError(f"{name} contains non-finite values")
-        if not (math.isfinite(self.L) and self.L > 0):
-            raise ValueError(f"L must be finite and > 0, got {self.L}")
-        if not math.isfinite(self.gamma):
-            raise ValueError(f"gamma must be finite, got {self.gamma}")
-        self.L = float(self.L)
-        self.gamma = float(self.gamma)
+            check_finite(name, getattr(self, name), hint=f"pass finite {name}")
+        L = check_real("L", self.L)
+        if not L > 0:
+            raise ValueError(f"L must be finite and > 0, got {L}")
+        self.L = L
+        self.gamma = check_real("gamma", self.gamma)
 
     # --- derived quantities --------------------------------------------------------------
     @property

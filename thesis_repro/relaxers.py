@@ -77,6 +77,8 @@ def newton_polish(packing, model: ContactModel, tol: float, *, max_iter: int = 2
     tol = _check_dt(tol, "tol")
     max_iter = _check_count("max_iter", max_iter, 1)
     _check_model(model)
+    from .guards import check_packing
+    check_packing(packing)
     backup = packing.copy()
     F, res = _residual(packing, model)
     it = 0

@@ -645,3 +645,156 @@ def test_sweep_empty_points(tmp_path):
     """Correct result: no points, nothing computed, no records."""
     res = run_sweep(_unit, [], name="s", store=Store(tmp_path), workers=1, progress=False)
     assert res.ok and res.records == [] and res.computed == 0
+
+
+# --------------------------------------------------------------------------------------------
+# CLI (in-process through cli.main; nothing long may start before the error)
+# --------------------------------------------------------------------------------------------
+from thesis_repro import cli  # noqa: E402
+
+CHAPTER = '''
+# %%
+open({marker!r}, "w").write("ran")
+'''
+
+
+@pytest.fixture
+def proj(tmp_path):
+    """A chapters folder whose only chapter leaves a marker file if it is ever executed, a
+    validation folder with one trivial test, a regular file (a path that cannot be a folder) and
+    a folder nothing can be created in (/proc, also for root)."""
+    (tmp_path / "chapters").mkdir()
+    marker = tmp_path / "ran.txt"
+    (tmp_path / "chapters" / "ch2_probe.py").write_text(CHAPTER.format(marker=str(marker)))
+    (tmp_path / "validation").mkdir()
+    (tmp_path / "validation" / "test_v.py").write_text("def test_C21_ok():\n    assert True\n")
+    (tmp_path / "afile").write_text("x")
+    return tmp_path
+
+
+def _run(argv, capsys):
+    rc = cli.main([str(a) for a in argv])
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def _one_line_exit_2(rc, err, *needles):
+    assert rc == 2, err
+    assert err.count("\n") == 1 and err.startswith("thesis-repro: error:"), err
+    assert "Traceback" not in err
+    for n in needles:
+        assert n in err, err
+
+
+UNWRITABLE = "/proc/thesis-repro-cannot-exist"
+
+
+@pytest.mark.parametrize("argv, needles", [
+    (["reproduce", "--results", "{f}/sub"], ["results folder", "is not a folder"]),
+    (["reproduce", "--figures", "{f}/sub"], ["figures folder", "is not a folder"]),
+    (["reproduce", "--figures", UNWRITABLE], ["figures folder", "not writable"]),
+    (["reproduce", "--results", UNWRITABLE + "/r"], ["results folder", "not writable"]),
+    (["reproduce", "--report", "{f}/rep"], ["report folder", "is not a folder"]),
+    (["reproduce", "--results", "{f}"], ["results", "is not a folder"]),
+    (["figures", "--figures", "{f}/x"], ["figures folder"]),
+    (["figures", "--figures", UNWRITABLE], ["not writable"]),
+    (["validate", "--results", "{f}/v"], ["results folder"]),
+    (["validate", "--report", UNWRITABLE], ["report folder", "not writable"]),
+    (["notebook", "ch2", "--out", "{f}/nb.ipynb"], ["--out folder", "is not a folder"]),
+    (["notebook", "ch2", "--out", UNWRITABLE + "/nb.ipynb"], ["--out folder", "not writable"]),
+    (["notebook", "ch2", "--out", "{d}"], ["is a folder"]),
+    (["notebook", "ch2", "--figures", UNWRITABLE], ["figures folder"]),
+    (["bench", "--results", "{f}/b", "--json", "{f}"], ["results folder"]),
+    (["bench", "--json", "{d}/none.json"], ["does not exist"]),
+    (["bench", "--json", "{f}"], ["not a pytest-benchmark JSON"]),
+    (["bench", "--json", "{f}", "--markdown", UNWRITABLE + "/b.md"], ["--markdown folder"]),
+    (["report", "--report", "{f}/r"], ["report folder"]),
+    (["figures", "--timeout", "inf"], ["--timeout"]),
+    (["figures", "--timeout", "nan"], ["--timeout"]),
+    (["notebook", "ch2", "--timeout", "0"], ["--timeout"]),
+    (["reproduce", "--only", ","], ["--only"]),
+    (["validate", "--only", "C0"], ["unknown claim id"]),
+])
+def test_cli_bad_paths_one_line_before_work(proj, argv, needles, capsys):
+    full = [a.format(f=proj / "afile", d=proj) for a in argv]
+    if full[0] in ("reproduce", "figures", "notebook"):
+        full += ["--chapters", proj / "chapters"]
+    if full[0] in ("reproduce", "validate"):
+        full += ["--validation", proj / "validation"]
+    if "--results" not in full:
+        full += ["--results", proj / "res"]
+    if "--figures" not in full and full[0] != "bench":
+        full += ["--figures", proj / "fig"]
+    rc, _, err = _run(full, capsys)
+    _one_line_exit_2(rc, err, *needles)
+    assert not (proj / "ran.txt").exists()          # the chapter never started
+
+
+@pytest.mark.parametrize("verb", ["reproduce", "figures", "validate", "notebook"])
+def test_cli_scale_from_environment(proj, verb, monkeypatch, capsys):
+    monkeypatch.setenv("THESIS_REPRO_SCALE", "huge")
+    argv = [verb] + (["ch2"] if verb == "notebook" else []) + [
+        "--results", proj / "res", "--figures", proj / "fig"]
+    argv += (["--chapters", proj / "chapters"] if verb != "validate" else
+             ["--validation", proj / "validation"])
+    rc, _, err = _run(argv, capsys)
+    _one_line_exit_2(rc, err, "unknown scale 'huge'", "THESIS_REPRO_SCALE", "quick, paper")
+    assert not (proj / "ran.txt").exists()
+
+
+def test_cli_results_env_is_a_file(proj, monkeypatch, capsys):
+    monkeypatch.setenv("THESIS_REPRO_RESULTS", str(proj / "afile"))
+    rc, _, err = _run(["results"], capsys)
+    _one_line_exit_2(rc, err, "is not a folder")
+
+
+def test_cli_results_verify_names_corrupt_records(proj, capsys):
+    st = Store(proj / "res")
+    for seed in (1, 2, 3):
+        st.save("units", {"seed": seed}, {"w": np.arange(3.0)}, scalars={"G": 0.5})
+    _edit_sidecar(st, "units", {"seed": 2}, lambda m: m["scalars"].__setitem__("G", 0.7))
+    npz = st.paths("units", unit_key("units", {"seed": 3}))[0]
+    npz.write_bytes(npz.read_bytes()[:-3] + b"xyz")
+    rc, out, _ = _run(["results", "--verify", "--results", proj / "res"], capsys)
+    k2, k3 = unit_key("units", {"seed": 2}), unit_key("units", {"seed": 3})
+    assert rc == 1
+    assert f"units/{k2}: sidecar values checksum mismatch" in out
+    assert f"units/{k3}: arrays checksum mismatch" in out
+    assert unit_key("units", {"seed": 1}) not in out
+
+
+def test_cli_results_clean_store_exit_0(proj, capsys):
+    Store(proj / "res").save("units", {"seed": 1}, {"w": np.zeros(2)})
+    rc, out, _ = _run(["results", "--verify", "--results", proj / "res"], capsys)
+    assert rc == 0 and "corrupt (never used" not in out
+
+
+def test_cli_validate_keyword_selecting_nothing(proj, capsys):
+    """``validate -k zzz``: exit 2 in one line, and the full verdicts are not replaced."""
+    vdir = proj / "res" / "_validation"
+    vdir.mkdir(parents=True)
+    full = {"claims": {}, "partial": False, "digest": "d", "marker": "full run"}
+    (vdir / "summary.json").write_text(json.dumps(full))
+    rc, _, err = _run(["validate", "-k", "zzz", "--validation", proj / "validation",
+                       "--results", proj / "res", "--figures", proj / "fig"], capsys)
+    _one_line_exit_2(rc, err, "-k 'zzz' selects no test")
+    assert json.loads((vdir / "summary.json").read_text())["marker"] == "full run"
+
+
+def test_cached_edited_value_recomputed(tmp_path):
+    """The example of a number edited in a cached chapter result (it reached a figure title):
+    the sidecar checksum catches it and the value is recomputed, not used."""
+    from thesis_repro.cached import cached
+    st = Store(tmp_path)
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return {"G": 0.0019, "title": "G = 0.0019"}
+    assert cached("ch3_probe", {"n": 16}, compute, store=st)["G"] == 0.0019
+    name, key = "ch3_probe", st.keys("ch3_probe")[0]
+    js = st.paths(name, key)[1]
+    js.write_text(js.read_text().replace("0.0019", "-0.0086"))
+    with pytest.warns(CorruptRecordWarning, match=r"ch3_probe/[0-9a-f]{24} is corrupt"):
+        value = cached("ch3_probe", {"n": 16}, compute, store=st)
+    assert value == {"G": 0.0019, "title": "G = 0.0019"} and len(calls) == 2

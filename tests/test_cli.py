@@ -179,6 +179,35 @@ def test_validate_table(project, reproduced, capsys):
     assert "C1 " not in out.split("validation took")[0].split("\n", 1)[1]  # only C21 listed
 
 
+def test_partial_validate_keeps_full_verdicts(project, reproduced, capsys):
+    """A partial validate (-k) goes to partial.json; the full verdicts, which a later reproduce
+    reuses and reports, are untouched."""
+    vsum = project / "results" / "_validation" / "summary.json"
+    before = vsum.read_text()
+    rc = main(_args(project, "validate", "--validation", str(project / "validation"),
+                    "-k", "zero_modes"))
+    out = capsys.readouterr().out
+    assert rc == 0 and "partial run" in out and vsum.read_text() == before
+    assert json.loads((vsum.parent / "partial.json").read_text())["keyword"] == "zero_modes"
+    rc = main(_args(project, "reproduce", "--chapters", str(project / "chapters"),
+                    "--validation", str(project / "validation")))
+    out = capsys.readouterr().out
+    assert rc == 0 and "verdicts reused" in out
+    md = (project / "figures" / "report.md").read_text()
+    assert "| C1 |" in md and "reproduced" in md
+
+
+def test_timeout_names_chapter_and_limit(tmp_path, capsys):
+    ch = tmp_path / "chapters"
+    ch.mkdir()
+    (ch / "ch2_sleepy.py").write_text("# %%\nimport time\ntime.sleep(120)\n")
+    rc = main(["notebook", "ch2", "--chapters", str(ch), "--timeout", "4", "--figures",
+               str(tmp_path / "fig"), "--results", str(tmp_path / "res")])
+    out = capsys.readouterr().out
+    assert rc == 1 and "ch2_sleepy exceeded the time limit of 4 s (--timeout)" in out, out
+    assert "----" not in out
+
+
 def test_notebook(project, tmp_path, capsys):
     out_nb = tmp_path / "nb.ipynb"
     rc = main(_args(project, "notebook", "ch2", "--chapters", str(project / "chapters"),

@@ -217,7 +217,9 @@ def test_matrices_refuse_nearly_coincident(fb):
 
 @pytest.mark.parametrize("kw, match", [
     (dict(v=np.zeros((3, 3))), r"v and dq must have shape \(16, 3\)"),
-    (dict(dq=np.full((16, 3), np.nan)), r"v and dq must be finite"),
+    (dict(dq=np.full((16, 3), np.nan)), r"dq\[0, 0\] is nan"),
+    (dict(v=np.where(np.arange(48).reshape(16, 3) == 7, np.inf, 0.0)), r"v\[2, 1\] is inf"),
+    (dict(dq=np.zeros((16, 2))), r"v and dq must have shape \(16, 3\)"),
     (dict(gamma_dot=math.nan), r"gamma_dot must be finite"),
     (dict(doffset=math.inf), r"doffset must be finite"),
 ])
@@ -322,6 +324,16 @@ def test_fire_unstable_dt_blames_dt_max(fb):
     step_strain(p, 1e-3)
     with pytest.raises(FloatingPointError, match=r"dt_max = 0.1 t0 is above the stability"):
         fire(p, thesis_harmonic(100.0), 1e-10)
+
+
+@pytest.mark.parametrize("dt", [3.0, 50.0])
+def test_damped_unstable_dt_blames_dt(fb, dt):
+    """Damped dynamics with dt above the explicit limit 2/omega_max (omega_max ~ 2 t0^-1 for
+    k_N = m = 1): the error names dt, the real cause, instead of a NaN residual or status."""
+    p = fb.copy()
+    step_strain(p, 1e-3)
+    with pytest.raises(FloatingPointError, match=rf"dt = {dt} t0 is above the stability limit"):
+        relax_damped(p, MODEL, 1e-10, dt=dt, max_steps=10_000)
 
 
 def test_fire_cap_reports_status(fb):

@@ -3,9 +3,12 @@
 The numba kernels do no checking (a NaN coordinate makes ``r^2 < ((d_i + d_j)/2)^2`` False, so
 the grain silently loses its contacts; two grains at the same point divide by r = 0).  Every
 public function that takes a :class:`~thesis_repro.packing.Packing` or arrays therefore calls
-one of these guards first.  They are O(N): the fast path is one pairwise sum per array (a sum is
-finite only if every element is finite; NaN and inf propagate), and only when that sum is not
-finite is the array scanned for the first offending index.  Coincident grains (r_ij = 0 for a
+one of these guards first.  They are O(N): the state of a packing is checked by one compiled pass
+over the bit patterns of its arrays (a float64 is non-finite iff its exponent bits are all set;
+it is finite and > 0 iff its bits, read as a signed int64, lie in (0, 0x7FF0...)), integer
+compares that vectorise; other arrays by one pairwise sum (finite only if every element is
+finite: NaN and inf propagate).  Only when that fast test fails is the array scanned for the
+first offending index.  Coincident grains (r_ij = 0 for a
 touching pair) are diagnosed when a kernel raises ``ZeroDivisionError`` (so the kernels keep
 their speed) and where the distances are computed anyway (the numpy assembly of matrices), which
 also refuse nearly coincident grains (r_ij < ``NEAR_COINCIDENT`` (d_i + d_j)/2, whose normal is
@@ -19,6 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 __all__ = ["check_finite", "check_packing", "check_matrix", "check_positive", "check_real",
            "check_masses", "coincident_pair", "check_no_coincident", "raise_if_coincident",
@@ -44,11 +48,14 @@ def check_finite(name: str, a, *, hint: str | None = None) -> np.ndarray:
     The message names ``name``, the first bad index and ``hint`` (how to fix it).
     """
     a = np.asarray(a)
-    if a.dtype.kind not in "fc":
+    if a.dtype == np.float64 and a.flags.c_contiguous:
+        if not _nonfinite(a):           # compiled bit test (module docstring)
+            return a
+    elif a.dtype.kind not in "fc":
         if a.dtype.kind in "iub":
             return a
         raise ValueError(f"{name} must be a numeric array, got dtype {a.dtype}")
-    if a.size == 0 or math.isfinite(float(np.abs(np.sum(a))) if a.dtype.kind == "c"
+    elif a.size == 0 or math.isfinite(float(np.abs(np.sum(a))) if a.dtype.kind == "c"
                                     else float(np.sum(a))):
         return a
     bad = ~np.isfinite(a)
@@ -90,15 +97,76 @@ def check_masses(name: str, mass, n: int | None = None) -> np.ndarray:
     return mass
 
 
-def check_packing(packing, name: str = "packing"):
+_EXP = np.int64(0x7FF0000000000000)       # exponent bits of a float64 (all set: inf or NaN)
+_ABS = np.int64(0x7FFFFFFFFFFFFFFF)       # every bit but the sign
+
+
+@njit(cache=True, nogil=True)
+def _nonfinite(a):
+    b = a.reshape(-1).view(np.int64)
+    bad = False
+    for k in range(b.shape[0]):
+        bad |= (b[k] & _ABS) >= _EXP
+    return bad
+
+
+@njit(cache=True, nogil=True)
+def _not_positive(a):
+    b = a.view(np.int64)
+    bad = False
+    for k in range(b.shape[0]):
+        bad |= (b[k] <= 0) | (b[k] >= _EXP)      # <= 0: sign bit set or +0.0
+    return bad
+
+
+@njit(cache=True, nogil=True)
+def _state_code(q, v, diam, mass, inertia, xi, history):
+    """0 if the shapes agree, q, v (and xi if ``history``) are finite and diam, mass, inertia
+    finite and > 0; else a nonzero code (the slow path then says what failed)."""
+    n = q.shape[0]
+    if (q.shape[1] != 3 or v.shape[0] != n or v.shape[1] != 3 or diam.shape[0] != n
+            or mass.shape[0] != n or inertia.shape[0] != n or xi.shape[1] != 2):
+        return 5
+    if _nonfinite(q):
+        return 1
+    if _nonfinite(v):
+        return 2
+    if _not_positive(diam) or _not_positive(mass) or _not_positive(inertia):
+        return 3
+    if history and _nonfinite(xi):
+        return 4
+    return 0
+
+
+_PACKING = []
+
+
+def check_packing(packing, name: str = "packing", *, history: bool = True):
     """Validate a Packing's state before a kernel sees it (O(N); module docstring).
 
-    Checks the type, consistent shapes, finite q, v and tangential histories xi, finite
-    positive diam, mass, inertia and L, and a finite gamma.  Returns ``packing``.
+    Checks the type, consistent shapes, finite q, v and (if ``history``, i.e. the model reads
+    them) the tangential histories xi, finite positive diam, mass, inertia and L, and a finite
+    gamma.  Returns ``packing``.
     """
-    from .packing import Packing
-    if not isinstance(packing, Packing):
+    if not _PACKING:
+        from .packing import Packing
+        _PACKING.append(Packing)
+    if not isinstance(packing, _PACKING[0]):
         raise ValueError(f"{name} must be a Packing, got {type(packing).__name__}")
+    g, L = packing.gamma, packing.L
+    if not (isinstance(L, float) and 0.0 < L < math.inf and isinstance(g, float)
+            and -math.inf < g < math.inf):
+        return _check_packing_slow(packing, name)
+    try:
+        code = _state_code(packing.q, packing.v, packing.diam, packing.mass, packing.inertia,
+                           packing.contacts.xi, history)
+    except Exception:  # noqa: BLE001 - another dtype, layout or ndim: the slow path says which
+        code = -1
+    return packing if code == 0 else _check_packing_slow(packing, name, history)
+
+
+def _check_packing_slow(packing, name, history=True):
+    """The checks of :func:`check_packing` one by one, each naming what failed."""
     q = packing.q
     n = q.shape[0] if q.ndim == 2 else -1
     if q.ndim != 2 or q.shape[1] != 3:
@@ -123,10 +191,16 @@ def check_packing(packing, name: str = "packing"):
         raise ValueError(f"{name}.gamma must be finite, got {g!r} (the strain sets the "
                          "Lees-Edwards offset gamma L)")
     xi = packing.contacts.xi
-    if xi.size:
+    if xi.ndim != 2 or xi.shape[1] != 2:
+        raise ValueError(f"{name}.contacts.xi must have shape (P, 2), got {xi.shape}")
+    if history and xi.size:
         check_finite(f"{name}.contacts.xi", xi,
                      hint="the tangential history must be finite; reset it with "
                           "packing.contacts.xi[:] = 0 or rebuild the packing")
+    for attr in ("q", "v", "diam", "mass", "inertia"):
+        if np.asarray(getattr(packing, attr)).dtype != np.float64:
+            raise ValueError(f"{name}.{attr} must be a float64 array, got dtype "
+                             f"{np.asarray(getattr(packing, attr)).dtype}")
     return packing
 
 
@@ -137,7 +211,8 @@ def check_matrix(name: str, A, shape: tuple | None = None):
         if shape is not None and A.shape != tuple(shape):
             raise ValueError(f"{name} must have shape {tuple(shape)}, got {A.shape}")
         data = A.data
-        if data.size and not math.isfinite(float(np.sum(data))):
+        if data.size and (_nonfinite(data) if data.dtype == np.float64 and data.flags.c_contiguous
+                          else not math.isfinite(float(np.sum(data)))):
             Acoo = A.tocoo()
             bad = ~np.isfinite(Acoo.data)
             if bad.any():

@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from .forces import force_kernel, max_abs
-from .guards import check_packing, check_real, raise_if_coincident
+from .guards import _nonfinite, check_finite, check_packing, check_real, raise_if_coincident
 from .model import ContactModel
 from .neighbors import rebuild_pairs
 
@@ -162,7 +162,8 @@ def _vv_loop(static_key):
 def _prepare(packing, model):
     if not isinstance(model, ContactModel):
         raise ValueError(f"model must be a ContactModel, got {type(model).__name__}")
-    check_packing(packing)          # the kernels do not check: a NaN grain loses its contacts
+    check_packing(packing, history=model.frictional)   # kernels do not check: a NaN grain
+    #                                                  # would silently lose its contacts
     packing.ensure_contacts()
     return packing.contacts
 
@@ -196,12 +197,14 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
     c = _prepare(packing, model)
     gamma_dot, doffset = check_real("gamma_dot", gamma_dot), check_real("doffset", doffset)
     n = packing.n
-    v = packing.v if v is None else np.ascontiguousarray(v, dtype=np.float64)
-    dq = np.zeros((n, 3)) if dq is None else np.ascontiguousarray(dq, dtype=np.float64)
+    if v is not None:               # packing.v itself was checked by _prepare
+        v = check_finite("v", np.ascontiguousarray(v, dtype=np.float64))
+    if dq is not None:
+        dq = check_finite("dq", np.ascontiguousarray(dq, dtype=np.float64))
+    v = packing.v if v is None else v
+    dq = np.zeros((n, 3)) if dq is None else dq
     if v.shape != (n, 3) or dq.shape != (n, 3):
         raise ValueError(f"v and dq must have shape ({n}, 3)")
-    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(dq))):
-        raise ValueError("v and dq must be finite")
     F = np.empty((n, 3))
     obs = np.zeros(4)
     kernel = force_kernel(model.static_key)
@@ -259,10 +262,12 @@ def velocity_verlet(packing, model: ContactModel, dt: float, nsteps: int, *,
             float(gamma_dot), dt, nsteps, c.pi, c.pj, c.xi, c.touch, model.params(), c.qref,
             c.gref, c.skin_used, obs, traj, record_every)
     except ZeroDivisionError:   # entry state checked above: grains met at r = 0 while blowing up
+        gamma = math.nan
+    if not math.isfinite(gamma) or _nonfinite(packing.q) or _nonfinite(packing.v):
         raise FloatingPointError(
             f"velocity Verlet diverged (the packing is left in an invalid state): dt = {dt} t0 "
             "is above the stability limit ~2/omega_max of the stiffest contact; use a smaller dt "
-            "and restart from a copy") from None
+            "and restart from a copy")
     packing.gamma = gamma
     c.nbuild += nreb
     return traj[:nrec] if record_every else None

@@ -234,7 +234,7 @@ def test_forces_model_type(fb):
 
 
 def test_forces_not_a_packing():
-    with pytest.raises((ValueError, AttributeError)):
+    with pytest.raises(ValueError, match=r"packing must be a Packing, got ndarray"):
         evaluate_forces(np.zeros((4, 3)), MODEL)
 
 
@@ -272,6 +272,8 @@ def test_forces_balanced_state_sums_to_zero(fb):
     (lambda p: velocity_verlet(p, MODEL, 0.01, 1, gamma_dot=math.inf), r"gamma_dot must be "
                                                                           r"finite"),
     (lambda p: step_strain(p, math.nan), r"dgamma must be finite"),
+    (lambda p: relax_to_fb(p, MODEL, 1e-10, switch_tol=math.nan), r"switch_tol must be finite"),
+    (lambda p: fire(p, MODEL, 1e-10, params="thesis"), r"params must be a FireParams"),
     (lambda p: step_strain(p, "0.1"), None),                    # a numeric string is a number
 ])
 def test_relaxer_arguments(fb, call, match):
@@ -422,6 +424,12 @@ def test_spectrum_nan_matrix():
     (lambda: modes.participation_ratio(np.ones((4, 2))), r"R must have 3N rows"),
     (lambda: modes.participation_fractions(np.ones(6)), r"R must have 3N rows"),
     (lambda: modes.binned_average([np.ones(3)], [np.ones(2)]), r"matching shapes"),
+    (lambda: modes.density_of_states(np.ones(3), 3, [2.0, 1.0, 3.0]), r"edges must be a 1-d, "
+                                                                       r"strictly increasing"),
+    (lambda: modes.binned_average(np.ones(3), np.ones(3), [0.0, np.nan]), r"edges\[1\] is nan"),
+    (lambda: modes.participation_ratio(np.full((6, 2), np.nan)), r"R\[0, 0\] is nan"),
+    (lambda: modes.participation_fractions(np.where(np.eye(6)[:, :2] > 0, np.inf, 1.0)),
+     r"R\[0, 0\] is inf"),
 ])
 def test_spectral_helpers(call, match):
     with pytest.raises(ValueError, match=match):
@@ -497,6 +505,7 @@ def test_linear_response_correct_sign(fb):
     (lambda p: ch4.lambda_min(spoil(p, "q", (2, 1), np.nan), MODEL), r"packing\.q\[2, 1\]"),
     (lambda p: ch4.rigidity(spoil(p, "gamma", None, np.nan), MODEL), r"packing\.gamma must "
                                                                       r"be finite"),
+    (lambda p: rigidity.linear_response(p, "hooke"), r"model must be a ContactModel"),
     (lambda p: rigidity.simulated_rigidity(p, MODEL, dgamma=0.0), r"dgamma"),
     (lambda p: rigidity.simulated_rigidity(p, MODEL, dgamma=math.nan), r"dgamma"),
 ])

@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["check_finite", "check_packing", "check_matrix", "check_positive", "check_real",
-           "check_masses", "coincident_pair", "check_no_coincident", "raise_if_coincident",
+           "check_masses", "check_model", "check_edges", "coincident_pair", "check_no_coincident", "raise_if_coincident",
            "coincident_message"]
 
 _STATE_HINT = ("pass a finite state: restart from a finite copy of the packing (a state turns "
@@ -233,6 +233,23 @@ def check_matrix(name: str, A, shape: tuple | None = None):
     check_finite(name, a, hint="the matrix of a non-finite state is meaningless: check the "
                                "packing (thesis_repro.guards.check_packing)")
     return A
+
+
+def check_model(model, name: str = "model"):
+    """A :class:`~thesis_repro.model.ContactModel` (ValueError naming ``name`` otherwise)."""
+    from .model import ContactModel
+    if not isinstance(model, ContactModel):
+        raise ValueError(f"{name} must be a ContactModel (e.g. thesis_harmonic(1.0)), got "
+                         f"{type(model).__name__}")
+    return model
+
+
+def check_edges(edges, name: str = "edges") -> np.ndarray:
+    """Finite, strictly increasing bin edges (at least two)."""
+    e = check_finite(name, np.asarray(edges, dtype=np.float64))
+    if e.ndim != 1 or e.size < 2 or not np.all(np.diff(e) > 0):
+        raise ValueError(f"{name} must be a 1-d, strictly increasing array of >= 2 bin edges")
+    return e
 
 
 # --- coincident grains ---------------------------------------------------------------------

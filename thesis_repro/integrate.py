@@ -421,6 +421,8 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
     """
     tol = _check_dt(tol, "tol")
     max_iter = _check_count("max_iter", max_iter)
+    if not isinstance(params, FireParams):
+        raise ValueError(f"params must be a FireParams, got {type(params).__name__}")
     c = _prepare(packing, model)
     F = np.empty((packing.n, 3))
     obs = np.zeros(4)

@@ -27,7 +27,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from .guards import check_masses, check_matrix
+from .guards import check_edges, check_finite, check_masses, check_matrix
 
 #: zero-mode threshold lambda t0^2/m (Sec. 3.3.2)
 ZERO_MODE_THRESHOLD = 1e-12
@@ -341,7 +341,7 @@ def density_of_states(omegas, n_modes, edges=None):
     D : ndarray (n_bins,)
         Density [t0]: sum over samples of counts / (sum over samples of 3N * bin width).
     """
-    edges = log_bin_edges() if edges is None else np.asarray(edges, dtype=np.float64)
+    edges = log_bin_edges() if edges is None else check_edges(edges)
     om = _collect(omegas)
     nm = np.broadcast_to(np.asarray(n_modes), (len(om),))
     if np.any(nm <= 0):
@@ -356,7 +356,7 @@ def density_of_states(omegas, n_modes, edges=None):
 def binned_average(omegas, values, edges=None) -> np.ndarray:
     """Conditional average sum_n v_n delta(omega - omega_n) / sum_n delta(omega - omega_n)
     on the log bins (Eqs. 3.53-3.54, D.2); 0 in empty bins, as in the thesis."""
-    edges = log_bin_edges() if edges is None else np.asarray(edges, dtype=np.float64)
+    edges = log_bin_edges() if edges is None else check_edges(edges)
     om = _collect(omegas)
     va = _collect(values)
     if len(om) != len(va) or any(a.shape != b.shape for a, b in zip(om, va)):
@@ -373,7 +373,7 @@ def binned_average(omegas, values, edges=None) -> np.ndarray:
 def participation_fractions(R) -> tuple[np.ndarray, np.ndarray]:
     """psi_n^T and psi_n^R of Eqs. (3.51)-(3.52) from right eigenvectors (columns, order
     x0, y0, l0, ...), each normalised to unit norm first (dimensionless)."""
-    R = np.asarray(R)
+    R = check_finite("R", np.asarray(R))
     if R.ndim != 2 or R.shape[0] % 3:
         raise ValueError(f"R must have 3N rows, got shape {R.shape}")
     w = np.abs(R) ** 2
@@ -386,7 +386,7 @@ def participation_fractions(R) -> tuple[np.ndarray, np.ndarray]:
 def participation_ratio(R) -> np.ndarray:
     """p_n = (sum_i |R_n,i|^2)^2 / (N sum_i |R_n,i|^4) of Eq. (D.1), |R_n,i| the 3-vector norm
     of grain i's block (1/N for a mode on one grain, ~1 for an extended mode)."""
-    R = np.asarray(R)
+    R = check_finite("R", np.asarray(R))
     if R.ndim != 2 or R.shape[0] % 3:
         raise ValueError(f"R must have 3N rows, got shape {R.shape}")
     n = R.shape[0] // 3

@@ -148,7 +148,7 @@ def relax_to_fb(packing, model: ContactModel, tol: float, *, method: str = "fire
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    tol = _check_dt(tol, "tol")
+    tol, switch_tol = _check_dt(tol, "tol"), _check_dt(switch_tol, "switch_tol")
     if method == "damped":
         return relax_damped(packing, model, tol, max_steps=damped_max_steps)
     if method == "fire":

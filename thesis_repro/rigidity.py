@@ -36,7 +36,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .geometry import pair_separation
-from .guards import check_finite, check_matrix, check_packing
+from .guards import check_finite, check_matrix, check_model, check_packing
 from .modes import ZERO_MODE_THRESHOLD, UnjammedWarning, eigenmodes
 from .rattlers import touching_pairs
 
@@ -618,7 +618,7 @@ def linear_response(packing, model, *, provider=None, mass=None, keep=None,
         If the packing is not jammed (no rigid backbone after rattler removal, a hypostatic
         backbone, or forces at the F_Th noise level; see :func:`jamming_check`).
     """
-    check_packing(packing)
+    check_packing(packing), check_model(model)
     msg = unjammed_message(packing, model=model)
     if msg is not None:
         raise ValueError(msg)

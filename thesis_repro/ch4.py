@@ -298,7 +298,9 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
     if method not in ("auto", "dense", "shift-invert"):
         raise ValueError(f"method must be 'auto', 'dense' or 'shift-invert', got {method!r}")
     from .guards import check_matrix, check_packing
-    check_packing(packing), H is None or check_matrix("H", H, (3 * packing.n, 3 * packing.n))
+    check_packing(packing)
+    if H is not None:
+        check_matrix("H", H, (3 * packing.n, 3 * packing.n))
     if dofs is None:
         g = pair_geometry(packing, model) if geom is None else geom
         dofs = active_dofs(packing, model, geom=g)

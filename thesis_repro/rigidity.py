@@ -184,7 +184,9 @@ def nonaffine_direct(J, b, s, *, keep=None, mass=None, pin: bool = True,
     s = np.asarray(s, dtype=np.float64).ravel()
     if J.shape != (n3, n3) or b.shape != (n3,) or s.shape != (n3,):
         raise ValueError(f"J must be square and b, s of length {n3}")
-    check_matrix("J", J), check_finite("b", b), check_finite("s", s)
+    check_matrix("J", J)
+    check_finite("b", b)
+    check_finite("s", s)
     if keep is None:
         a = abs(J)
         keep = (np.asarray(a.sum(axis=1)).ravel() > 0) | (np.asarray(a.sum(axis=0)).ravel() > 0)
@@ -249,7 +251,8 @@ def expansion(modes, b, s, *, mass=None, threshold: float = ZERO_MODE_THRESHOLD,
     ``mass``, or of K with ``mass=None``).  Modes with Re lambda <= ``threshold`` are excluded;
     Region I is Re lambda < omega_c^2.
     """
-    check_finite("b", b), check_finite("s", s)
+    check_finite("b", b)
+    check_finite("s", s)
     lam = modes.lam
     inc = np.real(lam) > threshold
     bb = b if mass is None else b / np.asarray(mass).ravel()
@@ -618,7 +621,8 @@ def linear_response(packing, model, *, provider=None, mass=None, keep=None,
         If the packing is not jammed (no rigid backbone after rattler removal, a hypostatic
         backbone, or forces at the F_Th noise level; see :func:`jamming_check`).
     """
-    check_packing(packing), check_model(model)
+    check_packing(packing)
+    check_model(model)
     msg = unjammed_message(packing, model=model)
     if msg is not None:
         raise ValueError(msg)

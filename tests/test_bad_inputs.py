@@ -763,6 +763,15 @@ def test_cli_scale_from_environment(proj, verb, monkeypatch, capsys):
     assert not (proj / "ran.txt").exists()
 
 
+@pytest.mark.parametrize("workers", ["many", "0"])
+def test_cli_workers_from_environment(proj, workers, monkeypatch, capsys):
+    monkeypatch.setenv("THESIS_REPRO_WORKERS", workers)
+    rc, _, err = _run(["reproduce", "--chapters", proj / "chapters", "--no-validate",
+                       "--results", proj / "res", "--figures", proj / "fig"], capsys)
+    _one_line_exit_2(rc, err, "THESIS_REPRO_WORKERS must be an integer >= 1")
+    assert not (proj / "ran.txt").exists()
+
+
 def test_cli_results_env_is_a_file(proj, monkeypatch, capsys):
     monkeypatch.setenv("THESIS_REPRO_RESULTS", str(proj / "afile"))
     rc, _, err = _run(["results"], capsys)

@@ -259,6 +259,12 @@ def _check_paths(args):
         raise UsageError(f"unknown scale {scale!r} (from THESIS_REPRO_SCALE); expected one of "
                          f"{', '.join(SCALES)}")
     verb = args.verb
+    if verb in ("reproduce", "figures", "notebook") and not getattr(args, "workers", None):
+        from .sweep import default_workers
+        try:                            # the chapters' sweeps read it; fail here, not in each
+            default_workers()
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     if verb in ("reproduce", "validate", "bench"):
         _writable(args.results, "results")
     if verb in ("reproduce", "figures", "validate", "report"):

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from .forces import force_kernel, max_abs
+from .guards import _nonfinite, check_finite, check_packing, check_real, raise_if_coincident
 from .model import ContactModel
 from .neighbors import rebuild_pairs
 
@@ -161,6 +162,8 @@ def _vv_loop(static_key):
 def _prepare(packing, model):
     if not isinstance(model, ContactModel):
         raise ValueError(f"model must be a ContactModel, got {type(model).__name__}")
+    check_packing(packing, history=model.frictional)   # kernels do not check: a NaN grain
+    #                                                  # would silently lose its contacts
     packing.ensure_contacts()
     return packing.contacts
 
@@ -192,19 +195,26 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
         ``contacts`` (number of touching pairs).
     """
     c = _prepare(packing, model)
+    gamma_dot, doffset = check_real("gamma_dot", gamma_dot), check_real("doffset", doffset)
     n = packing.n
-    v = packing.v if v is None else np.ascontiguousarray(v, dtype=np.float64)
-    dq = np.zeros((n, 3)) if dq is None else np.ascontiguousarray(dq, dtype=np.float64)
+    if v is not None:               # packing.v itself was checked by _prepare
+        v = check_finite("v", np.ascontiguousarray(v, dtype=np.float64))
+    if dq is not None:
+        dq = check_finite("dq", np.ascontiguousarray(dq, dtype=np.float64))
+    v = packing.v if v is None else v
+    dq = np.zeros((n, 3)) if dq is None else dq
     if v.shape != (n, 3) or dq.shape != (n, 3):
         raise ValueError(f"v and dq must have shape ({n}, 3)")
-    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(dq))):
-        raise ValueError("v and dq must be finite")
     F = np.empty((n, 3))
     obs = np.zeros(4)
     kernel = force_kernel(model.static_key)
-    kernel(packing.q, v, dq, packing.diam, packing.gmass, packing.L, packing.offset,
-           gamma_dot * packing.L, doffset, c.pi, c.pj, c.xi, c.touch, model.params(),
-           bool(update), F, obs)
+    try:
+        kernel(packing.q, v, dq, packing.diam, packing.gmass, packing.L, packing.offset,
+               gamma_dot * packing.L, doffset, c.pi, c.pj, c.xi, c.touch, model.params(),
+               bool(update), F, obs)
+    except ZeroDivisionError:       # r_ij = 0: name the pair instead of a bare division error
+        raise_if_coincident(packing)
+        raise
     L2 = packing.L**2
     return F, {"energy": obs[0], "sigma_xy": -obs[1] / L2,
                "sigma_sym": -0.5 * (obs[1] + obs[2]) / L2, "contacts": int(obs[3])}
@@ -246,10 +256,18 @@ def velocity_verlet(packing, model: ContactModel, dt: float, nsteps: int, *,
     traj = np.zeros((max(nrec, 1), 2, n, 3))
     obs = np.zeros(4)
     loop = _vv_loop(model.static_key)
-    gamma, c.pi, c.pj, c.xi, c.touch, c.gref, nreb = loop(
-        packing.q, packing.v, acc, F, packing.diam, gm, packing.L, packing.gamma,
-        float(gamma_dot), dt, nsteps, c.pi, c.pj, c.xi, c.touch, model.params(), c.qref,
-        c.gref, c.skin_used, obs, traj, record_every)
+    try:
+        gamma, c.pi, c.pj, c.xi, c.touch, c.gref, nreb = loop(
+            packing.q, packing.v, acc, F, packing.diam, gm, packing.L, packing.gamma,
+            float(gamma_dot), dt, nsteps, c.pi, c.pj, c.xi, c.touch, model.params(), c.qref,
+            c.gref, c.skin_used, obs, traj, record_every)
+    except ZeroDivisionError:   # entry state checked above: grains met at r = 0 while blowing up
+        gamma = math.nan
+    if not math.isfinite(gamma) or _nonfinite(packing.q) or _nonfinite(packing.v):
+        raise FloatingPointError(
+            f"velocity Verlet diverged (the packing is left in an invalid state): dt = {dt} t0 "
+            "is above the stability limit ~2/omega_max of the stiffest contact; use a smaller dt "
+            "and restart from a copy")
     packing.gamma = gamma
     c.nbuild += nreb
     return traj[:nrec] if record_every else None
@@ -372,6 +390,15 @@ def _fire_loop(static_key):
     return loop
 
 
+def _raise_if_coincident_at_entry(packing, q_entry):
+    """ValueError if two grains coincided in the state a loop started from (not one it reached)."""
+    from .neighbors import Contacts
+    start = packing.copy()
+    start.q[:] = q_entry
+    start.contacts = Contacts(packing.contacts.skin)
+    raise_if_coincident(start)
+
+
 def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000,
          params: FireParams = FireParams(), raise_on_failure: bool = False) -> RelaxStatus:
     """Relax ``packing`` in place with FIRE until max |F~_i^alpha| < tol (Sec. 2.3.1).
@@ -394,17 +421,21 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
     """
     tol = _check_dt(tol, "tol")
     max_iter = _check_count("max_iter", max_iter)
+    if not isinstance(params, FireParams):
+        raise ValueError(f"params must be a FireParams, got {type(params).__name__}")
     c = _prepare(packing, model)
     F = np.empty((packing.n, 3))
     obs = np.zeros(4)
     loop = _fire_loop(model.static_key)
     p = params
+    q_entry = packing.q.copy()      # O(N): tells a bad input from a divergence if r_ij = 0 occurs
     try:
         it, fmax, c.pi, c.pj, c.xi, c.touch, c.gref = loop(
             packing.q, F, packing.diam, packing.gmass, packing.L, packing.gamma, c.pi, c.pj,
             c.xi, c.touch, model.params(), c.qref, c.gref, c.skin_used, tol, max_iter, p.dt_ini,
             p.dt_max, p.f_inc, p.f_dec, p.f_chi, p.chi_start, p.n_min, obs)
     except ZeroDivisionError:
+        _raise_if_coincident_at_entry(packing, q_entry)  # the real cause before blaming dt_max
         it, fmax = -1, math.inf
     if not math.isfinite(fmax) or not np.all(np.isfinite(packing.q)):
         # an explicit step above the stability limit 2/omega_max blows the state up

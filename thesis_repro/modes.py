@@ -27,6 +27,8 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from .guards import check_edges, check_finite, check_masses, check_matrix
+
 #: zero-mode threshold lambda t0^2/m (Sec. 3.3.2)
 ZERO_MODE_THRESHOLD = 1e-12
 #: Delta omega t0 of the logarithmic bins (Sec. 3.4.1)
@@ -50,9 +52,7 @@ def _check_mass(mass, n):
     m = np.asarray(mass, dtype=np.float64).ravel()
     if m.shape != (n,):
         raise ValueError(f"mass must have {n} entries (one per degree of freedom), got {m.shape}")
-    if not np.all(np.isfinite(m)) or np.any(m <= 0):
-        raise ValueError("mass must be finite and > 0")
-    return m
+    return check_masses("mass", m)
 
 
 def mass_vector(packing) -> np.ndarray:
@@ -212,6 +212,7 @@ def eigenmodes(J, mass=None, *, symmetric: bool | None = None, sym_tol: float = 
     shape = J.shape if A is None else A.shape
     if len(shape) != 2 or shape[0] != shape[1]:
         raise ValueError(f"J must be a square matrix, got shape {shape}")
+    check_matrix("J", J if A is None else A)     # LAPACK below runs with check_finite=False
     n = shape[0]
     m = _check_mass(mass, n)
     if not (sym_tol >= 0 and math.isfinite(sym_tol)):
@@ -340,7 +341,7 @@ def density_of_states(omegas, n_modes, edges=None):
     D : ndarray (n_bins,)
         Density [t0]: sum over samples of counts / (sum over samples of 3N * bin width).
     """
-    edges = log_bin_edges() if edges is None else np.asarray(edges, dtype=np.float64)
+    edges = log_bin_edges() if edges is None else check_edges(edges)
     om = _collect(omegas)
     nm = np.broadcast_to(np.asarray(n_modes), (len(om),))
     if np.any(nm <= 0):
@@ -355,7 +356,7 @@ def density_of_states(omegas, n_modes, edges=None):
 def binned_average(omegas, values, edges=None) -> np.ndarray:
     """Conditional average sum_n v_n delta(omega - omega_n) / sum_n delta(omega - omega_n)
     on the log bins (Eqs. 3.53-3.54, D.2); 0 in empty bins, as in the thesis."""
-    edges = log_bin_edges() if edges is None else np.asarray(edges, dtype=np.float64)
+    edges = log_bin_edges() if edges is None else check_edges(edges)
     om = _collect(omegas)
     va = _collect(values)
     if len(om) != len(va) or any(a.shape != b.shape for a, b in zip(om, va)):
@@ -372,7 +373,7 @@ def binned_average(omegas, values, edges=None) -> np.ndarray:
 def participation_fractions(R) -> tuple[np.ndarray, np.ndarray]:
     """psi_n^T and psi_n^R of Eqs. (3.51)-(3.52) from right eigenvectors (columns, order
     x0, y0, l0, ...), each normalised to unit norm first (dimensionless)."""
-    R = np.asarray(R)
+    R = check_finite("R", np.asarray(R))
     if R.ndim != 2 or R.shape[0] % 3:
         raise ValueError(f"R must have 3N rows, got shape {R.shape}")
     w = np.abs(R) ** 2
@@ -385,7 +386,7 @@ def participation_fractions(R) -> tuple[np.ndarray, np.ndarray]:
 def participation_ratio(R) -> np.ndarray:
     """p_n = (sum_i |R_n,i|^2)^2 / (N sum_i |R_n,i|^4) of Eq. (D.1), |R_n,i| the 3-vector norm
     of grain i's block (1/N for a mode on one grain, ~1 for an extended mode)."""
-    R = np.asarray(R)
+    R = check_finite("R", np.asarray(R))
     if R.ndim != 2 or R.shape[0] % 3:
         raise ValueError(f"R must have 3N rows, got shape {R.shape}")
     n = R.shape[0] // 3

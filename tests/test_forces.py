@@ -228,3 +228,56 @@ def test_projected_spring_obeys_the_work_identity_in_the_continuum_limit():
     assert 1.9 < d200 / d400 < 2.1, (d200, d400)
     # and far below the step-independent defect of the unprojected rule
     assert d400 < 0.05 * d_noproj, (d400, d_noproj)
+
+
+# every branch of the kernel (Hertz/Hooke normal, Hertz/linear tangential, projection on/off,
+# slip on/off, contact dashpots, drag, frictionless) in four models: the former kernel is
+# compiled only for these (each compilation costs seconds)
+FORMER_CASES = [ContactModel(normal="hertz", kt=0.7, mu=0.3, damping="contact", eta=0.8),
+                ContactModel(normal="hooke", kt=0.7, projection=False, damping="drag", eta=0.8),
+                ContactModel(normal="hooke", kt=0.7, tangential="hertz", mu=0.3,
+                             damping="contact", eta=0.8),
+                ContactModel(normal="hertz", kt=0.0)]
+
+
+@pytest.mark.parametrize("model", FORMER_CASES, ids=model_id)
+def test_kernel_matches_former_kernel_to_roundoff(model, periodic_state, cluster_state):
+    """The package's kernel (stored pair images, FMA contraction, forces.FASTMATH) against the
+    former kernel (tests/reference_loops.reference_force_kernel: floor() per pair, no
+    contraction).  Same pairs, same images, same summation order: only the rounding of the
+    contracted a*b + c differs, by <= eps/2 relative per contraction.  A pair force passes
+    through <= ~30 roundings whose errors are relative to the largest term it combines (k_N
+    xi_N, k_T |xi_T|, eta |v|), so per grain |dF_i| <= 64 eps sum_pairs |pair force on i| (the
+    same allowance as the pair-additivity check above), plus eps eta m |v| for the drag."""
+    from reference_loops import reference_force_kernel
+    from thesis_repro.forces import force_kernel
+    for p in (periodic_state, cluster_state):
+        c = p.contacts
+        out = []
+        for kern in (force_kernel(model.static_key), reference_force_kernel(model.static_key)):
+            F = np.empty((p.n, 3))
+            obs = np.zeros(4)
+            xi, touch = c.xi.copy(), c.touch.copy()
+            dq = 1e-3 * np.cos(np.arange(3 * p.n)).reshape(p.n, 3)
+            kern(p.q, p.v, dq, p.diam, p.gmass, p.L, p.offset, 0.3 * p.L, 1e-3 * p.L, c.pi, c.pj,
+                 xi, touch, model.params(), True, F, obs)
+            out.append((F, obs, xi, touch))
+        (Fn, on, xin, tn), (Fo, oo, xio, to) = out
+        assert np.array_equal(tn, to)
+        assert on[3] == oo[3]
+        scale = np.zeros(p.n)
+        mask = touching_mask(p)[0]
+        for a in np.flatnonzero(mask):
+            i, j = c.pi[a], c.pj[a]
+            Fij, _ = pair_forces(p, model, i, j, xi=c.xi[a], touch=c.touch[a])
+            scale[i] += np.abs(Fij[i]).max()
+            scale[j] += np.abs(Fij[j]).max()
+        scale += EPS * model.eta * np.abs(p.gmass * p.v).max(axis=1) / (64 * EPS)
+        assert np.all(np.abs(Fn - Fo).max(axis=1) <= 64 * EPS * scale + 1e-300)
+        ximax = max(np.abs(xio).max(), 1e-300)
+        assert np.abs(xin - xio).max() <= 64 * EPS * ximax
+        # U is a sum of positive terms; sum f^x r^y etc. are bounded by sum |f| |r| <= the
+        # per-grain scales times d_max (each pair counted once for each of its two grains)
+        assert abs(on[0] - oo[0]) <= 64 * EPS * len(c.pi) * abs(oo[0])
+        for a in (1, 2):
+            assert abs(on[a] - oo[a]) <= 64 * EPS * scale.sum() * p.diam.max()

@@ -11,6 +11,8 @@ from thesis_repro.integrate import NotConvergedError, evaluate_forces
 from thesis_repro.protocols import F_TH, compress, random_start, rescale_to, residual
 
 from kernel_helpers import random_state, touching_mask
+from thesis_repro.integrate import SORT_WIDTH
+from thesis_repro.neighbors import spatial_order
 
 HOOKE = ContactModel(normal="hooke", kt=0.0)
 HERTZ = ContactModel(normal="hertz", kt=0.0)
@@ -169,9 +171,15 @@ def test_fire_with_history_survives_rebuilds():
 
 
 # --- fused loops == the literal three-pass loops of session 1 (tests/reference_loops.py) ------
-# The fused velocity-Verlet and FIRE loops perform the same floating-point operations in the same
-# order as the literal transcription of Eqs. (2.42)-(2.44) / Sec. 2.3.1, so the comparison is
-# exact (np.array_equal), not a tolerance.
+# The fused velocity-Verlet and FIRE loops perform, for every grain and every pair, the same
+# floating-point operations as the literal transcription of Eqs. (2.42)-(2.44) / Sec. 2.3.1
+# (both call the package's kernel), but they keep the particle data in cell order and sweep the
+# pair list in that memory order (integrate._memory_pairs): each pair force is bit for bit the
+# same, while the per-grain sums of pair forces (and FIRE's sums P, |v|^2, |F|^2) add the same
+# terms in another order.  The comparison is therefore to round-off, not bitwise: a sum of <= 8
+# pair forces reordered changes by <= 8 eps |f|; the coordinates then differ by at most one
+# rounding, ulp(L), per step, accumulating at most linearly over the 203 steps of these short
+# runs (2 t0), so |dq|, |dv|, |d xi| <= 203 ulp(L) ~ 1.8e-13 (L ~ 5.4 d).
 FUSED_CASES = {
     "hertz_dashpots_slip_shear": (ContactModel("hertz", kt=2.0, tangential="hertz", mu=0.3,
                                                damping="contact", eta=1.0), -2e-3, 0.01),
@@ -179,6 +187,11 @@ FUSED_CASES = {
                                            damping="drag", eta=0.5), 1e-3, 0.02),
     "hooke_unprojected": (ContactModel("hooke", kt=1.0, tangential="linear", projection=False),
                           0.0, 0.01),
+    # fast shear: the Lees-Edwards drift |Delta gamma| L (0.05 x 0.01 x 5.4 d = 2.7e-3 d per
+    # step) alone exhausts the skin 0.02 d every few steps, so the stored pair images are
+    # exercised across many offset changes and rebuilds driven by the drift
+    "hooke_fast_shear": (ContactModel("hooke", kt=1.0, tangential="linear", mu=0.5,
+                                      damping="contact", eta=0.5), 0.05, 0.01),
 }
 
 
@@ -192,7 +205,7 @@ def _with_loop(monkeypatch, name, factory, fn):
 
 
 @pytest.mark.parametrize("case", sorted(FUSED_CASES))
-def test_fused_verlet_is_bit_identical_to_reference_loop(monkeypatch, case):
+def test_fused_verlet_equals_reference_loop_to_roundoff(monkeypatch, case):
     from reference_loops import reference_vv_loop
     model, gdot, dt = FUSED_CASES[case]
 
@@ -206,16 +219,27 @@ def test_fused_verlet_is_bit_identical_to_reference_loop(monkeypatch, case):
     ref = _with_loop(monkeypatch, "_vv_loop", reference_vv_loop, run)
     new = run()
     assert new[5] > 2, "no neighbor rebuild happened: the test would not cover it"
+    p0 = random_state(n=32, phi=0.86, seed=4, gamma=0.2)
+    perm = spatial_order(p0.q, p0.L, p0.offset, SORT_WIDTH)
+    assert not np.array_equal(perm, np.arange(p0.n)), "the loop's memory order is the identity"
+    bound = 203 * np.spacing(p0.L)
     assert new[0].shape == (29, 2, 32, 3)
     for a, b in zip(ref[:3], new[:3]):
-        assert np.array_equal(a, b)
+        assert np.abs(a - b).max() <= bound
     assert ref[3] == new[3] and ref[5] == new[5]
-    for a, b in zip(ref[4], new[4]):
-        assert np.array_equal(a, b)
+    # the same pairs in contact, in the caller's numbering and key order
+    assert np.array_equal(ref[4][0], new[4][0]) and np.array_equal(ref[4][1], new[4][1])
+    assert np.abs(ref[4][2] - new[4][2]).max() <= bound
 
 
 @pytest.mark.parametrize("kt", [0.0, 1.0])
-def test_fused_fire_is_bit_identical_to_reference_loop(monkeypatch, kt):
+def test_fused_fire_equals_reference_loop_to_roundoff(monkeypatch, kt):
+    """Same FB state as the literal FIRE loop: both are within tol = 1e-11 of force balance,
+    hence within tol / lambda (lambda >~ 1e-2 for the non-rattler modes of this jammed Hertz
+    packing, see test_fire_matches_former_code_path_to_roundoff) <= 1e-9 d of the same minimum,
+    up to the rigid translation FIRE's mixing picks (removed: mass-weighted mean).  The sums
+    P = F.v etc. differ by round-off, which could flip a FIRE decision where P ~ 0; the state
+    is compared, not the path."""
     from reference_loops import reference_fire_loop
     model = ContactModel("hertz", kt=kt)
 
@@ -225,12 +249,80 @@ def test_fused_fire_is_bit_identical_to_reference_loop(monkeypatch, kt):
         p.contacts.skin = 0.02
         p.contacts.qref = None
         st = tr.fire(p, model, 1e-11, max_iter=20000)
-        return p.q.copy(), st.iterations, st.residual, st.converged, p.contacts.touching()
+        return p.q.copy(), st, p.contacts.touching(), p.mass.copy()
 
     ref = _with_loop(monkeypatch, "_fire_loop", reference_fire_loop, run)
     new = run()
-    assert new[3], "FIRE did not converge: compare a converged relaxation"
-    assert np.array_equal(ref[0], new[0])
-    assert ref[1:4] == new[1:4]
-    for a, b in zip(ref[4], new[4]):
-        assert np.array_equal(a, b)
+    assert ref[1].converged and new[1].converged, "compare converged relaxations"
+    d = new[0] - ref[0]
+    d[:, :2] -= (ref[3] @ d[:, :2]) / ref[3].sum()
+    assert np.abs(d).max() <= 1e-9
+    assert np.array_equal(ref[2][0], new[2][0]) and np.array_equal(ref[2][1], new[2][1])
+
+
+# --- the package's loops == the former code path (commit 84b91da) to round-off ------------------
+# The former kernel (tests/reference_loops.reference_force_kernel) takes the minimum image with
+# floor() at every call, sums in the caller's particle order and rounds every product; the
+# package's kernel contracts a*b + c into one fused multiply-add (forces.FASTMATH).  Each
+# contraction changes a pair force by at most ~eps relative, so the two paths agree to
+# round-off, not bit for bit.
+
+
+def _former(monkeypatch, name, factory, fn):
+    from functools import partial
+    return _with_loop(monkeypatch, name, partial(factory, frozen=True), fn)
+
+
+def test_verlet_matches_former_code_path_to_roundoff(monkeypatch, hooke_packing):
+    """2000 steps of the FB packing (phi = 0.90, N = 32) vibrating with friction on.
+
+    Bound: a force that differs by ~eps |f| per step moves a grain by ~eps |f| dt^2 / m per
+    step; over 2000 steps of a stable (near-harmonic: amplitudes 1e-3 d, no contact opens)
+    vibration these errors add at most linearly, 2000 x 3.5e-16 d (one rounding of a coordinate
+    of the L ~ 5 d box, ulp(4)/2 = 4.4e-16) ~ 1e-12 d in the worst case, and the positions of
+    both paths are rounded onto the same grid; the assertion uses 1e-13 d, a tenth of that
+    worst case, because independent roundings accumulate as a random walk (sqrt(2000) x 4.4e-16
+    ~ 2e-14) and a 1e-13 discrepancy would indicate a systematic difference, not round-off."""
+    from reference_loops import reference_vv_loop
+    model = ContactModel("hooke", kt=1.0, tangential="linear", damping="contact", eta=0.05)
+    base = hooke_packing.copy()
+    tr.switch_on_friction(base)
+    base.v[:] = 1e-3 * np.random.default_rng(3).standard_normal(base.v.shape)
+
+    def run():
+        p = base.copy()
+        tr.velocity_verlet(p, model, 0.01, 2000)
+        return p.q.copy(), p.v.copy(), p.contacts.touching()
+
+    ref = _former(monkeypatch, "_vv_loop", reference_vv_loop, run)
+    new = run()
+    assert np.abs(new[0] - ref[0]).max() <= 1e-13
+    assert np.abs(new[1] - ref[1]).max() <= 1e-13
+    assert np.array_equal(ref[2][0], new[2][0]) and np.array_equal(ref[2][1], new[2][1])
+    assert np.abs(ref[2][2] - new[2][2]).max() <= 1e-13
+
+
+def test_fire_matches_former_code_path_to_roundoff(monkeypatch, hertz_packing_status):
+    """FIRE after a compression increment of the N = 64 FB packing, to 1e-13, by the package's
+    loop and by the former code path: the same FB state.
+
+    Both end within tol of force balance, so each is within |F| / lambda of the exact minimum
+    along a mode of stiffness lambda; the stiffest-to-softest range of a jammed Hertz packing
+    at phi = 0.9 keeps lambda >~ 1e-2 k_N d^{1/2} for its non-rattler modes, i.e. <= 1e-11 d
+    apart, up to the rigid translation FIRE's mixing picks (module doc of relaxers), which is
+    removed (mass-weighted mean).  Rattlers (no contacts) do not move in either path."""
+    from reference_loops import reference_fire_loop
+    base = hertz_packing_status[0].copy()
+    rescale_to(base, 0.9005)
+
+    def run():
+        p = base.copy()
+        st = tr.fire(p, HERTZ, 1e-13)
+        return p.q.copy(), st
+
+    ref = _former(monkeypatch, "_fire_loop", reference_fire_loop, run)
+    new = run()
+    assert ref[1].converged and new[1].converged
+    d = new[0][:, :2] - ref[0][:, :2]
+    d -= (base.mass @ d) / base.mass.sum()
+    assert np.abs(d).max() <= 1e-11, np.abs(d).max()

@@ -50,15 +50,29 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
+#: Floating-point flags of the pair kernel: only FMA contraction (a*b + c rounded once), which
+#: is deterministic for the compiled code; no reassociation, no approximate division or sqrt.
+FASTMATH = {"contract"}
+
 
 @lru_cache(maxsize=None)
-def force_kernel(static_key: tuple):
-    """Compiled force kernel for ``ContactModel.static_key`` (cached per combination)."""
+def pair_kernel(static_key: tuple):
+    """Compiled force kernel on pairs with stored periodic images (cached per combination).
+
+    Signature ``kernel(q, v, dq, diam, gmass, L, offset, voffset, doffset, pi, pj, kimg, mimg,
+    dsum, xi, touch, params, update, F, obs)``: as :func:`force_kernel`, with the image of j used
+    for pair p given by the integers ``kimg[p]`` (boxes crossed in y) and ``mimg[p]`` (boxes
+    crossed in x after the Lees–Edwards shift), r_ij = r_i - r_j - (k offset + m L, k L), as
+    returned by :func:`pair_images`.  ``pi``, ``pj`` may be int32 or int64 and index whatever
+    order the particle arrays are in.  The floating-point operations are those of the
+    minimum-image form (``geometry.minimum_image``) with k and m taken from the arrays instead
+    of floor(), so for the same (k, m) the results are bit-identical.
+    """
     hertz, fric, tang_hertz, proj, slip, dashpot, drag = static_key
 
-    @njit(fastmath=False, boundscheck=False, nogil=True)
+    @njit(fastmath=FASTMATH, boundscheck=False, nogil=True, error_model="numpy")
     def kernel(q, v, dq, diam, gmass, L, offset, voffset, doffset,
-               pi, pj, xi, touch, params, update, F, obs):
+               pi, pj, kimg, mimg, dsum2, xi, touch, params, update, F, obs):
         kn = params[0]
         kt = params[1]
         mu = params[2]
@@ -72,18 +86,17 @@ def force_kernel(static_key: tuple):
         sxy = 0.0
         syx = 0.0
         ncont = 0
-        invL = 1.0 / L
         for p in range(pi.shape[0]):
             i = pi[p]
             j = pj[p]
+            k = float(kimg[p])
             rx = q[i, 0] - q[j, 0]
             ry = q[i, 1] - q[j, 1]
-            k = np.floor(ry * invL + 0.5)
             ry -= k * L
             rx -= k * offset
-            rx -= L * np.floor(rx * invL + 0.5)
+            rx -= L * float(mimg[p])
             r2 = rx * rx + ry * ry
-            dsum = 0.5 * (diam[i] + diam[j])
+            dsum = dsum2[p]
             if r2 >= dsum * dsum:
                 if fric and update and touch[p]:
                     touch[p] = 0
@@ -185,6 +198,59 @@ def force_kernel(static_key: tuple):
         obs[1] = sxy
         obs[2] = syx
         obs[3] = ncont
+
+    return kernel
+
+
+@njit(cache=True, boundscheck=False, nogil=True)
+def pair_images(q, pi, pj, L, offset, kimg, mimg):
+    """Fill ``kimg``, ``mimg`` (int32) with the minimum image of every pair at positions ``q``.
+
+    The two-stage rounding of ``geometry.minimum_image``: k = floor(r^y / L + 1/2) boxes in y,
+    then m = floor((r^x - k offset) / L + 1/2) in x.  For a pair closer than L/2 this is the
+    unique image within L/2 (every other Lees–Edwards lattice vector is at least L long).
+    """
+    invL = 1.0 / L
+    for p in range(pi.shape[0]):
+        i = pi[p]
+        j = pj[p]
+        rx = q[i, 0] - q[j, 0]
+        ry = q[i, 1] - q[j, 1]
+        k = np.floor(ry * invL + 0.5)
+        ry -= k * L
+        rx -= k * offset
+        m = np.floor(rx * invL + 0.5)
+        kimg[p] = np.int32(k)
+        mimg[p] = np.int32(m)
+
+
+@njit(cache=True, boundscheck=False, nogil=True)
+def contact_distances(diam, pi, pj):
+    """(d_i + d_j) / 2 of every pair [d] (stored with the pair list by the loops)."""
+    out = np.empty(pi.shape[0])
+    for p in range(pi.shape[0]):
+        out[p] = 0.5 * (diam[pi[p]] + diam[pj[p]])
+    return out
+
+
+@lru_cache(maxsize=None)
+def force_kernel(static_key: tuple):
+    """Compiled force kernel for ``ContactModel.static_key`` (cached per combination).
+
+    Minimum images taken at the current positions (:func:`pair_images`), then
+    :func:`pair_kernel`; the signature is the one of the module docstring.
+    """
+    pk = pair_kernel(static_key)
+
+    @njit(boundscheck=False, nogil=True)
+    def kernel(q, v, dq, diam, gmass, L, offset, voffset, doffset,
+               pi, pj, xi, touch, params, update, F, obs):
+        kimg = np.empty(pi.shape[0], np.int32)
+        mimg = np.empty(pi.shape[0], np.int32)
+        pair_images(q, pi, pj, L, offset, kimg, mimg)
+        dsum = contact_distances(diam, pi, pj)
+        pk(q, v, dq, diam, gmass, L, offset, voffset, doffset, pi, pj, kimg, mimg, dsum, xi,
+           touch, params, update, F, obs)
 
     return kernel
 

@@ -22,9 +22,9 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from .forces import force_kernel, max_abs
+from .forces import contact_distances, force_kernel, max_abs, pair_images, pair_kernel
 from .model import ContactModel
-from .neighbors import rebuild_pairs
+from .neighbors import rebuild_pairs, spatial_order
 
 
 @dataclass
@@ -88,71 +88,239 @@ def _check_count(name, value, minimum=0):
     return int(value)
 
 
+#: Side of the cells that set the particle memory order inside the loops [d]
+#: (neighbors.spatial_order): about one large grain, so a cell row is a few cache lines.
+SORT_WIDTH = 1.0
+
+
+@njit(nogil=True, boundscheck=False)
+def _gather(dst, src, perm):
+    """dst[s] = src[perm[s]] row by row."""
+    for s in range(perm.shape[0]):
+        for a in range(src.shape[1]):
+            dst[s, a] = src[perm[s], a]
+
+
+@njit(nogil=True, boundscheck=False)
+def _scatter(dst, src, perm):
+    """dst[perm[s]] = src[s] row by row (the inverse of :func:`_gather`)."""
+    for s in range(perm.shape[0]):
+        for a in range(src.shape[1]):
+            dst[perm[s], a] = src[s, a]
+
+
+@njit(nogil=True, boundscheck=False)
+def _inverse(perm):
+    inv = np.empty(perm.shape[0], np.int64)
+    for s in range(perm.shape[0]):
+        inv[perm[s]] = s
+    return inv
+
+
+@njit(nogil=True, boundscheck=False)
+def _memory_pairs(inv, pi, pj, xi, touch, qs, ds, L, offset):
+    """The pair list in memory order: indices a = inv[i], b = inv[j] of the cell-ordered
+    particle data, oriented a < b and sorted by a N + b, so that the kernel sweeps the data
+    in memory order; with their histories and periodic images.
+
+    A pair stored as (b, a) has r_ba = -r_ab and xi_ba = -xi_ab; every floating-point result
+    of the kernel for it is the exact negative (or, for the symmetric terms, the same value),
+    so each pair contributes exactly what it contributes in the caller's orientation: only
+    the order in which the contributions are summed changes.
+
+    The images (forces.pair_images) stay valid until the next rebuild: a pair that touches
+    at a later time t sits within d_max + 2 skin <= L/2 of that image here (each separation
+    moves by at most the skin from the build to here and from the build to t, Lees–Edwards
+    drift |Delta gamma| L included, neighbors.needs_rebuild; Contacts.effective_skin keeps
+    skin <= (L/2 - d_max)/2), and every other image of it is farther than L/2 (every nonzero
+    Lees–Edwards lattice vector is at least L long); a pair that does not touch at t is out of
+    contact with either image.
+
+    Returns
+    -------
+    o (P,) position in the caller's list of each memory-order pair; flip (P,) bool, stored
+    reversed; si, sj (P,) int32; kimg, mimg (P,) int32; dsum (P,) (d_i + d_j)/2; xs (P,2),
+    ts (P,) uint8.
+    """
+    n = inv.shape[0]
+    m = pi.shape[0]
+    key = np.empty(m, np.int64)
+    for p in range(m):
+        a = inv[pi[p]]
+        b = inv[pj[p]]
+        key[p] = min(a, b) * n + max(a, b)
+    o = np.argsort(key)
+    si = np.empty(m, np.int32)
+    sj = np.empty(m, np.int32)
+    flip = np.empty(m, np.bool_)
+    xs = np.empty((m, 2))
+    ts = np.empty(m, np.uint8)
+    for p in range(m):
+        t = o[p]
+        a = inv[pi[t]]
+        b = inv[pj[t]]
+        f = a > b
+        flip[p] = f
+        si[p] = min(a, b)
+        sj[p] = max(a, b)
+        if f:
+            xs[p, 0] = -xi[t, 0]
+            xs[p, 1] = -xi[t, 1]
+        else:
+            xs[p, 0] = xi[t, 0]
+            xs[p, 1] = xi[t, 1]
+        ts[p] = touch[t]
+    kimg = np.empty(m, np.int32)
+    mimg = np.empty(m, np.int32)
+    pair_images(qs, si, sj, L, offset, kimg, mimg)
+    dsum = contact_distances(ds, si, sj)
+    return o, flip, si, sj, kimg, mimg, dsum, xs, ts
+
+
+@njit(nogil=True, boundscheck=False)
+def _user_history(o, flip, xs, ts, xi, touch):
+    """Write the memory-order histories back into the caller's list (inverse of
+    :func:`_memory_pairs`)."""
+    for p in range(o.shape[0]):
+        t = o[p]
+        if flip[p]:
+            xi[t, 0] = -xs[p, 0]
+            xi[t, 1] = -xs[p, 1]
+        else:
+            xi[t, 0] = xs[p, 0]
+            xi[t, 1] = xs[p, 1]
+        touch[t] = ts[p]
+
+
+@njit(nogil=True, boundscheck=False)
+def _kick_drift(q, v, Q, dq, F, gm, acc, hdt, dt, kick, first):
+    """One velocity-Verlet update of every component (flat arrays): [v = Q + dt F/(2M),
+    Eq. (2.44), if ``kick``], Q = v + dt a/2 (Eq. 2.43) with a = F/M (``acc`` at the first
+    step), dq = dt Q, q += dq (Eq. 2.42)."""
+    if first:
+        for t in range(q.shape[0]):
+            Q[t] = v[t] + hdt * acc[t]
+            dq[t] = dt * Q[t]
+            q[t] += dq[t]
+    elif kick:
+        for t in range(q.shape[0]):
+            ai = F[t] / gm[t]
+            v[t] = Q[t] + hdt * ai
+            Q[t] = v[t] + hdt * ai
+            dq[t] = dt * Q[t]
+            q[t] += dq[t]
+    else:
+        for t in range(q.shape[0]):
+            Q[t] = v[t] + hdt * (F[t] / gm[t])
+            dq[t] = dt * Q[t]
+            q[t] += dq[t]
+
+
+@njit(nogil=True, boundscheck=False)
+def _max_disp2(q, qref):
+    """max_i |r_i - r_i^ref|^2 (the skin test's largest displacement)."""
+    dmax2 = 0.0
+    for i in range(q.shape[0]):
+        dx = q[i, 0] - qref[i, 0]
+        dy = q[i, 1] - qref[i, 1]
+        d2 = dx * dx + dy * dy
+        if d2 > dmax2:
+            dmax2 = d2
+    return dmax2
+
+
 @lru_cache(maxsize=None)
 def _vv_loop(static_key):
-    """Velocity-Verlet loop, one fused pass over the grains per step.
+    """Velocity-Verlet loop: flat passes over the grains and one force-kernel call per step.
 
-    Per step: [second half-kick of the previous step, v = Q + dt F/(2M) (Eq. 2.44), recording,
-    half-kick Q = v + dt F/(2M) (Eq. 2.43), drift q += dq = dt Q (Eq. 2.42), and the largest
-    displacement since the neighbor build] in one loop; then the skin test on that maximum,
-    a rebuild if needed, and one force-kernel call.  Every floating-point operation is the one
-    of the literal three-pass transcription (kept in tests/reference_loops.py), in the same
-    order, so the results are bit-identical to it; F / M stays a division (a precomputed
-    inverse mass would round differently).
+    Per step: [second half-kick of the previous step, v = Q + dt F/(2M) (Eq. 2.44), recording],
+    half-kick Q = v + dt F/(2M) (Eq. 2.43) and drift q += dq = dt Q (Eq. 2.42) over the flat
+    3N components (vectorised), the largest displacement since the neighbor build, the skin
+    test, a rebuild if needed, and one force-kernel call.  Every grain's floating-point
+    operations are those of the literal three-pass transcription (tests/reference_loops.py);
+    F / M stays a division (a precomputed inverse mass would round differently).
+
+    Memory order: at entry the particle data are copied in cell order
+    (neighbors.spatial_order, fixed for the call) and the pair list is held in that order with
+    its periodic images stored (_memory_pairs), so the kernel sweeps neighbouring data; the
+    caller's arrays (and the pair list, sorted by i N + j) are written back at the end and
+    at each rebuild.  Each pair force is exactly what it is in the caller's numbering; the
+    per-grain sums of pair forces run in the memory order, so results differ from the
+    caller-order sums by round-off only.  The order depends only on the positions at entry,
+    not on the skin or on when rebuilds happen.
     """
-    kernel = force_kernel(static_key)
+    kernel = pair_kernel(static_key)
 
-    @njit(nogil=True)
+    @njit(nogil=True, boundscheck=False)
     def loop(q, v, acc, F, diam, gmass, L, gamma, gdot, dt, nsteps,
              pi, pj, xi, touch, params, qref, gref, skin, obs, traj, every):
         n = q.shape[0]
+        perm = spatial_order(q, L, gamma * L, SORT_WIDTH)
+        inv = _inverse(perm)
+        qs = np.empty_like(q)
+        vs = np.empty_like(v)
+        accs = np.empty_like(v)
+        Fs = np.empty_like(F)
+        gms = np.empty_like(gmass)
+        ds = np.empty((n, 1))
+        qrs = np.empty((n, 2))
+        _gather(qs, q, perm)
+        _gather(vs, v, perm)
+        _gather(accs, acc, perm)
+        _gather(gms, gmass, perm)
+        _gather(ds, diam.reshape(n, 1), perm)
+        _gather(qrs, qref, perm)
+        dsv = ds[:, 0]
+        o, flip, si, sj, kimg, mimg, dsum, xs, ts = _memory_pairs(
+            inv, pi, pj, xi, touch, qs, dsv, L, gamma * L)
         Q = np.empty_like(v)
         dq = np.empty_like(v)
         nreb = 0
         rec = 0
         hdt = 0.5 * dt
         for s in range(nsteps):
-            dmax2 = 0.0
             record = every > 0 and s > 0 and s % every == 0
-            for i in range(n):
-                for a in range(3):
-                    if s > 0:
-                        ai = F[i, a] / gmass[i, a]
-                        v[i, a] = Q[i, a] + hdt * ai              # Eq. (2.44), step s - 1
-                        if record:
-                            traj[rec, 0, i, a] = q[i, a]
-                            traj[rec, 1, i, a] = v[i, a]
-                    else:
-                        ai = acc[i, a]
-                    Q[i, a] = v[i, a] + hdt * ai                  # Eq. (2.43)
-                    dq[i, a] = dt * Q[i, a]
-                    q[i, a] += dq[i, a]                           # Eq. (2.42)
-                dx = q[i, 0] - qref[i, 0]
-                dy = q[i, 1] - qref[i, 1]
-                d2 = dx * dx + dy * dy
-                if d2 > dmax2:
-                    dmax2 = d2
             if record:
+                for i in range(n):
+                    for a in range(3):
+                        vs[i, a] = Q[i, a] + hdt * (Fs[i, a] / gms[i, a])   # Eq. (2.44)
+                        traj[rec, 0, perm[i], a] = qs[i, a]
+                        traj[rec, 1, perm[i], a] = vs[i, a]
                 rec += 1
+            # flat passes over the 3N components, which LLVM vectorises (the divisions too)
+            _kick_drift(qs.reshape(-1), vs.reshape(-1), Q.reshape(-1), dq.reshape(-1),
+                        Fs.reshape(-1), gms.reshape(-1), accs.reshape(-1), hdt, dt,
+                        s > 0 and not record, s == 0)
+            dmax2 = _max_disp2(qs, qrs)
             gamma += gdot * dt
             # 2 max |Delta r| + |Delta gamma| L > skin (neighbors.needs_rebuild)
             if 2.0 * np.sqrt(dmax2) + abs(gamma - gref) * L > skin:
+                _scatter(q, qs, perm)
+                _user_history(o, flip, xs, ts, xi, touch)
                 pi, pj, xi, touch = rebuild_pairs(q, diam, L, gamma * L, skin, pi, pj, xi, touch)
                 for i in range(n):
                     qref[i, 0] = q[i, 0]
                     qref[i, 1] = q[i, 1]
+                    qrs[i, 0] = qs[i, 0]
+                    qrs[i, 1] = qs[i, 1]
+                o, flip, si, sj, kimg, mimg, dsum, xs, ts = _memory_pairs(
+                    inv, pi, pj, xi, touch, qs, dsv, L, gamma * L)
                 gref = gamma
                 nreb += 1
-            kernel(q, Q, dq, diam, gmass, L, gamma * L, gdot * L, gdot * L * dt,
-                   pi, pj, xi, touch, params, True, F, obs)
+            kernel(qs, Q, dq, dsv, gms, L, gamma * L, gdot * L, gdot * L * dt,
+                   si, sj, kimg, mimg, dsum, xs, ts, params, True, Fs, obs)
         if nsteps > 0:
             record = every > 0 and nsteps % every == 0
             for i in range(n):
                 for a in range(3):
-                    v[i, a] = Q[i, a] + hdt * (F[i, a] / gmass[i, a])   # Eq. (2.44)
+                    vs[i, a] = Q[i, a] + hdt * (Fs[i, a] / gms[i, a])   # Eq. (2.44)
                     if record:
-                        traj[rec, 0, i, a] = q[i, a]
-                        traj[rec, 1, i, a] = v[i, a]
+                        traj[rec, 0, perm[i], a] = qs[i, a]
+                        traj[rec, 1, perm[i], a] = vs[i, a]
+            _scatter(F, Fs, perm)
+        _scatter(q, qs, perm)
+        _scatter(v, vs, perm)
+        _user_history(o, flip, xs, ts, xi, touch)
         return gamma, pi, pj, xi, touch, gref, nreb
 
     return loop
@@ -280,78 +448,114 @@ class FireParams:
                              "0 < f_chi <= 1, 0 < chi_start < 1, n_min >= 0")
 
 
+@njit(nogil=True, boundscheck=False)
+def _fire_first_half(q, v, dq, F, gm, mode, cmix, scale, hdt, dt):
+    """FIRE pass 1 on flat arrays: the velocity update decided at the end of the previous
+    iteration (mode 1: v <- cmix v + scale F, the mixing of Sec. 2.3.1 with the erratum of
+    SPEC §2; mode 2: v <- 0), then v += dt F/(2M), dq = dt v, q += dq (2.18)-(2.19)."""
+    if mode == 1:
+        for t in range(q.shape[0]):
+            v[t] = cmix * v[t] + scale * F[t]
+            v[t] += hdt * F[t] / gm[t]
+            dq[t] = dt * v[t]
+            q[t] += dq[t]
+    elif mode == 2:
+        for t in range(q.shape[0]):
+            v[t] = 0.0
+            v[t] += hdt * F[t] / gm[t]
+            dq[t] = dt * v[t]
+            q[t] += dq[t]
+    else:
+        for t in range(q.shape[0]):
+            v[t] += hdt * F[t] / gm[t]
+            dq[t] = dt * v[t]
+            q[t] += dq[t]
+
+
 @lru_cache(maxsize=None)
 def _fire_loop(static_key):
-    """FIRE loop with two fused passes over the grains per iteration.
+    """FIRE loop with two passes over the grains per iteration.
 
     Pass 1: the velocity update decided at the end of the previous iteration (mixing toward
     the force, or v = 0), the first half-kick, the drift, and the largest displacement since
     the neighbor build.  Pass 2 (after the force): the second half-kick, the power P = F.v,
-    |v|^2, |F|^2 and max |F|.  The operations and their order are those of the literal
-    form (tests/reference_loops.py), so the iterates are bit-identical to it.
+    |v|^2, |F|^2 and max |F|.  Every grain's operations are those of the literal form
+    (tests/reference_loops.py).  As in :func:`_vv_loop` the data are held in cell order with
+    the pair list in memory order; the sums of pair forces and P, |v|^2, |F|^2 run in that
+    order, so the iterates equal the caller-order ones to round-off.
     """
-    kernel = force_kernel(static_key)
+    kernel = pair_kernel(static_key)
 
-    @njit(nogil=True)
+    @njit(nogil=True, boundscheck=False)
     def loop(q, F, diam, gmass, L, gamma, pi, pj, xi, touch, params, qref, gref, skin,
              tol, maxiter, dt0, dtmax, finc, fdec, fchi, chi0, nmin, obs):
         n = q.shape[0]
+        offset = gamma * L
+        perm = spatial_order(q, L, offset, SORT_WIDTH)
+        inv = _inverse(perm)
+        qs = np.empty_like(q)
+        gms = np.empty_like(gmass)
+        ds = np.empty((n, 1))
+        qrs = np.empty((n, 2))
+        _gather(qs, q, perm)
+        _gather(gms, gmass, perm)
+        _gather(ds, diam.reshape(n, 1), perm)
+        _gather(qrs, qref, perm)
+        dsv = ds[:, 0]
+        o, flip, si, sj, kimg, mimg, dsum, xs, ts = _memory_pairs(
+            inv, pi, pj, xi, touch, qs, dsv, L, offset)
+        Fs = np.empty_like(F)
         v = np.zeros_like(q)
         dq = np.empty_like(q)
         zero = np.zeros_like(q)
-        offset = gamma * L
         # force at the start, history touched with a zero increment (resets opened contacts)
-        kernel(q, zero, zero, diam, gmass, L, offset, 0.0, 0.0, pi, pj, xi, touch, params,
-               True, F, obs)
+        kernel(qs, zero, zero, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum, xs,
+               ts, params, True, Fs, obs)
         dt = dt0
         chi = chi0
         npos = 0
         it = 0
-        fmax = max_abs(F)
+        fmax = max_abs(Fs)
         mode = 0            # velocity update pending from the last iteration: 0 none, 1 mix, 2 zero
         cmix = 0.0
         scale = 0.0
+        qf = qs.reshape(-1)
+        vf = v.reshape(-1)
+        dqf = dq.reshape(-1)
+        Ff = Fs.reshape(-1)
+        gf = gms.reshape(-1)
         while it < maxiter and not (fmax < tol):
             it += 1
             hdt = 0.5 * dt
-            dmax2 = 0.0
-            for i in range(n):
-                for a in range(3):
-                    if mode == 1:
-                        # erratum of SPEC §2: mix toward the force direction
-                        v[i, a] = cmix * v[i, a] + scale * F[i, a]
-                    elif mode == 2:
-                        v[i, a] = 0.0
-                    v[i, a] += hdt * F[i, a] / gmass[i, a]   # (2.18)-(2.19), first half
-                    dq[i, a] = dt * v[i, a]
-                    q[i, a] += dq[i, a]
-                dx = q[i, 0] - qref[i, 0]
-                dy = q[i, 1] - qref[i, 1]
-                d2 = dx * dx + dy * dy
-                if d2 > dmax2:
-                    dmax2 = d2
+            _fire_first_half(qf, vf, dqf, Ff, gf, mode, cmix, scale, hdt, dt)
+            dmax2 = _max_disp2(qs, qrs)
             # 2 max |Delta r| + |Delta gamma| L > skin (neighbors.needs_rebuild)
             if 2.0 * np.sqrt(dmax2) + abs(gamma - gref) * L > skin:
+                _scatter(q, qs, perm)
+                _user_history(o, flip, xs, ts, xi, touch)
                 pi, pj, xi, touch = rebuild_pairs(q, diam, L, offset, skin, pi, pj, xi, touch)
                 for i in range(n):
                     qref[i, 0] = q[i, 0]
                     qref[i, 1] = q[i, 1]
+                    qrs[i, 0] = qs[i, 0]
+                    qrs[i, 1] = qs[i, 1]
+                o, flip, si, sj, kimg, mimg, dsum, xs, ts = _memory_pairs(
+                    inv, pi, pj, xi, touch, qs, dsv, L, offset)
                 gref = gamma
-            kernel(q, zero, dq, diam, gmass, L, offset, 0.0, 0.0, pi, pj, xi, touch, params,
-                   True, F, obs)
+            kernel(qs, zero, dq, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum, xs,
+                   ts, params, True, Fs, obs)
             P = 0.0
             vv = 0.0
             ff = 0.0
             fmax = 0.0
-            for i in range(n):
-                for a in range(3):
-                    v[i, a] += hdt * F[i, a] / gmass[i, a]
-                    P += F[i, a] * v[i, a]
-                    vv += v[i, a] * v[i, a]
-                    ff += F[i, a] * F[i, a]
-                    x = abs(F[i, a])
-                    if x > fmax:
-                        fmax = x
+            for t in range(qf.shape[0]):
+                vf[t] += hdt * Ff[t] / gf[t]
+                P += Ff[t] * vf[t]
+                vv += vf[t] * vf[t]
+                ff += Ff[t] * Ff[t]
+                x = abs(Ff[t])
+                if x > fmax:
+                    fmax = x
             if P > 0.0:
                 mode = 0
                 if ff > 0.0:
@@ -367,6 +571,9 @@ def _fire_loop(static_key):
                 chi = chi0
                 dt *= fdec
                 npos = 0
+        _scatter(q, qs, perm)
+        _scatter(F, Fs, perm)
+        _user_history(o, flip, xs, ts, xi, touch)
         return it, fmax, pi, pj, xi, touch, gref
 
     return loop

@@ -101,6 +101,34 @@ def _candidate_pairs(q, diam, L, offset, skin):
 
 
 @njit(cache=True)
+def spatial_order(q, L, offset, width):
+    """Particle indices in row-major order of square cells of side ~``width`` [d] (a counting
+    sort of the Lees–Edwards-wrapped positions; stable, so ties keep the index order).
+
+    Used by the integration loops to lay particle data out so that the neighbours of a grain
+    sit close to it in memory; the order is a permutation of range(N), nothing more."""
+    n = q.shape[0]
+    nc = max(int(np.floor(L / width)), 1)
+    cw = L / nc
+    off = offset - L * np.floor(offset / L)
+    w = wrap_positions(q, L, off)
+    cell = np.empty(n, dtype=np.int64)
+    count = np.zeros(nc * nc + 1, dtype=np.int64)
+    for i in range(n):
+        cx = min(int(w[i, 0] / cw), nc - 1)
+        cy = min(int(w[i, 1] / cw), nc - 1)
+        cell[i] = cy * nc + cx
+        count[cell[i] + 1] += 1
+    for c in range(nc * nc):
+        count[c + 1] += count[c]
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[count[cell[i]]] = i
+        count[cell[i]] += 1
+    return order
+
+
+@njit(cache=True)
 def rebuild_pairs(q, diam, L, offset, skin, pi, pj, xi, touch):
     """New candidate pairs with the history of the old list carried over (matched by key)."""
     n = q.shape[0]

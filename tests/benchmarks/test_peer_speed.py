@@ -1,11 +1,11 @@
-"""Speed of our kernel next to LAMMPS GRANULAR on the same work, one core (issue 3).
+"""Speed of our kernel next to LAMMPS GRANULAR on the same work, one core.
 
 * ``test_md_speed[N]``: the same N = 128, 1024, 4096, 16384 packing at phi = 0.90, Hooke normal
   law + linear tangential spring with history and projection, k_T = k_N = 1, dt = 0.01,
   2000 velocity-Verlet steps, no dissipation, no slip (LAMMPS: xmu = 1e4), small random initial
   velocities (std 1e-3).  LAMMPS: pair gran/hooke/history, fix nve/sphere disc, enforce2d,
   neighbor skin 0.3 (ours 0.3), its default atom sorting.  Reported: atom-steps/s of both and
-  the ratio ours/LAMMPS (target >= 1.5 for N >= 1024).
+  the ratio ours/LAMMPS (targets: >= 2.5 at N = 1024 and 4096, >= 2 at 16384).
 * ``test_fire_speed[N]``: frictionless FIRE relaxation of one compression increment
   (phi 0.8999 -> 0.90, Phi = 1e-4) of the harmonic packing to max_i,alpha |F_i^alpha| < 1e-14
   (F_Th).  LAMMPS: pair harmonic/cut (E = k (r_c - r)^2 with k = k_N/2, r_c = (d_i + d_j)/2),
@@ -13,7 +13,11 @@
   criterion), FIRE constants mapped onto ours (velocity Verlet, dt 0.01, tmax 10, delaystep 5,
   dtgrow 1.1, dtshrink 0.5, alpha0 0.1, alphashrink 0.99, tmin 0, no half step back, dmax
   1 so that it never limits a step).  Reported: iterations, wall time, particle-iterations/s,
-  the time ratio, and the largest position difference of the two relaxed states.
+  the time ratio (target >= 2 at N = 1024 and 16384), the residual each code reached and the
+  largest position difference of the two relaxed states.
+
+Both benchmarks print one table with MD and FIRE rows side by side (``-s``), ratio and accuracy
+in the same row; docs/kernel-speed.md holds the measured tables.
 
 Run (one core; the benchmarks are skipped by default):
 
@@ -82,15 +86,20 @@ def _harmonic_packing(n, seed=0):
 
 
 def _print_table():
+    """MD and FIRE rows side by side, each with the accuracy both codes reached."""
     rows = []
     for (kind, n), r in sorted(_TABLE.items()):
         if kind == "md":
-            rows.append(f"| MD 2000 steps | {n:6d} | {r['ours_rate']:.3g} atom-steps/s | "
-                        f"{r['lammps_rate']:.3g} atom-steps/s | {r['ratio']:.2f} |")
+            rows.append(f"| MD 2000 steps | {n:6d} | {1e9 / r['ours_rate']:.1f} ns/atom-step | "
+                        f"{1e9 / r['lammps_rate']:.1f} ns/atom-step | {r['ratio']:.2f} | "
+                        f"max |v_ours - v_LAMMPS| = {r['max_velocity_difference']:.1e} |")
         else:
             rows.append(f"| FIRE 1 increment | {n:6d} | {r['ours_s']:.3g} s ({r['ours_it']} it) | "
-                        f"{r['lammps_s']:.3g} s ({r['lammps_it']} it) | {r['ratio']:.2f} |")
-    print("\n| benchmark | N | ours | LAMMPS | ours/LAMMPS speed |\n|---|---|---|---|---|")
+                        f"{r['lammps_s']:.3g} s ({r['lammps_it']} it) | {r['ratio']:.2f} | "
+                        f"max |F|: ours {r['ours_residual']:.2e}, LAMMPS "
+                        f"{r['lammps_residual']:.2e}; max |dq| {r['max_position_difference']:.1e} |")
+    print(f"\n(load average {os.getloadavg()[0]:.1f})\n| benchmark | N | ours | LAMMPS | "
+          "ours/LAMMPS speed | accuracy |\n|---|---|---|---|---|---|")
     print("\n".join(rows))
 
 
@@ -110,20 +119,25 @@ def test_md_speed(benchmark, n):
         tr.velocity_verlet(p, model, DT, NSTEPS)
 
     rounds = _rounds(n)
-    benchmark.pedantic(ours, rounds=rounds, iterations=1)
-    t_ours = benchmark.stats.stats.min
     lm = LammpsGranular(base.copy(), model, DT, sort=True)
+    t_o, t_l = [], []
     try:
-        times = []
+        # interleaved rounds, CPU time of this process (LAMMPS runs in it as a library), so
+        # both codes see the same machine load
         for r in range(rounds):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
+            ours()
+            t_o.append(time.process_time() - t0)
+            t0 = time.process_time()
             lm.run(NSTEPS)
-            times.append(time.perf_counter() - t0)
+            t_l.append(time.process_time() - t0)
             if r == 0:
                 st = lm.state()
     finally:
         lm.close()
-    t_lmp = min(times)
+    benchmark.pedantic(ours, rounds=1, iterations=1)
+    t_ours = min(t_o)
+    t_lmp = min(t_l)
     # same work: after the first 2000 steps both states still agree (a sanity check)
     chk = base.copy()
     tr.velocity_verlet(chk, model, DT, NSTEPS)
@@ -200,11 +214,19 @@ def test_fire_speed(benchmark, n):
         status["st"] = tr.fire(pp, free, tr.F_TH)
 
     rounds = _rounds(n)
-    benchmark.pedantic(ours, setup=setup, rounds=rounds, iterations=1)
+    t_o, runs = [], []
+    for _ in range(rounds):                      # interleaved, CPU time (see test_md_speed)
+        pp = setup()[0][0]
+        t0 = time.process_time()
+        ours(pp)
+        t_o.append(time.process_time() - t0)
+        t0 = time.process_time()
+        runs.append(_lammps_fire(base.copy(), tr.F_TH))
+        runs[-1] = (time.process_time() - t0,) + runs[-1][1:]
+    benchmark.pedantic(ours, setup=setup, rounds=1, iterations=1)
     st = status["st"]
     p = status["p"]
-    t_ours = benchmark.stats.stats.min
-    runs = [_lammps_fire(base.copy(), tr.F_TH) for _ in range(rounds)]
+    t_ours = min(t_o)
     t_lmp = min(r[0] for r in runs)
     _, it_l, res_l, x_l = runs[0]
     from lammps_bridge import lattice_residual

@@ -50,6 +50,10 @@ SIZES = [int(s) for s in os.environ.get("PEER_BENCH_SIZES", "128,1024,4096,16384
 PHI0, PHI = 0.8999, 0.90
 DT = 0.01
 NSTEPS = 2000
+#: FIRE iteration cap, the same for both codes: at N = 16384 (L ~ 104 d) F_Th = 1e-14 lies below
+#: the force resolution of double-precision coordinates (k_N ulp(L) ~ 1.4e-14 per contact,
+#: docs/kernel-speed.md), so neither code may reach it; the residual each reached is reported.
+FIRE_MAX_ITER = int(os.environ.get("PEER_FIRE_MAX_ITER", "200000"))
 CACHE = Path(os.environ.get("THESIS_REPRO_BENCH_CACHE",
                             Path(os.environ.get("TMPDIR", "/tmp")) / "thesis_repro_bench"))
 _TABLE = {}
@@ -183,7 +187,7 @@ def _lammps_fire(p, tol):
             "halfstepback no initialdelay yes",
         ])
         t0 = time.perf_counter()
-        lmp.command(f"minimize 0.0 {tol!r} 100000000 100000000")
+        lmp.command(f"minimize 0.0 {tol!r} {FIRE_MAX_ITER} {10 * FIRE_MAX_ITER}")
         t = time.perf_counter() - t0
         it = int(lmp.get_thermo("step"))
         fmax = float(lmp.get_thermo("fmax"))
@@ -211,7 +215,7 @@ def test_fire_speed(benchmark, n):
         return (status["p"],), {}
 
     def ours(pp):
-        status["st"] = tr.fire(pp, free, tr.F_TH)
+        status["st"] = tr.fire(pp, free, tr.F_TH, max_iter=FIRE_MAX_ITER)
 
     rounds = _rounds(n)
     t_o, runs = [], []

@@ -281,3 +281,50 @@ def test_kernel_matches_former_kernel_to_roundoff(model, periodic_state, cluster
         assert abs(on[0] - oo[0]) <= 64 * EPS * len(c.pi) * abs(oo[0])
         for a in (1, 2):
             assert abs(on[a] - oo[a]) <= 64 * EPS * scale.sum() * p.diam.max()
+
+
+def _long_double_forces(p):
+    """Frictionless Hooke forces in extended precision (64-bit mantissa) from the same stored
+    coordinates, and per grain the sum of the pair-force magnitudes."""
+    c = p.contacts
+    i, j = c.pi, c.pj
+    q = p.q.astype(np.longdouble)
+    L = np.longdouble(p.L)
+    rx = q[i, 0] - q[j, 0]
+    ry = q[i, 1] - q[j, 1]
+    k = np.floor(ry / L + 0.5)
+    ry -= k * L
+    rx -= k * np.longdouble(p.offset)
+    rx -= L * np.floor(rx / L + 0.5)
+    r = np.sqrt(rx * rx + ry * ry)
+    ds = (p.diam[i] + p.diam[j]).astype(np.longdouble) / 2
+    f = np.where(r < ds, ds - r, 0) / r
+    F = np.zeros((p.n, 2), np.longdouble)
+    A = np.zeros(p.n, np.longdouble)
+    for a, comp in ((0, rx), (1, ry)):
+        np.add.at(F[:, a], i, f * comp)
+        np.add.at(F[:, a], j, -f * comp)
+    np.add.at(A, i, np.abs(f) * r)
+    np.add.at(A, j, np.abs(f) * r)
+    return F.astype(float), A.astype(float)
+
+
+def test_force_roundoff_does_not_grow_with_the_box():
+    """A random N = 256 state tiled 8 x 8 (N = 16384, L ~ 104 d), sheared (offset gamma L) and
+    moved 7.3 L from the origin (unwrapped coordinates ~ 800 d): the kernel's forces equal the
+    extended-precision forces from the same coordinates to the round-off of the pair forces
+    themselves, |dF_i| <= 64 eps sum_pairs |f| (the allowance of the tests above), at N = 256
+    and at N = 16384 alike.  Relative vectors across the periodic boundary are summed
+    error-free (forces._image_separation); the plain sequence q_i - q_j - k offset - m L
+    rounds intermediate values of size L and misses this bound by a factor ~7 at L ~ 104 d."""
+    from thesis_repro import new_packing
+    from thesis_repro.atlas import tile_packing
+    base = new_packing(256, 0.9, seed=1)
+    for reps in (1, 8):
+        p = tile_packing(base, reps)
+        p.gamma = 0.37
+        p.q[:, :2] += 7.3 * p.L
+        F, obs = evaluate_forces(p, ContactModel("hooke"))
+        assert obs["contacts"] > p.n
+        Fl, A = _long_double_forces(p)
+        assert np.all(np.abs(F[:, :2] - Fl).max(axis=1) <= 64 * EPS * A + 1e-300)

@@ -55,6 +55,33 @@ from numba import njit
 FASTMATH = {"contract"}
 
 
+@njit(inline="always")
+def _two_sum(a, b):
+    """s = fl(a + b) and the exact error e = (a + b) - s (Knuth's TwoSum; no products, so
+    FMA contraction leaves it exact)."""
+    s = a + b
+    bb = s - a
+    e = (a - (s - bb)) + (b - bb)
+    return s, e
+
+
+@njit(inline="always")
+def _image_separation(xi, yi, xj, yj, k, m, L, offset):
+    """r_i - r_j - (k offset + m L, k L) for a pair across the periodic boundary, with the
+    intermediate values (of size ~L) summed error-free: the plain sequence rounds
+    q_i - q_j ~ L to ulp(L)/2 before the image is removed, an error that grows with the box;
+    here the result is rounded once, to ulp(|r|)/2 (k offset and m L are exact for the
+    |k|, |m| <= 1 of a pair within the cutoff)."""
+    sy, ey1 = _two_sum(yi, -yj)
+    sy, ey2 = _two_sum(sy, -k * L)
+    ry = sy + (ey1 + ey2)
+    sx, ex1 = _two_sum(xi, -xj)
+    sx, ex2 = _two_sum(sx, -k * offset)
+    sx, ex3 = _two_sum(sx, -m * L)
+    rx = sx + ((ex1 + ex2) + ex3)
+    return rx, ry
+
+
 @lru_cache(maxsize=None)
 def pair_kernel(static_key: tuple):
     """Compiled force kernel on pairs with stored periodic images (cached per combination).
@@ -64,9 +91,9 @@ def pair_kernel(static_key: tuple):
     for pair p given by the integers ``kimg[p]`` (boxes crossed in y) and ``mimg[p]`` (boxes
     crossed in x after the Lees–Edwards shift), r_ij = r_i - r_j - (k offset + m L, k L), as
     returned by :func:`pair_images`.  ``pi``, ``pj`` may be int32 or int64 and index whatever
-    order the particle arrays are in.  The floating-point operations are those of the
-    minimum-image form (``geometry.minimum_image``) with k and m taken from the arrays instead
-    of floor(), so for the same (k, m) the results are bit-identical.
+    order the particle arrays are in.  For a pair without image (k = m = 0) r_ij is the plain
+    difference; across the boundary it is summed error-free (:func:`_image_separation`), so
+    the force round-off does not grow with the box side.
     """
     hertz, fric, tang_hertz, proj, slip, dashpot, drag = static_key
 
@@ -90,11 +117,14 @@ def pair_kernel(static_key: tuple):
             i = pi[p]
             j = pj[p]
             k = float(kimg[p])
-            rx = q[i, 0] - q[j, 0]
-            ry = q[i, 1] - q[j, 1]
-            ry -= k * L
-            rx -= k * offset
-            rx -= L * float(mimg[p])
+            if kimg[p] == 0 and mimg[p] == 0:
+                # no image: one subtraction whose result is |r| < L/2, so its rounding error
+                # is at most ulp(|r|)/2 whatever the size of the coordinates
+                rx = q[i, 0] - q[j, 0]
+                ry = q[i, 1] - q[j, 1]
+            else:
+                rx, ry = _image_separation(q[i, 0], q[i, 1], q[j, 0], q[j, 1], k,
+                                           float(mimg[p]), L, offset)
             r2 = rx * rx + ry * ry
             dsum = dsum2[p]
             if r2 >= dsum * dsum:

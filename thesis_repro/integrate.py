@@ -529,6 +529,11 @@ def _fire_loop(static_key):
             hdt = 0.5 * dt
             _fire_first_half(qf, vf, dqf, Ff, gf, mode, cmix, scale, hdt, dt)
             dmax2 = _max_disp2(qs, qrs)
+            if not (dmax2 <= L * L):
+                # a grain moved by more than the box side since the last build (one skin ago):
+                # the explicit step is above its stability limit; the caller reports it
+                fmax = np.inf
+                break
             # 2 max |Delta r| + |Delta gamma| L > skin (neighbors.needs_rebuild)
             if 2.0 * np.sqrt(dmax2) + abs(gamma - gref) * L > skin:
                 _scatter(q, qs, perm)
@@ -554,8 +559,10 @@ def _fire_loop(static_key):
                 vv += vf[t] * vf[t]
                 ff += Ff[t] * Ff[t]
                 x = abs(Ff[t])
-                if x > fmax:
+                if not (x <= fmax):         # NaN counts as the largest: a blown-up state stops
                     fmax = x
+            if fmax != fmax:
+                break               # NaN force (a step above the stability limit): the caller reports it
             if P > 0.0:
                 mode = 0
                 if ff > 0.0:

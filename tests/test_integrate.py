@@ -189,9 +189,10 @@ FUSED_CASES = {
                           0.0, 0.01),
     # fast shear: the Lees-Edwards drift |Delta gamma| L (0.05 x 0.01 x 5.4 d = 2.7e-3 d per
     # step) alone exhausts the skin 0.02 d every few steps, so the stored pair images are
-    # exercised across many offset changes and rebuilds driven by the drift
+    # exercised across many offset changes and rebuilds driven by the drift (same static
+    # model as hooke_drag_slip_shear, so no extra compilation)
     "hooke_fast_shear": (ContactModel("hooke", kt=1.0, tangential="linear", mu=0.5,
-                                      damping="contact", eta=0.5), 0.05, 0.01),
+                                      damping="drag", eta=0.5), 0.05, 0.01),
 }
 
 

@@ -222,29 +222,41 @@ def unpack_state(d, prefix: str = "") -> Packing:
                    np.array(d[prefix + "inertia"]), float(s[0]), float(s[1]), c)
 
 
-def analyze_state(p: Packing, model: ContactModel, config: AQSConfig) -> dict:
+def analyze_state(p: Packing, model: ContactModel, config: AQSConfig, *,
+                  jacobian_factor=None) -> dict:
     """Observables of one FB state: sigma, theory g (Hessian solve; optionally eigen-expansion
     and exact-Jacobian solve), lambda_min, Err, contacts, residual, and max |J - H|.
 
     The contact geometry is computed once and shared; the Hessian assembled for the g solve is
     the one handed to lambda_min, the Jacobian assembled for g_J the one compared with H.
+    Factorizations are shared too: lambda_min's shift-invert LU of H + 1e-6 I (active block)
+    is the approximate inverse that the Hessian g solve refines, and ``jacobian_factor`` (the
+    last Newton LU of the relaxation, :func:`thesis_repro.relaxers.newton_polish`) the one the
+    Jacobian g solve refines (:func:`thesis_repro.ch4._refine`; a fresh LU whenever the
+    refinement does not reach the residual of a direct solve), so g equals the directly solved
+    value to round-off.
     """
     F, obs = evaluate_forces(p, model, v=np.zeros_like(p.v), update=False)
     geom = pair_geometry(p, model)
+    cache = ch4._blocks(p, model, "hessian", geom)
+    H = ch4.assemble(p.n, geom["i"], geom["j"], *cache[1])
+    dofs = ch4.active_dofs(p, model, geom=geom)
+    lam, solver = ch4.lambda_min(p, model, method=config.lambda_method, H=H, dofs=dofs,
+                                 return_solver=True)
     g_th, parts = ch4.rigidity(p, model, matrix="hessian", method="solve", return_parts=True,
-                               geom=geom)
-    H, dofs = parts["matrix"], parts["dofs"]
+                               geom=geom, approx=solver, _cache=cache, _matrix=H)
     out = dict(sigma=obs["sigma_sym"], sigma_xy=obs["sigma_xy"], energy=obs["energy"],
                g_th=g_th, g_A=parts["g_A"], g_NA=parts["g_NA"],
                residual=float(np.abs(F).max()), err=ch4.err_f1(p, model, geom=geom),
-               lambda_min=ch4.lambda_min(p, model, method=config.lambda_method, H=H,
-                                         dofs=dofs),
-               g_th_eig=np.nan, g_th_jac=np.nan, jh_diff=np.nan)
+               lambda_min=lam, g_th_eig=np.nan, g_th_jac=np.nan, jh_diff=np.nan)
     if config.eig_expansion:
         out["g_th_eig"] = ch4.rigidity(p, model, matrix="hessian", method="eig", geom=geom)
     if config.jacobian_g:
+        approx = None
+        if jacobian_factor is not None and np.array_equal(jacobian_factor.dofs, dofs):
+            approx = jacobian_factor.solve
         out["g_th_jac"], pj = ch4.rigidity(p, model, matrix="jacobian", method="solve",
-                                           return_parts=True, geom=geom)
+                                           return_parts=True, geom=geom, approx=approx)
         out["jh_diff"] = float(abs(pj["matrix"] - H).max())
     return out
 
@@ -432,7 +444,8 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
             st["trials"] += 1
             if not rs.converged:
                 raise RuntimeError(f"relaxation failed at gamma = {trial.gamma:.10g}: {rs}")
-            ob = analyze_state(trial, model, config)
+            ob = analyze_state(trial, model, config,
+                               jacobian_factor=getattr(rs, "jacobian_factor", None))
             prev = st["prev"]
             keys = ch4.contact_keys(trial)
             created = np.setdiff1d(keys, st["prev_keys"])

@@ -189,30 +189,127 @@ def active_dofs(packing, model: ContactModel, geom=None) -> np.ndarray:
     return np.sort((3 * grains[:, None] + np.array(comps)[None, :]).ravel())
 
 
-def _solve_pinned(M, b, dofs):
-    """Solve M u = b on ``dofs`` with the translation fixed by pinning x, y of the first grain."""
-    Ms = M[dofs][:, dofs].tocsc()
-    bs = b[dofs]
+def _pinned(dofs):
+    """(pin, keep): the local positions of x, y of the first active grain (pinned to fix the
+    translation) and of the other active coordinates."""
     pin = np.flatnonzero((dofs % 3) < 2)[:2]
     keep = np.setdiff1d(np.arange(len(dofs)), pin)
-    Mk = Ms[keep][:, keep].tocsc()
-    # SuperLU with the minimum-degree ordering of M^T + M (the sparsity pattern of both the
-    # Hessian and the kernel Jacobian is symmetric): ~1.4x faster than the default COLAMD here
-    uk = spla.spsolve(Mk, bs[keep], permc_spec="MMD_AT_PLUS_A")
-    u = np.zeros(len(dofs))
-    u[keep] = uk
+    return pin, keep
+
+
+def splu_symmetric(M):
+    """SuperLU factorization for a matrix with symmetric sparsity pattern and a dominant
+    diagonal (Hessian, kernel Jacobian, H + sigma I on the active coordinates).
+
+    Minimum-degree ordering of M^T + M with SuperLU's symmetric mode (diagonal pivots
+    preferred, threshold 0.1: a row exchange only where the diagonal is below a tenth of its
+    column).  The default partial pivoting (threshold 1) destroys the symmetric ordering:
+    measured at N = 1024 (3070 active coordinates) 52 ms against 12 ms per factorization, the
+    same fill (3.0e5 entries in L + U) and the same residual.
+    """
+    return spla.splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
+                     options=dict(SymmetricMode=True))
+
+
+class PinnedFactor:
+    """Sparse LU (SuperLU, minimum-degree ordering of M^T + M) of the active block of M with the
+    translation pinned, as an approximate inverse on the whole active block.
+
+    ``solve(r)`` returns u with u[pin] = 0 and M_kk u_k = r_k; for a right-hand side orthogonal
+    to the translations (every force-like vector: sum_i F_i = 0) this solves the whole active
+    system, since the pinned rows are then implied by the others.
+    """
+
+    def __init__(self, Mk, dofs, pin, keep):
+        self.dofs, self.pin, self.keep = dofs, pin, keep
+        self.lu = splu_symmetric(Mk)
+
+    def solve(self, r):
+        u = np.zeros(len(self.dofs))
+        u[self.keep] = self.lu.solve(r[self.keep])
+        return u
+
+
+def _refine(Ms, bs, solve, pin, *, max_iter: int = 12, rtol: float = 1e-15):
+    """Iterative refinement u <- u + solve(bs - Ms u) with an approximate inverse ``solve`` of the
+    active block Ms (e.g. the LU of a nearby matrix, or of Ms + sigma I).
+
+    Stops when ||r|| <= rtol ||bs|| or when the residual no longer halves; returns u in the
+    gauge of the pinned solve (the rigid translation that makes u vanish at ``pin`` removed;
+    Ms annihilates translations) and ||r|| / ||bs||, or (None, ratio) when the residual did not
+    reach 1e-13 ||bs|| (the caller then factors Ms itself).
+    """
+    nb = max(np.linalg.norm(bs), 1e-300)
+    u = solve(bs)
+    r = bs - Ms @ u
+    rn = np.linalg.norm(r)
+    for _ in range(max_iter):
+        if rn <= rtol * nb:
+            break
+        du = solve(r)
+        u2 = u + du
+        r2 = bs - Ms @ u2
+        rn2 = np.linalg.norm(r2)
+        if not rn2 < 0.5 * rn:
+            if rn2 < rn:
+                u, rn = u2, rn2
+            break
+        u, r, rn = u2, r2, rn2
+    if not (np.all(np.isfinite(u)) and rn <= 1e-13 * nb):
+        return None, rn / nb
+    return u, rn / nb
+
+
+def _solve_pinned(M, b, dofs, *, Ms=None, approx=None, want_factor=False):
+    """Solve M u = b on ``dofs`` with the translation fixed by pinning x, y of the first grain.
+
+    ``Ms`` is M[dofs][:, dofs] if the caller has it.  ``approx`` (optional) is an approximate
+    inverse of Ms, refined iteratively (:func:`_refine`) to the residual a direct solve reaches;
+    if it does not get there, Ms is factored (SuperLU) as without it.  With ``want_factor`` the
+    :class:`PinnedFactor` used (or None) is returned as a third value.
+    """
+    pin, keep = _pinned(dofs)
+    if Ms is None:
+        Ms = M[dofs][:, dofs].tocsr()
+    bs = b[dofs]
+    u, fac = None, None
+    if approx is not None:
+        u, _ = _refine(Ms, bs, approx, pin)
+        if u is not None:
+            u = _gauge(u, dofs, pin)
+    if u is None:
+        # SuperLU with the minimum-degree ordering of M^T + M (the sparsity pattern of both the
+        # Hessian and the kernel Jacobian is symmetric): ~1.4x faster than the default COLAMD here
+        try:
+            fac = PinnedFactor(Ms[keep][:, keep].tocsc(), dofs, pin, keep)
+            u = fac.solve(bs)
+        except RuntimeError:          # exactly singular
+            u = np.full(len(dofs), np.nan)
     res = np.linalg.norm(Ms @ u - bs) / max(np.linalg.norm(bs), 1e-300)
     if not np.all(np.isfinite(u)) or res > 1e-8:
         # singular beyond translations (e.g. a floppy grain): least squares on the dense block
         u = np.linalg.lstsq(Ms.toarray(), bs, rcond=None)[0]
         res = np.linalg.norm(Ms @ u - bs) / max(np.linalg.norm(bs), 1e-300)
+        fac = None
     out = np.zeros(M.shape[0])
     out[dofs] = u
+    if want_factor:
+        return out, float(res), fac
     return out, float(res)
 
 
+def _gauge(u, dofs, pin):
+    """Remove the rigid translation that makes u vanish at the pinned x, y coordinates."""
+    u = u.copy()
+    comp = dofs % 3
+    for p_ in pin:
+        a = comp[p_]
+        u[comp == a] -= u[p_]
+    return u
+
+
 def rigidity(packing, model: ContactModel, *, matrix: str = "hessian", method: str = "solve",
-             return_parts: bool = False, geom=None):
+             return_parts: bool = False, geom=None, approx=None, _cache=None, _matrix=None):
     """Theory rigidity g = g_A + g_NA at the current (force-balanced) state [k_N].
 
     Parameters
@@ -230,25 +327,34 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "hessian", method: s
         or the kernel Jacobian, for reuse by the caller) and the active coordinates ``dofs``.
     geom : dict, optional
         :func:`thesis_repro.hessian.pair_geometry` of this state (computed if omitted).
+    approx : callable, optional
+        ``method="solve"`` only: an approximate inverse r -> u of the active block of the
+        matrix (e.g. the LU of H + sigma I from :func:`lambda_min`, or of the Jacobian of a
+        nearby state), refined iteratively to the residual of a direct solve instead of a new
+        factorization (see :func:`_refine`); ignored (a fresh LU) when the refinement does not
+        converge.  Same g to round-off.
 
     Returns
     -------
     g : float, or (g, parts)
+        ``parts`` also holds ``factor``, the :class:`PinnedFactor` of the solve (None when the
+        approximate inverse sufficed or the dense fallback was used).
     """
     if method not in ("solve", "eig"):
         raise ValueError(f"method must be 'solve' or 'eig', got {method!r}")
     if method == "eig" and matrix != "hessian":
         raise ValueError("method='eig' uses the symmetric eigenproblem: needs matrix='hessian'")
-    cache = _blocks(packing, model, matrix, geom)
+    cache = _blocks(packing, model, matrix, geom) if _cache is None else _cache
     g, blocks, _ = cache
     n = packing.n
-    M = assemble(n, g["i"], g["j"], *blocks)
+    M = assemble(n, g["i"], g["j"], *blocks) if _matrix is None else _matrix
     b = affine_force_derivative(packing, model, matrix=matrix, _cache=cache)
     s = stress_gradient(packing, model, matrix=matrix, _cache=cache)
     gA = affine_rigidity(packing, model, matrix=matrix, _cache=cache)
     dofs = active_dofs(packing, model, geom=g)
+    fac = None
     if method == "solve":
-        u, res = _solve_pinned(M, b, dofs)
+        u, res, fac = _solve_pinned(M, b, dofs, approx=approx, want_factor=True)
     else:
         Md = M[dofs][:, dofs].toarray()
         with blas_threads(1):
@@ -261,7 +367,8 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "hessian", method: s
     gNA = float(s @ u)
     gt = gA + gNA
     if return_parts:
-        return gt, dict(g_A=gA, g_NA=gNA, dqdgamma=u, residual=res, matrix=M, dofs=dofs)
+        return gt, dict(g_A=gA, g_NA=gNA, dqdgamma=u, residual=res, matrix=M, dofs=dofs,
+                        factor=fac)
     return gt
 
 
@@ -271,7 +378,8 @@ def sigma_theory(sigma_prev: float, g_prev: float, dgamma: float) -> float:
 
 
 def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
-               return_vector: bool = False, dense_max: int = 300, geom=None, dofs=None):
+               return_vector: bool = False, dense_max: int = 300, geom=None, dofs=None,
+               return_solver: bool = False):
     """Smallest non-zero eigenvalue of the Hessian (Eq. 4.33) [k_N].
 
     Zero modes (|lambda| <= 1e-12 k_N: translations, rattlers) are excluded; negative eigenvalues
@@ -294,6 +402,10 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
     geom, dofs : optional
         :func:`thesis_repro.hessian.pair_geometry` and :func:`active_dofs` of this state, if the
         caller has them.
+    return_solver : bool
+        Also return (last) the solve r -> (H_s + sigma I)^{-1} r of the shift-invert LU on the
+        active block (None for the dense method), an approximate inverse of the Hessian that
+        :func:`rigidity` can refine instead of factoring H again.
     """
     if method not in ("auto", "dense", "shift-invert"):
         raise ValueError(f"method must be 'auto', 'dense' or 'shift-invert', got {method!r}")
@@ -305,6 +417,7 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
         H = hessian(packing, model)
     Hs = H[dofs][:, dofs]
     m = len(dofs)
+    solver = None
     if method == "auto":
         method = "dense" if m <= dense_max else "shift-invert"
     if method == "dense":
@@ -316,7 +429,8 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
     else:
         shift = 1e-6
         A = (Hs + shift * sp.identity(m, format="csr")).tocsc()
-        lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A")
+        lu = splu_symmetric(A)
+        solver = lu.solve
         op = spla.LinearOperator((m, m), matvec=lu.solve, dtype=float)
         v0 = np.random.default_rng(20141214).standard_normal(m)
         k = min(4, m - 2)
@@ -331,11 +445,14 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
     if nz.size == 0:
         raise RuntimeError("no non-zero eigenvalue found")
     a = nz[0]
+    out = (float(lam[a]),)
     if return_vector:
         v = np.zeros(3 * packing.n)
         v[dofs] = phi[:, a]
-        return float(lam[a]), v
-    return float(lam[a])
+        out += (v,)
+    if return_solver:
+        out += (solver,)
+    return out[0] if len(out) == 1 else out
 
 
 def err_f1(packing, model: ContactModel | None = None, geom=None) -> float:

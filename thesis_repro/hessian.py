@@ -170,8 +170,25 @@ def pair_blocks(packing, model: ContactModel, *, kind: str = "hessian", geom=Non
     return g, A, b, c, s
 
 
-def assemble(n: int, i, j, A, b, c, s) -> sp.csr_matrix:
-    """Assemble J = -dF~/dq (3n x 3n CSR) from per-contact derivative blocks (see module doc)."""
+def assemble(n: int, i, j, A, b, c, s, *, index=None, size=None, fmt: str = "csr"):
+    """Assemble J = -dF~/dq (3n x 3n CSR) from per-contact derivative blocks (see module doc).
+
+    Parameters
+    ----------
+    index : ndarray of int (3n,), optional
+        Local position of every generalized coordinate in a reduced matrix, -1 to leave it out;
+        the result is then ``size x size`` and equals ``J[kept][:, kept]`` (kept = the
+        coordinates with index >= 0, in index order) up to the summation order of the
+        contact contributions (round-off), without building and slicing the full matrix.
+    size : int, optional
+        Side of the reduced matrix (default: index.max() + 1).
+    fmt : {"csr", "csc"}
+        Sparse format of the result.
+    """
+    if fmt not in ("csr", "csc"):
+        raise ValueError(f"fmt must be 'csr' or 'csc', got {fmt!r}")
+    if index is not None:
+        return _assemble_reduced(i, j, A, b, c, s, np.asarray(index, np.int64), size, fmt)
     m = len(i)
     # block of d(F_i)/d(q_i) per contact: rows (f_x, f_y, tau), cols (dr_x, dr_y, dl)
     blk = np.zeros((m, 3, 3))
@@ -195,7 +212,38 @@ def assemble(n: int, i, j, A, b, c, s) -> sp.csr_matrix:
                       shape=(3 * n, 3 * n))
     M = M.tocsr()
     M.sum_duplicates()
-    return M
+    return M if fmt == "csr" else M.tocsc()
+
+
+_SIGNS = (np.ones((3, 3)),                                             # J_ii
+          np.array([[-1, -1, 1], [-1, -1, 1], [-1, -1, 1]], float),   # J_ij
+          np.array([[-1, -1, -1], [-1, -1, -1], [1, 1, 1]], float),   # J_ji
+          np.array([[1, 1, -1], [1, 1, -1], [-1, -1, 1]], float))     # J_jj
+
+
+def _assemble_reduced(i, j, A, b, c, s, index, size, fmt):
+    m = len(i)
+    blk = np.empty((m, 3, 3))
+    blk[:, :2, :2] = A
+    blk[:, :2, 2] = b
+    blk[:, 2, :2] = c
+    blk[:, 2, 2] = s
+    a3 = np.arange(3)
+    rows, cols, vals = [], [], []
+    for (ri, ci), sg in zip(((i, i), (i, j), (j, i), (j, j)), _SIGNS):
+        R = np.repeat(index[(3 * ri)[:, None, None] + a3[None, :, None]], 3, axis=2)
+        C = np.repeat(index[(3 * ci)[:, None, None] + a3[None, None, :]], 3, axis=1)
+        rows.append(R.ravel())
+        cols.append(C.ravel())
+        vals.append((-sg[None] * blk).ravel())
+    r = np.concatenate(rows)
+    cc = np.concatenate(cols)
+    v = np.concatenate(vals)
+    ok = (r >= 0) & (cc >= 0)
+    if size is None:
+        size = int(index.max()) + 1 if index.size else 0
+    cls = sp.csr_matrix if fmt == "csr" else sp.csc_matrix
+    return cls((v[ok], (r[ok], cc[ok])), shape=(size, size))
 
 
 def hessian(packing, model: ContactModel) -> sp.csr_matrix:

@@ -60,7 +60,8 @@ def rescale_to(packing: Packing, phi_new: float) -> None:
 def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 1e-4,
              tol: float = F_TH, tol_intermediate: float | None = None,
              max_iter: int = 10_000_000, fire_params: FireParams = FireParams(),
-             progress: bool = False, on_snapshot=None, on_increment=None) -> dict:
+             progress: bool = False, on_snapshot=None, on_increment=None,
+             relaxer: str = "fire") -> dict:
     """Compress from the packing's current phi through every target in ``phis``.
 
     Parameters
@@ -94,6 +95,11 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
     on_increment : callable, optional
         Called as ``on_increment(phi, status)`` after every increment's relaxation (snapshots
         included), e.g. to log the cost per phi range; it must not modify the packing.
+    relaxer : {"fire", "fire+newton"}
+        "fire" (default): the thesis's FIRE to the threshold after every increment (Sec. 2.3.1).
+        "fire+newton": :func:`thesis_repro.relaxers.relax_frictionless` (harmonic FIRE below
+        jamming for Hertz, FIRE to 1e-6 then Newton above), the same FB criterion; a different
+        but statistically equivalent path (docs/relaxer-speed.md).
 
     Returns
     -------
@@ -116,14 +122,25 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
     phi0 = packing.phi
     if targets[0] <= phi0 * (1 - 1e-12):
         raise ValueError(f"phis must exceed the current phi = {phi0:.6f}, got {targets[0]}")
+    from .relaxers import PREP_METHODS, relax_frictionless
+    if relaxer not in PREP_METHODS:
+        raise ValueError(f"relaxer must be one of {PREP_METHODS}, got {relaxer!r}")
     free = model.frictionless()
     out = {}
     nsteps = sum(1 for _ in _schedule(phi0, targets, increment))
     bar = _progress(nsteps, f"compress N={packing.n}", progress)
+    jammed = False
     for phi_new, is_target in _schedule(phi0, targets, increment):
         rescale_to(packing, phi_new)
-        st = fire(packing, free, tol if is_target else tol_mid, max_iter=max_iter,
-                  params=fire_params)
+        if relaxer == "fire":
+            st = fire(packing, free, tol if is_target else tol_mid, max_iter=max_iter,
+                      params=fire_params)
+        else:
+            st = relax_frictionless(packing, free, tol if is_target else tol_mid,
+                                    method=relaxer, params=fire_params, max_iter=max_iter,
+                                    jammed=jammed)
+            # once Newton was needed the packing is jammed: the harmonic stage is skipped
+            jammed = st.method.startswith("FIRE+Newton")
         if not st.converged:
             raise NotConvergedError(st)
         if on_increment is not None:
@@ -241,9 +258,13 @@ def shear_stress(packing: Packing, model: ContactModel, *, symmetrized: bool = F
 
 def prepare(n: int, phis, model: ContactModel, *, seed, increment: float = 1e-4,
             tol: float = F_TH, tol_intermediate: float | None = None, phi_ini: float = 0.6,
-            relax_method: str = "damped", progress: bool = False, **kw) -> dict:
+            relax_method: str = "damped", progress: bool = False, relaxer: str = "fire",
+            **kw) -> dict:
     """Full preparation: random start, frictionless compression through ``phis``, friction
     switched on and relaxation to the FB state with ``model`` at each snapshot.
+
+    ``relaxer`` is the relaxer of the compression increments (:func:`compress`); the thesis's
+    is "fire".
 
     Returns
     -------
@@ -252,7 +273,8 @@ def prepare(n: int, phis, model: ContactModel, *, seed, increment: float = 1e-4,
     """
     p = random_start(n, model, seed=seed, phi_ini=phi_ini, tol=tol)
     snaps = compress(p, model, phis, increment=increment, tol=tol,
-                     tol_intermediate=tol_intermediate, progress=progress, **kw)
+                     tol_intermediate=tol_intermediate, progress=progress, relaxer=relaxer,
+                     **kw)
     out = {}
     for phi, (snap, _st) in snaps.items():
         if model.frictional:

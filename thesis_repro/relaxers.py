@@ -32,16 +32,19 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .hessian import _check_model, harmonic_jacobian
-from .integrate import RelaxStatus, evaluate_forces, fire, _check_count, _check_dt
+from .ch4 import PinnedFactor, _pinned, active_dofs
+from .hessian import _check_model, assemble, pair_blocks, pair_geometry
+from .integrate import FireParams, RelaxStatus, evaluate_forces, fire, _check_count, _check_dt
 from .model import ContactModel
 from .protocols import relax_damped
 
 METHODS = ("damped", "fire", "newton", "fire+newton")
 
-__all__ = ["METHODS", "newton_polish", "relax_to_fb"]
+__all__ = ["METHODS", "PREP_METHODS", "newton_polish", "relax_to_fb", "newton_frictionless",
+           "relax_frictionless"]
 
 
 def _residual(packing, model):
@@ -49,9 +52,8 @@ def _residual(packing, model):
     return F, float(np.max(np.abs(F))) if F.size else 0.0
 
 
-def _active(packing, model):
-    from .ch4 import active_dofs
-    return active_dofs(packing, model)
+def _active(packing, model, geom=None):
+    return active_dofs(packing, model, geom=geom)
 
 
 def newton_polish(packing, model: ContactModel, tol: float, *, max_iter: int = 20,
@@ -82,23 +84,26 @@ def newton_polish(packing, model: ContactModel, tol: float, *, max_iter: int = 2
     it = 0
     n = packing.n
     ok = True
+    factor = None
     while res >= tol and it < max_iter:
         it += 1
-        J = harmonic_jacobian(packing, model)
-        dofs = _active(packing, model)
+        g, A, bb, c, s = pair_blocks(packing, model, kind="jacobian")
+        dofs = _active(packing, model, geom=g)
         b = F.ravel()
         if np.abs(np.delete(b, dofs)).max(initial=0.0) >= tol:
             ok = False          # a force on a grain without contacts cannot be Newton-solved
             break
-        Js = J[dofs][:, dofs].tocsc()
-        # translations: pin x, y of the first active grain (Sum F = 0 makes the system consistent)
-        pin = np.flatnonzero((dofs % 3) < 2)[:2]
-        keep = np.setdiff1d(np.arange(len(dofs)), pin)
+        # translations: pin x, y of the first active grain (Sum F = 0 makes the system
+        # consistent); the pinned active block is assembled directly (no 3N matrix)
+        pin, keep = _pinned(dofs)
+        index = np.full(3 * n, -1, np.int64)
+        index[dofs[keep]] = np.arange(keep.size)
+        Jk = assemble(n, g["i"], g["j"], A, bb, c, s, index=index, size=keep.size, fmt="csc")
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error", spla.MatrixRankWarning)
-                dk = spla.spsolve(Js[keep][:, keep].tocsc(), b[dofs][keep])
-        except (RuntimeError, spla.MatrixRankWarning):
+            factor = PinnedFactor(Jk, dofs, pin, keep)
+            dk = factor.solve(b[dofs])[keep]
+        except RuntimeError:        # exactly singular
+            factor = None
             ok = False
             break
         if not np.all(np.isfinite(dk)) or np.abs(dk).max(initial=0.0) > max_step:
@@ -122,6 +127,10 @@ def newton_polish(packing, model: ContactModel, tol: float, *, max_iter: int = 2
     st = RelaxStatus(bool(ok and res < tol), it, res, tol, "Newton")
     if not st.converged:
         _restore(packing, backup)
+        factor = None
+    # the LU of the last Newton iteration: the Jacobian of a state within one Newton step of
+    # the result, an approximate inverse for the theory-g solve there (aqs.analyze_state)
+    st.jacobian_factor = factor
     return st
 
 
@@ -164,8 +173,226 @@ def relax_to_fb(packing, model: ContactModel, tol: float, *, method: str = "fire
         return st1
     st2 = newton_polish(packing, model, tol)
     if st2.converged:
-        return RelaxStatus(True, st1.iterations + st2.iterations, st2.residual, tol,
-                           "FIRE+Newton")
+        out = RelaxStatus(True, st1.iterations + st2.iterations, st2.residual, tol,
+                          "FIRE+Newton")
+        out.jacobian_factor = st2.jacobian_factor
+        return out
     st3 = fire(packing, model, tol, max_iter=fire_max_iter)
     return RelaxStatus(st3.converged, st1.iterations + st3.iterations, st3.residual, tol,
+                       "FIRE (Newton failed)")
+
+
+# --- frictionless relaxation of the preparation path (Sec. 2.3.1) ---------------------------------
+
+#: Relaxers of the frictionless compression path: "fire" is the thesis's FIRE (Sec. 2.3.1) to
+#: F_Th after every increment; "fire+newton" is :func:`relax_frictionless`.
+PREP_METHODS = ("fire", "fire+newton")
+
+
+def _frictionless_system(packing, model, z_th=2, eps=1e-10):
+    """Modified Newton matrix K (2M x 2M CSC) on the translations of the grains with contacts.
+
+    Backbone contacts (both grains non-rattlers after iterated removal with Z_Th, App. D.1) carry
+    the exact Hessian block -dF/dr = k' n n^T - (f_N / r) P of the frictionless potential
+    (Eq. 4.20 with k_T = 0; k' = d f_N / d xi_N).  A contact with a rattler gets the *secant*
+    stiffness f_N / xi_N along n and no prestress term: at force balance such a contact is open
+    (a grain with Z <= 2 cannot balance non-zero contact forces in general position), so the
+    secant step closes its overlap in one step for Hertz as for Hooke (the tangent stiffness of
+    Hertz would reduce xi_N only by a factor 3 per step), and the negative tangential stiffness
+    -f_N / r of a compressed contact on a free grain is left out.  ``eps`` I on the rattler
+    coordinates makes their zero-force directions (sliding along a contact) solvable with a zero
+    step.  K differs from the true Hessian only on rattler contacts, so the fixed point of
+    q <- q + K^{-1} F is F = 0 all the same.
+
+    Returns
+    -------
+    K, grains (indices of the grains in the system), pin (two local indices to pin) or None when
+    there is no backbone.
+    """
+    from .rattlers import find_rattlers
+    g = pair_geometry(packing, model)
+    n = packing.n
+    i, j = g["i"], g["j"]
+    if i.size == 0:
+        return None, np.zeros(0, np.int64), None
+    rat = find_rattlers(packing, z_th).rattler
+    z = np.bincount(np.concatenate([i, j]), minlength=n)
+    grains = np.flatnonzero(z > 0)
+    loc = np.full(n, -1, np.int64)
+    loc[grains] = np.arange(grains.size)
+    nx, ny, r, xn = g["nx"], g["ny"], g["r"], g["xn"]
+    kn = model.kn
+    if model.normal == "hertz":
+        sq = np.sqrt(xn)
+        fn, kp, ks = kn * xn * sq, 1.5 * kn * sq, kn * sq
+    else:
+        fn, kp, ks = kn * xn, np.full_like(xn, kn), np.full_like(xn, kn)
+    soft = rat[i] | rat[j]
+    k_n = np.where(soft, ks, kp)
+    pre = np.where(soft, 0.0, fn / r)
+    # block B = k_n n n^T - pre (1 - n n^T): K_ii += B, K_jj += B, K_ij = K_ji = -B
+    bxx = k_n * nx * nx - pre * (1 - nx * nx)
+    byy = k_n * ny * ny - pre * (1 - ny * ny)
+    bxy = (k_n + pre) * nx * ny
+    li, lj = 2 * loc[i], 2 * loc[j]
+    rows = [li, li + 1, li, li + 1, lj, lj + 1, lj, lj + 1,
+            li, li + 1, li, li + 1, lj, lj + 1, lj, lj + 1]
+    cols = [li, li + 1, li + 1, li, lj, lj + 1, lj + 1, lj,
+            lj, lj + 1, lj + 1, lj, li, li + 1, li + 1, li]
+    vals = [bxx, byy, bxy, bxy, bxx, byy, bxy, bxy,
+            -bxx, -byy, -bxy, -bxy, -bxx, -byy, -bxy, -bxy]
+    m = 2 * grains.size
+    rd = np.flatnonzero(np.repeat(rat[grains], 2))
+    K = sp.coo_matrix((np.concatenate(vals + [np.full(rd.size, eps)]),
+                       (np.concatenate(rows + [rd]), np.concatenate(cols + [rd]))),
+                      shape=(m, m)).tocsc()
+    bb = np.flatnonzero(~rat[grains])
+    pin = None if bb.size == 0 else np.array([2 * bb[0], 2 * bb[0] + 1])
+    return K, grains, pin
+
+
+def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: int = 30,
+                        max_step: float = 1e-2, z_th: int = 2,
+                        max_halvings: int = 8) -> RelaxStatus:
+    """Modified Newton iterations K delta = F on the frictionless potential, in place.
+
+    K is :func:`_frictionless_system` (exact Hessian on backbone contacts, secant stiffness on
+    rattler contacts).  The global translation (a zero mode) is fixed by pinning one backbone
+    grain and then removed from the step (sum_i m_i q_i unchanged).  A step is accepted if it
+    lowers max |F| or the elastic energy; otherwise, or when the linear solve is singular, a
+    step exceeds ``max_step`` [d], or the cap is hit, the state is restored and ``converged`` is
+    False (the caller then finishes with FIRE).  A step that lowers neither is halved, at most
+    ``max_halvings`` times (backtracking line search).
+
+    Parameters
+    ----------
+    tol : float
+        F_Th [model force units], > 0.
+    max_iter : int
+        Cap on Newton iterations (>= 1).
+    max_step : float
+        Largest allowed |delta| component [d].
+    z_th : int
+        Rattler threshold Z_Th of the iterated removal (frictionless disks: 2).
+    """
+    tol = _check_dt(tol, "tol")
+    max_iter = _check_count("max_iter", max_iter, 1)
+    if model.frictional:
+        raise ValueError("newton_frictionless needs a frictionless model (kt = 0)")
+    backup = packing.copy()
+    v0 = np.zeros_like(packing.v)
+    F, obs = evaluate_forces(packing, model, v=v0, update=False)
+    res, en = float(np.abs(F).max()), obs["energy"]
+    it = 0
+    ok = True
+    why = ""
+    while res >= tol and it < max_iter:
+        it += 1
+        K, grains, pin = _frictionless_system(packing, model, z_th)
+        if pin is None or np.abs(np.delete(F[:, :2], grains, axis=0)).max(initial=0.0) >= tol:
+            ok, why = False, "no backbone"     # or a force on a grain without contacts
+            break
+        b = F[grains, :2].ravel()
+        keep = np.setdiff1d(np.arange(b.size), pin)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", spla.MatrixRankWarning)
+                dk = spla.spsolve(K[keep][:, keep].tocsc(), b[keep], permc_spec="MMD_AT_PLUS_A")
+        except (RuntimeError, spla.MatrixRankWarning):
+            ok, why = False, "singular"
+            break
+        if not np.all(np.isfinite(dk)) or np.abs(dk).max(initial=0.0) > max_step:
+            ok, why = False, f"step {np.abs(dk).max(initial=0.0):.1e} > max_step"
+            break
+        step = np.zeros((packing.n, 2))
+        d2 = np.zeros(b.size)
+        d2[keep] = dk
+        step[grains] = d2.reshape(-1, 2)
+        step -= (packing.mass @ step) / packing.mass.sum()
+        # backtracking: contacts that open or close within the step (the force law is not
+        # smooth at xi_N = 0) can make the full step overshoot
+        q0 = packing.q[:, :2].copy()
+        for _ in range(max_halvings + 1):
+            packing.q[:, :2] = q0 + step
+            F, obs = evaluate_forces(packing, model, v=v0, update=False)
+            new, enew = float(np.abs(F).max()), obs["energy"]
+            if new < res or enew < en or new < tol:
+                break
+            step *= 0.5
+        else:
+            packing.q[:, :2] = q0
+            ok, why = False, f"no decrease from {res:.1e} in {max_halvings} halvings"
+            break
+        res, en = new, enew
+    packing.v[:] = 0.0
+    if ok and res >= tol:
+        why = "iteration cap"
+    st = RelaxStatus(bool(ok and res < tol), it, res, tol,
+                     "Newton (frictionless)" + ("" if ok and res < tol else f": {why}"))
+    if not st.converged:
+        _restore(packing, backup)
+    return st
+
+
+def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str = "fire+newton",
+                       switch_tol=(1e-6, 1e-9), params: FireParams = FireParams(),
+                       max_iter: int = 10_000_000, surrogate_max_iter: int = 20_000,
+                       jammed: bool | None = None) -> RelaxStatus:
+    """Relax a frictionless packing in place to max |F_i^alpha| < tol (one preparation increment).
+
+    ``method="fire"`` is the thesis's FIRE (Sec. 2.3.1) to ``tol``.  ``method="fire+newton"``:
+
+    1. Hertz only, while the packing is not jammed (``jammed`` False or None): FIRE on the
+       *harmonic* potential U = (1/2) k_N sum xi_N^2 to ``tol`` (at most ``surrogate_max_iter``
+       iterations).  Both potentials vanish on the same set (no overlap), so a harmonic state with
+       |F| < tol has xi_N < tol / k_N everywhere and Hertz forces below tol^{3/2}: an FB state of
+       the Hertz model.  The harmonic contact stiffness does not vanish with the overlap, which
+       removes the slow approach of Hertz FIRE to zero overlap (measured at N = 1024, phi = 0.70:
+       ~160-250 harmonic iterations against 2,000-20,000 Hertz iterations per 1e-4 increment).
+    2. FIRE with ``model`` down to the first threshold of ``switch_tol`` (thesis constants
+       ``params``), then :func:`newton_frictionless` to ``tol``; if Newton fails (it restores
+       the state), FIRE continues to the next threshold and Newton is tried again; after the
+       last one FIRE finishes the job, so the result is always an FB state.  Measured at
+       N = 1024, phi = 0.86 (Hertz): FIRE to 1e-6 takes ~90 iterations and Newton 4-6, against
+       ~15,000 FIRE iterations to 1e-14.
+
+    Returns
+    -------
+    RelaxStatus
+        ``method`` names the stages that produced the final state, e.g. "harmonic FIRE",
+        "FIRE+Newton", "FIRE (Newton failed)"; ``iterations`` counts FIRE iterations plus Newton
+        iterations.
+    """
+    if method not in PREP_METHODS:
+        raise ValueError(f"method must be one of {PREP_METHODS}, got {method!r}")
+    tol = _check_dt(tol, "tol")
+    if model.frictional:
+        raise ValueError("relax_frictionless needs a frictionless model (kt = 0)")
+    switch_tol = tuple(float(x) for x in np.atleast_1d(switch_tol))
+    if not switch_tol or not all(np.isfinite(x) and x > 0 for x in switch_tol):
+        raise ValueError(f"switch_tol must be one or more thresholds > 0, got {switch_tol}")
+    if method == "fire":
+        return fire(packing, model, tol, max_iter=max_iter, params=params)
+    its = 0
+    if model.normal == "hertz" and not jammed:
+        sur = ContactModel(normal="hooke", kn=model.kn)
+        st0 = fire(packing, sur, tol, max_iter=surrogate_max_iter, params=params)
+        its += st0.iterations
+        res = _residual(packing, model)[1]
+        if res < tol:
+            return RelaxStatus(True, its, res, tol, "harmonic FIRE")
+    for k, sw in enumerate(switch_tol):
+        st1 = fire(packing, model, max(tol, sw), max_iter=max_iter, params=params)
+        its += st1.iterations
+        if not st1.converged or st1.residual < tol:
+            return RelaxStatus(st1.converged, its, st1.residual, tol, "FIRE")
+        st2 = newton_frictionless(packing, model, tol)
+        its += st2.iterations
+        if st2.converged:
+            return RelaxStatus(True, its, st2.residual, tol,
+                               "FIRE+Newton" + (f" (switch {sw:.0e})" if k else ""))
+        if "no backbone" in st2.method:
+            break           # not jammed: nothing for Newton to solve, FIRE finishes
+    st3 = fire(packing, model, tol, max_iter=max_iter, params=params)
+    return RelaxStatus(st3.converged, its + st3.iterations, st3.residual, tol,
                        "FIRE (Newton failed)")

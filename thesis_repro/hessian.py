@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from .integrate import evaluate_forces
 from .model import ContactModel
@@ -187,8 +188,13 @@ def assemble(n: int, i, j, A, b, c, s, *, index=None, size=None, fmt: str = "csr
     """
     if fmt not in ("csr", "csc"):
         raise ValueError(f"fmt must be 'csr' or 'csc', got {fmt!r}")
-    if index is not None:
-        return _assemble_reduced(i, j, A, b, c, s, np.asarray(index, np.int64), size, fmt)
+    if index is None:
+        index, size = np.arange(3 * n, dtype=np.int64), 3 * n
+    return _assemble_reduced(i, j, A, b, c, s, np.asarray(index, np.int64), size, fmt)
+
+
+def _assemble_coo(n, i, j, A, b, c, s, fmt="csr"):
+    """Reference assembly with numpy COO arrays (the former implementation; tests compare)."""
     m = len(i)
     # block of d(F_i)/d(q_i) per contact: rows (f_x, f_y, tau), cols (dr_x, dr_y, dl)
     blk = np.zeros((m, 3, 3))
@@ -221,6 +227,36 @@ _SIGNS = (np.ones((3, 3)),                                             # J_ii
           np.array([[1, 1, -1], [1, 1, -1], [-1, -1, 1]], float))     # J_jj
 
 
+_SIGN_ARRAY = np.stack(_SIGNS)
+
+
+@njit(cache=True)
+def _coo_entries(i, j, blk, index, signs):
+    """COO triplets of the contact blocks (module doc) on the coordinates with index >= 0."""
+    m = i.shape[0]
+    rows = np.empty(36 * m, np.int64)
+    cols = np.empty(36 * m, np.int64)
+    vals = np.empty(36 * m)
+    cnt = 0
+    for q in range(4):                      # ii, ij, ji, jj
+        for c in range(m):
+            ri = i[c] if q < 2 else j[c]
+            ci = i[c] if q == 0 or q == 2 else j[c]
+            for a in range(3):
+                r = index[3 * ri + a]
+                if r < 0:
+                    continue
+                for bb in range(3):
+                    cc = index[3 * ci + bb]
+                    if cc < 0:
+                        continue
+                    rows[cnt] = r
+                    cols[cnt] = cc
+                    vals[cnt] = -signs[q, a, bb] * blk[c, a, bb]
+                    cnt += 1
+    return rows[:cnt], cols[:cnt], vals[:cnt]
+
+
 def _assemble_reduced(i, j, A, b, c, s, index, size, fmt):
     m = len(i)
     blk = np.empty((m, 3, 3))
@@ -228,22 +264,12 @@ def _assemble_reduced(i, j, A, b, c, s, index, size, fmt):
     blk[:, :2, 2] = b
     blk[:, 2, :2] = c
     blk[:, 2, 2] = s
-    a3 = np.arange(3)
-    rows, cols, vals = [], [], []
-    for (ri, ci), sg in zip(((i, i), (i, j), (j, i), (j, j)), _SIGNS):
-        R = np.repeat(index[(3 * ri)[:, None, None] + a3[None, :, None]], 3, axis=2)
-        C = np.repeat(index[(3 * ci)[:, None, None] + a3[None, None, :]], 3, axis=1)
-        rows.append(R.ravel())
-        cols.append(C.ravel())
-        vals.append((-sg[None] * blk).ravel())
-    r = np.concatenate(rows)
-    cc = np.concatenate(cols)
-    v = np.concatenate(vals)
-    ok = (r >= 0) & (cc >= 0)
+    r, cc, v = _coo_entries(np.asarray(i, np.int64), np.asarray(j, np.int64), blk, index,
+                            _SIGN_ARRAY)
     if size is None:
         size = int(index.max()) + 1 if index.size else 0
     cls = sp.csr_matrix if fmt == "csr" else sp.csc_matrix
-    return cls((v[ok], (r[ok], cc[ok])), shape=(size, size))
+    return cls((v, (r, cc)), shape=(size, size))
 
 
 def hessian(packing, model: ContactModel) -> sp.csr_matrix:

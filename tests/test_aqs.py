@@ -258,3 +258,24 @@ def test_config_params_keep_default_store_keys():
     assert r["plastic_criterion"] == "rearrangement"
     with pytest.raises(ValueError, match="config"):
         aqs.config_params({"gamma_max": 1.0})
+
+
+def test_analysis_with_shared_factorizations_equals_direct(start):
+    """analyze_state with the last Newton LU of the relaxation (and lambda_min's shift-invert LU)
+    as approximate inverses gives the records of fresh direct solves to round-off: g to 1e-12
+    k_N (condition number ~1e3 times eps), lambda_min to 1e-10 relative (ARPACK's convergence
+    to machine precision of the shift-inverted spectrum)."""
+    from thesis_repro import ch4
+    from thesis_repro.relaxers import relax_to_fb
+    m, p0 = start
+    p = p0.copy()
+    tr.step_strain(p, 1e-4)
+    st = relax_to_fb(p, m, tr.F_TH)
+    assert st.converged
+    cfg = aqs.AQSConfig()
+    ob = aqs.analyze_state(p, m, cfg, jacobian_factor=getattr(st, "jacobian_factor", None))
+    g_h = ch4.rigidity(p, m, matrix="hessian")
+    g_j = ch4.rigidity(p, m, matrix="jacobian")
+    lam = ch4.lambda_min(p, m, method="dense")
+    assert abs(ob["g_th"] - g_h) < 1e-12 and abs(ob["g_th_jac"] - g_j) < 1e-12
+    assert abs(ob["lambda_min"] - lam) < 1e-10 * abs(lam)

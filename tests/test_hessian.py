@@ -192,3 +192,51 @@ def test_bad_input():
         ch4.rigidity(p, tr.thesis_harmonic(), matrix="dense")
     with pytest.raises(ValueError, match="method"):
         ch4.rigidity(p, tr.thesis_harmonic(), method="svd")
+
+
+def test_assembly_equals_numpy_reference_and_slicing(proj_state):
+    """The numba assembly gives the same matrix as the numpy COO assembly (the same sums of the
+    same contact terms, only in another order: equal to round-off of entries ~ k_N); the
+    reduced assembly on an index equals slicing the full matrix."""
+    m, p = proj_state
+    g, A, b, c, s = hs.pair_blocks(p, m, kind="jacobian")
+    J = hs.assemble(p.n, g["i"], g["j"], A, b, c, s)
+    J0 = hs._assemble_coo(p.n, g["i"], g["j"], A, b, c, s)
+    assert abs(J - J0).max() < 1e-15
+    dofs = ch4.active_dofs(p, m, geom=g)
+    pin, keep = ch4._pinned(dofs)
+    idx = np.full(3 * p.n, -1, np.int64)
+    idx[dofs[keep]] = np.arange(keep.size)
+    Jk = hs.assemble(p.n, g["i"], g["j"], A, b, c, s, index=idx, size=keep.size, fmt="csc")
+    assert abs(Jk - J0[dofs][:, dofs][keep][:, keep]).max() < 1e-15
+
+
+@pytest.mark.parametrize("matrix", ["hessian", "jacobian"])
+def test_refined_solve_equals_direct_solve(proj_state, matrix):
+    """g from an approximate inverse refined iteratively (the LU of H + 1e-6 I, or of the matrix
+    of a state displaced by 1e-7 d) equals g from a direct dense solve of the pinned system.
+    Tolerance: both are backward stable solves of a system with condition number
+    lambda_max / lambda_min ~ 1e2..1e3, so |Delta g| ~ 1e3 * eps * |g_NA| < 1e-12 k_N."""
+    m, p = proj_state
+    g0, parts = ch4.rigidity(p, m, matrix=matrix, return_parts=True)
+    M, dofs = parts["matrix"], parts["dofs"]
+    pin, keep = ch4._pinned(dofs)
+    Ms = M[dofs][:, dofs].toarray()
+    b = ch4.affine_force_derivative(p, m, matrix=matrix)[dofs]
+    uk = np.linalg.solve(Ms[np.ix_(keep, keep)], b[keep])
+    u = np.zeros(3 * p.n)
+    u[dofs[keep]] = uk
+    g_dense = parts["g_A"] + ch4.stress_gradient(p, m, matrix=matrix) @ u
+    # approximate inverses: shifted LU, and the pinned LU of a displaced state
+    lam, solver = ch4.lambda_min(p, m, method="shift-invert", return_solver=True)
+    q = p.copy()
+    q.q[:, :2] += 1e-7 * np.random.default_rng(0).standard_normal((p.n, 2))
+    Mq = (hs.hessian(q, m) if matrix == "hessian" else hs.harmonic_jacobian(q, m))
+    fac = ch4.PinnedFactor(Mq[dofs][:, dofs][keep][:, keep].tocsc(), dofs, pin, keep)
+    for approx in (solver, fac.solve):
+        g1, pr = ch4.rigidity(p, m, matrix=matrix, return_parts=True, approx=approx)
+        assert pr["factor"] is None          # no new factorization was needed
+        assert abs(g1 - g_dense) < 1e-12, (g1, g_dense)
+        # the relaxation field in the gauge of the pinned solve
+        assert np.abs(pr["dqdgamma"] - u).max() < 1e-9 * np.abs(u).max()
+    assert abs(g0 - g_dense) < 1e-12

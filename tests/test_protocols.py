@@ -82,3 +82,15 @@ def test_switch_on_friction_and_step_strain():
     tr.step_strain(p, 1e-3)
     np.testing.assert_array_equal(p.q[:, 0], q0[:, 0] + 1e-3 * q0[:, 1])
     assert p.gamma == 1e-3 and np.all(p.contacts.xi == 0.05)   # xi_T untouched
+
+
+def test_compress_fire_newton_snapshots_are_force_balanced():
+    """The fast relaxer of the preparation path ends every snapshot at F_Th, like FIRE."""
+    m = tr.ContactModel("hertz")
+    p = tr.random_start(32, m, seed=11)
+    snaps = tr.compress(p, m, [0.86, 0.90], increment=2e-3, relaxer="fire+newton")
+    for phi, (s, st) in snaps.items():
+        assert st.converged and tr.residual(s, m) < tr.F_TH, (phi, st)
+        assert abs(s.phi - phi) < 1e-12
+    with pytest.raises(ValueError, match="relaxer"):
+        tr.compress(tr.random_start(16, m, seed=1), m, [0.7], relaxer="newton")

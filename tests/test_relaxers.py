@@ -84,3 +84,75 @@ def test_relax_to_fb_methods(state):
         rx.relax_to_fb(p0.copy(), m, tr.F_TH, method="sd")
     with pytest.raises(ValueError, match="tol"):
         rx.newton_polish(p0.copy(), m, -1.0)
+
+
+# --- frictionless preparation relaxer ----------------------------------------------------------
+
+@pytest.fixture(scope="module", params=["hertz", "hooke"])
+def jammed(request):
+    """A frictionless FB packing at phi = 0.88 (N = 64, jammed) and its model."""
+    m = tr.ContactModel(request.param)
+    p = tr.prepare(64, [0.88], m, seed=3, increment=1e-2, tol_intermediate=1e-10)[0.88]
+    return m, p
+
+
+def test_relax_frictionless_jammed_increment(jammed):
+    """One compression increment above jamming: FIRE to 1e-6 + Newton reaches F_Th, at an
+    energy minimum (no state with a lower energy along +-(the lowest Hessian mode)), and in far
+    fewer iterations than the thesis's FIRE alone."""
+    from thesis_repro.hessian import hessian
+    from thesis_repro.protocols import rescale_to
+    m, p0 = jammed
+    a = p0.copy()
+    rescale_to(a, 0.8801)
+    b = a.copy()
+    st = rx.relax_frictionless(a, m, tr.F_TH, jammed=True)
+    assert st.converged and st.residual < tr.F_TH, st
+    assert tr.residual(a, m) < tr.F_TH
+    ref = rx.relax_frictionless(b, m, tr.F_TH, method="fire")
+    assert ref.converged
+    assert st.method.startswith("FIRE+Newton") and st.iterations < ref.iterations, (st, ref)
+    # a minimum, not a saddle: the translational Hessian on the grains with contacts has no
+    # eigenvalue below -1e-10 (round-off of a matrix with entries ~ k_N xi^{1/2} ~ 0.1)
+    H = hessian(a, m).toarray()
+    dofs = ch4.active_dofs(a, m)
+    lam = np.linalg.eigvalsh(H[np.ix_(dofs, dofs)])
+    assert lam.min() > -1e-10, lam[:3]
+
+
+def test_relax_frictionless_harmonic_stage_below_jamming():
+    """Below jamming the harmonic FIRE stage alone gives a Hertz FB state: no overlap left."""
+    from thesis_repro.protocols import rescale_to
+    m = tr.ContactModel("hertz")
+    p = tr.random_start(64, m, seed=4)
+    rescale_to(p, 0.70)
+    st = rx.relax_frictionless(p, m, tr.F_TH)
+    assert st.converged and st.method == "harmonic FIRE", st
+    # a Hertz FB state below jamming: every overlap below (F_Th / k_N)^{2/3} = 4.6e-10 d
+    g = rx.pair_geometry(p, m)
+    assert g["xn"].size == 0 or g["xn"].max() < tr.F_TH ** (2 / 3)
+    assert tr.residual(p, m) < tr.F_TH
+
+
+def test_newton_frictionless_failure_restores_state(jammed):
+    """A cap of one Newton iteration from far away: not converged, state restored."""
+    from thesis_repro.protocols import rescale_to
+    m, p0 = jammed
+    a = p0.copy()
+    rescale_to(a, 0.8810)
+    q0 = a.q.copy()
+    st = rx.newton_frictionless(a, m, tr.F_TH, max_iter=1)
+    assert not st.converged and st.residual >= tr.F_TH
+    assert np.array_equal(a.q, q0)
+
+
+def test_relax_frictionless_bad_input(jammed):
+    m, p0 = jammed
+    with pytest.raises(ValueError, match="method"):
+        rx.relax_frictionless(p0.copy(), m, tr.F_TH, method="newton")
+    with pytest.raises(ValueError, match="switch_tol"):
+        rx.relax_frictionless(p0.copy(), m, tr.F_TH, switch_tol=-1.0)
+    with pytest.raises(ValueError, match="frictionless"):
+        rx.relax_frictionless(p0.copy(), tr.thesis_hertz(1.0), tr.F_TH)
+    with pytest.raises(ValueError, match="frictionless"):
+        rx.newton_frictionless(p0.copy(), tr.thesis_hertz(1.0), tr.F_TH)

@@ -112,12 +112,31 @@ def _legacy_sample(n, phi, kt, seed, opts, increment, tol_intermediate, phis):
 PACKING_UNIT = "ch3_packing"
 
 
+#: Relaxer of the thesis's path (F_Th after every increment, ``tol_intermediate=None``), where
+#: the thesis's FIRE is open-ended near jamming at N = 1024: relaxers.relax_frictionless, whose
+#: ensemble equals thesis FIRE's within the seed-to-seed spread (docs/relaxer-speed.md).  Set it
+#: to "fire" for the thesis's FIRE.  Paths with a looser intermediate tolerance (quick scale)
+#: use "fire".
+PREP_RELAXER_THESIS_PATH = "fire+newton"
+
+
+def prep_relaxer(tol_intermediate) -> str:
+    """Relaxer of the compression increments (protocols.compress ``relaxer``) for a path."""
+    return PREP_RELAXER_THESIS_PATH if tol_intermediate is None else "fire"
+
+
 def packing_params(n, phis, seed, increment, tol_intermediate, phi) -> dict:
-    """Store parameters of the packing of ``seed`` at ``phi`` on the compression path ``phis``."""
-    return dict(n=int(n), path_phis=sorted(float(p) for p in phis), seed=int(seed),
-                increment=float(increment),
-                tol_intermediate=None if tol_intermediate is None else float(tol_intermediate),
-                tol=F_TH, phi=float(phi), model="hertz_frictionless", protocol="prepare")
+    """Store parameters of the packing of ``seed`` at ``phi`` on the compression path ``phis``.
+
+    A relaxer other than the thesis's FIRE is part of the key (``relaxer``); FIRE packings keep
+    the key they had before the option existed, so no record is reused across relaxers."""
+    d = dict(n=int(n), path_phis=sorted(float(p) for p in phis), seed=int(seed),
+             increment=float(increment),
+             tol_intermediate=None if tol_intermediate is None else float(tol_intermediate),
+             tol=F_TH, phi=float(phi), model="hertz_frictionless", protocol="prepare")
+    if prep_relaxer(tol_intermediate) != "fire":
+        d["relaxer"] = prep_relaxer(tol_intermediate)
+    return d
 
 
 def _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps, *, wall=None,
@@ -182,7 +201,7 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
             if all(r is not None for r in recs.values()):
                 snaps = {phi: packing_from_arrays(r.arrays) for phi, r in recs.items()}
                 st.loaded += len(phis)
-        if snaps is None and st is not None:
+        if snaps is None and st is not None and prep_relaxer(tol_intermediate) == "fire":
             snaps = _legacy_packings(n, phis, seed, increment, tol_intermediate)
             if snaps is not None:
                 _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps,
@@ -193,7 +212,8 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
                                     f"(increment {increment:g})")
             t0 = time.perf_counter()
             snaps = prepare(n, phis, free, seed=seed, increment=increment, tol=F_TH,
-                            tol_intermediate=tol_intermediate)
+                            tol_intermediate=tol_intermediate,
+                            relaxer=prep_relaxer(tol_intermediate))
             wall = time.perf_counter() - t0
             if st is not None:
                 _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps,
@@ -304,12 +324,15 @@ SAMPLE_UNIT = "ch3_sample"
 
 def sample_params(n, phi, kt, seed, opts: dict, increment, tol_intermediate, phis) -> dict:
     """Store parameters of the :func:`analyse` record of one grid point."""
-    return dict(schema=SCHEMA, n=int(n), phi=float(phi), kt=float(kt), seed=int(seed),
-                opts={k: opts[k] for k in sorted(opts)},
-                packing=dict(path_phis=sorted(float(p) for p in phis),
-                             increment=float(increment),
-                             tol_intermediate=None if tol_intermediate is None
-                             else float(tol_intermediate)))
+    d = dict(schema=SCHEMA, n=int(n), phi=float(phi), kt=float(kt), seed=int(seed),
+             opts={k: opts[k] for k in sorted(opts)},
+             packing=dict(path_phis=sorted(float(p) for p in phis),
+                          increment=float(increment),
+                          tol_intermediate=None if tol_intermediate is None
+                          else float(tol_intermediate)))
+    if prep_relaxer(tol_intermediate) != "fire":
+        d["packing"]["relaxer"] = prep_relaxer(tol_intermediate)
+    return d
 
 
 def _sample_status(rec: dict) -> dict:
@@ -349,7 +372,7 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
     missing = []
     for g in grid:
         rec = st.load(SAMPLE_UNIT, pars[g]) if st is not None else None
-        if rec is None and st is not None:
+        if rec is None and st is not None and prep_relaxer(tol_intermediate) == "fire":
             old = _legacy_sample(n, g[0], g[1], g[2], opts, increment, tol_intermediate, phis)
             if old is not None:
                 rec = st.save(SAMPLE_UNIT, pars[g], old,
@@ -420,7 +443,8 @@ def seed_unit(task: dict) -> dict:
     else:
         snaps = prepare(n, phis, ContactModel(normal="hertz"), seed=seed,
                         increment=task["increment"], tol=F_TH,
-                        tol_intermediate=task["tol_intermediate"])
+                        tol_intermediate=task["tol_intermediate"],
+                        relaxer=prep_relaxer(task["tol_intermediate"]))
         made = {phi: packing_arrays(p) for phi, p in snaps.items()}
     prep = time.perf_counter() - t0
     samples = []

@@ -337,6 +337,7 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
 def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str = "fire+newton",
                        switch_tol=(1e-6, 1e-9), params: FireParams = FireParams(),
                        max_iter: int = 10_000_000, surrogate_max_iter: int = 20_000,
+                       surrogate_params: FireParams = FireParams(dt_max=0.2),
                        jammed: bool | None = None) -> RelaxStatus:
     """Relax a frictionless packing in place to max |F_i^alpha| < tol (one preparation increment).
 
@@ -349,6 +350,12 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
        the Hertz model.  The harmonic contact stiffness does not vanish with the overlap, which
        removes the slow approach of Hertz FIRE to zero overlap (measured at N = 1024, phi = 0.70:
        ~160-250 harmonic iterations against 2,000-20,000 Hertz iterations per 1e-4 increment).
+       This stage first stops at a harmonic residual 0.1 k_N (tol / k_N)^{2/3} (Hertz forces
+       then mostly below tol) and uses ``surrogate_params`` (FIRE constants of Sec. 2.3.1 with
+       dt_max = 0.2 t0, below the stability limit 2 / omega_max ~ 0.4 t0 of Hooke contacts of
+       stiffness k_N on grains of mass >= m / 1.96): measured at N = 1024 near jamming
+       (phi = 0.834), 4,000-8,000 iterations per increment against 12,000-25,000 to tol with
+       dt_max = 0.1 t0.
     2. FIRE with ``model`` down to the first threshold of ``switch_tol`` (thesis constants
        ``params``), then :func:`newton_frictionless` to ``tol``; if Newton fails (it restores
        the state), FIRE continues to the next threshold and Newton is tried again; after the
@@ -376,11 +383,15 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
     its = 0
     if model.normal == "hertz" and not jammed:
         sur = ContactModel(normal="hooke", kn=model.kn)
-        st0 = fire(packing, sur, tol, max_iter=surrogate_max_iter, params=params)
-        its += st0.iterations
-        res = _residual(packing, model)[1]
-        if res < tol:
-            return RelaxStatus(True, its, res, tol, "harmonic FIRE")
+        # harmonic force ~ k_N xi_N, Hertz force k_N xi_N^{3/2}: a harmonic residual a tenth of
+        # k_N (tol / k_N)^{2/3} usually leaves Hertz forces below tol; if not, on to tol itself
+        for t_h in (0.1 * model.kn * (tol / model.kn) ** (2.0 / 3.0), tol):
+            st0 = fire(packing, sur, max(t_h, tol), max_iter=surrogate_max_iter,
+                       params=surrogate_params)
+            its += st0.iterations
+            res = _residual(packing, model)[1]
+            if res < tol:
+                return RelaxStatus(True, its, res, tol, "harmonic FIRE")
     for k, sw in enumerate(switch_tol):
         st1 = fire(packing, model, max(tol, sw), max_iter=max_iter, params=params)
         its += st1.iterations

@@ -403,7 +403,9 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
             return RelaxStatus(True, its, st2.residual, tol,
                                "FIRE+Newton" + (f" (switch {sw:.0e})" if k else ""))
         if "no backbone" in st2.method:
-            break           # not jammed: nothing for Newton to solve, FIRE finishes
+            # not jammed: nothing for Newton to solve, FIRE finishes
+            st3 = fire(packing, model, tol, max_iter=max_iter, params=params)
+            return RelaxStatus(st3.converged, its + st3.iterations, st3.residual, tol, "FIRE")
     st3 = fire(packing, model, tol, max_iter=max_iter, params=params)
     return RelaxStatus(st3.converged, its + st3.iterations, st3.residual, tol,
                        "FIRE (Newton failed)")

@@ -3,8 +3,10 @@
 One AQS strain step from an FB state of the harmonic model (k_T/k_N = 1, phi = 0.90, Delta gamma =
 1e-4): relaxation to F_Th = 1e-14 + theory g (Hessian sparse solve) + lambda_min, for each relaxer
 of thesis_repro.relaxers; theory g by eigen-expansion vs sparse solve; lambda_min by dense eigh vs
-shift-invert ARPACK.  N = 128 always, N = 1024 with THESIS_REPRO_BENCH_LARGE=1 (its start packing,
-ch4_runs.start_packing, takes minutes to prepare once).
+shift-invert ARPACK; the analysis of one state with and without shared factorizations.  N = 128
+always, N = 1024 with THESIS_REPRO_BENCH_LARGE=1 (its start packing, ch4_runs.start_packing, is
+prepared once).  CPU time: run with ``--benchmark-timer time.process_time`` (the machine is
+shared; wall time counts the other processes).
 
 extra_info: converged, residual, iterations, and the accuracy against two references, the
 FIRE+Newton state and the damped-dynamics state (the thesis's relaxer, Sec. 2.3.2): max |Delta q|
@@ -100,7 +102,9 @@ def _step(p, method):
 @pytest.mark.parametrize("method", ["fire+newton", "fire", "newton", "damped"])
 def test_bench_aqs_step(benchmark, n, method):
     p, ref = _start(n)
-    q, st, g, lam = benchmark.pedantic(lambda: _step(p, method), rounds=1, iterations=1)
+    rounds = 1 if method == "damped" else (10 if n <= 128 else 3)
+    q, st, g, lam = benchmark.pedantic(lambda: _step(p, method), rounds=rounds, iterations=1,
+                                       warmup_rounds=0 if method == "damped" else 1)
     dref, dst = _damped_ref(n)
     d = q.q - ref.q
     dd = q.q - dref.q
@@ -145,3 +149,40 @@ def test_bench_lambda_min(benchmark, n, method):
     benchmark.extra_info.update(lambda_min=float(lam), abs_diff_other_method=float(abs(lam - lam2)))
     # ARPACK shift-invert converges eigenvalues to ~1e-12 relative (tol = 0 -> machine precision)
     assert abs(lam - lam2) < 1e-9 * abs(lam2)
+
+
+def _analysis(q, st, shared):
+    """analyze_state with the shared factorizations (the driver's path) or with a fresh LU for
+    every solve (jacobian_factor withheld; lambda_min's LU not reused)."""
+    from thesis_repro import aqs
+    cfg = aqs.AQSConfig()
+    if shared:
+        return aqs.analyze_state(q, MODEL, cfg, jacobian_factor=getattr(st, "jacobian_factor",
+                                                                        None))
+    g_th = ch4.rigidity(q, MODEL, matrix="hessian")
+    g_j = ch4.rigidity(q, MODEL, matrix="jacobian")
+    lam = ch4.lambda_min(q, MODEL)
+    return dict(g_th=g_th, g_th_jac=g_j, lambda_min=lam)
+
+
+@pytest.mark.parametrize("n", SIZES)
+@pytest.mark.parametrize("shared", [True, False], ids=["shared-LU", "fresh-LU"])
+def test_bench_aqs_analysis(benchmark, n, shared):
+    """The analysis of one AQS state (g Hessian + g Jacobian + lambda_min) with and without
+    shared factorizations; extra_info: the differences of g and lambda_min from the other."""
+    p, _ = _start(n)
+    q = p.copy()
+    tr.step_strain(q, 1e-4)
+    st = relax_to_fb(q, MODEL, tr.F_TH)
+    ob = benchmark.pedantic(lambda: _analysis(q, st, shared), rounds=5 if n <= 128 else 2,
+                            iterations=1)
+    other = _analysis(q, st, not shared)
+    benchmark.extra_info.update(
+        dg_th=float(abs(ob["g_th"] - other["g_th"])),
+        dg_th_jac=float(abs(ob["g_th_jac"] - other["g_th_jac"])),
+        dlambda_rel=float(abs(ob["lambda_min"] - other["lambda_min"]) / abs(other["lambda_min"])))
+    # same linear algebra to round-off: condition number ~1e3 times eps for g; ARPACK's
+    # convergence to machine precision of the shift-inverted spectrum for lambda_min
+    assert abs(ob["g_th"] - other["g_th"]) < 1e-12
+    assert abs(ob["g_th_jac"] - other["g_th_jac"]) < 1e-12
+    assert abs(ob["lambda_min"] - other["lambda_min"]) < 1e-10 * abs(other["lambda_min"])

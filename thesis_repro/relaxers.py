@@ -13,6 +13,11 @@
   iteration cap) the state is restored and FIRE finishes the job, so the result is always an FB
   state of the FIRE basin.
 
+Frictionless preparation path (Sec. 2.3.1): :func:`relax_frictionless` relaxes one compression
+increment, either with the thesis's FIRE (``"fire"``) or with ``"fire+newton"`` (harmonic FIRE
+below jamming for Hertz, FIRE to 1e-6 and :func:`newton_frictionless` above, FIRE fallback);
+measured costs and the ensemble comparison with the thesis's FIRE in docs/relaxer-speed.md.
+
 Rigid translation: F~ depends on the relative positions r_ij and on xi_T only, and a uniform
 translation of all grains changes neither (dr_ij = 0, so the kernel adds nothing to xi_T), so the
 FB state is defined up to a global translation (an exact zero mode, C21).  Damped dynamics and
@@ -338,6 +343,7 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
                        switch_tol=(1e-6, 1e-9), params: FireParams = FireParams(),
                        max_iter: int = 10_000_000, surrogate_max_iter: int = 20_000,
                        surrogate_params: FireParams = FireParams(dt_max=0.2),
+                       surrogate_chunk: int = 2_000,
                        jammed: bool | None = None) -> RelaxStatus:
     """Relax a frictionless packing in place to max |F_i^alpha| < tol (one preparation increment).
 
@@ -355,7 +361,10 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
        dt_max = 0.2 t0, below the stability limit 2 / omega_max ~ 0.4 t0 of Hooke contacts of
        stiffness k_N on grains of mass >= m / 1.96): measured at N = 1024 near jamming
        (phi = 0.834), 4,000-8,000 iterations per increment against 12,000-25,000 to tol with
-       dt_max = 0.1 t0.
+       dt_max = 0.1 t0.  The Hertz residual is checked every ``surrogate_chunk`` iterations
+       (FIRE restarted there): near jamming the harmonic residual creeps down for 1e4 iterations
+       while the Hertz one is already below tol.  Once Newton has been needed (jammed), this
+       stage is skipped.
     2. FIRE with ``model`` down to the first threshold of ``switch_tol`` (thesis constants
        ``params``), then :func:`newton_frictionless` to ``tol``; if Newton fails (it restores
        the state), FIRE continues to the next threshold and Newton is tried again; after the
@@ -384,14 +393,23 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
     if model.normal == "hertz" and not jammed:
         sur = ContactModel(normal="hooke", kn=model.kn)
         # harmonic force ~ k_N xi_N, Hertz force k_N xi_N^{3/2}: a harmonic residual a tenth of
-        # k_N (tol / k_N)^{2/3} usually leaves Hertz forces below tol; if not, on to tol itself
-        for t_h in (0.1 * model.kn * (tol / model.kn) ** (2.0 / 3.0), tol):
-            st0 = fire(packing, sur, max(t_h, tol), max_iter=surrogate_max_iter,
-                       params=surrogate_params)
-            its += st0.iterations
+        # k_N (tol / k_N)^{2/3} usually leaves Hertz forces below tol.  Near jamming the
+        # harmonic residual creeps down slowly while the Hertz one is long below tol, so the
+        # Hertz residual is checked every ``surrogate_chunk`` iterations (FIRE restarts there)
+        t_h = max(tol, 0.1 * model.kn * (tol / model.kn) ** (2.0 / 3.0))
+        done = 0
+        while done < surrogate_max_iter:
+            st0 = fire(packing, sur, t_h, params=surrogate_params,
+                       max_iter=min(surrogate_chunk, surrogate_max_iter - done))
+            done += st0.iterations
             res = _residual(packing, model)[1]
             if res < tol:
-                return RelaxStatus(True, its, res, tol, "harmonic FIRE")
+                return RelaxStatus(True, its + done, res, tol, "harmonic FIRE")
+            if st0.converged:
+                t_h = tol if t_h > tol else t_h
+                if st0.residual < tol:
+                    break
+        its += done
     for k, sw in enumerate(switch_tol):
         st1 = fire(packing, model, max(tol, sw), max_iter=max_iter, params=params)
         its += st1.iterations

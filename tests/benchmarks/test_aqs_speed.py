@@ -186,3 +186,48 @@ def test_bench_aqs_analysis(benchmark, n, shared):
     assert abs(ob["g_th"] - other["g_th"]) < 1e-12
     assert abs(ob["g_th_jac"] - other["g_th_jac"]) < 1e-12
     assert abs(ob["lambda_min"] - other["lambda_min"]) < 1e-10 * abs(other["lambda_min"])
+
+
+# --- preparation path near jamming: the thesis's FIRE vs relaxers.relax_frictionless -----------
+
+def _prep_start(n):
+    """Hertz packing on the thesis's path (Phi = 1e-4, F_Th after every increment, fast
+    relaxer) at phi = 0.82, just below jamming (computed once per N)."""
+    key = ("prep", n)
+    if key not in _cache:
+        m = tr.ContactModel("hertz")
+        p = tr.random_start(n, m, seed=1)
+        _cache[key] = tr.compress(p, m, [0.82], increment=1e-4, relaxer="fire+newton")[0.82][0]
+    return _cache[key]
+
+
+PREP_CASES = [(128, "fire+newton"), (128, "fire")] + (
+    [(1024, "fire+newton")] if os.environ.get("THESIS_REPRO_BENCH_LARGE") else [])
+
+
+@pytest.mark.parametrize("n,relaxer", PREP_CASES)
+def test_bench_prep_through_jamming(benchmark, n, relaxer):
+    """The 400 increments phi = 0.82 -> 0.86 of the thesis's path (Phi = 1e-4, F_Th after every
+    increment), where the cost of the preparation concentrates (docs/relaxer-speed.md), with
+    each relaxer from the same state.  extra_info: FIRE + Newton iterations, the largest
+    residual reached, and Z and pressure of the phi = 0.86 snapshot."""
+    from thesis_repro.hessian import pair_geometry
+    m = tr.ContactModel("hertz")
+    p0 = _prep_start(n)
+    log = []
+
+    def run():
+        log.clear()
+        p = p0.copy()
+        snap = tr.compress(p, m, [0.86], increment=1e-4, relaxer=relaxer,
+                           on_increment=lambda phi, st: log.append(st))[0.86][0]
+        return snap
+
+    snap = benchmark.pedantic(run, rounds=1, iterations=1)
+    g = pair_geometry(snap, m)
+    benchmark.extra_info.update(
+        increments=len(log), iterations=int(sum(s.iterations for s in log)),
+        max_residual=float(max(s.residual for s in log)),
+        Z=float(2 * g["i"].size / snap.n),
+        pressure=float(np.sum(g["xn"] ** 1.5 * g["r"]) / (2 * snap.L ** 2)))
+    assert all(s.converged and s.residual < tr.F_TH for s in log)

@@ -97,18 +97,22 @@ def test_compress_fire_newton_snapshots_are_force_balanced():
 
 
 def test_ch3_store_keys_name_the_relaxer(monkeypatch):
-    """The thesis's path (F_Th after every increment) is prepared with the fast relaxer and its
-    records say so in their key; FIRE paths keep the key they had before the option existed, so
-    a record is never reused across relaxers."""
+    """The relaxer of the thesis's path (F_Th after every increment) is part of the record keys
+    when it is not FIRE; FIRE paths keep the key they had before the option existed, so a
+    record is never reused across relaxers."""
     from thesis_repro import ch3
     from thesis_repro.store import unit_key
     quick = ch3.packing_params(128, (0.86, 0.90), 1, 1e-2, 1e-10, 0.86)
     assert "relaxer" not in quick and ch3.prep_relaxer(1e-10) == "fire"
-    paper = ch3.packing_params(1024, (0.83, 0.90), 1, 1e-4, None, 0.83)
-    assert paper["relaxer"] == ch3.PREP_RELAXER_THESIS_PATH == "fire+newton"
-    sp = ch3.sample_params(1024, 0.83, 1.0, 1, {}, 1e-4, None, (0.83, 0.90))
-    assert sp["packing"]["relaxer"] == "fire+newton"
-    monkeypatch.setattr(ch3, "PREP_RELAXER_THESIS_PATH", "fire")
-    fire_paper = ch3.packing_params(1024, (0.83, 0.90), 1, 1e-4, None, 0.83)
-    assert "relaxer" not in fire_paper
-    assert unit_key(ch3.PACKING_UNIT, fire_paper) != unit_key(ch3.PACKING_UNIT, paper)
+    keys = {}
+    for relaxer in ("fire", "fire+newton"):
+        monkeypatch.setattr(ch3, "PREP_RELAXER_THESIS_PATH", relaxer)
+        assert ch3.prep_relaxer(None) == relaxer
+        pp = ch3.packing_params(1024, (0.83, 0.90), 1, 1e-4, None, 0.83)
+        sp = ch3.sample_params(1024, 0.83, 1.0, 1, {}, 1e-4, None, (0.83, 0.90))
+        if relaxer == "fire":
+            assert "relaxer" not in pp and "relaxer" not in sp["packing"]
+        else:
+            assert pp["relaxer"] == sp["packing"]["relaxer"] == relaxer
+        keys[relaxer] = (unit_key(ch3.PACKING_UNIT, pp), unit_key(ch3.SAMPLE_UNIT, sp))
+    assert keys["fire"][0] != keys["fire+newton"][0] and keys["fire"][1] != keys["fire+newton"][1]

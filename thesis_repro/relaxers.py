@@ -258,16 +258,21 @@ def _frictionless_system(packing, model, z_th=2, eps=1e-10):
 
 def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: int = 30,
                         max_step: float = 1e-2, z_th: int = 2,
-                        max_halvings: int = 8) -> RelaxStatus:
+                        max_halvings: int = 8, max_lm: int = 4,
+                        mu0: float = 1e-8) -> RelaxStatus:
     """Modified Newton iterations K delta = F on the frictionless potential, in place.
 
     K is :func:`_frictionless_system` (exact Hessian on backbone contacts, secant stiffness on
     rattler contacts).  The global translation (a zero mode) is fixed by pinning one backbone
     grain and then removed from the step (sum_i m_i q_i unchanged).  A step is accepted if it
     lowers max |F| or the elastic energy; otherwise, or when the linear solve is singular, a
-    step exceeds ``max_step`` [d], or the cap is hit, the state is restored and ``converged`` is
-    False (the caller then finishes with FIRE).  A step that lowers neither is halved, at most
-    ``max_halvings`` times (backtracking line search).
+    step exceeds ``max_step`` [d], or the cap is hit, ``converged`` is False and the state is
+    the last accepted one if its residual is below the initial one, else the input state (the
+    caller then continues with FIRE).  A step that lowers neither is halved, at most
+    ``max_halvings`` times (backtracking line search).  Near marginal jamming the backbone can
+    be nearly floppy (huge or non-descent Newton steps): a failed step is retried with
+    K + mu <K_ii> I (Levenberg-Marquardt), mu = ``mu0`` and then 100 times larger, at most
+    ``max_lm`` times; mu is lowered tenfold after each accepted step.
 
     Parameters
     ----------
@@ -288,9 +293,11 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
     v0 = np.zeros_like(packing.v)
     F, obs = evaluate_forces(packing, model, v=v0, update=False)
     res, en = float(np.abs(F).max()), obs["energy"]
+    res0 = res
     it = 0
     ok = True
     why = ""
+    mu = 0.0
     while res >= tol and it < max_iter:
         it += 1
         K, grains, pin = _frictionless_system(packing, model, z_th)
@@ -299,34 +306,50 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
             break
         b = F[grains, :2].ravel()
         keep = np.setdiff1d(np.arange(b.size), pin)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error", spla.MatrixRankWarning)
-                dk = spla.spsolve(K[keep][:, keep].tocsc(), b[keep], permc_spec="MMD_AT_PLUS_A")
-        except (RuntimeError, spla.MatrixRankWarning):
-            ok, why = False, "singular"
-            break
-        if not np.all(np.isfinite(dk)) or np.abs(dk).max(initial=0.0) > max_step:
-            ok, why = False, f"step {np.abs(dk).max(initial=0.0):.1e} > max_step"
-            break
-        step = np.zeros((packing.n, 2))
-        d2 = np.zeros(b.size)
-        d2[keep] = dk
-        step[grains] = d2.reshape(-1, 2)
-        step -= (packing.mass @ step) / packing.mass.sum()
-        # backtracking: contacts that open or close within the step (the force law is not
-        # smooth at xi_N = 0) can make the full step overshoot
-        q0 = packing.q[:, :2].copy()
-        for _ in range(max_halvings + 1):
-            packing.q[:, :2] = q0 + step
-            F, obs = evaluate_forces(packing, model, v=v0, update=False)
-            new, enew = float(np.abs(F).max()), obs["energy"]
-            if new < res or enew < en or new < tol:
+        Kk = K[keep][:, keep].tocsc()
+        scale = float(np.abs(Kk.diagonal()).mean()) if Kk.shape[0] else 1.0
+        accepted = False
+        for _lm in range(max_lm + 1):
+            # Levenberg-Marquardt: (K + mu I) delta = F; mu = 0 is Newton, a large mu a short
+            # step along F.  Raised by 100 after a failed step, lowered by 10 after a good one.
+            A = Kk if mu == 0.0 else (Kk + (mu * scale) * sp.identity(Kk.shape[0], format="csc"))
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error", spla.MatrixRankWarning)
+                    dk = spla.spsolve(A.tocsc(), b[keep], permc_spec="MMD_AT_PLUS_A")
+            except (RuntimeError, spla.MatrixRankWarning):
+                why = "singular"
+                mu = max(100.0 * mu, mu0)
+                continue
+            if not np.all(np.isfinite(dk)) or np.abs(dk).max(initial=0.0) > max_step:
+                why = f"step {np.abs(dk).max(initial=0.0):.1e} > max_step"
+                mu = max(100.0 * mu, mu0)
+                continue
+            step = np.zeros((packing.n, 2))
+            d2 = np.zeros(b.size)
+            d2[keep] = dk
+            step[grains] = d2.reshape(-1, 2)
+            step -= (packing.mass @ step) / packing.mass.sum()
+            # backtracking: contacts that open or close within the step (the force law is not
+            # smooth at xi_N = 0) can make the full step overshoot
+            q0 = packing.q[:, :2].copy()
+            for _ in range(max_halvings + 1):
+                packing.q[:, :2] = q0 + step
+                F, obs = evaluate_forces(packing, model, v=v0, update=False)
+                new, enew = float(np.abs(F).max()), obs["energy"]
+                if new < res or enew < en or new < tol:
+                    accepted = True
+                    break
+                step *= 0.5
+            if accepted:
+                mu = 0.0 if mu <= mu0 else mu / 10.0
                 break
-            step *= 0.5
-        else:
             packing.q[:, :2] = q0
-            ok, why = False, f"no decrease from {res:.1e} in {max_halvings} halvings"
+            F, obs = evaluate_forces(packing, model, v=v0, update=False)
+            why = f"no decrease from {res:.1e} in {max_halvings} halvings"
+            mu = max(100.0 * mu, mu0)
+        if not accepted:
+            ok = False
             break
         res, en = new, enew
     packing.v[:] = 0.0
@@ -334,9 +357,32 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
         why = "iteration cap"
     st = RelaxStatus(bool(ok and res < tol), it, res, tol,
                      "Newton (frictionless)" + ("" if ok and res < tol else f": {why}"))
-    if not st.converged:
+    if not st.converged and not res < res0:
         _restore(packing, backup)
     return st
+
+
+def _surrogate_stage(packing, model, tol, max_iter, chunk, params):
+    """Harmonic FIRE for a Hertz packing (see :func:`relax_frictionless`); returns the
+    iterations and the Hertz residual reached."""
+    sur = ContactModel(normal="hooke", kn=model.kn)
+    # harmonic force ~ k_N xi_N, Hertz force k_N xi_N^{3/2}: a harmonic residual a tenth of
+    # k_N (tol / k_N)^{2/3} usually leaves Hertz forces below tol.  Near jamming the harmonic
+    # residual creeps down slowly while the Hertz one is long below tol, so the Hertz residual
+    # is checked every ``chunk`` iterations (FIRE restarts there)
+    t_h = max(tol, 0.1 * model.kn * (tol / model.kn) ** (2.0 / 3.0))
+    done = 0
+    res = _residual(packing, model)[1]
+    while done < max_iter and not res < tol:
+        st0 = fire(packing, sur, t_h, params=params, max_iter=min(chunk, max_iter - done))
+        done += st0.iterations
+        res = _residual(packing, model)[1]
+        if st0.converged and not res < tol:
+            if t_h > tol:
+                t_h = tol
+            else:
+                break               # a harmonic minimum with overlaps: jammed
+    return done, res
 
 
 def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str = "fire+newton",
@@ -391,25 +437,11 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
         return fire(packing, model, tol, max_iter=max_iter, params=params)
     its = 0
     if model.normal == "hertz" and not jammed:
-        sur = ContactModel(normal="hooke", kn=model.kn)
-        # harmonic force ~ k_N xi_N, Hertz force k_N xi_N^{3/2}: a harmonic residual a tenth of
-        # k_N (tol / k_N)^{2/3} usually leaves Hertz forces below tol.  Near jamming the
-        # harmonic residual creeps down slowly while the Hertz one is long below tol, so the
-        # Hertz residual is checked every ``surrogate_chunk`` iterations (FIRE restarts there)
-        t_h = max(tol, 0.1 * model.kn * (tol / model.kn) ** (2.0 / 3.0))
-        done = 0
-        while done < surrogate_max_iter:
-            st0 = fire(packing, sur, t_h, params=surrogate_params,
-                       max_iter=min(surrogate_chunk, surrogate_max_iter - done))
-            done += st0.iterations
-            res = _residual(packing, model)[1]
-            if res < tol:
-                return RelaxStatus(True, its + done, res, tol, "harmonic FIRE")
-            if st0.converged:
-                t_h = tol if t_h > tol else t_h
-                if st0.residual < tol:
-                    break
+        done, res = _surrogate_stage(packing, model, tol, surrogate_max_iter, surrogate_chunk,
+                                     surrogate_params)
         its += done
+        if res < tol:
+            return RelaxStatus(True, its, res, tol, "harmonic FIRE")
     for k, sw in enumerate(switch_tol):
         st1 = fire(packing, model, max(tol, sw), max_iter=max_iter, params=params)
         its += st1.iterations
@@ -421,7 +453,13 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
             return RelaxStatus(True, its, st2.residual, tol,
                                "FIRE+Newton" + (f" (switch {sw:.0e})" if k else ""))
         if "no backbone" in st2.method:
-            # not jammed: nothing for Newton to solve, FIRE finishes
+            # unjammed again (marginal jamming): the harmonic stage for Hertz, then FIRE
+            if model.normal == "hertz":
+                done, res = _surrogate_stage(packing, model, tol, surrogate_max_iter,
+                                             surrogate_chunk, surrogate_params)
+                its += done
+                if res < tol:
+                    return RelaxStatus(True, its, res, tol, "harmonic FIRE")
             st3 = fire(packing, model, tol, max_iter=max_iter, params=params)
             return RelaxStatus(st3.converged, its + st3.iterations, st3.residual, tol, "FIRE")
     st3 = fire(packing, model, tol, max_iter=max_iter, params=params)

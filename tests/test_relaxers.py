@@ -134,16 +134,19 @@ def test_relax_frictionless_harmonic_stage_below_jamming():
     assert tr.residual(p, m) < tr.F_TH
 
 
-def test_newton_frictionless_failure_restores_state(jammed):
-    """A cap of one Newton iteration from far away: not converged, state restored."""
+def test_newton_frictionless_cap_keeps_progress_or_restores(jammed):
+    """A cap of one Newton iteration from an increment's affine state: not converged, and the
+    state is either the input (nothing gained) or one with a lower residual (progress kept for
+    the FIRE that follows)."""
     from thesis_repro.protocols import rescale_to
     m, p0 = jammed
     a = p0.copy()
     rescale_to(a, 0.8810)
     q0 = a.q.copy()
+    r0 = tr.residual(a, m)
     st = rx.newton_frictionless(a, m, tr.F_TH, max_iter=1)
     assert not st.converged and st.residual >= tr.F_TH
-    assert np.array_equal(a.q, q0)
+    assert np.array_equal(a.q, q0) or tr.residual(a, m) < r0
 
 
 def test_relax_frictionless_bad_input(jammed):

@@ -112,12 +112,12 @@ def _legacy_sample(n, phi, kt, seed, opts, increment, tol_intermediate, phis):
 PACKING_UNIT = "ch3_packing"
 
 
-#: Relaxer of the thesis's path (F_Th after every increment, ``tol_intermediate=None``), where
-#: the thesis's FIRE is open-ended near jamming at N = 1024: relaxers.relax_frictionless, whose
-#: ensemble equals thesis FIRE's within the seed-to-seed spread (docs/relaxer-speed.md).  Set it
-#: to "fire" for the thesis's FIRE.  Paths with a looser intermediate tolerance (quick scale)
-#: use "fire".
-PREP_RELAXER_THESIS_PATH = "fire+newton"
+#: Relaxer of the thesis's path (F_Th after every increment, ``tol_intermediate=None``, the
+#: paper scale): the thesis's FIRE.  "fire+newton" (relaxers.relax_frictionless) is ~10x cheaper
+#: there, but its ensemble has not yet been shown equal to FIRE's on ten seeds
+#: (docs/relaxer-speed.md); set this to "fire+newton" to use it (its records get their own
+#: store keys).  Paths with a looser intermediate tolerance (quick scale) always use "fire".
+PREP_RELAXER_THESIS_PATH = "fire"
 
 
 def prep_relaxer(tol_intermediate) -> str:

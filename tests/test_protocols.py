@@ -82,3 +82,37 @@ def test_switch_on_friction_and_step_strain():
     tr.step_strain(p, 1e-3)
     np.testing.assert_array_equal(p.q[:, 0], q0[:, 0] + 1e-3 * q0[:, 1])
     assert p.gamma == 1e-3 and np.all(p.contacts.xi == 0.05)   # xi_T untouched
+
+
+def test_compress_fire_newton_snapshots_are_force_balanced():
+    """The fast relaxer of the preparation path ends every snapshot at F_Th, like FIRE."""
+    m = tr.ContactModel("hertz")
+    p = tr.random_start(32, m, seed=11)
+    snaps = tr.compress(p, m, [0.86, 0.90], increment=2e-3, relaxer="fire+newton")
+    for phi, (s, st) in snaps.items():
+        assert st.converged and tr.residual(s, m) < tr.F_TH, (phi, st)
+        assert abs(s.phi - phi) < 1e-12
+    with pytest.raises(ValueError, match="relaxer"):
+        tr.compress(tr.random_start(16, m, seed=1), m, [0.7], relaxer="newton")
+
+
+def test_ch3_store_keys_name_the_relaxer(monkeypatch):
+    """The relaxer of the thesis's path (F_Th after every increment) is part of the record keys
+    when it is not FIRE; FIRE paths keep the key they had before the option existed, so a
+    record is never reused across relaxers."""
+    from thesis_repro import ch3
+    from thesis_repro.store import unit_key
+    quick = ch3.packing_params(128, (0.86, 0.90), 1, 1e-2, 1e-10, 0.86)
+    assert "relaxer" not in quick and ch3.prep_relaxer(1e-10) == "fire"
+    keys = {}
+    for relaxer in ("fire", "fire+newton"):
+        monkeypatch.setattr(ch3, "PREP_RELAXER_THESIS_PATH", relaxer)
+        assert ch3.prep_relaxer(None) == relaxer
+        pp = ch3.packing_params(1024, (0.83, 0.90), 1, 1e-4, None, 0.83)
+        sp = ch3.sample_params(1024, 0.83, 1.0, 1, {}, 1e-4, None, (0.83, 0.90))
+        if relaxer == "fire":
+            assert "relaxer" not in pp and "relaxer" not in sp["packing"]
+        else:
+            assert pp["relaxer"] == sp["packing"]["relaxer"] == relaxer
+        keys[relaxer] = (unit_key(ch3.PACKING_UNIT, pp), unit_key(ch3.SAMPLE_UNIT, sp))
+    assert keys["fire"][0] != keys["fire+newton"][0] and keys["fire"][1] != keys["fire+newton"][1]

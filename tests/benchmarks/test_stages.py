@@ -31,8 +31,8 @@ at the FB state so xi_T = 0):
   by shift-invert ARPACK at every N so the exponent compares one method; N <= 4096, because
   at N = 16384 one call takes minutes on the loaded 2-core machine and the sparse paths at
   N = 16384 are covered by the rigidity stage).  Measured: at N = 4096 Newton stops at a force
-  residual of 1.55e-14 (3 iterations) - the round-off floor of forces computed from unwrapped
-  coordinates in a box of side ~60 d is ~1e-14 - so relax_to_fb falls back to FIRE, which takes
+  residual of 1.55e-14 (3 iterations) - the floor set by the spacing of double-precision
+  coordinates in a box of side ~60 d is ~1e-14 (docs/kernel-speed.md) - so relax_to_fb falls back to FIRE, which takes
   ~2000 more iterations to reach 1e-14; this, not the linear algebra, steepens the AQS exponent.
 
 Memory: thesis_repro.bench.measure_peak_memory on one extra call outside the timed rounds

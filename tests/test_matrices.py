@@ -380,8 +380,13 @@ def test_affine_derivatives_fd(fb32, relaxed_history, state, nl, tl, pr):
     assert np.abs(s - sf).max() < 1e-6 * np.abs(s).max()
     ga, gaf = mx.affine_stress_derivative(p, m), mx.affine_stress_derivative(p, m, h=H)
     assert abs(ga - gaf) < 1e-6 * abs(ga)
+    # sigma_xy is a cancelling sum over the contacts, summed in a different order (and with
+    # FMA) by the force kernel: the round-off bound is ~64 eps times the scale of its terms,
+    # sum |f_ij| |r_ij| / L^2, which is at least the virial pressure (not |sigma_xy| itself)
+    ca = mx.contact_arrays(p, m)
+    scale = np.sum(np.abs(ca.f).sum(axis=1) * np.hypot(ca.rx, ca.ry)) / p.L**2
     sig = mx.shear_stress(p, m)
-    assert sig == pytest.approx(tr.shear_stress(p, m), rel=1e-12, abs=1e-18)
+    assert abs(sig - tr.shear_stress(p, m)) <= 64 * np.finfo(float).eps * scale
 
 
 def test_G_A_closed_form_at_zero_history(fb32):

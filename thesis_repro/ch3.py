@@ -23,25 +23,24 @@ import numpy as np
 from .model import ContactModel, thesis_hertz
 from .neighbors import Contacts
 from .packing import Packing
+from . import scales as _scales
 from .protocols import F_TH, prepare, residual, switch_on_friction
 
 #: bump when the content of cached analyses changes
 SCHEMA = 3
-QUICK = dict(n=128, phis=(0.86, 0.90), kts=(1e-8, 1e-4, 1e-2, 1.0, 2.0, 10.0), seeds=(1, 2, 3),
-             increment=1e-2, tol_intermediate=1e-10)
-PAPER = dict(n=1024, phis=(0.83, 0.84, 0.85, 0.86, 0.87, 0.88, 0.89, 0.90),
-             kts=(1e-10, 1e-8, 1e-6, 1e-4, 1e-2, 1.0, 2.0, 10.0), seeds=tuple(range(1, 11)),
-             increment=1e-4, tol_intermediate=None)
+#: the Chapter 3 grids of :mod:`thesis_repro.scales` (the one table of both scales)
+QUICK = _scales.ch3_grid("quick")
+PAPER = _scales.ch3_grid("paper")
 
 
-def parameters(scale: str) -> dict:
-    """Chapter-3 parameters for ``scale`` ('quick': N = 128, 3 samples, coarse compression;
-    'paper': the thesis's N = 1024, 10 samples, Phi = 1e-4)."""
-    if scale == "quick":
-        return dict(QUICK)
-    if scale == "paper":
-        return dict(PAPER)
-    raise ValueError(f"scale must be 'quick' or 'paper', got {scale!r}")
+def parameters(scale: str, which: str = "main") -> dict:
+    """Chapter-3 grid ``which`` at ``scale`` (:data:`thesis_repro.scales.CH3`).
+
+    'main' — quick: N = 128, 3 samples, Phi = 1e-2; paper: the thesis's N = 1024, 10 samples,
+    Phi = 1e-4 (Figs 3.3-3.8, 3.11-3.13, D.1, D.2).  'small' — paper: N = 128, 5 samples
+    (Figs 3.2, 3.9, 3.10); quick: the quick main grid.  Keys: ``n, phis, kts, seeds,
+    increment, tol_intermediate, dgamma``."""
+    return _scales.ch3_grid(scale, which)
 
 
 def results_dir() -> Path:

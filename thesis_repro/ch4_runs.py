@@ -35,7 +35,7 @@ from .protocols import F_TH, prepare
 from .store import NotComputedError, Store, compute_enabled, unit_key
 
 __all__ = ["results_dir", "QuickSpec", "quick_spec", "start_packing", "coarse_run",
-           "branch_run", "model_for", "result_arrays", "result_from_record"]
+           "coarse_runs", "run_params", "sample_unit", "branch_run", "model_for", "result_arrays", "result_from_record"]
 
 START_UNIT, RUN_UNIT, BRANCH_UNIT = "ch4_start", "ch4_aqs", "ch4_branch"
 
@@ -63,7 +63,10 @@ def _not_computed(what: str, st: Store) -> NotComputedError:
 
 @dataclass(frozen=True)
 class QuickSpec:
-    """Sizes of the Chapter 4 study (SPEC §6)."""
+    """Sizes of the Chapter 4 study at one scale (a row of :data:`thesis_repro.scales.CH4`).
+
+    ``seed``: the one sample of Figs 4.1-4.8, F.1, G.1-G.3; ``seeds``: the samples averaged in
+    Fig. 4.9 (the thesis: 30); ``maps_n``: N of Figs 4.4-4.6 (the thesis: 1024)."""
 
     n: int
     seed: int
@@ -75,18 +78,22 @@ class QuickSpec:
     hertz_gamma_max: float
     err_gamma_max: float
     scale: str
+    seeds: tuple = (1,)
+    maps_n: int = 128
+    fine_th: float = 1e-8
 
 
 def quick_spec(scale: str = "quick") -> QuickSpec:
-    """quick: N = 128, one sample, gamma to 0.046 (two plastic events of seed 1);
-    paper: N = 128 to gamma = 0.5 (per sample; the thesis averages 30)."""
-    if scale == "quick":
-        return QuickSpec(128, 1, 0.046, 1e-4, (1e-4, 1e-5, 1e-6, 1e-7, 1e-8), 64, 1, 0.03,
-                         0.01, scale)
-    if scale == "paper":
-        return QuickSpec(128, 1, 0.5, 1e-4, (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10), 128,
-                         1, 0.1, 0.5, scale)
-    raise ValueError(f"scale must be 'quick' or 'paper', got {scale!r}")
+    """The Chapter 4 study at ``scale`` (:data:`thesis_repro.scales.CH4`).
+
+    quick: N = 128, one sample, gamma to 0.046 (two plastic events of seed 1); paper: N = 128,
+    30 samples to gamma = 0.5 with Delta gamma_in = Delta gamma_Th = 1e-4 (Sec. 4.5, Figs 4.1,
+    4.9), Delta gamma_Th down to 1e-10 (App. G), maps at N = 1024 (Figs 4.4-4.6)."""
+    from .scales import ch4_params
+    c = ch4_params(scale)
+    return QuickSpec(c["n"], c["seed"], c["gamma_max"], c["dgamma_in"], tuple(c["th_list"]),
+                     c["hertz_n"], c["hertz_seed"], c["hertz_gamma_max"], c["err_gamma_max"],
+                     scale, tuple(c["seeds"]), c["maps_n"], c["fine_th"])
 
 
 def model_for(kind: str) -> ContactModel:
@@ -107,6 +114,21 @@ def start_params(kind: str, n: int, seed: int) -> dict:
                 tol_intermediate=1e-10, tol=F_TH, relax_method="fire")
 
 
+def _make_start(kind: str, n: int, seed: int):
+    """Compute the start packing of :func:`start_packing` (no store)."""
+    return prepare(n, [0.90], model_for(kind), seed=seed, increment=1e-2, tol_intermediate=1e-10,
+                   relax_method="fire")[0.9]
+
+
+def _save_start(st: Store, par: dict, kind: str, p, wall: float, cpu: float | None = None):
+    from .protocols import residual
+    res = float(residual(p, model_for(kind)))
+    status = dict(converged=bool(res < F_TH), residual=res, tol=F_TH)
+    if cpu is not None:
+        status["cpu_time_s"] = float(cpu)
+    st.save(START_UNIT, par, aqs.pack_state(p), status=status, wall_time_s=wall)
+
+
 def start_packing(kind: str, n: int, seed: int):
     """FB packing at phi = 0.90 (prepare with increment 1e-2, intermediate tol 1e-10, FIRE);
     one record ``ch4_start`` of the store."""
@@ -116,21 +138,17 @@ def start_packing(kind: str, n: int, seed: int):
     if rec is not None:
         return aqs.unpack_state(rec.arrays)
     old = _legacy(f"start_{kind}_N{n}_s{seed}.npz")
-    t0 = time.perf_counter()
-    if os.path.exists(old):                       # former cache layout: adopt it
+    t0, c0 = time.perf_counter(), time.process_time()
+    adopted = os.path.exists(old)
+    if adopted:                                   # former cache layout: adopt it
         with np.load(old, allow_pickle=False) as d:
             p = aqs.unpack_state(d)
     elif not compute_enabled():
         raise _not_computed(f"{START_UNIT} kind={kind} N={n} seed={seed}", st)
     else:
-        m = model_for(kind)
-        p = prepare(n, [0.90], m, seed=seed, increment=1e-2, tol_intermediate=1e-10,
-                    relax_method="fire")[0.9]
-    from .protocols import residual
-    res = float(residual(p, model_for(kind)))
-    st.save(START_UNIT, par, aqs.pack_state(p),
-            status=dict(converged=bool(res < F_TH), residual=res, tol=F_TH),
-            wall_time_s=time.perf_counter() - t0)
+        p = _make_start(kind, n, seed)
+    _save_start(st, par, kind, p, time.perf_counter() - t0,
+                None if adopted else time.process_time() - c0)
     return p
 
 
@@ -168,11 +186,10 @@ def _stored_run(unit: str, par: dict, legacy_name: str, start, model, cfg) -> aq
     if not compute_enabled():
         raise _not_computed(f"{unit} {json.dumps(par, sort_keys=True, default=str)}", st)
     key = unit_key(unit, par)
-    ck = Path(st.root) / "_checkpoints" / unit / f"{key}.npz"
-    ck.parent.mkdir(parents=True, exist_ok=True)
+    ck = _checkpoint_path(st, unit, par)
     old = _legacy(legacy_name + ".npz")
     use = str(ck) if (ck.exists() or not os.path.exists(old)) else old
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         r = aqs.run_aqs(start() if not os.path.exists(use) else None, model, cfg, checkpoint=use)
     except ValueError:
@@ -180,23 +197,45 @@ def _stored_run(unit: str, par: dict, legacy_name: str, start, model, cfg) -> aq
             raise
         use = str(ck)          # a former-layout checkpoint of another config: compute afresh
         r = aqs.run_aqs(start(), model, cfg, checkpoint=use)
-    wall = time.perf_counter() - t0
-    st.save(unit, par, result_arrays(r),
-            scalars=dict(config=config_params(cfg), finished=r.finished, trials=r.trials,
-                         n_events=len(r.events)),
-            status=dict(converged=bool(r.finished), finished=bool(r.finished), trials=r.trials,
-                        events=len(r.events), checkpoint=os.path.relpath(use, st.root)),
-            wall_time_s=wall)
-    st.computed += 1
+    _save_run(st, unit, par, r, time.perf_counter() - t0, time.process_time() - c0, use)
     if use == str(ck):
         ck.unlink(missing_ok=True)
     r.meta = {"store_key": key}
     return r
 
 
+def _checkpoint_path(st: Store, unit: str, par: dict) -> Path:
+    ck = Path(st.root) / "_checkpoints" / unit / f"{unit_key(unit, par)}.npz"
+    ck.parent.mkdir(parents=True, exist_ok=True)
+    return ck
+
+
+def _save_run(st: Store, unit: str, par: dict, r: aqs.AQSResult, wall: float, cpu: float,
+              checkpoint: str):
+    """Write the record of a finished run (the same record from the serial and the parallel
+    path); ``cpu`` [s] is the CPU time of the process that computed it."""
+    st.save(unit, par, result_arrays(r),
+            scalars=dict(config=config_params(r.config), finished=r.finished, trials=r.trials,
+                         n_events=len(r.events)),
+            status=dict(converged=bool(r.finished), finished=bool(r.finished), trials=r.trials,
+                        events=len(r.events), checkpoint=os.path.relpath(checkpoint, st.root),
+                        cpu_time_s=float(cpu)),
+            wall_time_s=wall)
+    st.computed += 1
+
+
 def _cfg(gamma_max, dgamma_in, th, eig):
     return aqs.AQSConfig(dgamma_in=dgamma_in, dgamma_th=th, gamma_max=gamma_max,
                          eig_expansion=eig, jacobian_g=True)
+
+
+def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
+               dgamma_in: float = 1e-4, eig: bool = False):
+    """(store parameters, AQSConfig) of the :func:`coarse_run` record of one sample."""
+    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig)
+    par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
+               start=start_params(kind, n, seed))
+    return par, cfg
 
 
 def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
@@ -209,11 +248,121 @@ def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
         If the record is missing and ``THESIS_REPRO_NO_COMPUTE`` is set.
     """
     m = model_for(kind)
-    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig)
+    par, cfg = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig)
     name = f"aqs_{kind}_N{n}_s{seed}_g{gamma_max:g}_in{dgamma_in:g}_th{dgamma_th:g}_e{int(eig)}"
-    par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
-               start=start_params(kind, n, seed))
     return _stored_run(RUN_UNIT, par, name, lambda: start_packing(kind, n, seed), m, cfg)
+
+
+def sample_unit(task: dict) -> dict:
+    """One sample's AQS run of :func:`coarse_runs`, executed on a worker (local process or Dask).
+
+    ``task``: ``kind, n, seed, config`` (:class:`~thesis_repro.aqs.AQSConfig`), ``start``
+    (packing arrays of the stored start record, or None: prepared here) and ``checkpoint``
+    (path of the run's resumable checkpoint, or None on a remote worker).  The worker touches
+    no store; it returns the start arrays it made (or None), the run's record arrays and its
+    wall / CPU times [s] (CPU: :func:`time.process_time` of the worker process).
+    """
+    t0, c0 = time.perf_counter(), time.process_time()
+    made = None
+    if task["start"] is None:
+        p = _make_start(task["kind"], task["n"], task["seed"])
+        made = aqs.pack_state(p)
+    else:
+        p = aqs.unpack_state(task["start"])
+    t1, c1 = time.perf_counter(), time.process_time()
+    ck = task.get("checkpoint")
+    r = aqs.run_aqs(p if not (ck and os.path.exists(ck)) else None, model_for(task["kind"]),
+                    task["config"], checkpoint=ck)
+    return dict(start=made, start_wall=t1 - t0, start_cpu=c1 - c0, result=r,
+                wall=time.perf_counter() - t1, cpu=time.process_time() - c1)
+
+
+def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1e-4,
+                dgamma_in: float = 1e-4, eig: bool = False, *, workers: int | None = None,
+                scheduler: str | None = None, progress: bool = False) -> dict:
+    """:func:`coarse_run` for every sample of ``seeds``: ``{seed: AQSResult}``.
+
+    Stored samples are loaded; the missing ones run on the executor of
+    :mod:`thesis_repro.sweep` (one sample per worker: a local process pool, or a Dask cluster
+    with ``scheduler``) when ``workers`` > 1 or ``scheduler`` is given, or the environment asks
+    for one (``thesis-repro --workers N`` / ``--scheduler``, as :func:`thesis_repro.ch3.run`);
+    serially in this process otherwise.  The client writes every record (start packing and run,
+    the same records as the serial path) as each sample finishes, so an interrupted sweep keeps
+    every finished sample; on a local pool each run also checkpoints to the store folder and
+    resumes from it.  The arithmetic is the serial one in another process: the records are bit
+    for bit those of the serial run (tests/test_ch4_parallel.py).
+
+    Raises
+    ------
+    NotComputedError
+        If a record is missing and ``THESIS_REPRO_NO_COMPUTE`` is set.
+    """
+    import concurrent.futures as cf
+
+    from .ch3 import _parallel_requested
+    from .sweep import make_executor
+    seeds = [int(s) for s in seeds]
+    st = _store()
+    out, missing = {}, []
+    for seed in seeds:
+        par, _ = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig)
+        rec = st.load(RUN_UNIT, par)
+        if rec is not None:
+            st.loaded += 1
+            out[seed] = result_from_record(rec)
+        else:
+            missing.append(seed)
+    if missing and not compute_enabled():
+        raise _not_computed(f"{RUN_UNIT} kind={kind} N={n} seeds={missing} gamma_max="
+                            f"{gamma_max:g} Delta gamma_Th={dgamma_th:g}", st)
+    parallel = (scheduler is not None or (workers is not None and workers > 1)
+                or (workers is None and _parallel_requested()))
+    if missing and not parallel:
+        for seed in missing:
+            out[seed] = coarse_run(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig)
+        missing = []
+    if missing:
+        fac = make_executor(workers, scheduler)
+        local = not fac.scheduler
+        tasks = {}
+        for seed in missing:
+            par, cfg = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig)
+            srec = st.load(START_UNIT, start_params(kind, n, seed))
+            tasks[seed] = (par, dict(kind=kind, n=int(n), seed=seed, config=cfg,
+                                     start=None if srec is None else dict(srec.arrays),
+                                     checkpoint=str(_checkpoint_path(st, RUN_UNIT, par))
+                                     if local else None))
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+            bar = tqdm(total=len(tasks), desc=f"ch4 N={n} ({fac.kind})", unit="sample",
+                       leave=False)
+        ex = fac.new()
+        try:
+            futs = {ex.submit(sample_unit, t): seed for seed, (_, t) in tasks.items()}
+            for fut in cf.as_completed(futs):
+                seed = futs[fut]
+                par, t = tasks[seed]
+                res = fut.result()   # a failing sample raises here, after earlier ones were stored
+                if res["start"] is not None:
+                    _save_start(st, start_params(kind, n, seed), kind,
+                                aqs.unpack_state(res["start"]), res["start_wall"],
+                                res["start_cpu"])
+                r = res["result"]
+                ck = t["checkpoint"] or str(_checkpoint_path(st, RUN_UNIT, par))
+                _save_run(st, RUN_UNIT, par, r, res["wall"], res["cpu"], ck)
+                if t["checkpoint"]:
+                    Path(t["checkpoint"]).unlink(missing_ok=True)
+                r.meta = {"store_key": unit_key(RUN_UNIT, par)}
+                out[seed] = r
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            ex.shutdown(wait=True)
+            fac.close()
+            if bar is not None:
+                bar.close()
+    return {seed: out[seed] for seed in seeds}
 
 
 def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,

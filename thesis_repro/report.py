@@ -128,7 +128,9 @@ def _jsonable(x):
 
 
 def record_claim(claim_id: str, *, measured, tolerance, verdict: str | None = None,
-                 figures=(), note: str = "", test: str | None = None) -> dict:
+                 figures=(), note: str = "", test: str | None = None,
+                 headline: str | None = None, thesis: str | None = None,
+                 scale: str | None = None, N=None, samples=None) -> dict:
     """Record the numbers behind a claim for the validation report (module docstring).
 
     Parameters
@@ -147,6 +149,14 @@ def record_claim(claim_id: str, *, measured, tolerance, verdict: str | None = No
         One line of context (e.g. where the thesis disagrees).
     test : str, optional
         Test id; default the running pytest test (``PYTEST_CURRENT_TEST``).
+    headline : str, optional
+        The claim's one-line number as measured (e.g. "k* = 2.21 +- 0.05 (phi = 0.90)"), shown
+        next to the thesis's statement.
+    thesis : str, optional
+        The thesis's own number for the same quantity, where it states one (e.g.
+        "G_NA ~ 0 at k_T/k_N = 2.0 (Sec. 3.4.2)"); the report prints thesis and ours in one line.
+    scale, N, samples : optional
+        Scale ('quick'/'paper'), number of grains and number of samples behind the headline.
 
     Returns
     -------
@@ -163,7 +173,10 @@ def record_claim(claim_id: str, *, measured, tolerance, verdict: str | None = No
         test = os.environ.get("PYTEST_CURRENT_TEST", "").rsplit(" (", 1)[0] or None
     line = {"claim": claim_id, "measured": _jsonable(measured), "tolerance": _jsonable(tolerance),
             "verdict": verdict, "figures": [str(f) for f in figures], "note": str(note),
-            "test": test,
+            "test": test, "headline": None if headline is None else str(headline),
+            "thesis": None if thesis is None else str(thesis),
+            "scale": None if scale is None else str(scale), "N": _jsonable(N),
+            "samples": _jsonable(samples),
             "time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
     path = os.environ.get("THESIS_REPRO_CLAIMS")
     if path:
@@ -365,6 +378,10 @@ def describe_claim(summary: dict | None, claim_id: str) -> str:
              + (f"  [validation at scale {summary.get('scale')}, {summary.get('time', '')}]"
                 if e["verdict"] != "not yet computed" else "")]
     for r in e.get("records", []):
+        if r.get("headline"):
+            _, _, sc = claim_headline({"records": [r]})
+            lines.append(f"  ours: {r['headline']}" + (f" ({sc})" if sc else "")
+                         + (f"; thesis: {r['thesis']}" if r.get("thesis") else ""))
         lines.append(f"  measured: {fmt_value(r.get('measured'))}")
         if r.get("tolerance") not in (None, ""):
             lines.append(f"  tolerance: {fmt_value(r.get('tolerance'))}")
@@ -410,6 +427,39 @@ def claim_text(entry: dict) -> tuple[str, str]:
     return " | ".join(meas), " | ".join(tol)
 
 
+def claim_headline(entry: dict) -> tuple[str, str, str]:
+    """(ours, thesis, scale) text of a claim's recorded lines: the headline numbers, the thesis's
+    own numbers and "scale, N = ..., n samples" (unique, joined by " | ")."""
+    ours, th, sc = [], [], []
+    for r in entry.get("records", []):
+        if r.get("headline") and r["headline"] not in ours:
+            ours.append(r["headline"])
+        if r.get("thesis") and r["thesis"] not in th:
+            th.append(r["thesis"])
+        if r.get("scale") or r.get("N") is not None:
+            t = ", ".join(x for x in (r.get("scale") or "",
+                                      f"N = {r['N']}" if r.get("N") is not None else "",
+                                      f"{r['samples']} samples" if r.get("samples") is not None
+                                      else "") if x)
+            if t not in sc:
+                sc.append(t)
+    return " | ".join(ours), " | ".join(th), " | ".join(sc)
+
+
+def beside_thesis(summary: dict) -> list[str]:
+    """One line per recorded thesis number: "C9: thesis <value> — ours <headline> (<scale>)"."""
+    out = []
+    for cid, e in summary.get("claims", {}).items():
+        for r in e.get("records", []):
+            if r.get("thesis"):
+                _, _, sc = claim_headline({"records": [r]})
+                ln = f"{cid}: thesis {r['thesis']} — ours {r.get('headline') or '-'}" + (
+                    f" ({sc})" if sc else "")
+                if ln not in out:
+                    out.append(ln)
+    return out
+
+
 def _md_cell(s: str) -> str:
     return str(s).replace("|", "\\|").replace("\n", " ")
 
@@ -445,15 +495,21 @@ def write_report(summary: dict, out_dir, figures_dir, *, chapters: list | None =
         k = e["verdict"].split(" ")[0] if e["verdict"].startswith(("FAIL", "PASS")) else e["verdict"]
         counts[k] = counts.get(k, 0) + 1
     md += ["Verdicts: " + ", ".join(f"{v}: {n}" for v, n in sorted(counts.items())), ""]
-    md += ["| Claim | Where | Statement | Verdict | Measured | Tolerance | Tests | Figures |",
-           "|---|---|---|---|---|---|---|---|"]
+    md += ["| Claim | Where | Statement | Verdict | Ours (headline) | Thesis's number | "
+           "Scale, N, samples | Measured | Tolerance | Tests | Figures |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for cid, e in claims.items():
         meas, tol = claim_text(e)
+        ours, th, sc = claim_headline(e)
         tests = ", ".join(f"{t['nodeid'].split('::')[-1]}: {t['outcome']}" for t in e["tests"])
         figs = " ".join(f"[{f}]({rel(fdir / (f + '.png'))})" for f in e["figures"])
         md.append("| " + " | ".join(_md_cell(x) for x in (cid, e["section"], e["statement"],
-                                                             e["verdict"], meas or "-", tol or "-",
+                                                             e["verdict"], ours or "-", th or "-",
+                                                             sc or "-", meas or "-", tol or "-",
                                                              tests or "-", figs or "-")) + " |")
+    side = beside_thesis(summary)
+    if side:
+        md += ["", "## Beside the thesis", ""] + [f"- {_md_cell(x)}" for x in side]
     fails = [(cid, t) for cid, e in claims.items() for t in e["tests"]
              if t["outcome"] in ("failed", "error")]
     if fails:
@@ -491,10 +547,12 @@ def write_report(summary: dict, out_dir, figures_dir, *, chapters: list | None =
          f"<p>Scale: <b>{html.escape(str(summary.get('scale') or 'unknown'))}</b> · generated "
          f"{html.escape(summary.get('time', ''))} · claims of SPEC §5 (C1-C22).</p>",
          "<p>" + html.escape(md[4]) + "</p>",
-         "<table><tr><th>Claim</th><th>Where</th><th>Statement</th><th>Verdict</th><th>Measured</th>"
+         "<table><tr><th>Claim</th><th>Where</th><th>Statement</th><th>Verdict</th>"
+         "<th>Ours (headline)</th><th>Thesis's number</th><th>Scale, N, samples</th><th>Measured</th>"
          "<th>Tolerance</th><th>Tests</th><th>Figures</th></tr>"]
     for cid, e in claims.items():
         meas, tol = claim_text(e)
+        ours, th, sc = claim_headline(e)
         cls = "PASS" if e["verdict"].startswith("PASS") or e["verdict"].startswith("reproduced") \
             else "FAIL" if e["verdict"].startswith(("FAIL", "not reproduced")) else "other"
         tests = "<br>".join(html.escape(f"{t['nodeid'].split('::')[-1]}: {t['outcome']}")
@@ -504,9 +562,13 @@ def write_report(summary: dict, out_dir, figures_dir, *, chapters: list | None =
                         f"src='{html.escape(rel(fdir / (f + '.png')))}'></a>" for f in e["figures"])
         h.append(f"<tr class='{cls}'><td>{cid}</td><td>{html.escape(e['section'])}</td>"
                  f"<td>{html.escape(e['statement'])}</td><td>{html.escape(e['verdict'])}</td>"
-                 f"<td>{html.escape(meas or '-')}</td><td>{html.escape(tol or '-')}</td>"
+                 f"<td>{html.escape(ours or '-')}</td><td>{html.escape(th or '-')}</td>"
+                 f"<td>{html.escape(sc or '-')}</td><td>{html.escape(meas or '-')}</td><td>{html.escape(tol or '-')}</td>"
                  f"<td>{tests or '-'}</td><td>{figs or '-'}</td></tr>")
     h.append("</table>")
+    if side:
+        h.append("<h2>Beside the thesis</h2><ul>" + "".join(f"<li>{html.escape(x)}</li>"
+                                                          for x in side) + "</ul>")
     if chapters:
         h.append("<h2>Chapters</h2><table><tr><th>Chapter</th><th>Status</th><th>Time [s]</th>"
                  "<th>Notebook</th><th>Error</th></tr>")
@@ -537,4 +599,5 @@ def write_report(summary: dict, out_dir, figures_dir, *, chapters: list | None =
 
 
 __all__ = ["CLAIMS", "FIGURES", "record_claim", "read_claims", "claim_ids", "build_summary",
-           "load_summary", "write_report", "describe_claim", "fmt_value", "claim_text"]
+           "load_summary", "write_report", "describe_claim", "fmt_value", "claim_text",
+           "claim_headline", "beside_thesis"]

@@ -32,18 +32,56 @@ def _modes(S, phi, kt, prefix=""):
     return om, pr, cnt
 
 
+def _per_sample_modes(S, phi, kt, prefix=""):
+    """[(omega, psi_r)] of the included modes, one entry per sample (sorted by seed)."""
+    om, _ = ch3.pooled(S, phi, kt, "omega", prefix)
+    pr, _ = ch3.pooled(S, phi, kt, "psi_r", prefix)
+    return list(zip(om, pr))
+
+
 @pytest.mark.parametrize("kt", [1e-8, 1e-4])
-def test_C2_rotational_peak_at_omega_R(S, kt):
-    """C2: the low-frequency peak of D(omega) lies within one bin (factor 2) of omega_R and sits
-    in the rotational band (psi^R > 0.9 in that bin)."""
+def test_C2_rotational_peak_at_omega_R(S, kt, N, scale):
+    """C2: the low-frequency peak of D(omega) lies at omega ~ omega_R and sits in the rotational
+    band.  Estimator (thesis_repro.estimators.dos_peak), per sample: the maximum of D(omega) =
+    f(ln omega)/omega with f a Gaussian kernel density of ln omega, bandwidth h = 0.1, over the
+    modes below 10 omega_R (below the translational band at these k_T); its mean and standard
+    deviation over samples are the headline; the band median (psi^R > 1/2 modes below
+    10 omega_R) and the same peak with h = 0.05 and 0.2 are reported beside it (bandwidth
+    dependence).  The thesis's binned D(omega) stays for the figures.  Tolerance: 'omega ~
+    omega_R' is asserted as 0.5 <= peak/omega_R <= 2 for the mean (the thesis gives no number)
+    and the modes within one kernel width of the peak have mean psi^R > 0.9."""
+    from thesis_repro import estimators as es
     wR = np.sqrt(kt)
-    c, D = ch3.dos(S, PHI, kt)
-    low = c < 10 * wR                       # below the translational band at these k_T
-    k = int(np.argmax(np.where(low, D, 0.0)))
-    _, psi_r = ch3.binned(S, PHI, kt, "psi_r")
-    ratio = c[k] / wR
-    assert 0.5 <= ratio <= 2.0, f"peak at omega/omega_R = {ratio:.3g} (k_T/k_N = {kt:g})"
-    assert psi_r[k] > 0.9, f"psi^R = {psi_r[k]:.3f} in the peak bin (k_T/k_N = {kt:g})"
+    peaks, meds, alt, psi = [], [], {0.05: [], 0.2: []}, []
+    for om, pr in _per_sample_modes(S, PHI, kt):
+        low = om < 10 * wR
+        pk = es.dos_peak(om[low], es.KDE_BANDWIDTH)
+        peaks.append(pk / wR)
+        for h in alt:
+            alt[h].append(es.dos_peak(om[low], h) / wR)
+        band = low & (pr > 0.5)
+        meds.append(es.band_median(om[band]) / wR)
+        near = low & (np.abs(np.log(om / pk)) < es.KDE_BANDWIDTH)
+        psi.append(float(pr[near].mean()))
+    m, sd, se, n = es.mean_se(peaks)
+    mm, msd, _, _ = es.mean_se(meds)
+    print(f"C2 k_T/k_N={kt:g} (N={N}, {n} samples): peak omega/omega_R = {m:.3f} +- {sd:.3f} "
+          f"(sd; KDE h=0.1), h=0.05: {np.mean(alt[0.05]):.3f}, h=0.2: {np.mean(alt[0.2]):.3f}; "
+          f"band median {mm:.3f} +- {msd:.3f}; psi^R near the peak >= {min(psi):.4f}")
+    ok = 0.5 <= m <= 2.0 and min(psi) > 0.9
+    record_claim("C2", measured={f"peak omega/omega_R, KDE h=0.1 (k_T/k_N={kt:g})": [m, sd],
+                                 f"peak, h=0.05 / h=0.2 (k_T/k_N={kt:g})":
+                                     [float(np.mean(alt[0.05])), float(np.mean(alt[0.2]))],
+                                 f"band median omega/omega_R (k_T/k_N={kt:g})": [mm, msd],
+                                 f"min psi^R near the peak (k_T/k_N={kt:g})": min(psi)},
+                 tolerance="0.5 <= mean peak/omega_R <= 2; psi^R > 0.9 within h of the peak",
+                 verdict="reproduced" if ok else "not reproduced", figures=["fig_3_2", "fig_3_3"],
+                 headline=f"peak of D at omega/omega_R = {m:.2f} +- {sd:.2f} (sd over samples, "
+                          f"KDE on ln omega, h = 0.1) at k_T/k_N = {kt:g}, phi = {PHI}",
+                 thesis="peak at omega ~ omega_R for small k_T/k_N (Sec. 3.4.1; no number)",
+                 scale=scale, N=N, samples=n)
+    assert 0.5 <= m <= 2.0, f"peak at omega/omega_R = {m:.3g} +- {sd:.2g} (k_T/k_N = {kt:g})"
+    assert min(psi) > 0.9, f"psi^R = {min(psi):.3f} near the peak (k_T/k_N = {kt:g})"
 
 
 def _cdf(om, wR, xs, nmodes):
@@ -52,7 +90,7 @@ def _cdf(om, wR, xs, nmodes):
 
 
 @pytest.mark.parametrize("kt", [1e-4, 1e-2])
-def test_C3_scaled_dos_collapses(S, kt):
+def test_C3_scaled_dos_collapses(S, kt, N, scale):
     """C3: omega_R D(omega) vs omega/omega_R is k_T-independent on 0.1 < omega/omega_R < 2.
     Compared through the cumulative count per 3N modes, C(x) = #(0.1 < omega/omega_R <= x)/3N
     (the integral of the scaled DOS, free of bin-placement effects), against k_T/k_N = 1e-8.
@@ -87,7 +125,13 @@ def test_C3_scaled_dos_collapses(S, kt):
                  tolerance=f"3 seed standard errors + 1/3N = {tol.max():.4f}",
                  verdict="reproduced" if full_ok else "partly reproduced",
                  figures=["fig_3_6"],
-                 note="" if full_ok else "collapse holds only below the translational band at this N")
+                 note="" if full_ok else "collapse holds only below the translational band at this N",
+                 headline=f"k_T/k_N = {kt:g}: max |dC| = {np.abs(diff).max():.4f} of 3N modes on "
+                          f"0.1 < omega/omega_R < 2 (tolerance {tol.max():.4f}); "
+                          f"{np.abs(diff[window]).max():.4f} below omega/omega_R = "
+                          f"{xs[window].max():.3g} (bottom of Region II)",
+                 thesis="collapse for 0.1 < omega/omega_R < 2, k_T/k_N <= 1e-2 (Fig. 3.6)",
+                 scale=scale, N=N, samples=len(A))
     assert not bad.any(), (
         f"k_T/k_N={kt:g}: |C - C_ref| = {abs(diff[worst]):.4f} > tol {tol[worst]:.4f} at "
         f"omega/omega_R = {xs[worst]:.3g}")
@@ -99,7 +143,7 @@ def _regions(S, kt, prefix="nr_"):
     return om[pr > 0.5], om[pr <= 0.5], pr
 
 
-def test_C4_gap_overlap_merge(S, N):
+def test_C4_gap_overlap_merge(S, N, scale):
     """C4: Region I and II separated by a gap at k_T/k_N = 1e-8, overlapping at 1e-2, merged at
     >= 1 (rattler dof removed).  Gap = min omega(II) / max omega(I) > 1; merged = most modes
     mixed (0.2 < psi^R < 0.8).  Measured at N = 128: k_T/k_N = 1e-4 still shows a gap (the
@@ -120,7 +164,22 @@ def test_C4_gap_overlap_merge(S, N):
                                  "gap ratio 1e-2": float(ov)},
                  tolerance="gap: ratio > 10 at 1e-8; overlap: ratio < 1 at 1e-2; merged: > 50% mixed",
                  verdict="partly reproduced" if g4 > 1 else "reproduced", figures=["fig_3_2", "fig_3_4"],
-                 note="at N=128 k_T/k_N=1e-4 still shows a gap (finite size)" if g4 > 1 else "")
+                 note=f"at N={N} k_T/k_N=1e-4 still shows a gap (finite size)" if g4 > 1 else "",
+                 headline=f"min omega_II / max omega_I = {gap8:.3g} (1e-8), {g4:.3g} (1e-4), "
+                          f"{ov:.3g} (1e-2); > 1 is a gap",
+                 thesis="gap for k_T/k_N <= 1e-8, overlap for 1e-6..1e-2, merged >= 1",
+                 scale=scale, N=N, samples=len(ch3_data.params(scale)["seeds"]))
+    # Region I/II split of Sec. 3.4.2: omega_c t0 = 1e-2 for phi = 0.90, k_T/k_N = 1e-8
+    record_claim("C4", measured={"max omega_I (1e-8)": float(r1.max()),
+                                 "min omega_II (1e-8)": float(t1.min())},
+                 tolerance="omega_c inside the gap: max omega_I < 1e-2 < min omega_II",
+                 verdict="reproduced" if r1.max() < 1e-2 < t1.min() else "not reproduced",
+                 headline=f"gap at k_T/k_N = 1e-8: max omega_I t0 = {r1.max():.2e}, min omega_II "
+                          f"t0 = {t1.min():.2e} (omega_c = 1e-2 "
+                          f"{'inside' if r1.max() < 1e-2 < t1.min() else 'outside'} the gap)",
+                 thesis="Regions I/II split at omega_c t0 = 1e-2 (phi = 0.90, k_T/k_N = 1e-8; "
+                        "Sec. 3.4.2)", scale=scale, N=N,
+                 samples=len(ch3_data.params(scale)["seeds"]), figures=["fig_3_5"])
     for kt in (1.0, 10.0):
         _, _, pr = _regions(S, kt)
         mixed = np.mean((pr > 0.2) & (pr < 0.8))
@@ -129,7 +188,7 @@ def test_C4_gap_overlap_merge(S, N):
     assert np.mean((pr > 0.2) & (pr < 0.8)) < 0.01
 
 
-def test_C5_participation_low_and_high(S):
+def test_C5_participation_low_and_high(S, N, scale):
     """C5: psi^R ~ 1 at low omega and psi^T ~ 1 at high omega for k_T/k_N < 1e-4 (here 1e-8):
     every occupied bin below omega_c t0 = 1e-2 has psi^R > 0.99 and every one above has
     psi^T > 0.99 (k_T/k_N = 1e-8 couples rotation and translation at relative order
@@ -139,12 +198,21 @@ def test_C5_participation_low_and_high(S):
     occ = (pr + pt) > 0
     lo, hi = occ & (c < 1e-2), occ & (c >= 1e-2)
     assert lo.any() and hi.any()
+    record_claim("C5", measured={"min psi^R below omega_c": float(pr[lo].min()),
+                                 "min psi^T above omega_c": float(pt[hi].min())},
+                 tolerance="> 0.99 in every occupied bin (coupling ~ omega_R^2/omega_II^2 ~ 1e-5)",
+                 verdict="reproduced" if pr[lo].min() > 0.99 and pt[hi].min() > 0.99
+                 else "not reproduced", figures=["fig_3_5"],
+                 headline=f"k_T/k_N = 1e-8: psi^R >= 1 - {1 - pr[lo].min():.1e} below omega t0 = "
+                          f"1e-2, psi^T >= 1 - {1 - pt[hi].min():.1e} above",
+                 thesis="psi^R ~ 1 at low omega, psi^T ~ 1 at high omega (Fig. 3.4)",
+                 scale=scale, N=N, samples=len(ch3_data.params(scale)["seeds"]))
     assert pr[lo].min() > 0.99, f"min psi^R below omega_c: {pr[lo].min():.4f}"
     assert pt[hi].min() > 0.99, f"min psi^T above omega_c: {pt[hi].min():.4f}"
 
 
 @pytest.mark.parametrize("kt", [1e-4, 1e-2])
-def test_C6_region_II_independent_of_kt(S, kt):
+def test_C6_region_II_independent_of_kt(S, kt, N, scale):
     """C6: the Region II DOS (psi^T > 1/2 modes) hardly depends on k_T/k_N <= 1e-2.  Cumulative
     count per 3N on omega in [1e-2, 10] compared with k_T/k_N = 1e-8; tolerance 3 seed standard
     errors + one mode.  (Same packings at both k_T, so the difference is k_T's alone.)"""
@@ -173,11 +241,15 @@ def test_C6_region_II_independent_of_kt(S, kt):
     record_claim("C6", measured={f"max |dC| (k_T/k_N={kt:g})": float(np.abs(diff).max())},
                  tolerance=f"3 seed standard errors + 1/3N = {tol.max():.4f}",
                  verdict="reproduced" if within else "partly reproduced", figures=["fig_3_2"],
-                 note="" if within else "shift exceeds the sample spread; passes only a 5% bound")
+                 note="" if within else "shift exceeds the sample spread; passes only a 5% bound",
+                 headline=f"k_T/k_N = {kt:g} vs 1e-8: max shift of the Region II cumulative count "
+                          f"{np.abs(diff).max():.4f} of 3N modes (sample tolerance {tol.max():.4f})",
+                 thesis="Region II almost independent of k_T/k_N <= 1e-2 (Sec. 3.4.1)",
+                 scale=scale, N=N, samples=len(A))
 
 
 @pytest.mark.parametrize("kt", [1e-8, 1e-4, 1.0, 10.0])
-def test_C11_D_versus_D_H(S, kt):
+def test_C11_D_versus_D_H(S, kt, N, scale):
     """C11 (Fig. 3.8): D ~ D_H for k_T/k_N <= 1e-4, different for >= 1.  With xi_T = 0 (friction
     switched on from the frictionless FB state, SPEC §2) the effective Hessian with contact
     stiffnesses equals J exactly (SPEC §3): its eigenvalues agree to round-off at every k_T,
@@ -187,9 +259,9 @@ def test_C11_D_versus_D_H(S, kt):
     for (phi, k, s), r in S.items():
         if phi != PHI or k != kt:
             continue
-        scale = np.abs(r["lam"]).max()
+        lam_scale = np.abs(r["lam"]).max()
         dl = np.abs(np.sort(r["hc_lam"]) - np.sort(r["lam"])).max()
-        assert dl <= 1e-12 * scale, f"contact reading: max |lam_H - lam| = {dl:.2e}"
+        assert dl <= 1e-12 * lam_scale, f"contact reading: max |lam_H - lam| = {dl:.2e}"
     om, _, _ = _modes(S, PHI, kt)
     oh, _, _ = _modes(S, PHI, kt, "hl_")
     ratio = np.median(np.concatenate(oh)) / np.median(np.concatenate(om))
@@ -200,7 +272,11 @@ def test_C11_D_versus_D_H(S, kt):
                                   "contact reading vs J": "equal to round-off"},
                  tolerance="contact reading: |dlambda| <= 1e-12 max|lambda|",
                  verdict="not reproduced", figures=["fig_3_8"],
-                 note="with xi_T = 0 the contact-stiffness D_H equals D at every k_T; the literal reading differs at every k_T")
+                 note="with xi_T = 0 the contact-stiffness D_H equals D at every k_T; the literal reading differs at every k_T",
+                 headline=f"k_T/k_N = {kt:g}: D_H (contact stiffnesses) = D to round-off; literal "
+                          f"constants: median omega x {ratio:.2f}",
+                 thesis="D ~ D_H for k_T/k_N <= 1e-4, different for >= 1 (Fig. 3.8)",
+                 scale=scale, N=N, samples=len(om))
 
 
 def test_C13_rattler_modes_localised(scale, N):
@@ -212,7 +288,7 @@ def test_C13_rattler_modes_localised(scale, N):
     from thesis_repro import matrices as mx
     from thesis_repro.model import thesis_hertz
     from thesis_repro.rattlers import find_rattlers
-    checked = 0
+    checked, worst_p = 0, 0.0
     for (seed, phi), p0 in ch3_data.packings(scale).items():
         p = ch3.with_friction(p0)
         rat = find_rattlers(p, 2)
@@ -227,9 +303,18 @@ def test_C13_rattler_modes_localised(scale, N):
         dom = w > 0.9
         backbone = np.real(mo.lam[(w < 0.1) & mo.included()])
         assert dom.sum() >= 2 * rat.count, f"seed {seed} phi {phi}: {dom.sum()} rattler modes"
+        worst_p = max(worst_p, float(pn[dom].max() * p.n))
         assert np.all(pn[dom] <= 3.0 / p.n), f"p_n of rattler modes: {pn[dom].max() * p.n:.2f}/N"
         assert np.real(mo.lam[dom]).max() <= backbone.min() * 1.0 + 1e-12, (
             f"rattler mode lambda {np.real(mo.lam[dom]).max():.3e} above backbone minimum "
             f"{backbone.min():.3e}")
         checked += 1
+    record_claim("C13", measured={"packings with rattlers checked": checked,
+                                  "max p_n of rattler modes [1/N]": worst_p},
+                 tolerance="p_n <= 3/N; rattler modes at or below the backbone minimum",
+                 verdict="reproduced" if checked else "not run", figures=["fig_D_1", "fig_D_2"],
+                 headline=f"{checked} packings with rattlers: rattler modes p_n <= "
+                          f"{worst_p:.2f}/N, all at or below the lowest backbone mode",
+                 thesis="rattler modes have p ~ 1/N (Fig. D.2)", scale=scale, N=N,
+                 samples=len(ch3_data.params(scale)["seeds"]))
     assert checked > 0, "no packing with rattlers at this scale"

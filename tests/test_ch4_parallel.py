@@ -61,7 +61,7 @@ def test_pool_equals_serial_and_resumes(serial, tmp_path, monkeypatch):
         assert ra.arrays.keys() == rb.arrays.keys()
         for k in ra.arrays:
             assert np.array_equal(ra.arrays[k], rb.arrays[k], equal_nan=True), k
-        assert rb.meta["status"]["cpu_time_s"] > 0
+        assert rb.meta["cpu_time_s"] > 0 and ra.meta["cpu_time_s"] > 0
     # no checkpoint left behind; a second call loads both samples
     assert not list((tmp_path / "_checkpoints").rglob("*.npz"))
     monkeypatch.setenv("THESIS_REPRO_NO_COMPUTE", "1")

@@ -120,7 +120,7 @@ def packing_params(n, phis, seed, increment, tol_intermediate, phi) -> dict:
 
 
 def _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps, *, wall=None,
-                    adopted=None):
+                    adopted=None, cpu=None):
     """Write ``snaps`` ({phi: Packing}) as ``ch3_packing`` records with their residual as
     status; ``wall`` [s] is the path's wall time (shared over the phis); ``adopted`` names a
     former cache the packings came from (not counted as computed)."""
@@ -133,7 +133,8 @@ def _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps, *, wa
             status["adopted"] = adopted
         st.save(PACKING_UNIT, packing_params(n, phis, seed, increment, tol_intermediate, phi),
                 packing_arrays(p), status=status,
-                wall_time_s=None if wall is None else wall / len(snaps))
+                wall_time_s=None if wall is None else wall / len(snaps),
+                cpu_time_s=None if cpu is None else cpu / len(snaps))
         if adopted is None:
             st.computed += 1
 
@@ -190,13 +191,13 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
             if not compute_enabled():
                 raise _not_computed(f"{PACKING_UNIT} N={n} seed={seed} phis={list(phis)} "
                                     f"(increment {increment:g})")
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             snaps = prepare(n, phis, free, seed=seed, increment=increment, tol=F_TH,
                             tol_intermediate=tol_intermediate)
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             if st is not None:
                 _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps,
-                                wall=wall)
+                                wall=wall, cpu=cpu)
         _check_force_balanced(snaps, n, seed)
         for phi in phis:
             out[(seed, phi)] = snaps[phi]
@@ -375,11 +376,12 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
             bar = tqdm(total=len(missing), desc=f"ch3 N={n}", leave=False)
         for g in missing:
             phi, kt, seed = g
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             rec = analyse(packs[(seed, phi)], kt, **opts)
             if st is not None:
                 st.save(SAMPLE_UNIT, pars[g], rec, status=_sample_status(rec),
-                        wall_time_s=time.perf_counter() - t0)
+                        wall_time_s=time.perf_counter() - t0,
+                        cpu_time_s=time.process_time() - c0)
                 st.computed += 1
             out[g] = rec
             if bar is not None:
@@ -405,14 +407,15 @@ def seed_unit(task: dict) -> dict:
     ``task``: ``n, phis, seed, increment, tol_intermediate, opts``, ``points`` (list of
     ``(phi, kt)`` to analyse) and optionally ``packings`` ({phi: packing arrays}) when the
     client already holds them.  Returns ``{"packings": {phi: arrays} or None (when given),
-    "samples": [((phi, kt, seed), arrays, wall_s)], "prep_wall_s": float}``.  The worker
-    touches no store: the client writes every record, so workers need no shared filesystem.
+    "samples": [((phi, kt, seed), arrays, (wall_s, cpu_s))], "prep_wall_s": float,
+    "prep_cpu_s": float}`` (CPU: ``time.process_time`` of the worker).  The worker touches no
+    store: the client writes every record, so workers need no shared filesystem.
     """
     import time
 
     from .store import packing_arrays, packing_from_arrays
     n, phis, seed = task["n"], tuple(task["phis"]), task["seed"]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if task.get("packings") is not None:
         snaps = {phi: packing_from_arrays(a) for phi, a in task["packings"].items()}
         made = None
@@ -421,13 +424,13 @@ def seed_unit(task: dict) -> dict:
                         increment=task["increment"], tol=F_TH,
                         tol_intermediate=task["tol_intermediate"])
         made = {phi: packing_arrays(p) for phi, p in snaps.items()}
-    prep = time.perf_counter() - t0
+    prep, prep_cpu = time.perf_counter() - t0, time.process_time() - c0
     samples = []
     for phi, kt in task["points"]:
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         rec = analyse(snaps[phi], kt, **task["opts"])
-        samples.append(((phi, kt, seed), rec, time.perf_counter() - t1))
-    return {"packings": made, "samples": samples, "prep_wall_s": prep}
+        samples.append(((phi, kt, seed), rec, (time.perf_counter() - t1, time.process_time() - c1)))
+    return {"packings": made, "samples": samples, "prep_wall_s": prep, "prep_cpu_s": prep_cpu}
 
 
 def _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, progress,
@@ -473,13 +476,13 @@ def _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, 
                 snaps = {phi: packing_from_arrays(a) for phi, a in res["packings"].items()}
                 if st is not None:
                     _store_packings(st, n, phis, t["seed"], increment, tol_intermediate, snaps,
-                                    wall=res["prep_wall_s"])
+                                    wall=res["prep_wall_s"], cpu=res["prep_cpu_s"])
                 _check_force_balanced(snaps, n, t["seed"])
-            for g, rec, wall in res["samples"]:
+            for g, rec, (wall, cpu) in res["samples"]:
                 g = (float(g[0]), float(g[1]), g[2])
                 if st is not None:
                     st.save(SAMPLE_UNIT, pars[g], rec, status=_sample_status(rec),
-                            wall_time_s=wall)
+                            wall_time_s=wall, cpu_time_s=cpu)
                     st.computed += 1
                 out[g] = rec
             if bar is not None:

@@ -123,10 +123,9 @@ def _make_start(kind: str, n: int, seed: int):
 def _save_start(st: Store, par: dict, kind: str, p, wall: float, cpu: float | None = None):
     from .protocols import residual
     res = float(residual(p, model_for(kind)))
-    status = dict(converged=bool(res < F_TH), residual=res, tol=F_TH)
-    if cpu is not None:
-        status["cpu_time_s"] = float(cpu)
-    st.save(START_UNIT, par, aqs.pack_state(p), status=status, wall_time_s=wall)
+    st.save(START_UNIT, par, aqs.pack_state(p),
+            status=dict(converged=bool(res < F_TH), residual=res, tol=F_TH), wall_time_s=wall,
+            cpu_time_s=cpu)
 
 
 def start_packing(kind: str, n: int, seed: int):
@@ -218,9 +217,8 @@ def _save_run(st: Store, unit: str, par: dict, r: aqs.AQSResult, wall: float, cp
             scalars=dict(config=config_params(r.config), finished=r.finished, trials=r.trials,
                          n_events=len(r.events)),
             status=dict(converged=bool(r.finished), finished=bool(r.finished), trials=r.trials,
-                        events=len(r.events), checkpoint=os.path.relpath(checkpoint, st.root),
-                        cpu_time_s=float(cpu)),
-            wall_time_s=wall)
+                        events=len(r.events), checkpoint=os.path.relpath(checkpoint, st.root)),
+            wall_time_s=wall, cpu_time_s=cpu)
     st.computed += 1
 
 

@@ -25,6 +25,7 @@ Sidecar schema (``schema = "thesis_repro.store/1"``; plain JSON, no NaN/Infinity
       "scalars":  {...},                     # small JSON results (numbers, strings, lists)
       "status":   {"converged": true, ...},  # convergence status of the unit's computation
       "wall_time_s": 12.3,                   # seconds the computation took
+      "cpu_time_s": 12.1 | null,             # CPU seconds of the computing process
       "created":  "2026-12-14T09:00:00+00:00",
       "versions": {"thesis_repro": "0.1.0", "python": "3.11.7", "numpy": ..., "scipy": ...,
                    "numba": ...},
@@ -311,7 +312,8 @@ class Store:
 
     # write ----------------------------------------------------------------------------------
     def save(self, name: str, params: dict, arrays: dict | None = None, *, scalars=None,
-             status=None, wall_time_s: float | None = None) -> Record:
+             status=None, wall_time_s: float | None = None,
+             cpu_time_s: float | None = None) -> Record:
         """Write one record atomically (npz, then the sidecar as commit point).
 
         Parameters
@@ -326,6 +328,8 @@ class Store:
             Small JSON results and the convergence status.
         wall_time_s : float, optional
             Compute time of the unit [s].
+        cpu_time_s : float, optional
+            CPU time of the process that computed the unit [s] (``time.process_time``).
         """
         key = unit_key(name, params)
         arrays = {} if arrays is None else dict(arrays)
@@ -354,6 +358,7 @@ class Store:
             "npz_sha256": hashlib.sha256(data).hexdigest(),
             "scalars": scalars, "status": status,
             "wall_time_s": None if wall_time_s is None else float(wall_time_s),
+            "cpu_time_s": None if cpu_time_s is None else float(cpu_time_s),
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "versions": prov["versions"], "git_commit": prov["git_commit"], "host": prov["host"],
         }
@@ -441,12 +446,12 @@ class Store:
         if not compute_enabled():
             raise NotComputedError(f"{name} {canonical(params)} is not in the store {self.root} "
                                    "(THESIS_REPRO_NO_COMPUTE is set; run `thesis-repro reproduce`)")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = as_unit_result(fn(params, *args, **kwargs))
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         self.computed += 1
         return self.save(name, params, res.arrays, scalars=res.scalars, status=res.status,
-                         wall_time_s=wall)
+                         wall_time_s=wall, cpu_time_s=cpu)
 
     def keys(self, name: str) -> list[str]:
         """Keys of the sidecars present under ``name`` (not verified)."""

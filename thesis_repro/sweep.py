@@ -239,9 +239,9 @@ class SweepResult:
 
 def _timed_call(fn, params):
     """Run in the worker: (UnitResult, wall time)."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = as_unit_result(fn(params))
-    return res, time.perf_counter() - t0
+    return res, (time.perf_counter() - t0, time.process_time() - c0)
 
 
 def progress_enabled(progress=None) -> bool:
@@ -313,7 +313,7 @@ def run_sweep(fn, points, *, name: str, store: Store | None = None, executor=Non
     def finish(k, fut):
         nonlocal computed
         try:
-            res, wall = fut.result()
+            res, (wall, cpu) = fut.result()
         except BrokenProcessPool:
             raise
         except BaseException as exc:  # noqa: BLE001 - reported per unit
@@ -322,7 +322,8 @@ def run_sweep(fn, points, *, name: str, store: Store | None = None, executor=Non
         else:
             try:
                 records[k] = store.save(name, todo[k], res.arrays, scalars=res.scalars,
-                                        status=res.status, wall_time_s=wall)
+                                        status=res.status, wall_time_s=wall,
+                                        cpu_time_s=cpu)
                 computed += 1
             except Exception as exc:  # noqa: BLE001 - e.g. non-storable output
                 failures[k] = UnitFailure(canonical(todo[k]), k, type(exc).__name__,

@@ -56,10 +56,16 @@ def _check(results, names, kind, var, derived, conventions=("fresh", "scheme")):
 
 def _assert(claim_text, results, names, kind, var, derived, note="", **kw):
     ok, measured, tols, bad = _check(results, names, kind, var, derived, **kw)
+    slopes = [v[0] for v in measured.values()]
     record_claim("C1", measured={f"{kind} order of {var} [slope, stderr]": measured},
                  tolerance={"rule": "3 stderr + curvature + 0.05", "per fit": tols},
                  verdict="reproduced" if ok else "not reproduced", figures=["fig_2_1"],
-                 note=note or claim_text)
+                 note=note or claim_text,
+                 headline=(f"{kind} order of {var}: {min(slopes):.3f} .. {max(slopes):.3f} over "
+                           f"{len(slopes)} fits (derived {derived:g})") if slopes else None,
+                 thesis=(f"local order {derived:g} (Eqs. 2.42-2.44)" if kind == "local" else
+                         "not stated (global orders measured here)"),
+                 scale="quick", N="1-2 grains", samples=len(slopes))
     assert measured, f"C1: no fits for {names}"
     assert ok, f"C1: {claim_text}: " + "; ".join(bad)
 

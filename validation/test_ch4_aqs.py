@@ -48,7 +48,10 @@ def _clean(R):
     return ok
 
 
-def test_C14_sigma_th_matches_sigma_away_from_events(coarse):
+def test_C14_sigma_th_matches_sigma_away_from_events(coarse, spec):
+    """C14 (Fig. 4.1): sigma_th of Eq. (4.51) equals the simulated stress on smooth steps to the
+    Taylor remainder (plus, for the Hessian theory, its model error |g_H - g_J| Delta gamma),
+    and fails at the events."""
     R = coarse.records
     assert np.all(R["residual"] < tr.F_TH)
     ok = _clean(R)
@@ -75,7 +78,19 @@ def test_C14_sigma_th_matches_sigma_away_from_events(coarse):
           f"(Hessian), {e_jac.max():.2e} (Jacobian); relative {rel:.1e}")
     # and it does fail at the events (the thesis's inset of Fig. 4.1)
     ev = R["event"] > 0
-    assert np.all(np.abs(R["sigma_th"] - R["sigma"])[ev] > 10 * taylor[ev])
+    e_ev = np.abs(R["sigma_th"] - R["sigma"])[ev]
+    record_claim("C14", measured={"max|sigma_th - sigma| smooth (Hessian)": float(e_h.max()),
+                                  "max|sigma_th - sigma| smooth (Jacobian)": float(e_jac.max()),
+                                  "min|sigma_th - sigma| at events": float(e_ev.min()),
+                                  "smooth steps": int(ok.sum())},
+                 tolerance="2 x Taylor remainder (+ |g_H - g_J| dgamma for the Hessian)",
+                 verdict="reproduced", figures=["fig_4_1"],
+                 headline=f"smooth steps: |sigma_th - sigma| <= {e_h.max():.1e} k_N "
+                          f"({rel:.0e} of sigma; {e_jac.max():.0e} with the exact Jacobian); at "
+                          f"{int(ev.sum())} events >= {e_ev.min():.1e} k_N",
+                 thesis="difference 'almost invisible' except near gamma_c (Fig. 4.1)",
+                 scale=spec.scale, N=spec.n, samples=1)
+    assert np.all(e_ev > 10 * taylor[ev])
 
 
 #: Strain range of the thesis's C15 comparison (Fig. 4.2: "below gamma = 0.08").
@@ -93,7 +108,7 @@ def c15_runs(spec):
     return c, rf, fev
 
 
-def test_C15_sigma_independent_of_dgamma_th(c15_runs):
+def test_C15_sigma_independent_of_dgamma_th(c15_runs, scale):
     """Fig. 4.2: sigma(gamma) for Delta gamma_Th = 1e-4 and 1e-8 coincide for gamma < 0.08.
 
     Up to the first coarse plastic step the two runs are the same computation (bit for bit).
@@ -112,6 +127,7 @@ def test_C15_sigma_independent_of_dgamma_th(c15_runs):
     drop 2e-5 k_N), not the same state after gamma = 0.0675.
     """
     c, Rf, fev = c15_runs
+    c15_scale = scale
     Rc = c.records
     g_ev = c.events[0]["scalars"][0]
     k = int(np.flatnonzero(np.isclose(Rc["gamma"], g_ev, rtol=0, atol=1e-12))[0])
@@ -159,7 +175,12 @@ def test_C15_sigma_independent_of_dgamma_th(c15_runs):
         tolerance="all points <= 2 (max drop + g Delta gamma_in); smooth points: median < median "
                   "coarse stress drop", verdict="partly reproduced", figures=["fig_4_2"],
         note="bitwise equal before the first event; after the large event the runs sit on "
-             "branches offset by a fraction of a small drop (history path dependence)")
+             "branches offset by a fraction of a small drop (history path dependence)",
+        headline=f"Delta gamma_Th = 1e-4 vs 1e-8: identical to gamma = {g_ev:.4f}; to gamma = "
+                 f"{C15_GAMMA}: median |Delta sigma| {np.median(d):.1e} k_N on smooth points "
+                 f"(median drop {med_drop:.1e})",
+        thesis="no Delta gamma_Th dependence for gamma < 0.08 (Fig. 4.2)",
+        scale=c15_scale, N=int(c.packing.n), samples=1)
     assert smooth.sum() >= 0.5 * len(gc)
     # the curves coincide on the scale of the events: typical difference below a typical drop
     assert np.median(d) < med_drop
@@ -179,23 +200,35 @@ def gamma_c_series(spec, coarse):
     return out
 
 
-def test_C17_gamma_c_converges(gamma_c_series):
+def test_C17_gamma_c_converges(gamma_c_series, spec):
     """Fig. G.2: gamma_c (strain of the plastic step's end) converges as Delta gamma_Th -> 0;
     the thesis finds it unchanged below 1e-6.  Decimal refinement brackets gamma_c within
     Delta gamma_Th, so |gamma_c(th) - gamma_c(1e-8)| <= th + 1e-8 is the convergence bound."""
     gc = {th: ev["scalars"][1] for th, ev in gamma_c_series.items()}
     ref = gc[min(gc)]
+    below = {th: abs(g - ref) for th, g in gc.items() if th <= 1e-6}
+    ok = all(abs(g - ref) <= th + min(gc) + 1e-13 for th, g in gc.items())
+    record_claim("C17", measured={f"gamma_c (Delta gamma_Th={th:g})": g for th, g in gc.items()},
+                 tolerance="|gamma_c(th) - gamma_c(finest)| <= th + finest (decimal bracket)",
+                 verdict="reproduced" if ok else "not reproduced", figures=["fig_G_2"],
+                 headline=f"gamma_c = {ref:.8f} at Delta gamma_Th = {min(gc):g}; for "
+                          f"Delta gamma_Th <= 1e-6 within {max(below.values()):.1e} of it; "
+                          f"{gc[max(gc)]:.6f} at {max(gc):g}",
+                 thesis="gamma_c = 0.013334 unchanged for Delta gamma_Th <= 1e-6 (its sample; "
+                        "0.01330 at 1e-4; Fig. G.2)",
+                 scale=spec.scale, N=spec.n, samples=1)
     for th, g in gc.items():
         assert abs(g - ref) <= th + min(gc) + 1e-13, (th, g, ref)
     print("C17: gamma_c(th) =", {f"{k:g}": f"{v:.10f}" for k, v in gc.items()})
 
 
-def test_C16_no_precursor_and_C22_discontinuity(fine):
+def test_C16_no_precursor_and_C22_discontinuity(fine, spec):
     """Fig. 4.3 / G.3: lambda_min on the approach to gamma_c.  A saddle-node precursor
     lambda ∝ (gamma_c - gamma)^{1/2} would give lambda(gamma_c-)/lambda(gamma_c - 1e-4) <=
     (1e-8 / 1e-4)^{1/2} = 1e-2 (gamma_c - gamma_c- <= Delta gamma_Th = 1e-8).  We assert the
     ratio is > 0.5 (no precursor) and that the jump at gamma_c is resolved (C22)."""
     R, events, _ = fine
+    rows = []
     for ev in events:
         g_minus, g_plus = ev["scalars"][0], ev["scalars"][1]
         lam_m, lam_p = ev["scalars"][6], ev["scalars"][7]
@@ -207,11 +240,31 @@ def test_C16_no_precursor_and_C22_discontinuity(fine):
         print(f"C16: gamma_c = {g_plus:.10f}: lambda(gamma_c - 1e-4) = {lam_far:.6e}, "
               f"lambda(gamma_c-) = {lam_m:.6e}, ratio {ratio:.4f}; lambda(gamma_c+) = "
               f"{lam_p:.6e}; contacts created {len(ev['created'])}, broken {len(ev['broken'])}")
+        rows.append((g_plus, ratio, lam_m, lam_p, len(ev["created"]) + len(ev["broken"])))
         assert ratio > 0.5
         # C22: eigenvalue and g change discontinuously: the jump over 1e-8 exceeds the smooth
         # change over 1e-4 before the event
         assert abs(lam_p - lam_m) > 0 and (abs(lam_p - lam_m) > abs(lam_m - lam_far)
                                            or len(ev["broken"]) + len(ev["created"]) > 0)
+    worst = min(r[1] for r in rows)
+    record_claim("C16", measured={"min lambda(gamma_c-)/lambda(gamma_c - 1e-4)": worst,
+                                  "events": len(rows)},
+                 tolerance="> 0.5 (a sqrt precursor gives <= 1e-2)",
+                 verdict="reproduced" if worst > 0.5 else "not reproduced",
+                 figures=["fig_4_3", "fig_G_1"],
+                 headline=f"lambda(gamma_c-)/lambda(gamma_c - 1e-4) >= {worst:.3f} at "
+                          f"{len(rows)} events (a (gamma_c - gamma)^1/2 precursor: <= 0.01)",
+                 thesis="no precursor of lambda_min below gamma_c (Fig. 4.3, App. G)",
+                 scale=spec.scale, N=spec.n, samples=1)
+    g0, _, lm, lp, nc = rows[0]
+    record_claim("C22", measured={"lambda_min at gamma_c- / gamma_c+ (first event)": [lm, lp],
+                                  "contacts created + broken (first event)": nc},
+                 tolerance="jump over Delta gamma_Th exceeds the smooth change over 1e-4, or "
+                           "contacts change", verdict="reproduced", figures=["fig_4_4", "fig_G_3"],
+                 headline=f"first event gamma_c = {g0:.8f}: lambda_min {lm:.4e} -> {lp:.4e} "
+                          f"over 1e-8, {nc} contacts created/broken",
+                 thesis="eigenvalues, eigenvectors and g jump at gamma_c; contacts change "
+                        "(Sec. 4.4)", scale=spec.scale, N=spec.n, samples=1)
 
 
 def test_C18_err_along_path(spec, coarse):
@@ -226,12 +279,15 @@ def test_C18_err_along_path(spec, coarse):
     record_claim("C18", measured={"max Err without projection": float(e0),
                                   "max Err with projection": float(e1)},
                  tolerance="thesis: Err < 3e-16", verdict="not reproduced", figures=["fig_F_1"],
-                 note="without the projection xi_T acquires a normal component as contacts rotate")
+                 note="without the projection xi_T acquires a normal component as contacts rotate",
+                 headline=f"max Err = {e0:.1e} without projection (gamma <= "
+                          f"{spec.err_gamma_max:g}), {e1:.1e} with it",
+                 thesis="|Err| < 3e-16 (Fig. F.1)", scale=spec.scale, N=spec.n, samples=1)
     assert e1 < 3e-16 * 4        # projected history: |xi.n|/|xi| is round-off (a few ulp)
     assert e0 > 1e-6             # the thesis's claim fails for the unprojected integral
 
 
-def test_C19_jacobian_equals_hessian_only_without_history(coarse):
+def test_C19_jacobian_equals_hessian_only_without_history(coarse, spec):
     """App. I: the harmonic Jacobian equals the Hessian.  Measured along the path with the
     projection: max|J - H| is the history term n f_T^T / r, not round-off; at gamma = 0 (xi_T = 0
     right after friction is switched on) they agree exactly."""
@@ -245,7 +301,10 @@ def test_C19_jacobian_equals_hessian_only_without_history(coarse):
                                   "max|J - H| along the path": float(np.nanmax(R["jh_diff"])),
                                   "max|g_H - g_J|": float(np.nanmax(np.abs(R["g_th"] - R["g_th_jac"])))},
                  tolerance="round-off: 1e-14 at gamma = 0", verdict="partly reproduced",
-                 note="equal only while xi_T = 0; along the path the projected history adds n f_T^T / r")
+                 note="equal only while xi_T = 0; along the path the projected history adds n f_T^T / r",
+                 headline=f"max|J - H| = {R['jh_diff'][0]:.0e} at gamma = 0, "
+                          f"{np.nanmax(R['jh_diff']):.1e} k_N along the path",
+                 thesis="J = H (App. I)", scale=spec.scale, N=spec.n, samples=1)
 
 
 @pytest.mark.parametrize("phi", [0.86, 0.90])
@@ -255,6 +314,7 @@ def test_C20_linear_response_G0(phi):
     Tolerance: O(dgamma) curvature |g'| dgamma with |g'| < 10 k_N (Fig. 4.7 scale) -> 1e-6 k_N,
     plus F_Th / (lambda_min dgamma) ~ 1e-14 / (1e-2 * 1e-7) = 1e-5 k_N."""
     from thesis_repro import relaxers as rx
+    worst = 0.0
     base = tr.prepare(64, [phi], tr.thesis_harmonic(1.0), seed=7, increment=1e-2,
                       tol_intermediate=1e-10, relax_method="fire")[phi]
     for kt in (1e-4, 1e-2, 1.0, 10.0):
@@ -270,4 +330,12 @@ def test_C20_linear_response_G0(phi):
         assert rx.relax_to_fb(q, m, tr.F_TH).converged
         gs = (ch4.stress(q, m) - s0) / 1e-7
         print(f"C20 phi={phi} kt={kt:g}: G0 sim {gs:.8f}, theory J {gj:.8f}, H {gh:.8f}")
+        worst = max(worst, abs(gs - gj), abs(gs - gh))
         assert abs(gs - gj) < 2e-5 and abs(gs - gh) < 2e-5
+    record_claim("C20", measured={f"max |G0 sim - G0 theory| (phi={phi})": worst},
+                 tolerance="2e-5 k_N (|g'| dgamma + F_Th/(lambda_min dgamma))",
+                 verdict="reproduced", figures=["fig_J_1"],
+                 headline=f"phi = {phi}: |G0_sim - G0_theory| <= {worst:.1e} k_N over k_T/k_N = "
+                          "1e-4..10 (Hessian and Jacobian)",
+                 thesis="'perfect agreement' (Fig. J.1; 5 samples)", scale="quick", N=64,
+                 samples=1)

@@ -20,6 +20,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import math
 
 import numpy as np
+
+from thesis_repro.report import record_claim
 import pytest
 
 import thesis_repro as tr
@@ -96,7 +98,7 @@ def test_C16_control_hertz_g_singularity(hertz):
     assert rms < 0.01 * (g.max() - g.min())
 
 
-def test_C16_harmonic_no_precursor(harmonic, hertz):
+def test_C16_harmonic_no_precursor(harmonic, hertz, scale):
     """Harmonic frictional model: the same fit gives beta ~ 0, lambda_min is flat up to gamma_c-
     and jumps at gamma_c; g has no s^{-1/2} singularity.
 
@@ -123,6 +125,17 @@ def test_C16_harmonic_no_precursor(harmonic, hertz):
           f"{float(d['lambda_plus']):.6e} (approach variation {var:.2e}); g singular part at "
           f"s = {s.min():.0e}: {sing:.2e} (g = {g.mean():.5f}); contacts created "
           f"{int(d['created'])}, broken {int(d['broken'])}")
+    record_claim("C16", measured={"beta (harmonic)": [f1["beta"], f1["beta_err"]],
+                                  "lambda(gamma_c-)/lambda(s_max)": float(ratio),
+                                  "g singular part / g": float(sing / abs(g.mean()))},
+                 tolerance="|beta| < 0.01 (the Hertz control resolves beta to 0.01)",
+                 verdict="reproduced" if abs(f1["beta"]) < 0.01 and ratio > 0.99
+                 else "not reproduced", figures=["fig_G_3"],
+                 headline=f"lambda_min ~ s^beta with beta = {f1['beta']:.1e} +- "
+                          f"{f1['beta_err']:.0e} (harmonic) vs 0.5 for the frictionless Hertz "
+                          "control, down to s = 1e-9",
+                 thesis="no precursor in the harmonic system (App. G, Fig. G.3)",
+                 scale=scale, N=pc.study_specs(scale)["harmonic"].n, samples=1)
     assert abs(f1["beta"]) < 0.01
     assert ratio > 0.99
     assert jump > 100 * var

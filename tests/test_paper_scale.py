@@ -1,0 +1,117 @@
+"""The paper run's records redraw figures without computing (thesis_repro.paper).
+
+Store under test: ``paper/results`` of the checkout when it exists (the committed paper-scale
+records, checked against the paper grids of thesis_repro.scales), else a tiny fixture store
+computed here (N = 16, two samples; the same units and parameters structure as the paper
+grids).  ``THESIS_REPRO_PAPER_RESULTS`` names another store (checked at the paper scale).
+
+Asserted: every record the redrawn figures need is in the store (a missing one fails, named);
+Figs 3.5, 3.11, D.1, 4.1 and 4.9 are drawn from it with computing switched off, each saying its
+N, samples and scale, and no record is written; a store lacking one record raises
+NotComputedError naming it; the provenance sums the per-record CPU times.
+"""
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from thesis_repro import ch3, ch4_runs, paper
+from thesis_repro.runner import repo_root
+from thesis_repro.store import NotComputedError, Store
+
+FIXTURE = {"ch3": dict(n=16, phis=(0.9,), kts=(1e-4,), seeds=(1, 2), increment=1e-2,
+                       tol_intermediate=1e-10),
+           "ch4": dict(n=16, seeds=(1, 2), gamma_max=0.003, dgamma_in=1e-4, dgamma_th=1e-4)}
+FIGS = ("fig_3_5", "fig_3_11", "fig_D_1", "fig_4_1", "fig_4_9")
+
+
+def _committed():
+    env = os.environ.get("THESIS_REPRO_PAPER_RESULTS")
+    p = Path(env) if env else repo_root() / "paper" / "results"
+    return p if p.is_dir() and Store(p).names() else None
+
+
+def _build_fixture(root: Path):
+    mp = pytest.MonkeyPatch()
+    try:
+        mp.setenv("THESIS_REPRO_RESULTS", str(root))
+        for k in ("THESIS_REPRO_NO_COMPUTE", "THESIS_REPRO_WORKERS", "THESIS_REPRO_SCHEDULER"):
+            mp.delenv(k, raising=False)
+        c3, c4 = FIXTURE["ch3"], FIXTURE["ch4"]
+        ch3.run(c3["n"], c3["phis"], (0.0,) + c3["kts"], c3["seeds"], increment=c3["increment"],
+                tol_intermediate=c3["tol_intermediate"], **paper.CH3_OPTS)
+        ch4_runs.coarse_runs("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
+                             c4["dgamma_th"], c4["dgamma_in"], workers=1)
+    finally:
+        mp.undo()
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    """(root, grids, scale) of the store under test."""
+    root = _committed()
+    if root is not None:
+        return root, paper.grids("paper"), "paper"
+    root = tmp_path_factory.mktemp("paper_fixture") / "results"
+    _build_fixture(root)
+    return root, FIXTURE, "fixture"
+
+
+def _count(root):
+    st = Store(root)
+    return {n: len(st.keys(n)) for n in st.names()}
+
+
+def test_no_record_missing(store):
+    root, g, _ = store
+    miss = paper.missing(root, g)
+    assert not miss, f"{len(miss)} records missing from {root}, first: {miss[0]}"
+
+
+def test_redraw_without_computing(store, tmp_path):
+    root, g, scale = store
+    before = _count(root)
+    done = paper.redraw(root, g, tmp_path, scale)
+    assert set(done) == set(FIGS)
+    for f in FIGS:
+        for ext in ("png", "pdf", "csv"):
+            assert (tmp_path / f"{f}.{ext}").stat().st_size > 0
+        head = (tmp_path / f"{f}.csv").read_text().splitlines()[0]
+        meta = json.loads(head.split(" ", 2)[2])
+        assert meta["scale"] == scale and meta["N"] in (g["ch3"]["n"], g["ch4"]["n"])
+        assert meta["samples"] >= 1
+    assert json.loads((tmp_path / "fig_4_9.csv").read_text().splitlines()[0]
+                      .split(" ", 2)[2])["samples"] == len(g["ch4"]["seeds"])
+    assert _count(root) == before, "the redraw wrote records (it computed something)"
+
+
+def test_missing_record_is_named(store, tmp_path):
+    """Copy of the store without one Chapter 4 run: check and redraw both name it."""
+    root, g, scale = store
+    cp = tmp_path / "results"
+    shutil.copytree(root, cp)
+    par, _ = ch4_runs.run_params("harmonic", g["ch4"]["n"], g["ch4"]["seeds"][-1],
+                                 g["ch4"]["gamma_max"], g["ch4"]["dgamma_th"],
+                                 g["ch4"]["dgamma_in"])
+    from thesis_repro.store import unit_key
+    key = unit_key(ch4_runs.RUN_UNIT, par)
+    for ext in ("json", "npz"):
+        (cp / ch4_runs.RUN_UNIT / f"{key}.{ext}").unlink()
+    miss = paper.missing(cp, g)
+    assert len(miss) == 1 and miss[0].startswith(ch4_runs.RUN_UNIT)
+    with pytest.raises(NotComputedError, match=f"seeds=\\[{g['ch4']['seeds'][-1]}\\]"):
+        paper.redraw(cp, g, tmp_path / "figs", scale)
+
+
+def test_provenance_sums_cpu_times(store, tmp_path):
+    root, _, scale = store
+    out = paper.write_provenance(root, tmp_path / "provenance.json")
+    prov = json.loads(out.read_text())
+    assert prov["total"]["records"] == sum(_count(root).values())
+    assert abs(prov["total"]["cpu_s"] - sum(r["cpu_s"] or 0.0 for r in prov["records"])) < 1e-9
+    assert prov["machine"]["cpus"] >= 1 and prov["date"]
+    if scale == "fixture":      # every record of the fixture was computed here, with CPU time
+        assert prov["total"]["without_cpu"] == 0 and prov["total"]["cpu_s"] > 0
+    assert (tmp_path / "provenance.md").read_text().count("|") > 10

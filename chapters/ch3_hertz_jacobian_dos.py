@@ -281,20 +281,49 @@ for ph in PHIS:
           f"G(1e-4)={ch3.per_seed(S, ph, 1e-4, 'G_direct').mean():.5g}")
 print(f"C10: g_I/g_NA at k_T=1e-8, phi={PHI}: {np.round(gI / gNA, 10)}")
 
+# C2: peak of D(omega) per sample from a kernel density on ln omega (bandwidth h = 0.1), not a
+# bin centre; mean +- standard deviation over samples
+from thesis_repro import estimators as es
+for kt in [k for k in KTS if k <= 1e-4]:
+    wR = np.sqrt(kt)
+    om, _ = ch3.pooled(S, PHI, kt, "omega")
+    pk = [es.dos_peak(o[o < 10 * wR], es.KDE_BANDWIDTH) / wR for o in om]
+    m, sd, _, n = es.mean_se(pk)
+    print(f"C2 k_T/k_N={kt:g}: peak of D at omega/omega_R = {m:.3f} +- {sd:.3f} (N={N}, {n} samples)")
+# C9: sign change of G_NA per phi on the fine scan k_T/k_N = 1 ... 5, one zero crossing per
+# compression path (seed), mean +- standard error over the independent paths (thesis: 2.0)
+from thesis_repro.scales import CH3_SCAN_KTS
+SC = ch3.run(N, PHIS, CH3_SCAN_KTS, SEEDS, increment=P["increment"],
+             tol_intermediate=P["tol_intermediate"], spectra=False, rigidity=True,
+             expansions=False)
+for ph in PHIS:
+    ks = [es.zero_crossing(np.array(CH3_SCAN_KTS), np.array(
+          [float(SC[(ph, float(k), s)]["GNA_direct"]) for k in CH3_SCAN_KTS])) for s in SEEDS]
+    m, sd, se, n = es.mean_se(ks)
+    print(f"C9 phi={ph}: G_NA = 0 at k_T/k_N = {m:.3f} +- {se:.3f} (s.e., {n} paths; thesis 2.0)")
+
 # %% [markdown]
 # **Measured verdicts at quick scale** (N = 128, 3 samples; the printed lines above carry the
 # numbers):
 #
-# * C2 reproduces: the low-frequency peak sits within one bin of omega_R, with psi^R ~ 1.
-# * C3 reproduces for k_T/k_N <= 1e-4 exactly; at 1e-2 only below the bottom of the
-#   translational band (above it the scaled count deviates by a few percent of all modes).
-# * C4: gap at 1e-8, overlap at 1e-2, merged at >= 1; at N = 128 k_T/k_N = 1e-4 still has a
-#   small gap (finite size: the lowest translational mode scales as 1/L).
-# * C5 reproduces; C6 holds at 1e-4, and at 1e-2 only to a few percent of the modes.
+# * C2 reproduces: the peak of D(omega) (kernel density on ln omega, h = 0.1, per sample) lies at
+#   omega/omega_R = 1.13 +- 0.01 (sd over 3 samples, N = 128) at both k_T/k_N = 1e-8 and 1e-4
+#   (printed above), in the rotational band (psi^R ~ 1); h = 0.05 / 0.2 give 1.15 / 1.09.
+# * C3 (N = 128, 3 samples; cumulative scaled count per 3N modes on 0.1 < omega/omega_R < 2
+#   against k_T/k_N = 1e-8): at 1e-4 max |dC| = 0.0000 (tolerance 0.016); at 1e-2 0.037 against
+#   a tolerance of 0.020 — exact below the bottom of the translational band (omega/omega_R <
+#   0.31), not above it.  Partly reproduced at this N.
+# * C4 (N = 128): min omega_II / max omega_I = 160 (1e-8: gap), 1.62 (1e-4: still a gap; the
+#   thesis has overlap from 1e-6 at N = 1024 — the lowest translational mode scales as 1/L),
+#   0.25 (1e-2: overlap); merged at >= 1.  The gap at 1e-8 spans omega t0 = 2.1e-4 ... 3.4e-2 and
+#   contains the thesis's split omega_c t0 = 1e-2.
+# * C5 reproduces.  C6 (N = 128): Region II cumulative count shifts by 0.0000 at 1e-4 and by
+#   0.043 of the modes at 1e-2 (sample tolerance 0.017): almost, not exactly, independent.
 # * C7 reproduces with the **direct linear response** (J u = b, or equivalently the
 #   eigen-expansion of J itself), to the relative difference printed above.  The thesis's
 #   printed J~ formula agrees at k_T/k_N = 1e-8 but fails at larger k_T (errors printed above,
 #   both the 3.38–3.39 and the App. C variants).
-# * C8, C9 (sign change of G_NA near k_T/k_N = 2; `validation/test_ch3_rigidity.py` prints its
-#   location and error), C10, C12 reproduce.
+# * C8, C10, C12 reproduce.  C9: G_NA changes sign at k_T/k_N = 2.34 +- 0.31 (phi = 0.86) and
+#   2.11 +- 0.11 (phi = 0.90), standard errors over 3 independent compression paths (printed
+#   above); both contain the thesis's 2.0 within 3 s.e.
 # * C11: see `appE_effective_hessian.py` — not reproducible as stated.

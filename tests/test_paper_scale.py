@@ -115,3 +115,31 @@ def test_provenance_sums_cpu_times(store, tmp_path):
     if scale == "fixture":      # every record of the fixture was computed here, with CPU time
         assert prov["total"]["without_cpu"] == 0 and prov["total"]["cpu_s"] > 0
     assert (tmp_path / "provenance.md").read_text().count("|") > 10
+
+
+def test_docs_table_is_the_code_table():
+    """docs/paper-scale.md carries the table of thesis_repro.scales verbatim (one source)."""
+    from thesis_repro import scales
+    doc = (repo_root() / "docs" / "paper-scale.md").read_text()
+    assert scales.markdown() in doc, "regenerate with: python -m thesis_repro.scales"
+    for fig in ("fig_3_2", "fig_3_5", "fig_4_9", "fig_G_2", "fig_J_1"):
+        assert f"| {fig} |" in doc
+
+
+def test_report_shows_headline_thesis_and_scale(tmp_path):
+    """A recorded headline, thesis number, scale, N and samples reach the report row and the
+    'Beside the thesis' line."""
+    from thesis_repro import report
+    line = report.record_claim("C9", measured={"k*": 2.1}, tolerance="3 s.e.",
+                               verdict="reproduced", headline="k* = 2.11 +- 0.11",
+                               thesis="G_NA ~ 0 at k_T/k_N = 2.0", scale="quick", N=128,
+                               samples=3, test="t")
+    summary = report.build_summary(None, [line], scale="quick")
+    ours, th, sc = report.claim_headline(summary["claims"]["C9"])
+    assert (ours, th, sc) == ("k* = 2.11 +- 0.11", "G_NA ~ 0 at k_T/k_N = 2.0",
+                              "quick, N = 128, 3 samples")
+    md, html = report.write_report(summary, tmp_path, tmp_path)
+    text = md.read_text()
+    assert "C9: thesis G_NA ~ 0 at k_T/k_N = 2.0 — ours k* = 2.11 +- 0.11 (quick, N = 128, " \
+           "3 samples)" in text
+    assert "k* = 2.11 +- 0.11" in html.read_text()

@@ -222,22 +222,25 @@ def _save_run(st: Store, unit: str, par: dict, r: aqs.AQSResult, wall: float, cp
     st.computed += 1
 
 
-def _cfg(gamma_max, dgamma_in, th, eig):
+def _cfg(gamma_max, dgamma_in, th, eig, criterion="thesis"):
     return aqs.AQSConfig(dgamma_in=dgamma_in, dgamma_th=th, gamma_max=gamma_max,
-                         eig_expansion=eig, jacobian_g=True)
+                         eig_expansion=eig, jacobian_g=True, plastic_criterion=criterion)
 
 
 def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
-               dgamma_in: float = 1e-4, eig: bool = False):
-    """(store parameters, AQSConfig) of the :func:`coarse_run` record of one sample."""
-    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig)
+               dgamma_in: float = 1e-4, eig: bool = False, criterion: str = "thesis"):
+    """(store parameters, AQSConfig) of the :func:`coarse_run` record of one sample
+    (``criterion``: :attr:`~thesis_repro.aqs.AQSConfig.plastic_criterion`; the default
+    "thesis" keeps the store keys of runs made before the option existed)."""
+    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig, criterion)
     par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
                start=start_params(kind, n, seed))
     return par, cfg
 
 
 def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
-               dgamma_in: float = 1e-4, eig: bool = False) -> aqs.AQSResult:
+               dgamma_in: float = 1e-4, eig: bool = False,
+               criterion: str = "thesis") -> aqs.AQSResult:
     """AQS from the start packing (record ``ch4_aqs`` of the store).
 
     Raises
@@ -246,8 +249,10 @@ def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
         If the record is missing and ``THESIS_REPRO_NO_COMPUTE`` is set.
     """
     m = model_for(kind)
-    par, cfg = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig)
+    par, cfg = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig, criterion)
     name = f"aqs_{kind}_N{n}_s{seed}_g{gamma_max:g}_in{dgamma_in:g}_th{dgamma_th:g}_e{int(eig)}"
+    if criterion != "thesis":
+        name += f"_{criterion}"
     return _stored_run(RUN_UNIT, par, name, lambda: start_packing(kind, n, seed), m, cfg)
 
 
@@ -276,8 +281,9 @@ def sample_unit(task: dict) -> dict:
 
 
 def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1e-4,
-                dgamma_in: float = 1e-4, eig: bool = False, *, workers: int | None = None,
-                scheduler: str | None = None, progress: bool = False) -> dict:
+                dgamma_in: float = 1e-4, eig: bool = False, *, criterion: str = "thesis",
+                workers: int | None = None, scheduler: str | None = None,
+                progress: bool = False) -> dict:
     """:func:`coarse_run` for every sample of ``seeds``: ``{seed: AQSResult}``.
 
     Stored samples are loaded; the missing ones run on the executor of
@@ -288,7 +294,9 @@ def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1
     the same records as the serial path) as each sample finishes, so an interrupted sweep keeps
     every finished sample; on a local pool each run also checkpoints to the store folder and
     resumes from it.  The arithmetic is the serial one in another process: the records are bit
-    for bit those of the serial run (tests/test_ch4_parallel.py).
+    for bit those of the serial run (tests/test_ch4_parallel.py).  ``criterion`` selects the
+    plastic criterion (default the thesis's; "rearrangement" is the opt-in one of
+    :mod:`thesis_repro.aqs`, a separate record).
 
     Raises
     ------
@@ -303,7 +311,7 @@ def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1
     st = _store()
     out, missing = {}, []
     for seed in seeds:
-        par, _ = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig)
+        par, _ = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig, criterion)
         rec = st.load(RUN_UNIT, par)
         if rec is not None:
             st.loaded += 1
@@ -317,14 +325,15 @@ def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1
                 or (workers is None and _parallel_requested()))
     if missing and not parallel:
         for seed in missing:
-            out[seed] = coarse_run(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig)
+            out[seed] = coarse_run(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig,
+                                   criterion)
         missing = []
     if missing:
         fac = make_executor(workers, scheduler)
         local = not fac.scheduler
         tasks = {}
         for seed in missing:
-            par, cfg = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig)
+            par, cfg = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig, criterion)
             srec = st.load(START_UNIT, start_params(kind, n, seed))
             tasks[seed] = (par, dict(kind=kind, n=int(n), seed=seed, config=cfg,
                                      start=None if srec is None else dict(srec.arrays),

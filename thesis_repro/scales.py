@@ -99,8 +99,9 @@ _C128 = "caption: 'based on numerical results for N = 128'; Sec. 3.3: 'five samp
 FIGURES = {
     "fig_2_1": _fig("ch2", "SPEC §4 (the thesis has no Chapter 2 figure); Sec. 2.4.1",
                     strain="", note="single particle and contact tests; no packing"),
-    "fig_3_2": _fig("ch3.small", "Fig. 3.2 " + _C128, phis=(0.90,), kts=(1e-8,),
-                    strain="Delta gamma = 1e-6"),
+    "fig_3_2": _fig("ch3.small", "Fig. 3.2 " + _C128, phis=(0.90,), kts=(1e-4,),
+                    strain="Delta gamma = 1e-6",
+                    note="phi and k_T/k_N not stated in the caption; phi = 0.90, 1e-4 drawn"),
     "fig_3_3": _fig("ch3.main", "Fig. 3.3 " + _C33, phis=(0.90,), kts=(1e-8, 1e-4)),
     "fig_3_4": _fig("ch3.main", "Fig. 3.4 " + _C33, phis=(0.90,), kts=(1e-8, 1e-4, 1.0, 10.0)),
     "fig_3_5": _fig("ch3.main", "Fig. 3.5 " + _C33, phis=(0.90,), kts=(1e-8, 1e-4, 1.0, 10.0)),
@@ -109,8 +110,9 @@ FIGURES = {
     "fig_3_7": _fig("ch3.main", "Fig. 3.7 " + _C33 + "; frictionless", phis=(0.90,),
                     kts=(0.0,)),
     "fig_3_8": _fig("ch3.main", "Fig. 3.8 " + _C33, phis=(0.90,), kts=(1e-8, 1e-4, 1.0, 10.0)),
-    "fig_3_9": _fig("ch3.small", "Fig. 3.9 " + _C128, phis=(0.90,), kts=(1e-8,),
-                    strain="Delta gamma = 1e-6"),
+    "fig_3_9": _fig("ch3.small", "Fig. 3.9 " + _C128, phis=(0.90,), kts=(1e-4,),
+                    strain="Delta gamma = 1e-6",
+                    note="phi and k_T/k_N not stated in the caption; phi = 0.90, 1e-4 drawn"),
     "fig_3_10": _fig("ch3.small", "Fig. 3.10 caption: 'numerical results for N = 128'; "
                      "Sec. 3.3: five samples", strain="Delta gamma = 1e-6"),
     "fig_3_11": _fig("ch3.main", "Fig. 3.11 caption: 'numerical results for N = 1024'",
@@ -133,7 +135,9 @@ FIGURES = {
                     note="where the thesis's plastic criterion stalls on a negative-g branch, "
                     "the opt-in 'rearrangement' criterion's curve is drawn beside it, labelled"),
     "fig_4_3": _fig("ch4.run", "Fig. 4.3 caption: 0.3408 <= gamma <= 0.3413, N = 128",
-                    strain="Delta gamma_Th = 1e-8 (Sec. 4.5)"),
+                    strain="Delta gamma_Th = 1e-8 (Sec. 4.5)",
+                    note="the thesis's window lies beyond gamma = 0.3127, where the thesis "
+                    "criterion's run of seed 1 stalls; events of our sample are drawn"),
     "fig_4_4": _fig("ch4.maps", "Fig. 4.4 caption: N = 1024", strain="Delta gamma_Th = 1e-8"),
     "fig_4_5": _fig("ch4.maps", "Fig. 4.5 caption: N = 1024, Delta gamma_Th = 1e-8",
                     strain="Delta gamma_Th = 1e-8"),
@@ -255,3 +259,7 @@ def markdown() -> str:
 
 __all__ = ["SCALES", "F_TH", "CH3", "CH3_SCAN_KTS", "CH4", "ATLAS", "FIGURES", "ch3_grid",
            "ch4_params", "figure_scale", "markdown"]
+
+
+if __name__ == "__main__":      # python -m thesis_repro.scales  -> the table of docs/paper-scale.md
+    print(markdown(), end="")

@@ -4,14 +4,18 @@ ch3_sample of thesis_repro.ch3), so the chapter scripts and the tests reuse it.
 
 Quick scale: N = 128, phi = 0.86, 0.90, seeds 1-3, k_T/k_N = 0 (frictionless), 1e-8, 1e-4, 1e-2,
 1, 2, 10, packings compressed with Phi = 1e-2 (intermediate increments to 1e-10, snapshots to
-F_Th = 1e-14).  Paper scale: the thesis's grid (ch3.PAPER).
+F_Th = 1e-14).  Paper scale: the thesis's N = 1024 grid (thesis_repro.scales.CH3).
 """
 from functools import lru_cache
 
 from thesis_repro import ch3
 
-FULL = dict(spectra=True, rigidity=True, simulate=True, hessian=True)
-SCAN_KTS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0)
+from thesis_repro.paper import CH3_OPTS
+from thesis_repro.scales import CH3_SCAN_KTS
+
+#: the chapter's analysis options (the same records as chapters/ch3 and thesis_repro.paper)
+FULL = dict(CH3_OPTS)
+SCAN_KTS = CH3_SCAN_KTS
 
 
 @lru_cache(maxsize=None)

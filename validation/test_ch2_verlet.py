@@ -114,7 +114,12 @@ def test_C1_local_qdot_leading_coefficient(results):
             bad.append(f"{name}: ratio {m.qdot_ratio:.5f}, derived 2")
     record_claim("C1", measured=measured, tolerance="relative 1e-2 (next term O(dt rate) ~ 1e-4)",
                  verdict="reproduced" if not bad else "not reproduced", figures=["fig_2_1"],
-                 note="leading local q-dot error coefficient equals the derived (dt^2/4) f df/dqdot")
+                 note="leading local q-dot error coefficient equals the derived (dt^2/4) f df/dqdot",
+                 headline=f"leading local q-dot error coefficient: max relative deviation from "
+                          f"the derived (dt^2/4) f df/dqdot "
+                          f"{max((v['rel'] for v in measured.values() if isinstance(v, dict)), default=float('nan')):.1e}",
+                 thesis="O(dt^2) local q-dot error with velocity-dependent forces (Eq. 2.44)",
+                 scale="quick", N="1-2 grains")
     assert not bad, "C1: " + "; ".join(bad)
 
 
@@ -174,7 +179,9 @@ def test_C1_history_error_comes_from_rotating_normal():
     record_claim("C1", measured={"local order of xi_T, central impact": [f.slope, f.stderr]},
                  tolerance=f"3 stderr + curvature + 0.05 = {tol:.3f}",
                  verdict="reproduced" if abs(f.slope - 3.0) <= tol else "not reproduced",
-                 figures=["fig_2_1"], note="control: non-rotating normal gives O(dt^3) history error")
+                 figures=["fig_2_1"], note="control: non-rotating normal gives O(dt^3) history error",
+                 headline=f"local order of xi_T with dn/dt(0) = 0: {f.slope:.3f} +- {f.stderr:.3f} "
+                          "(derived 3)", scale="quick", N="2 grains", samples=1)
     assert abs(f.slope - 3.0) <= tol, (
         f"C1: local xi_T order with dn/dt(0) = 0 is {f.slope:.4f} ± {f.stderr:.4f}, derived 3 "
         f"(tol {tol:.3f})")

@@ -373,7 +373,8 @@ def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1
 
 
 def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
-               coarse: aqs.AQSResult, dgamma_in: float = 1e-4, eig: bool = False):
+               coarse: aqs.AQSResult, dgamma_in: float = 1e-4, eig: bool = False,
+               criterion: str = "thesis"):
     """Run with a finer Delta gamma_Th started at the coarse run's first gamma_c- state
     (record ``ch4_branch`` of the store).
 
@@ -394,9 +395,9 @@ def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
     ev = coarse.events[0]
     g0 = float(ev["scalars"][0])
     m = model_for(kind)
-    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig)
+    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig, criterion)
     name = (f"branch_{kind}_N{n}_s{seed}_at{g0:.6f}_g{gamma_max:g}_in{dgamma_in:g}"
-            f"_th{dgamma_th:g}_e{int(eig)}")
+            f"_th{dgamma_th:g}_e{int(eig)}" + ("" if criterion == "thesis" else f"_{criterion}"))
     par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
                start=start_params(kind, n, seed), branch_from=config_params(coarse.config),
                at=round(g0, 12))

@@ -439,8 +439,9 @@ def claim_headline(entry: dict) -> tuple[str, str, str]:
         if r.get("scale") or r.get("N") is not None:
             t = ", ".join(x for x in (r.get("scale") or "",
                                       f"N = {r['N']}" if r.get("N") is not None else "",
-                                      f"{r['samples']} samples" if r.get("samples") is not None
-                                      else "") if x)
+                                      (f"{r['samples']} sample"
+                                       + ("" if r["samples"] == 1 else "s"))
+                                      if r.get("samples") is not None else "") if x)
             if t not in sc:
                 sc.append(t)
     return " | ".join(ours), " | ".join(th), " | ".join(sc)

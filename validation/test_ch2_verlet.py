@@ -65,7 +65,7 @@ def _assert(claim_text, results, names, kind, var, derived, note="", **kw):
                            f"{len(slopes)} fits (derived {derived:g})") if slopes else None,
                  thesis=(f"local order {derived:g} (Eqs. 2.42-2.44)" if kind == "local" else
                          "not stated (global orders measured here)"),
-                 scale="quick", N="1-2 grains", samples=len(slopes))
+                 scale="quick", N="1-2 grains")
     assert measured, f"C1: no fits for {names}"
     assert ok, f"C1: {claim_text}: " + "; ".join(bad)
 

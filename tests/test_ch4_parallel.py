@@ -87,3 +87,15 @@ def test_missing_sample_without_compute_names_the_seeds(tmp_path, monkeypatch):
     from thesis_repro.store import NotComputedError
     with pytest.raises(NotComputedError, match="seeds=\\[1, 2\\]"):
         runs.coarse_runs(KIND, N, SEEDS, GMAX)
+
+
+def test_dask_cluster_equals_serial(serial, tmp_path, monkeypatch):
+    """The same on a Dask cluster (``scheduler="local"``: a LocalCluster of 2 worker processes;
+    no shared checkpoint, the client writes the records)."""
+    pytest.importorskip("dask.distributed")
+    _, ser = serial
+    _env(monkeypatch, tmp_path)
+    par = runs.coarse_runs(KIND, N, SEEDS, GMAX, scheduler="local", workers=2)
+    for s in SEEDS:
+        _same_result(ser[s], par[s])
+    assert len(Store(tmp_path).keys(runs.RUN_UNIT)) == len(SEEDS)

@@ -6,7 +6,7 @@ computed here (N = 16, two samples; the same units and parameters structure as t
 grids).  ``THESIS_REPRO_PAPER_RESULTS`` names another store (checked at the paper scale).
 
 Asserted: every record the redrawn figures need is in the store (a missing one fails, named);
-Figs 3.5, 3.11, D.1, 4.1 and 4.9 are drawn from it with computing switched off, each saying its
+Figs 3.5, 3.11, D.1, 4.1, 4.9 and G.2 are drawn from it with computing switched off, each saying its
 N, samples and scale, and no record is written; a store lacking one record raises
 NotComputedError naming it; the provenance sums the per-record CPU times.
 """
@@ -23,8 +23,9 @@ from thesis_repro.store import NotComputedError, Store
 
 FIXTURE = {"ch3": dict(n=16, phis=(0.9,), kts=(1e-4,), seeds=(1, 2), increment=1e-2,
                        tol_intermediate=1e-10),
-           "ch4": dict(n=16, seeds=(1, 2), gamma_max=0.003, dgamma_in=1e-4, dgamma_th=1e-4)}
-FIGS = ("fig_3_5", "fig_3_11", "fig_D_1", "fig_4_1", "fig_4_9")
+           "ch4": dict(n=16, seeds=(1, 2), gamma_max=0.02, dgamma_in=1e-4, dgamma_th=1e-4,
+                       criterion="thesis", th_list=(1e-4, 1e-6, 1e-8))}
+FIGS = ("fig_3_5", "fig_3_11", "fig_D_1", "fig_4_1", "fig_4_9", "fig_G_2")
 
 
 def _committed():
@@ -42,8 +43,14 @@ def _build_fixture(root: Path):
         c3, c4 = FIXTURE["ch3"], FIXTURE["ch4"]
         ch3.run(c3["n"], c3["phis"], (0.0,) + c3["kts"], c3["seeds"], increment=c3["increment"],
                 tol_intermediate=c3["tol_intermediate"], **paper.CH3_OPTS)
-        ch4_runs.coarse_runs("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
-                             c4["dgamma_th"], c4["dgamma_in"], workers=1)
+        R = ch4_runs.coarse_runs("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
+                                 c4["dgamma_th"], c4["dgamma_in"], workers=1)
+        # App. G branches of the first sample's first event (N = 16 seed 1: gamma_c ~ 0.0144)
+        c = R[c4["seeds"][0]]
+        assert c.events, "fixture run has no plastic event to branch from"
+        g0 = float(c.events[0]["scalars"][0])
+        for th in c4["th_list"][1:]:
+            ch4_runs.branch_run("harmonic", c4["n"], c4["seeds"][0], g0 + 2e-4, th, c)
     finally:
         mp.undo()
 

@@ -9,8 +9,9 @@ CI runs against the committed records (``tests/test_paper_scale.py``):
   load, for the grids of :mod:`thesis_repro.scales`;
 * :func:`missing` — those of them absent from a store;
 * :func:`redraw` — Figs 3.5 (D(omega)), 3.11 (G against k_T/k_N), D.1 (with and without
-  rattlers), 4.1 (stress-strain of one sample) and 4.9 (g averaged over the samples) drawn from
-  the store alone (``THESIS_REPRO_NO_COMPUTE`` is set while it runs);
+  rattlers), 4.1 (stress-strain of one sample), 4.9 (g averaged over the samples) and G.2
+  (gamma_c against Delta gamma_Th, when the first sample has an event) drawn from the store
+  alone (``THESIS_REPRO_NO_COMPUTE`` is set while it runs);
 * :func:`store_provenance` / :func:`write_provenance` — commit, machine, date and per-unit CPU
   time of every record (``cpu_time_s`` of the sidecar; wall time where a record has no CPU time,
   flagged as such).
@@ -44,11 +45,37 @@ def grids(scale: str) -> dict:
     c4 = scales.ch4_params(scale)
     return {"ch3": scales.ch3_grid(scale, "main"),
             "ch4": dict(n=c4["n"], seeds=tuple(c4["seeds"]), gamma_max=c4["gamma_max"],
-                        dgamma_in=c4["dgamma_in"], dgamma_th=c4["dgamma_th"])}
+                        dgamma_in=c4["dgamma_in"], dgamma_th=c4["dgamma_th"],
+                        criterion=c4["criterion"], th_list=tuple(c4["th_list"]))}
 
 
-def required(g: dict) -> list[tuple[str, dict]]:
-    """(unit, params) of every record the redrawn figures read, for grids ``g`` (:func:`grids`)."""
+def _branch_params(g: dict, coarse) -> list[tuple[str, dict]]:
+    """(unit, params) of the App. G branch runs (Fig. G.2): every Delta gamma_Th of ``th_list``
+    finer than the coarse run's, branched at its first event to gamma_c + 2e-4 (as
+    ``chapters/appG`` and ``validation/test_ch4_aqs.py``)."""
+    from . import ch4_runs
+    from .aqs import config_params
+    c4 = g["ch4"]
+    if not coarse.events:
+        return []
+    g0 = float(coarse.events[0]["scalars"][0])
+    out = []
+    for th in c4.get("th_list", ()):
+        if th >= c4["dgamma_th"]:
+            continue
+        cfg = ch4_runs._cfg(g0 + 2e-4, c4["dgamma_in"], th, False)
+        out.append((ch4_runs.BRANCH_UNIT, dict(
+            kind="harmonic", n=int(c4["n"]), seed=int(c4["seeds"][0]), config=config_params(cfg),
+            start=ch4_runs.start_params("harmonic", c4["n"], c4["seeds"][0]),
+            branch_from=config_params(coarse.config), at=round(g0, 12))))
+    return out
+
+
+def required(g: dict, root=None) -> list[tuple[str, dict]]:
+    """(unit, params) of every record the redrawn figures read, for grids ``g`` (:func:`grids`).
+
+    The App. G branch runs are keyed by the first event of the first sample's run, so they are
+    listed only when ``root`` (a store) holds that run."""
     from . import ch3, ch4_runs
     c3, c4 = g["ch3"], g["ch4"]
     phis = tuple(sorted(float(p) for p in c3["phis"]))
@@ -57,8 +84,14 @@ def required(g: dict) -> list[tuple[str, dict]]:
            for phi in phis for kt in (0.0,) + tuple(c3["kts"]) for seed in c3["seeds"]]
     for seed in c4["seeds"]:
         par, _ = ch4_runs.run_params("harmonic", c4["n"], seed, c4["gamma_max"],
-                                     c4["dgamma_th"], c4["dgamma_in"])
+                                     c4["dgamma_th"], c4["dgamma_in"],
+                                     criterion=c4.get("criterion", "thesis"))
         out.append((ch4_runs.RUN_UNIT, par))
+    if root is not None:
+        from .store import Store
+        rec = Store(root).load(*out[len(out) - len(c4["seeds"])])
+        if rec is not None:
+            out += _branch_params(g, ch4_runs.result_from_record(rec))
     return out
 
 
@@ -66,8 +99,8 @@ def missing(root, g: dict) -> list[str]:
     """Records of :func:`required` not (validly) in the store at ``root``, one line each."""
     from .store import Store
     st = Store(root)
-    return [f"{unit} {json.dumps(par, sort_keys=True, default=str)}" for unit, par in required(g)
-            if not st.has(unit, par)]
+    return [f"{unit} {json.dumps(par, sort_keys=True, default=str)}"
+            for unit, par in required(g, root) if not st.has(unit, par)]
 
 
 @contextlib.contextmanager
@@ -85,7 +118,7 @@ def _env(**kv):
 
 
 def redraw(root, g: dict, out, scale: str) -> dict:
-    """Draw Figs 3.5, 3.11, D.1, 4.1 and 4.9 from the store at ``root`` without computing.
+    """Draw Figs 3.5, 3.11, D.1, 4.1, 4.9 and G.2 from the store at ``root`` without computing.
 
     Returns ``{figure: {png, pdf, csv paths}}``.
 
@@ -133,9 +166,10 @@ def redraw(root, g: dict, out, scale: str) -> dict:
         ax.set_xlabel("omega t0"); ax.set_ylabel("D(omega) / t0"); ax.legend()
         done["fig_D_1"] = save_figure(fig, "fig_D_1", dict(omega=c, D=D, D_no_rattlers=Dn),
                                       dict(meta3, kt=kt), outdir=out)
+        crit = c4.get("criterion", "thesis")
         R = ch4_runs.coarse_runs("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
-                                 c4["dgamma_th"], c4["dgamma_in"], workers=1)
-        meta4 = dict(N=c4["n"], scale=scale, phi=0.90, kt=1.0,
+                                 c4["dgamma_th"], c4["dgamma_in"], criterion=crit, workers=1)
+        meta4 = dict(N=c4["n"], scale=scale, phi=0.90, kt=1.0, plastic_criterion=crit,
                      source="thesis_repro.paper.redraw (store records only)")
         r0 = R[c4["seeds"][0]].records
         fig, ax = new_figure()
@@ -172,6 +206,24 @@ def redraw(root, g: dict, out, scale: str) -> dict:
         done["fig_4_9"] = save_figure(fig, "fig_4_9", dict(gamma=grid, g_sim_mean=ms,
                                                            g_sim_sd=ss, g_th_mean=mt),
                                       dict(meta4, samples=len(R)), outdir=out)
+        # Fig. G.2: gamma_c of the first sample's first event against Delta gamma_Th
+        s0 = c4["seeds"][0]
+        c = R[s0]
+        if c.events:
+            ths, gcs = [c4["dgamma_th"]], [float(c.events[0]["scalars"][1])]
+            g0 = float(c.events[0]["scalars"][0])
+            for th in c4.get("th_list", ()):
+                if th < c4["dgamma_th"]:
+                    _, evs, _ = ch4_runs.branch_run("harmonic", c4["n"], s0, g0 + 2e-4, th, c,
+                                                    c4["dgamma_in"])
+                    ths.append(th)
+                    gcs.append(float(evs[0]["scalars"][1]) if evs else np.nan)
+            fig, ax = new_figure()
+            ax.semilogx(ths, gcs, "o-")
+            ax.set_xlabel("Delta gamma_Th"); ax.set_ylabel("gamma_c")
+            done["fig_G_2"] = save_figure(fig, "fig_G_2", dict(dgamma_th=np.array(ths),
+                                                               gamma_c=np.array(gcs)),
+                                          dict(meta4, samples=1, seed=s0), outdir=out)
     return done
 
 

@@ -63,17 +63,22 @@ CH3_SCAN_KTS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0)
 #: ``seed``: the one sample of Figs 4.2-4.8, F.1, G.1-G.3; ``th_list``: the Delta gamma_Th of
 #: App. G's refinement; ``fine_th``: Fig. 4.2's Delta gamma_Th; ``maps_n``: N of Figs 4.4-4.6;
 #: ``hertz_*``: the frictionless Hertz control of App. G; ``err_gamma_max``: App. F's run
-#: (no projection); ``appj_n, appj_seeds``: App. J.2's G0 table.
+#: (no projection); ``appj_n, appj_seeds``: App. J.2's G0 table; ``criterion``: the plastic
+#: criterion of the sample runs (:attr:`thesis_repro.aqs.AQSConfig.plastic_criterion`; "thesis"
+#: is the thesis's; on a branch of negative rigidity it flags every step and the run does not
+#: reach gamma = 0.5 — measured for seed 1 at gamma = 0.3127 — "rearrangement" is the opt-in
+#: alternative, drawn beside it and labelled where the thesis's stalls).
 CH4 = {
     "quick": dict(n=128, seed=1, seeds=(1,), gamma_max=0.046, dgamma_in=1e-4, dgamma_th=1e-4,
                   fine_th=1e-8, th_list=(1e-4, 1e-5, 1e-6, 1e-7, 1e-8), maps_n=128,
                   hertz_n=64, hertz_seed=1, hertz_gamma_max=0.03, err_gamma_max=0.01,
-                  phi=0.90, kt=1.0, appj_n=64, appj_seeds=(7,)),
+                  phi=0.90, kt=1.0, appj_n=64, appj_seeds=(7,), criterion="thesis"),
     "paper": dict(n=128, seed=1, seeds=tuple(range(1, 31)), gamma_max=0.5, dgamma_in=1e-4,
                   dgamma_th=1e-4, fine_th=1e-8,
                   th_list=(1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10), maps_n=1024,
                   hertz_n=128, hertz_seed=1, hertz_gamma_max=0.1, err_gamma_max=0.5,
-                  phi=0.90, kt=1.0, appj_n=128, appj_seeds=(7, 8, 9, 10, 11)),
+                  phi=0.90, kt=1.0, appj_n=128, appj_seeds=(7, 8, 9, 10, 11),
+                  criterion="thesis"),
 }
 
 #: Speed/accuracy atlas (appX): the sizes its knobs need (quick: N = 32; paper: N = 128 with

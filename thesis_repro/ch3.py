@@ -23,25 +23,24 @@ import numpy as np
 from .model import ContactModel, thesis_hertz
 from .neighbors import Contacts
 from .packing import Packing
+from . import scales as _scales
 from .protocols import F_TH, prepare, residual, switch_on_friction
 
 #: bump when the content of cached analyses changes
 SCHEMA = 3
-QUICK = dict(n=128, phis=(0.86, 0.90), kts=(1e-8, 1e-4, 1e-2, 1.0, 2.0, 10.0), seeds=(1, 2, 3),
-             increment=1e-2, tol_intermediate=1e-10)
-PAPER = dict(n=1024, phis=(0.83, 0.84, 0.85, 0.86, 0.87, 0.88, 0.89, 0.90),
-             kts=(1e-10, 1e-8, 1e-6, 1e-4, 1e-2, 1.0, 2.0, 10.0), seeds=tuple(range(1, 11)),
-             increment=1e-4, tol_intermediate=None)
+#: the Chapter 3 grids of :mod:`thesis_repro.scales` (the one table of both scales)
+QUICK = _scales.ch3_grid("quick")
+PAPER = _scales.ch3_grid("paper")
 
 
-def parameters(scale: str) -> dict:
-    """Chapter-3 parameters for ``scale`` ('quick': N = 128, 3 samples, coarse compression;
-    'paper': the thesis's N = 1024, 10 samples, Phi = 1e-4)."""
-    if scale == "quick":
-        return dict(QUICK)
-    if scale == "paper":
-        return dict(PAPER)
-    raise ValueError(f"scale must be 'quick' or 'paper', got {scale!r}")
+def parameters(scale: str, which: str = "main") -> dict:
+    """Chapter-3 grid ``which`` at ``scale`` (:data:`thesis_repro.scales.CH3`).
+
+    'main' — quick: N = 128, 3 samples, Phi = 1e-2; paper: the thesis's N = 1024, 10 samples,
+    Phi = 1e-4 (Figs 3.3-3.8, 3.11-3.13, D.1, D.2).  'small' — paper: N = 128, 5 samples
+    (Figs 3.2, 3.9, 3.10); quick: the quick main grid.  Keys: ``n, phis, kts, seeds,
+    increment, tol_intermediate, dgamma``."""
+    return _scales.ch3_grid(scale, which)
 
 
 def results_dir() -> Path:
@@ -140,7 +139,7 @@ def packing_params(n, phis, seed, increment, tol_intermediate, phi) -> dict:
 
 
 def _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps, *, wall=None,
-                    adopted=None):
+                    adopted=None, cpu=None):
     """Write ``snaps`` ({phi: Packing}) as ``ch3_packing`` records with their residual as
     status; ``wall`` [s] is the path's wall time (shared over the phis); ``adopted`` names a
     former cache the packings came from (not counted as computed)."""
@@ -153,7 +152,8 @@ def _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps, *, wa
             status["adopted"] = adopted
         st.save(PACKING_UNIT, packing_params(n, phis, seed, increment, tol_intermediate, phi),
                 packing_arrays(p), status=status,
-                wall_time_s=None if wall is None else wall / len(snaps))
+                wall_time_s=None if wall is None else wall / len(snaps),
+                cpu_time_s=None if cpu is None else cpu / len(snaps))
         if adopted is None:
             st.computed += 1
 
@@ -210,14 +210,14 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
             if not compute_enabled():
                 raise _not_computed(f"{PACKING_UNIT} N={n} seed={seed} phis={list(phis)} "
                                     f"(increment {increment:g})")
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             snaps = prepare(n, phis, free, seed=seed, increment=increment, tol=F_TH,
                             tol_intermediate=tol_intermediate,
                             relaxer=prep_relaxer(tol_intermediate))
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             if st is not None:
                 _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps,
-                                wall=wall)
+                                wall=wall, cpu=cpu)
         _check_force_balanced(snaps, n, seed)
         for phi in phis:
             out[(seed, phi)] = snaps[phi]
@@ -399,11 +399,12 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
             bar = tqdm(total=len(missing), desc=f"ch3 N={n}", leave=False)
         for g in missing:
             phi, kt, seed = g
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             rec = analyse(packs[(seed, phi)], kt, **opts)
             if st is not None:
                 st.save(SAMPLE_UNIT, pars[g], rec, status=_sample_status(rec),
-                        wall_time_s=time.perf_counter() - t0)
+                        wall_time_s=time.perf_counter() - t0,
+                        cpu_time_s=time.process_time() - c0)
                 st.computed += 1
             out[g] = rec
             if bar is not None:
@@ -429,14 +430,15 @@ def seed_unit(task: dict) -> dict:
     ``task``: ``n, phis, seed, increment, tol_intermediate, opts``, ``points`` (list of
     ``(phi, kt)`` to analyse) and optionally ``packings`` ({phi: packing arrays}) when the
     client already holds them.  Returns ``{"packings": {phi: arrays} or None (when given),
-    "samples": [((phi, kt, seed), arrays, wall_s)], "prep_wall_s": float}``.  The worker
-    touches no store: the client writes every record, so workers need no shared filesystem.
+    "samples": [((phi, kt, seed), arrays, (wall_s, cpu_s))], "prep_wall_s": float,
+    "prep_cpu_s": float}`` (CPU: ``time.process_time`` of the worker).  The worker touches no
+    store: the client writes every record, so workers need no shared filesystem.
     """
     import time
 
     from .store import packing_arrays, packing_from_arrays
     n, phis, seed = task["n"], tuple(task["phis"]), task["seed"]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if task.get("packings") is not None:
         snaps = {phi: packing_from_arrays(a) for phi, a in task["packings"].items()}
         made = None
@@ -446,13 +448,13 @@ def seed_unit(task: dict) -> dict:
                         tol_intermediate=task["tol_intermediate"],
                         relaxer=prep_relaxer(task["tol_intermediate"]))
         made = {phi: packing_arrays(p) for phi, p in snaps.items()}
-    prep = time.perf_counter() - t0
+    prep, prep_cpu = time.perf_counter() - t0, time.process_time() - c0
     samples = []
     for phi, kt in task["points"]:
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         rec = analyse(snaps[phi], kt, **task["opts"])
-        samples.append(((phi, kt, seed), rec, time.perf_counter() - t1))
-    return {"packings": made, "samples": samples, "prep_wall_s": prep}
+        samples.append(((phi, kt, seed), rec, (time.perf_counter() - t1, time.process_time() - c1)))
+    return {"packings": made, "samples": samples, "prep_wall_s": prep, "prep_cpu_s": prep_cpu}
 
 
 def _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, progress,
@@ -498,13 +500,13 @@ def _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, 
                 snaps = {phi: packing_from_arrays(a) for phi, a in res["packings"].items()}
                 if st is not None:
                     _store_packings(st, n, phis, t["seed"], increment, tol_intermediate, snaps,
-                                    wall=res["prep_wall_s"])
+                                    wall=res["prep_wall_s"], cpu=res["prep_cpu_s"])
                 _check_force_balanced(snaps, n, t["seed"])
-            for g, rec, wall in res["samples"]:
+            for g, rec, (wall, cpu) in res["samples"]:
                 g = (float(g[0]), float(g[1]), g[2])
                 if st is not None:
                     st.save(SAMPLE_UNIT, pars[g], rec, status=_sample_status(rec),
-                            wall_time_s=wall)
+                            wall_time_s=wall, cpu_time_s=cpu)
                     st.computed += 1
                 out[g] = rec
             if bar is not None:

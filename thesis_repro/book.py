@@ -21,7 +21,8 @@ links to its files.
 
 The claim data are the validation summary of :mod:`thesis_repro.report` (``build_summary``):
 per claim the verdict, the recorded measurements (``record_claim``), tolerances, notes, tests and
-figures.  The "headline number" of a claim is the first value of its first recorded measurement
+figures.  The "headline number" of a claim is its first recorded headline (with its scale, N and
+samples), else the first value of its first recorded measurement
 (tests record the decisive number first; a claim whose tests record no number says so and how
 many of its tests passed); everything else is in the details block.
 """
@@ -154,9 +155,16 @@ def _verdict_class(verdict: str) -> str:
     return "other"
 
 
-def headline(entry: dict, limit: int = 90) -> str:
-    """First value of the claim's first recorded measurement, as ``name = value``."""
-    from .report import fmt_value
+def headline(entry: dict, limit: int = 120) -> str:
+    """The claim's first recorded headline number with its scale (``report.claim_headline``);
+    for a claim that records no headline, the first value of its
+    first recorded measurement, as ``name = value``."""
+    from .report import claim_headline, fmt_value
+    ours, _, scale = claim_headline(entry)
+    if ours:        # the first (decisive) headline; the others are in the details block
+        text = ours.split(" | ")[0]
+        text = text if len(text) <= limit else text[:limit - 3] + "..."
+        return text + (f" [{scale.split(' | ')[0]}]" if scale else "")
     for r in entry.get("records", []):
         m = r.get("measured")
         if isinstance(m, dict) and m:

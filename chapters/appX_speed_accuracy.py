@@ -280,6 +280,7 @@ for key, lab in (("err_eig", "eig expansion vs solve"), ("err_eigh", "eigh expan
                  ("err_shift", "shift-invert λ_min vs eigh")):
     b.loglog(r7["N"], np.maximum(r7[key], 1e-17), "s-", label=lab)
 b.set(xlabel="N", ylabel="relative difference")
+b.tick_params(axis="x", pad=9)   # keeps the corner x label clear of the lowest y label
 b.legend(fontsize=6)
 save_figure(fig, "fig_X_7", {k: r7[k] for k in ("N", "t_solve", "t_eig", "t_eigh", "t_shift",
                                                 "err_eig", "err_eigh", "err_shift")},

@@ -184,3 +184,35 @@ def test_velocity_verlet_uses_image_velocity_across_sheared_boundary():
                                atol=1e-13)
     # the run did something: the contact is loaded by the shear of the images
     assert np.abs(cross.contacts.xi - [0.013, -0.004]).max() > 1e-2
+
+
+def test_image_separation_exact_is_rounded_once():
+    """Pairs across the sheared boundary of a wide box (L = 120 d): the error-free separation is
+    within 1 ulp of |r| of the exact rational value, while the plain sequence errs by up to
+    ulp(L)/2 (the bound the Err diagnostic of App. F relies on)."""
+    from fractions import Fraction
+    from thesis_repro.geometry import image_separation_exact
+    rng = np.random.default_rng(5)
+    L, gamma = 120.0, 0.37
+    off = gamma * L
+    n = 400
+    q = np.zeros((n, 3))
+    q[:, 0] = rng.uniform(0, L, n)
+    q[:, 1] = rng.uniform(0, L, n)
+    i = np.arange(0, n, 2)
+    j = i + 1
+    # put j next to i through the boundary: one box up in y and shifted by the LE offset
+    q[j, 0] = q[i, 0] + off + rng.uniform(-0.5, 0.5, i.size) + L * rng.integers(-1, 2, i.size)
+    q[j, 1] = q[i, 1] + L + rng.uniform(-0.5, 0.5, i.size)
+    dy = q[i, 1] - q[j, 1]
+    k = np.floor(dy / L + 0.5)
+    rx_plain = q[i, 0] - q[j, 0] - k * off
+    rx_plain = rx_plain - L * np.floor(rx_plain / L + 0.5)
+    rx, ry = image_separation_exact(q, i, j, L, off, rx_plain)
+    for p in range(i.size):
+        kk = int(k[p])
+        m = round((q[i[p], 0] - q[j[p], 0] - kk * off - rx_plain[p]) / L)
+        ex = (Fraction(q[i[p], 0]) - Fraction(q[j[p], 0]) - kk * Fraction(off) - m * Fraction(L))
+        ey = Fraction(q[i[p], 1]) - Fraction(q[j[p], 1]) - kk * Fraction(L)
+        assert abs(Fraction(rx[p]) - ex) <= Fraction(np.spacing(abs(rx[p]) + abs(ry[p])))
+        assert abs(Fraction(ry[p]) - ey) <= Fraction(np.spacing(abs(rx[p]) + abs(ry[p])))

@@ -37,6 +37,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .geometry import image_separation_exact
 from .hessian import assemble, pair_blocks, pair_geometry
 from .integrate import evaluate_forces
 from .model import ContactModel
@@ -472,7 +473,12 @@ def err_f1(packing, model: ContactModel | None = None, geom=None) -> float:
     ok = nrm > 0
     if not ok.any():
         return 0.0
-    xin = np.abs(xi[ok, 0] * g["nx"][ok] + xi[ok, 1] * g["ny"][ok])
+    # the normal at the kernel's precision (boundary pairs summed error-free): the plain
+    # separation's ulp(L)/|r| error would otherwise be measured as Err (~1.5e-15 at L ~ 9 d)
+    rx, ry = image_separation_exact(packing.q, g["i"][ok], g["j"][ok], packing.L,
+                                    packing.offset, g["rx"][ok])
+    r = np.hypot(rx, ry)
+    xin = np.abs(xi[ok, 0] * rx / r + xi[ok, 1] * ry / r)
     return float(np.max(xin / nrm[ok]))
 
 

@@ -70,3 +70,47 @@ def pair_separation(q, i, j, L, gamma):
     rx = rx - k * gamma * L
     rx = rx - L * np.floor(rx / L + 0.5)
     return rx, ry, k
+
+
+def _two_sum(a, b):
+    """s = fl(a + b) and its exact rounding error (Knuth's TwoSum), elementwise."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+def image_separation_exact(q, i, j, L, offset, rx_image):
+    """r_ij = r_i - r_j to the image of ``rx_image`` (an already rounded minimum-image
+    separation, e.g. from :func:`pair_separation`), summed error-free as the force kernel does.
+
+    The plain sequence rounds q_i - q_j ~ L to ulp(L)/2 before the image is removed, so the
+    normal n = r/|r| of a pair across the boundary carries an error ~ulp(L)/|r| that grows with
+    the box; here the result is rounded once, to ulp(|r|)/2, i.e. the geometry the kernel used
+    when it projected xi_T (Eq. 4.10).
+
+    Parameters
+    ----------
+    q : (N, 3) ndarray
+        Unwrapped coordinates [d].
+    i, j : int arrays
+        Pair indices.
+    L, offset : float
+        Box side and Lees–Edwards offset gamma L [d].
+    rx_image : ndarray
+        The x component of the rounded minimum-image separation of each pair [d]; with the y
+        image count k = round((y_i - y_j - r^y) / L) it fixes the image.
+
+    Returns
+    -------
+    rx, ry : ndarrays [d]
+    """
+    dy = q[i, 1] - q[j, 1]
+    k = np.floor(dy / L + 0.5)
+    dx = q[i, 0] - q[j, 0]
+    m = np.round((dx - k * offset - rx_image) / L)
+    sy, ey1 = _two_sum(q[i, 1], -q[j, 1])
+    sy, ey2 = _two_sum(sy, -k * L)
+    sx, ex1 = _two_sum(q[i, 0], -q[j, 0])
+    sx, ex2 = _two_sum(sx, -k * offset)
+    sx, ex3 = _two_sum(sx, -m * L)
+    return sx + ((ex1 + ex2) + ex3), sy + (ey1 + ey2)

@@ -33,7 +33,7 @@ meta = dict(N=spec.n, samples=1, scale=SCALE, seed=spec.seed, phi=0.90, kt=1.0,
 # A uniform translation of all grains changes neither r_ij nor xi_T, so it is an exact zero mode
 # (C21) and FB states are compared modulo it: FIRE's velocity mixing v <- (1 - a) v + a |v| F^ does
 # not conserve momentum with two masses, so FIRE states differ from the damped-dynamics state by a
-# rigid translation (3.4e-7 d after a 1e-4 strain step) and by 2.6e-11 d after removing it (issue
+# rigid translation (3.4e-7 d after a 1e-4 strain step) and by 2.6e-11 d after removing it (the
 # target 1e-10 d). These two numbers are not computed here: N = 128, seed 1, measured by
 # `tests/benchmarks/test_aqs_speed.py::test_bench_aqs_step` (extra_info; see its docstring and
 # the README's relaxer table). Plastic steps use the thesis's criterion (`AQSConfig` default

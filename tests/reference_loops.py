@@ -1,4 +1,4 @@
-"""Session-1 (commit b795f2a) velocity-Verlet loop and FIRE loop, verbatim.
+"""The unfused velocity-Verlet and FIRE loops of commit b795f2a, verbatim.
 
 Kept as the reference of the fused loops in ``thesis_repro.integrate`` (by default both call
 the package's force kernel, ``thesis_repro.forces``): ``tests/test_integrate.py`` asserts that
@@ -25,7 +25,7 @@ from thesis_repro.neighbors import needs_rebuild, rebuild_pairs
 
 @lru_cache(maxsize=None)
 def reference_vv_loop(static_key, frozen=False):
-    """Session-1 velocity-Verlet loop (verbatim): three passes and a separate skin check."""
+    """Unfused velocity-Verlet loop (verbatim): three passes and a separate skin check."""
     kernel = reference_force_kernel(static_key) if frozen else force_kernel(static_key)
 
     @njit(nogil=True)
@@ -70,7 +70,7 @@ def reference_vv_loop(static_key, frozen=False):
 
 @lru_cache(maxsize=None)
 def reference_fire_loop(static_key, frozen=False):
-    """Session-1 FIRE loop (verbatim)."""
+    """Unfused FIRE loop (verbatim)."""
     kernel = reference_force_kernel(static_key) if frozen else force_kernel(static_key)
 
     @njit(nogil=True)

@@ -1,4 +1,4 @@
-"""thesis_repro.bench (issue 7 item 3, `thesis-repro bench`): the summariser on a small synthetic
+"""thesis_repro.bench (`thesis-repro bench`): the summariser on a small synthetic
 pytest-benchmark JSON (no real benchmarking): stage table, time per operation, cost-exponent fit,
 alternatives as ratios with their accuracy, Markdown, the CLI's --json/--markdown path and its
 one-line errors, and the memory probe."""

@@ -1,4 +1,4 @@
-"""Chapter computations through the result store (issue 6 leftovers): thesis_repro.cached,
+"""Chapter computations through the result store: thesis_repro.cached,
 ch3.prepare_packings / ch3.run and ch4_runs.coarse_run / branch_run.
 
 A unit computed once is loaded the second time (the computation is counted and must not run

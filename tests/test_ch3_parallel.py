@@ -1,4 +1,4 @@
-"""``ch3.run`` on an executor (issue 6, item 4): with ``THESIS_REPRO_WORKERS`` > 1 (what
+"""``ch3.run`` on an executor: with ``THESIS_REPRO_WORKERS`` > 1 (what
 ``thesis-repro reproduce --workers N`` sets) or ``THESIS_REPRO_SCHEDULER`` (``--scheduler``) the
 missing grid points are computed one seed per worker and written to the store by the client.
 

@@ -1,4 +1,4 @@
-"""The thesis-repro command (issue 6, items 1, 2 and 7): smoke tests of every verb on tiny
+"""The thesis-repro command: smoke tests of every verb on tiny
 dummy chapters, validation tests and benchmarks in a temporary folder; resume of a second
 `reproduce` (nothing recomputed, counted); bad input -> one line on stderr, exit code 2."""
 import json

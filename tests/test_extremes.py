@@ -1,4 +1,4 @@
-"""The methods at the extremes of their parameters (issue 7, item 2).
+"""The methods at the extremes of their parameters.
 
 Each case either passes its invariants or raises / warns with a message that says what went
 wrong and what to change.  Invariants (the same for every case that returns a result):
@@ -244,7 +244,7 @@ def test_N16384_sparse_path_within_memory(fb16):
     and direct solve) because the tiled response is the periodic repetition of the original.
 
     Memory: tracemalloc sees numpy/Python allocations (not SuperLU's C heap), the resident-set
-    high-water mark bounds everything; both are asserted below 4 GiB (issue 7 target)."""
+    high-water mark bounds everything; both are asserted below 4 GiB."""
     kt = 1e-4
     m = model_for(kt)
     small = state_for(fb16, kt)
@@ -363,7 +363,7 @@ def test_marginal_packing_with_history_passes_invariants(path32):
           f"{np.hypot(*ca.xi.T).max():.3e}: {out}")
 
 
-# ------------------------------------------------------------- jammed or not (issue 7, item 2)
+# ------------------------------------------------------------- jammed or not
 @pytest.fixture(scope="module", params=[(16, 3), (64, 0)], ids=["N16", "N64"])
 def below_above(request):
     """One compression path per N (increments 1e-2 relaxed to 1e-10, snapshots to F_Th) with

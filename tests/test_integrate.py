@@ -170,7 +170,7 @@ def test_fire_with_history_survives_rebuilds():
         assert np.array_equal(a, b)
 
 
-# --- fused loops == the literal three-pass loops of session 1 (tests/reference_loops.py) ------
+# --- fused loops == the literal three-pass loops (tests/reference_loops.py) ------
 # The fused velocity-Verlet and FIRE loops perform, for every grain and every pair, the same
 # floating-point operations as the literal transcription of Eqs. (2.42)-(2.44) / Sec. 2.3.1
 # (both call the package's kernel), but they keep the particle data in cell order and sweep the

@@ -1,4 +1,4 @@
-"""Notebooks in CI (issue 6, item 6): every chapter in chapters/ executes as a notebook at the
+"""Notebooks in CI: every chapter in chapters/ executes as a notebook at the
 quick scale (jupytext -> nbclient, no allow-errors), with the kernel started from this
 interpreter (no kernelspec needed).
 
@@ -43,7 +43,7 @@ def test_chapter_executes_as_notebook(chapter, outdirs):
                     f" (executed notebook with the traceback: {out})")
     assert out.exists()
     # `thesis-repro figures`: the same chapter from stored results only.  A computation that does
-    # not go through the store's records raises NotComputedError here (issue 6: no recomputation)
+    # not go through the store's records raises NotComputedError here (no recomputation)
     again = Path(outdirs["THESIS_REPRO_FIGURES"]) / f"{chapter.stem}.from_store.ipynb"
     run2 = execute_chapter(chapter, again, env={**outdirs, "THESIS_REPRO_NO_COMPUTE": "1"},
                            timeout=TIMEOUT)

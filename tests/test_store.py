@@ -1,4 +1,4 @@
-"""Result store (issue 6, items 3 and 7): round trip, schema readable without the package,
+"""Result store: round trip, schema readable without the package,
 canonical keys, atomic writes under SIGKILL, corrupt records detected and recomputed, resume."""
 import json
 import math

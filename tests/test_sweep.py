@@ -1,4 +1,4 @@
-"""Sweeps (issue 6, items 4 and 7): grids, local pool vs dask.distributed LocalCluster, per-unit
+"""Sweeps: grids, local pool vs dask.distributed LocalCluster, per-unit
 failures (exceptions and dead workers) that do not lose the other units, progress policy."""
 import concurrent.futures as cf
 

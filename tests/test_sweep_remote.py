@@ -1,4 +1,4 @@
-"""A sweep on a real ``dask.distributed`` deployment (issue 6, item 4): a scheduler and a worker
+"""A sweep on a real ``dask.distributed`` deployment: a scheduler and a worker
 started as separate operating-system processes with the ``dask`` command line, exactly as a user
 starts them on a cluster, and the sweep pointed at them by address and by scheduler file.
 

@@ -1,4 +1,4 @@
-"""Speed against accuracy: measurements of every numerical knob (Appendix X, issue 7).
+"""Speed against accuracy: measurements of every numerical knob (Appendix X).
 
 Each ``knob_*`` function varies one setting of the pipeline on small packings and returns a
 plain dict of arrays: the setting, the error of the quantity it controls (against a reference

@@ -1,4 +1,4 @@
-"""Summary of the benchmark suite (issue 7, item 3; the ``thesis-repro bench`` verb of issue 6).
+"""Summary of the benchmark suite (the ``thesis-repro bench`` verb).
 
 Reads the JSON written by pytest-benchmark (``--benchmark-json``) and builds
 

@@ -1,4 +1,4 @@
-"""Chapter 3 benchmarks (issue 4, deliverable 6; pytest-benchmark, skipped by default).
+"""Chapter 3 benchmarks (pytest-benchmark, skipped by default).
 
 Run: ``OPENBLAS_NUM_THREADS=1 python -m pytest tests/benchmarks/test_ch3_bench.py
 --benchmark-only -p no:randomly`` (``THESIS_REPRO_BENCH_LARGE=1`` adds the N = 4096
@@ -10,7 +10,7 @@ Packings (stated again in every ``extra_info["packing"]``):
   Hertz FB packing at phi = 0.90 (seed 0; increments 1e-2 relaxed to 1e-8, snapshot to 1e-12),
   prepared in ~1 min at N = 1024 and cached on disk.
 * N = 4096, 16384: :func:`thesis_repro.atlas.tile_packing` of the N = 1024 packing, 2 x 2 and
-  4 x 4.  A genuine N >= 4096 Hertz preparation takes many minutes (closing note, issue 2).  The
+  4 x 4.  A genuine N >= 4096 Hertz preparation takes many minutes.  The
   tile is an exact FB state whose G equals the N = 1024 one (checked below); its spectrum is the
   N = 1024 one with 4- / 16-fold degenerate copies plus Bloch modes, so it is a valid *solver*
   benchmark (same sparsity per row, 4x / 16x the size), not a new physical sample.
@@ -20,7 +20,7 @@ eigen-expansion uses ``eigh``.  Times are CPU seconds (``time.process_time``, on
 recorded in ``extra_info`` next to pytest-benchmark's wall times, because up to 7 processes share
 2 cores; ratios are taken between alternatives timed in the same test, interleaved.
 
-Targets (issue 4): sparse solve at N = 1024 >= 300x faster than the eigen-expansion and equal to
+Targets: sparse solve at N = 1024 >= 300x faster than the eigen-expansion and equal to
 1e-8 relative; N = 16384 in < 2 s including assembly; DOS pipeline (modes.spectrum) <= 1.2x the
 bare LAPACK call on the same matrix at N = 1024.  The benchmarks record the numbers and do not
 assert timings (COMMON rules); the accuracy is asserted.

@@ -78,7 +78,7 @@ def test_verlet_step(benchmark, packing_factory, n):
     """One velocity-Verlet step (force included), Hertz + history + dashpots.
 
     The package's fused loop is benchmarked; in the same run, interleaved round by round, the
-    session-1 three-pass loop (tests/reference_loops.py, equal results to round-off) and the
+    unfused three-pass loop (tests/reference_loops.py, equal results to round-off) and the
     force kernel alone (caller's particle order) are timed in CPU seconds, so the before/after ratio and the share of the
     force kernel are measured under the same load (``extra_info``).
     """
@@ -129,7 +129,7 @@ def test_verlet_step(benchmark, packing_factory, n):
         cpu_ns_force_kernel=per["kernel"], speedup_vs_reference=per["reference"] / per["fused"],
         max_dq_vs_reference=dq_max,
         load_average=(load0, os.getloadavg()[0]))
-    print(f"\nN={n}: fused {per['fused']:.1f}, session-1 loop {per['reference']:.1f}, force "
+    print(f"\nN={n}: fused {per['fused']:.1f}, unfused loop {per['reference']:.1f}, force "
           f"kernel alone {per['kernel']:.1f} ns per particle-step (CPU, min of 5; load "
           f"{load0:.1f}); wall median {ns:.1f}")
     _RESULTS[("step", n)] = ns

@@ -1,4 +1,4 @@
-"""Every stage of the pipeline at several N: time, peak memory, cost exponent (issue 7, item 3).
+"""Every stage of the pipeline at several N: time, peak memory, cost exponent.
 
 Summarised by ``thesis-repro bench -k stages`` (thesis_repro/bench.py): stage x N table of the
 median time per operation and the peak memory, and the least-squares exponent a of t ~ N^a.
@@ -37,7 +37,7 @@ at the FB state so xi_T = 0):
 
 Memory: thesis_repro.bench.measure_peak_memory on one extra call outside the timed rounds
 (tracemalloc peak and resident-set high-water rise); extra_info["peak_MiB"].  For the FIRE
-stages that call is capped at 300 iterations (same arrays every iteration, same peak).  Issue 7 targets:
+stages that call is capped at 300 iterations (same arrays every iteration, same peak).  Targets:
 no quick-scale stage above 2 GiB, the N = 1024 dense eigen unit within 4 GiB, the sparse paths
 at N = 16384 within 4 GiB.  The benchmarks assert only that each relaxation converged to F_Th
 (the tile's G equals the base packing's G is recorded as an accuracy, not asserted).

@@ -1,4 +1,4 @@
-"""Benchmark of the velocity-Verlet convergence orders (issue 2, item 9; Chapter 2, claim C1).
+"""Benchmark of the velocity-Verlet convergence orders (Chapter 2, claim C1).
 
 For the conservative (Hertz normal only) and the dissipative (Chapter 3 model: Hertz +
 Hertz-scaled tangential spring + contact dashpots) two-disk contacts of

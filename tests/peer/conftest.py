@@ -1,4 +1,4 @@
-"""Fixtures of the LAMMPS peer tests (issue 3): small packings prepared once per session.
+"""Fixtures of the LAMMPS peer tests: small packings prepared once per session.
 
 The tests here need the ``[peer]`` extra (``pip install -e '.[peer]'``); without an importable
 LAMMPS they are skipped with the reason reported by :mod:`lammps_bridge`.

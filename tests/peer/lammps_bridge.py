@@ -1,4 +1,4 @@
-"""Bridge between a :class:`thesis_repro.Packing` and LAMMPS's GRANULAR package (issue 3).
+"""Bridge between a :class:`thesis_repro.Packing` and LAMMPS's GRANULAR package.
 
 Writes one of our packings into a LAMMPS instance (``atom_style sphere``, ``dimension 2``,
 ``fix enforce2d``, ``fix nve/sphere disc``, ``pair_style gran/hooke/history``, periodic square

@@ -1,11 +1,11 @@
-"""Cross-validation of the contact law and the integrator against LAMMPS GRANULAR (issue 3).
+"""Cross-validation of the contact law and the integrator against LAMMPS GRANULAR.
 
 Both codes integrate the same N = 64 packing (Hooke normal law k_N = 1, linear tangential
 spring k_T = 1 with history and projection, dt = 0.01) with velocity Verlet, Eqs. (2.42)-(2.44)
 (LAMMPS: fix nve/sphere disc, pair gran/hooke/history, fix enforce2d), and we compare
 positions, velocities, angular velocities, forces, torques and per-contact tangential forces.
 
-Tolerance: 1e-10 relative (the issue's target).  Both codes evaluate the same floating-point
+Tolerance: 1e-10 relative (the agreement target).  Both codes evaluate the same floating-point
 expressions in a different order, so they agree to round-off, ~1e-16 per operation; over 200
 steps of a dense packing the measured disagreement is 1e-14..1e-12 (a chaotic system amplifies
 round-off, but over t = 2 t0 only by ~10^2..10^4).  1e-10 leaves that margin and is still
@@ -34,7 +34,7 @@ import thesis_repro as tr
 from lammps_bridge import (LammpsGranular, compare_runs, final_force, our_contact_forces,
                            perturbed_packing, to_ours)
 
-TOL = 1e-10      # issue 3's target; measured disagreement is 1e-14..1e-12 (module docstring)
+TOL = 1e-10      # the agreement target; measured disagreement is 1e-14..1e-12 (module docstring)
 DT = 0.01        # thesis time step, 0.01 t0
 HOOKE = dict(normal="hooke", kt=1.0)
 

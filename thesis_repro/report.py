@@ -441,6 +441,14 @@ def claim_text(entry: dict) -> tuple[str, str]:
     return " | ".join(meas), " | ".join(tol)
 
 
+def _first(joined: str) -> str:
+    """First item of a " | "-joined headline text, and how many more there are."""
+    if not joined:
+        return "-"
+    items = joined.split(" | ")
+    return items[0] + (f" (+{len(items) - 1} more in details)" if len(items) > 1 else "")
+
+
 def claim_headline(entry: dict) -> tuple[str, str, str]:
     """(ours, thesis, scale) text of a claim's recorded lines: the headline numbers, the thesis's
     own numbers and "scale, N = ..., n samples" (unique, joined by " | ")."""
@@ -556,15 +564,20 @@ def write_report(summary: dict, out_dir, figures_dir, *, chapters: list | None =
 
     h = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>thesis_repro validation report"
          "</title><style>body{font-family:sans-serif;margin:2em;max-width:1400px}"
-         "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:4px;vertical-align:top;"
-         "font-size:90%}.PASS{background:#dfd}.FAIL{background:#fdd}.other{background:#ffd}"
-         "img{max-width:220px}</style></head><body>", "<h1>Validation report</h1>",
+         "table{border-collapse:collapse;width:100%;table-layout:fixed}"
+         "td,th{border:1px solid #ccc;padding:4px;vertical-align:top;font-size:90%;"
+         "overflow-wrap:anywhere}.PASS{background:#dfd}.FAIL{background:#fdd}"
+         ".other{background:#ffd}img{max-width:100%}summary{cursor:pointer;color:#225}"
+         "</style></head><body>", "<h1>Validation report</h1>",
          f"<p>Scale: <b>{html.escape(str(summary.get('scale') or 'unknown'))}</b> · generated "
          f"{html.escape(summary.get('time', ''))} · claims of SPEC §5 (C1-C22).</p>",
          "<p>" + html.escape(md[4]) + "</p>",
-         "<table><tr><th>Claim</th><th>Where</th><th>Statement</th><th>Verdict</th>"
-         "<th>Ours (headline)</th><th>Thesis's number</th><th>Scale, N, samples</th><th>Measured</th>"
-         "<th>Tolerance</th><th>Tests</th><th>Figures</th></tr>"]
+         "<table><colgroup><col style='width:4%'><col style='width:7%'><col style='width:20%'>"
+         "<col style='width:9%'><col style='width:20%'><col style='width:13%'><col style='width:9%'>"
+         "<col style='width:10%'><col style='width:8%'></colgroup>"
+         "<tr><th>Claim</th><th>Where</th><th>Statement</th><th>Verdict</th>"
+         "<th>Ours (headline)</th><th>Thesis's number</th><th>Scale, N, samples</th>"
+         "<th>Measured, tolerance, tests</th><th>Figures</th></tr>"]
     for cid, e in claims.items():
         meas, tol = claim_text(e)
         ours, th, sc = claim_headline(e)
@@ -577,9 +590,16 @@ def write_report(summary: dict, out_dir, figures_dir, *, chapters: list | None =
                         f"src='{html.escape(rel(fdir / (f + '.png')))}'></a>" for f in e["figures"])
         h.append(f"<tr class='{cls}'><td>{cid}</td><td>{html.escape(e['section'])}</td>"
                  f"<td>{html.escape(e['statement'])}</td><td>{html.escape(e['verdict'])}</td>"
-                 f"<td>{html.escape(ours or '-')}</td><td>{html.escape(th or '-')}</td>"
-                 f"<td>{html.escape(sc or '-')}</td><td>{html.escape(meas or '-')}</td><td>{html.escape(tol or '-')}</td>"
-                 f"<td>{tests or '-'}</td><td>{figs or '-'}</td></tr>")
+                 f"<td>{html.escape(_first(ours))}</td><td>{html.escape(_first(th))}</td>"
+                 f"<td>{html.escape(_first(sc))}</td>"
+                 # every headline and the long measurement logs stay behind a disclosure, so
+                 # each row shows one line of each and stays short
+                 f"<td><details><summary>details</summary>"
+                 f"<p><b>Ours:</b> {html.escape(ours or '-')}</p>"
+                 f"<p><b>Thesis:</b> {html.escape(th or '-')}</p>"
+                 f"<p><b>Scale:</b> {html.escape(sc or '-')}</p><p><b>Measured:</b> "
+                 f"{html.escape(meas or '-')}</p><p><b>Tolerance:</b> {html.escape(tol or '-')}</p>"
+                 f"<p><b>Tests:</b><br>{tests or '-'}</p></details></td><td>{figs or '-'}</td></tr>")
     h.append("</table>")
     if side:
         h.append("<h2>Beside the thesis</h2><ul>" + "".join(f"<li>{html.escape(x)}</li>"

@@ -25,7 +25,7 @@ from numba import njit
 from .forces import contact_distances, force_kernel, max_abs, pair_images, pair_kernel
 from .guards import _nonfinite, check_finite, check_packing, check_real, raise_if_coincident
 from .model import ContactModel
-from .neighbors import rebuild_pairs, spatial_order
+from .neighbors import max_disp2, rebuild_pairs, spatial_order
 
 
 @dataclass
@@ -217,19 +217,6 @@ def _kick_drift(q, v, Q, dq, F, gm, acc, hdt, dt, kick, first):
             q[t] += dq[t]
 
 
-@njit(nogil=True, boundscheck=False)
-def _max_disp2(q, qref):
-    """max_i |r_i - r_i^ref|^2 (the skin test's largest displacement)."""
-    dmax2 = 0.0
-    for i in range(q.shape[0]):
-        dx = q[i, 0] - qref[i, 0]
-        dy = q[i, 1] - qref[i, 1]
-        d2 = dx * dx + dy * dy
-        if d2 > dmax2:
-            dmax2 = d2
-    return dmax2
-
-
 @lru_cache(maxsize=None)
 def _vv_loop(static_key):
     """Velocity-Verlet loop: flat passes over the grains and one force-kernel call per step.
@@ -292,7 +279,7 @@ def _vv_loop(static_key):
             _kick_drift(qs.reshape(-1), vs.reshape(-1), Q.reshape(-1), dq.reshape(-1),
                         Fs.reshape(-1), gms.reshape(-1), accs.reshape(-1), hdt, dt,
                         s > 0 and not record, s == 0)
-            dmax2 = _max_disp2(qs, qrs)
+            dmax2 = max_disp2(qs, qrs)
             gamma += gdot * dt
             # 2 max |Delta r| + |Delta gamma| L > skin (neighbors.needs_rebuild)
             if 2.0 * np.sqrt(dmax2) + abs(gamma - gref) * L > skin:
@@ -553,7 +540,7 @@ def _fire_loop(static_key):
             it += 1
             hdt = 0.5 * dt
             _fire_first_half(qf, vf, dqf, Ff, gf, mode, cmix, scale, hdt, dt)
-            dmax2 = _max_disp2(qs, qrs)
+            dmax2 = max_disp2(qs, qrs)
             if not (dmax2 <= L * L):
                 # a grain moved by more than the box side since the last build (one skin ago):
                 # the explicit step is above its stability limit; the caller reports it

@@ -30,6 +30,29 @@ def _append_pair(pi, pj, npair, i, j):
 
 
 @njit(cache=True)
+def _bin_cells(q, L, offset, nc):
+    """Counting-sort binning of the Lees–Edwards-wrapped positions into nc x nc square cells.
+
+    Returns the wrapped positions w (N, 2) [d], each grain's row-major cell index and the
+    prefix sums ``count`` (length nc^2 + 1): the grains of cell c are ranked
+    count[c] ... count[c + 1] - 1."""
+    n = q.shape[0]
+    cw = L / nc
+    off = offset - L * np.floor(offset / L)
+    w = wrap_positions(q, L, off)
+    cell = np.empty(n, dtype=np.int64)
+    count = np.zeros(nc * nc + 1, dtype=np.int64)
+    for i in range(n):
+        cx = min(int(w[i, 0] / cw), nc - 1)
+        cy = min(int(w[i, 1] / cw), nc - 1)
+        cell[i] = cy * nc + cx
+        count[cell[i] + 1] += 1
+    for c in range(nc * nc):
+        count[c + 1] += count[c]
+    return w, cell, count
+
+
+@njit(cache=True)
 def _candidate_pairs(q, diam, L, offset, skin):
     """All pairs i < j with minimum-image distance < (d_i + d_j)/2 + skin, sorted by i N + j."""
     n = q.shape[0]
@@ -52,17 +75,8 @@ def _candidate_pairs(q, diam, L, offset, skin):
                     pi, pj, npair = _append_pair(pi, pj, npair, i, j)
     else:
         cw = L / nc
-        off = offset - L * np.floor(offset / L)
-        w = wrap_positions(q, L, off)
-        cell = np.empty(n, dtype=np.int64)
-        count = np.zeros(nc * nc + 1, dtype=np.int64)
-        for i in range(n):
-            cx = min(int(w[i, 0] / cw), nc - 1)
-            cy = min(int(w[i, 1] / cw), nc - 1)
-            cell[i] = cy * nc + cx
-            count[cell[i] + 1] += 1
-        for c in range(nc * nc):
-            count[c + 1] += count[c]
+        off = offset - L * np.floor(offset / L)      # the same wrapped offset as _bin_cells
+        w, cell, count = _bin_cells(q, L, offset, nc)
         order = np.empty(n, dtype=np.int64)
         fill = count[:-1].copy()
         for i in range(n):
@@ -109,18 +123,7 @@ def spatial_order(q, L, offset, width):
     sit close to it in memory; the order is a permutation of range(N), nothing more."""
     n = q.shape[0]
     nc = max(int(np.floor(L / width)), 1)
-    cw = L / nc
-    off = offset - L * np.floor(offset / L)
-    w = wrap_positions(q, L, off)
-    cell = np.empty(n, dtype=np.int64)
-    count = np.zeros(nc * nc + 1, dtype=np.int64)
-    for i in range(n):
-        cx = min(int(w[i, 0] / cw), nc - 1)
-        cy = min(int(w[i, 1] / cw), nc - 1)
-        cell[i] = cy * nc + cx
-        count[cell[i] + 1] += 1
-    for c in range(nc * nc):
-        count[c + 1] += count[c]
+    _, cell, count = _bin_cells(q, L, offset, nc)
     order = np.empty(n, dtype=np.int64)
     for i in range(n):
         order[count[cell[i]]] = i
@@ -149,9 +152,10 @@ def rebuild_pairs(q, diam, L, offset, skin, pi, pj, xi, touch):
     return npi, npj, nxi, ntouch
 
 
-@njit(cache=True)
-def needs_rebuild(q, qref, L, gamma, gref, skin):
-    """True when some separation may have changed by more than the skin since the build."""
+@njit(cache=True, nogil=True, boundscheck=False)
+def max_disp2(q, qref):
+    """max_i |r_i - r_i^ref|^2 [d^2], the largest squared displacement since the neighbour
+    build (the skin test of :func:`needs_rebuild` and of the integration loops)."""
     dmax2 = 0.0
     for i in range(q.shape[0]):
         dx = q[i, 0] - qref[i, 0]
@@ -159,7 +163,13 @@ def needs_rebuild(q, qref, L, gamma, gref, skin):
         d2 = dx * dx + dy * dy
         if d2 > dmax2:
             dmax2 = d2
-    return 2.0 * np.sqrt(dmax2) + abs(gamma - gref) * L > skin
+    return dmax2
+
+
+@njit(cache=True)
+def needs_rebuild(q, qref, L, gamma, gref, skin):
+    """True when some separation may have changed by more than the skin since the build."""
+    return 2.0 * np.sqrt(max_disp2(q, qref)) + abs(gamma - gref) * L > skin
 
 
 class Contacts:

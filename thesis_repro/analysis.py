@@ -25,7 +25,7 @@
    optionally the simulated G of Eq. (3.18) (step strain 1e-6 and relaxation);
 7. **lambda_min**: the smallest non-zero eigenvalue of M^{-1} J (with and without rattlers),
    and for the harmonic model (linear tangential spring) that of the Hessian, Eq. (4.33)
-   (:func:`thesis_repro.ch4.lambda_min`).
+   (:func:`thesis_repro.rigidity.lambda_min`).
 
 Cost: two dense eigen-decompositions of size <= 3N (O(N^3); seconds at N = 1024).
 
@@ -252,10 +252,10 @@ def _force_balance(p, mdl, tol, relax, max_iter, numbers):
 
 
 def _jamming(p, mdl, tol, z_th, numbers):
-    from .matrices import contact_arrays
+    from .contacts import contact_geometry
     from .rattlers import find_rattlers
     from .rigidity import jamming_check
-    ca = contact_arrays(p, mdl)
+    ca = contact_geometry(p, mdl)
     floor = 100.0 * tol
     strong = ca.fn > floor
     rat_all = find_rattlers(p, z_th)
@@ -407,11 +407,11 @@ def _lambda_min(p, mdl, spec, spec_nr, numbers):
         out["lambda_min_hessian_note"] = ("the Hessian of Eq. (4.33) is defined for the linear "
                                           "tangential spring (harmonic model) only")
     else:
-        from .ch4 import lambda_min
+        from .rigidity import lambda_min
         try:
             out["lambda_min_hessian"] = lambda_min(p, mdl)
             out["lambda_min_hessian_units"] = ("k_N (Hessian of Eq. 4.33 on the coordinates of "
-                                               "grains with contacts, ch4.active_dofs)")
+                                               "grains with contacts, contacts.active_dofs)")
         except (RuntimeError, ValueError) as exc:
             out["lambda_min_hessian"] = None
             out["lambda_min_hessian_note"] = " ".join(str(exc).split())

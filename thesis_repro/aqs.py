@@ -33,8 +33,10 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from . import ch4
-from .hessian import pair_geometry
+from . import rigidity as rg
+from ._threads import blas_threads
+from .contacts import active_dofs, contact_geometry, contact_keys, err_f1
+from .matrices import linear_response_terms
 from .integrate import evaluate_forces
 from .model import ContactModel
 from .neighbors import Contacts
@@ -232,32 +234,34 @@ def analyze_state(p: Packing, model: ContactModel, config: AQSConfig, *,
     Factorizations are shared too: lambda_min's shift-invert LU of H + 1e-6 I (active block)
     is the approximate inverse that the Hessian g solve refines, and ``jacobian_factor`` (the
     last Newton LU of the relaxation, :func:`thesis_repro.relaxers.newton_polish`) the one the
-    Jacobian g solve refines (:func:`thesis_repro.ch4._refine`; a fresh LU whenever the
+    Jacobian g solve refines (:func:`thesis_repro.rigidity.solve_pinned`; a fresh LU whenever the
     refinement does not reach the residual of a direct solve), so g equals the directly solved
     value to round-off.
     """
     F, obs = evaluate_forces(p, model, v=np.zeros_like(p.v), update=False)
-    geom = pair_geometry(p, model)
-    cache = ch4._blocks(p, model, "hessian", geom)
-    H = ch4.assemble(p.n, geom["i"], geom["j"], *cache[1])
-    dofs = ch4.active_dofs(p, model, geom=geom)
-    lam, solver = ch4.lambda_min(p, model, method=config.lambda_method, H=H, dofs=dofs,
+    geom = contact_geometry(p, model)
+    terms = linear_response_terms(p, model, matrix="hessian", stress="sym", geometry=geom)
+    H = terms.M
+    dofs = active_dofs(p, model, geometry=geom)
+    lam, solver = rg.lambda_min(p, model, method=config.lambda_method, H=H, dofs=dofs,
                                  return_solver=True)
-    g_th, parts = ch4.rigidity(p, model, matrix="hessian", method="solve", return_parts=True,
-                               geom=geom, approx=solver, _cache=cache, _matrix=H)
+    rh = rg.rigidity(p, model, matrix="hessian", stress="sym", method="solve", dofs=dofs,
+                     approx=solver, terms=terms)
     out = dict(sigma=obs["sigma_sym"], sigma_xy=obs["sigma_xy"], energy=obs["energy"],
-               g_th=g_th, g_A=parts["g_A"], g_NA=parts["g_NA"],
-               residual=float(np.abs(F).max()), err=ch4.err_f1(p, model, geom=geom),
+               g_th=rh.G, g_A=rh.G_A, g_NA=rh.G_NA,
+               residual=float(np.abs(F).max()), err=err_f1(p, model, geometry=geom),
                lambda_min=lam, g_th_eig=np.nan, g_th_jac=np.nan, jh_diff=np.nan)
     if config.eig_expansion:
-        out["g_th_eig"] = ch4.rigidity(p, model, matrix="hessian", method="eig", geom=geom)
+        out["g_th_eig"] = rg.rigidity(p, model, matrix="hessian", stress="sym", method="eig",
+                                      dofs=dofs, terms=terms).G
     if config.jacobian_g:
         approx = None
         if jacobian_factor is not None and np.array_equal(jacobian_factor.dofs, dofs):
             approx = jacobian_factor.solve
-        out["g_th_jac"], pj = ch4.rigidity(p, model, matrix="jacobian", method="solve",
-                                           return_parts=True, geom=geom, approx=approx)
-        out["jh_diff"] = float(abs(pj["matrix"] - H).max())
+        rj = rg.rigidity(p, model, matrix="jacobian", stress="sym", method="solve",
+                         dofs=dofs, geometry=geom, approx=approx)
+        out["g_th_jac"] = rj.G
+        out["jh_diff"] = float(abs(rj.M - H).max())
     return out
 
 
@@ -410,13 +414,13 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
         ob = analyze_state(p, model, config)
         rec = {k: [] for k in RECORD_FIELDS}
         row = dict(ob, gamma=p.gamma, dgamma=np.nan, g_sim=np.nan, sigma_th=np.nan,
-                   contacts=len(ch4.contact_keys(p)), created=0, broken=0, affine_broken=0,
+                   contacts=len(contact_keys(p)), created=0, broken=0, affine_broken=0,
                    reset=0, relax_iters=0,
                    event=0)
         for k in RECORD_FIELDS:
             rec[k].append(float(row[k]))
         st = dict(packing=p, prev=ob, levels=[(config.dgamma_in, math.inf)], trials=0,
-                  prev_keys=ch4.contact_keys(p), records=rec, events=[], config=config)
+                  prev_keys=contact_keys(p), records=rec, events=[], config=config)
     p = st["packing"]
     levels = st["levels"]
     accepted_here = 0
@@ -425,7 +429,7 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
         from tqdm.auto import tqdm
         bar = tqdm(total=config.gamma_max, initial=p.gamma, desc="AQS", leave=False)
     finished = False
-    blas = ch4.blas_threads(1)
+    blas = blas_threads(1)
     blas.__enter__()
     try:
         while True:
@@ -441,7 +445,7 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
             step_strain(trial, step)
             # contacts opened by the affine step itself: the kernel resets their history at the
             # first evaluation of the relaxation (a protocol effect, recorded per step)
-            aff_broken = len(np.setdiff1d(st["prev_keys"], ch4.contact_keys(trial)))
+            aff_broken = len(np.setdiff1d(st["prev_keys"], contact_keys(trial)))
             rs = relax_to_fb(trial, model, config.tol, method=config.relaxer)
             st["trials"] += 1
             if not rs.converged:
@@ -449,7 +453,7 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
             ob = analyze_state(trial, model, config,
                                jacobian_factor=getattr(rs, "jacobian_factor", None))
             prev = st["prev"]
-            keys = ch4.contact_keys(trial)
+            keys = contact_keys(trial)
             created = np.setdiff1d(keys, st["prev_keys"])
             broken = np.setdiff1d(st["prev_keys"], keys)
             plastic = is_plastic(prev["sigma"], ob["sigma"], prev["g_th"], ob["g_th"],
@@ -460,7 +464,7 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
                 continue
             row = dict(ob, gamma=trial.gamma, dgamma=step,
                        g_sim=(ob["sigma"] - prev["sigma"]) / step,
-                       sigma_th=ch4.sigma_theory(prev["sigma"], prev["g_th"], step),
+                       sigma_th=rg.sigma_theory(prev["sigma"], prev["g_th"], step),
                        contacts=len(keys), created=len(created), broken=len(broken),
                        affine_broken=aff_broken, reset=history_resets(p, trial),
                        relax_iters=rs.iterations, event=int(plastic))

@@ -27,7 +27,7 @@ from .model import ContactModel, thesis_hertz
 from .modes import eigenmodes
 from .neighbors import Contacts
 from .packing import Packing
-from .protocols import F_TH, compress, random_start, residual, step_strain
+from .protocols import F_TH, compress, random_start, residual, shear_stress, step_strain
 from .rattlers import find_rattlers
 from .rigidity import derivatives, linear_response, nonaffine_direct, nonaffine_eigen, \
     simulated_rigidity
@@ -212,7 +212,7 @@ def low_frequency_stats(p: Packing, model: ContactModel, omega_low: float = 0.1)
     lam = np.real(md.lam)
     om = np.sqrt(lam[lam > 1e-12])
     nb = int((~rat.rattler).sum())
-    z = 2.0 * len(mx.contact_arrays(p, model).r) / max(nb, 1)   # rattlers have Z <= 2 ...
+    z = 2.0 * len(mx.contact_geometry(p, model).r) / max(nb, 1)   # rattlers have Z <= 2 ...
     return dict(Z=z, omega_min=float(om.min()) if om.size else math.nan,
                 frac_low=float(np.mean(om < omega_low)) if om.size else math.nan,
                 n_rattlers=int(rat.rattler.sum()))
@@ -282,7 +282,7 @@ def knob_solver(packings, kt: float = 1e-4, *, repeat: int = 1):
     difference); the lowest non-zero eigenvalue of M^{-1}J from shift-invert ARPACK
     (sigma = 0 on the rattler-free, translation-pinned block) with that of the dense eigh.
     Times are the best of ``repeat`` [s], dense LAPACK on one BLAS thread."""
-    from .ch4 import blas_threads
+    from ._threads import blas_threads
     with blas_threads(1):
         return _knob_solver(packings, kt, repeat)
 
@@ -352,11 +352,10 @@ def knob_relaxer(p0: Packing, *, tols=(1e-8, 1e-11, 1e-14), dgamma: float = 1e-4
     ``thesis_harmonic(1)``): cost (wall time, iterations) to reach each F_Th and the error of
     the step's g_sim = Delta sigma / Delta gamma against FIRE+Newton at 1e-14.  Damped dynamics
     is capped at ``damped_max_steps`` (unconverged points are flagged)."""
-    from .ch4 import stress
     from .model import thesis_harmonic
     from .relaxers import relax_to_fb
     model = thesis_harmonic(1.0)
-    s0 = stress(p0, model)
+    s0 = shear_stress(p0, model, symmetrized=True)
     rows = []
     for meth in methods:                          # warm-up: numba compilation is not a cost
         p = p0.copy()
@@ -371,7 +370,7 @@ def knob_relaxer(p0: Packing, *, tols=(1e-8, 1e-11, 1e-14), dgamma: float = 1e-4
             wall = time.perf_counter() - t0
             rows.append(dict(method=meth, tol=tol, wall=wall, iterations=st.iterations,
                              converged=st.converged, residual=st.residual,
-                             g=(stress(p, model) - s0) / dgamma))
+                             g=(shear_stress(p, model, symmetrized=True) - s0) / dgamma))
     out = {k: np.array([r[k] for r in rows]) for k in rows[0]}
     ref = (out["method"] == "fire+newton") & (out["tol"] == min(tols))
     g_ref = float(out["g"][ref][0])

@@ -2,7 +2,7 @@
 
 For each phi (one compression path, ``protocols.prepare``) and each k_T/k_N: friction switched on
 (theta = 0, xi_T = 0), FIRE to F_Th = 1e-14 k_N d; theory G0 = g_A + g_NA by a sparse solve with the
-Hessian of Eq. (4.20) and with the exact kernel Jacobian (``ch4.rigidity``); simulation
+Hessian of Eq. (4.20) and with the exact kernel Jacobian (``rigidity.rigidity``); simulation
 G0 = [sigma(Delta gamma) - sigma(0)] / Delta gamma with Delta gamma = 1e-7 and FIRE + Newton to F_Th
 (Eq. 4.15 stress).  Units: k_N.
 
@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import ch4
+from .contacts import contact_keys
+from .rigidity import lambda_min, rigidity
 from .model import thesis_harmonic
-from .protocols import F_TH, prepare, relax, step_strain, switch_on_friction
+from .protocols import F_TH, prepare, relax, shear_stress, step_strain, switch_on_friction
 from .relaxers import relax_to_fb
 from .store import Store, UnitResult
 
@@ -106,18 +107,18 @@ def _g0_unit(params: dict) -> UnitResult:
             p = base[phi].copy()
             switch_on_friction(p)
             worst = max(worst, relax(p, m, params["tol"], method="fire").residual)
-            s0 = ch4.stress(p, m)
-            gh = ch4.rigidity(p, m, matrix="hessian")
-            gj = ch4.rigidity(p, m, matrix="jacobian")
-            lam = ch4.lambda_min(p, m)
+            s0 = shear_stress(p, m, symmetrized=True)
+            gh = rigidity(p, m, matrix="hessian", stress="sym").G
+            gj = rigidity(p, m, matrix="jacobian", stress="sym").G
+            lam = lambda_min(p, m)
             q = p.copy()
             step_strain(q, dgamma)
             st = relax_to_fb(q, m, params["tol"])
             if not st.converged:
                 raise RuntimeError(f"relaxation after the step failed (phi={phi}, kt={kt}): {st}")
             worst = max(worst, st.residual)
-            gs = (ch4.stress(q, m) - s0) / dgamma
-            rows.append((phi, kt, gs, gh, gj, len(ch4.contact_keys(p)), lam))
+            gs = (shear_stress(q, m, symmetrized=True) - s0) / dgamma
+            rows.append((phi, kt, gs, gh, gj, len(contact_keys(p)), lam))
     a = np.array(rows, float)
     out = dict(phi=a[:, 0], kt=a[:, 1], G_sim=a[:, 2], G_hessian=a[:, 3], G_jacobian=a[:, 4],
                contacts=a[:, 5], lambda_min=a[:, 6])

@@ -62,14 +62,60 @@ def wrap_positions(q, L, offset):
 
 
 def pair_separation(q, i, j, L, gamma):
-    """Vectorised minimum-image separations r_i - r_j [d] for index arrays ``i``, ``j``."""
-    rx = q[i, 0] - q[j, 0]
-    ry = q[i, 1] - q[j, 1]
-    k = np.floor(ry / L + 0.5)
-    ry = ry - k * L
-    rx = rx - k * gamma * L
-    rx = rx - L * np.floor(rx / L + 0.5)
+    """Vectorised minimum-image separations r_i - r_j [d] for index arrays ``i``, ``j``.
+
+    The image and the arithmetic of the force kernel (:func:`lees_edwards_separation`):
+    ``gamma`` is the strain, the image offset is gamma L.  Returns rx, ry [d] and the number
+    k of boxes crossed in y.
+    """
+    rx, ry, k, _ = lees_edwards_separation(q, i, j, L, gamma * L)
     return rx, ry, k
+
+
+def lees_edwards_separation(q, i, j, L, offset):
+    """Minimum-image separation r_ij = r_i - r_j of the force kernel, vectorised [d].
+
+    The image is the kernel's (``forces.pair_images``): k = floor((y_i - y_j)/L + 1/2) boxes
+    in y, then m = floor((x_i - x_j - k offset)/L + 1/2) in x.  A pair without image
+    (k = m = 0) is the plain difference (|r| < L/2, rounded to ulp(|r|)/2); across the
+    boundary the values of size ~L are summed error-free (:func:`_two_sum`), so r_ij is rounded
+    once, to ulp(|r|)/2, exactly as the kernel computes it (Sec. 3.2, App. H.2).
+
+    Parameters
+    ----------
+    q : (N, 3) ndarray
+        Unwrapped coordinates [d].
+    i, j : int arrays
+        Pair indices.
+    L : float
+        Box side [d].
+    offset : float
+        Lees–Edwards image offset gamma L [d].
+
+    Returns
+    -------
+    rx, ry : ndarrays [d]
+    k, m : ndarrays (float)
+        Boxes crossed in y and, after the shift by k offset, in x: the image of j used is
+        r_j + (k offset + m L, k L).
+    """
+    invL = 1.0 / L
+    dx = q[i, 0] - q[j, 0]
+    dy = q[i, 1] - q[j, 1]
+    k = np.floor(dy * invL + 0.5)
+    m = np.floor((dx - k * offset) * invL + 0.5)
+    rx, ry = dx.copy(), dy.copy()
+    b = (k != 0) | (m != 0)
+    if np.any(b):
+        qi, qj = q[i[b]], q[j[b]]
+        sy, ey1 = _two_sum(qi[:, 1], -qj[:, 1])
+        sy, ey2 = _two_sum(sy, -k[b] * L)
+        sx, ex1 = _two_sum(qi[:, 0], -qj[:, 0])
+        sx, ex2 = _two_sum(sx, -k[b] * offset)
+        sx, ex3 = _two_sum(sx, -m[b] * L)
+        rx[b] = sx + ((ex1 + ex2) + ex3)
+        ry[b] = sy + (ey1 + ey2)
+    return rx, ry, k, m
 
 
 def _two_sum(a, b):

@@ -499,3 +499,62 @@ def spectrum(J, mass, *, threshold: float = ZERO_MODE_THRESHOLD, sym_tol: float 
     out = Spectrum(mo.omega, np.real(mo.lam), inc, psi_t, psi_r, p,
                    mo.residual, mo.asymmetry, mo.method, mo.max_imag)
     return out, (mo if keep_vectors else None)
+
+
+# --- mode sums of the linear response (Eqs. 3.40, 3.46, 3.55-3.56, 4.47) ---------------------
+
+#: Region I / II boundary omega_c t0 (Sec. 3.4.2)
+OMEGA_C = 1e-2
+
+
+@dataclass
+class EigenResult:
+    """G_NA and its Region I/II parts [G*]; u (3N,); per-mode contributions c_n with lambda_n;
+    n_excluded : modes dropped by the zero-mode threshold; method, residual of the eigensolver."""
+
+    G_NA: float
+    G_I: float
+    G_II: float
+    u: np.ndarray
+    lam: np.ndarray
+    contrib: np.ndarray
+    n_excluded: int
+    method: str
+    eig_residual: float
+
+
+def expansion(modes, b, s, *, mass=None, threshold: float = ZERO_MODE_THRESHOLD,
+              omega_c: float = OMEGA_C, prefactor: float = 1.0) -> EigenResult:
+    """Mode sum u = sum'_n R_n <L_n|M^{-1} b>/lambda_n and G_NA = prefactor sum'_n
+    (s . R_n) <L_n|M^{-1} b>/lambda_n (Eqs. 3.40, 3.46, 3.55-3.56).
+
+    ``modes`` comes from :func:`thesis_repro.modes.eigenmodes` (of M^{-1}K with the same
+    ``mass``, or of K with ``mass=None``).  Modes with Re lambda <= ``threshold`` are excluded;
+    Region I is Re lambda < omega_c^2.
+    """
+    check_finite("b", b)
+    check_finite("s", s)
+    lam = modes.lam
+    inc = np.real(lam) > threshold
+    bb = b if mass is None else b / np.asarray(mass).ravel()
+    a = np.zeros(lam.shape, dtype=np.result_type(lam, modes.L))
+    a[inc] = (modes.L[:, inc].conj().T @ bb) / lam[inc]
+    proj = s @ modes.R
+    c = prefactor * proj * a
+    u = modes.R @ a          # a = 0 on the excluded modes (no copy of R[:, inc])
+    reg1 = inc & (np.real(lam) < omega_c ** 2)
+    reg2 = inc & ~reg1
+    tot = np.sum(c[inc])
+    return EigenResult(float(np.real(tot)), float(np.real(np.sum(c[reg1]))),
+                       float(np.real(np.sum(c[reg2]))), np.real(u), lam, np.real(c),
+                       int((~inc).sum()), modes.method, modes.residual)
+
+
+def nonaffine_eigen(J, b, s, *, mass=None, threshold: float = ZERO_MODE_THRESHOLD,
+                    omega_c: float = OMEGA_C, modes=None) -> EigenResult:
+    """G_NA by the eigen-expansion of M^{-1} J (``mass`` given) or J (``mass=None``)
+    [Eq. 3.40 with J; Eqs. 3.55-3.56 for the Region I/II split at ``omega_c``]."""
+    if modes is None:
+        modes = eigenmodes(J, mass)
+    return expansion(modes, np.asarray(b, float).ravel(), np.asarray(s, float).ravel(),
+                     mass=mass, threshold=threshold, omega_c=omega_c)

@@ -32,8 +32,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import ch4
-from .hessian import hessian
+from .contacts import contact_keys
+from .matrices import hessian
+from .rigidity import lambda_min, rigidity as _rigidity
 from .integrate import evaluate_forces
 from .model import ContactModel
 from .protocols import F_TH, step_strain
@@ -59,8 +60,8 @@ def observe(p, model: ContactModel, *, rigidity: bool = True) -> StateObs:
     """sigma (Eq. 4.15), lambda_min of the Hessian (dense eigh), g (Eq. 4.42, sparse solve)."""
     F, obs = evaluate_forces(p, model, v=np.zeros_like(p.v), update=False)
     H = hessian(p, model)
-    lam = ch4.lambda_min(p, model, method="dense", H=H)
-    g = ch4.rigidity(p, model, matrix="hessian") if rigidity else math.nan
+    lam = lambda_min(p, model, method="dense", H=H)
+    g = _rigidity(p, model, matrix="hessian", stress="sym", M=H).G if rigidity else math.nan
     return StateObs(float(p.gamma), float(obs["sigma_sym"]), lam, float(g),
                     float(np.abs(F).max()))
 
@@ -422,7 +423,6 @@ def _precursor_unit(params: dict):
     approach = np.asarray(params["approach_s"], float)
     s = approach[ev.gamma_c - approach > ev.path[0].gamma]
     app = approach_states(ev, model, s)
-    from .ch4 import contact_keys
     km, kp = contact_keys(ev.minus), contact_keys(ev.plus)
     out.update(_obs_arrays("path_", ev.path))
     out.update(_obs_arrays("app_", app))

@@ -4,7 +4,7 @@
   :func:`thesis_repro.protocols.relax_damped`).  Converges at a rate ~ lambda_min / eta_D.
 * ``"fire"`` — FIRE with tangential history (:func:`thesis_repro.integrate.fire`).
 * ``"newton"`` — :func:`newton_polish`: Newton iterations with the exact sparse kernel
-  Jacobian J = -dF~/dq of :func:`thesis_repro.hessian.harmonic_jacobian` (which equals the Hessian of
+  Jacobian J = -dF~/dq of :func:`thesis_repro.matrices.jacobian` (which equals the Hessian of
   Eq. 4.20 plus the history terms); each Newton displacement is applied through
   ``evaluate_forces(..., dq=step, update=True)``, i.e. with the kernel's own tangential-history
   increment rule, exactly as a relaxation step of FIRE or of the dynamics would be.
@@ -40,8 +40,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .ch4 import PinnedFactor, _pinned, active_dofs
-from .hessian import _check_model, assemble, pair_blocks, pair_geometry
+from .contacts import _check_model, active_dofs, contact_geometry
+from .matrices import assemble, contact_matrices
+from .rigidity import PinnedFactor, _pinned
 from .integrate import FireParams, RelaxStatus, evaluate_forces, fire, _check_count, _check_dt
 from .model import ContactModel
 from .protocols import relax_damped
@@ -58,7 +59,7 @@ def _residual(packing, model):
 
 
 def _active(packing, model, geom=None):
-    return active_dofs(packing, model, geom=geom)
+    return active_dofs(packing, model, geometry=geom)
 
 
 def newton_polish(packing, model: ContactModel, tol: float, *, max_iter: int = 20,
@@ -94,7 +95,8 @@ def newton_polish(packing, model: ContactModel, tol: float, *, max_iter: int = 2
     factor = None
     while res >= tol and it < max_iter:
         it += 1
-        g, A, bb, c, s = pair_blocks(packing, model, kind="jacobian")
+        g = contact_geometry(packing, model)
+        K = contact_matrices(g, model, "jacobian")
         dofs = _active(packing, model, geom=g)
         b = F.ravel()
         if np.abs(np.delete(b, dofs)).max(initial=0.0) >= tol:
@@ -105,7 +107,7 @@ def newton_polish(packing, model: ContactModel, tol: float, *, max_iter: int = 2
         pin, keep = _pinned(dofs)
         index = np.full(3 * n, -1, np.int64)
         index[dofs[keep]] = np.arange(keep.size)
-        Jk = assemble(n, g["i"], g["j"], A, bb, c, s, index=index, size=keep.size, fmt="csc")
+        Jk = assemble(g, K, n, index=index, size=keep.size, fmt="csc")
         try:
             factor = PinnedFactor(Jk, dofs, pin, keep)
             dk = factor.solve(b[dofs])[keep]
@@ -217,9 +219,9 @@ def _frictionless_system(packing, model, z_th=2, eps=1e-10):
     there is no backbone.
     """
     from .rattlers import find_rattlers
-    g = pair_geometry(packing, model)
+    g = contact_geometry(packing, model)
     n = packing.n
-    i, j = g["i"], g["j"]
+    i, j = g.i, g.j
     if i.size == 0:
         return None, np.zeros(0, np.int64), None
     rat = find_rattlers(packing, z_th).rattler
@@ -227,7 +229,7 @@ def _frictionless_system(packing, model, z_th=2, eps=1e-10):
     grains = np.flatnonzero(z > 0)
     loc = np.full(n, -1, np.int64)
     loc[grains] = np.arange(grains.size)
-    nx, ny, r, xn = g["nx"], g["ny"], g["r"], g["xn"]
+    nx, ny, r, xn = g.n[:, 0], g.n[:, 1], g.r, g.xn
     kn = model.kn
     if model.normal == "hertz":
         sq = np.sqrt(xn)

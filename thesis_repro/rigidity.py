@@ -1,55 +1,470 @@
-"""Linear-response rigidity G = G_A + G_NA (Sec. 3.3.2, App. C; SPEC §3).
+"""Rigidity of a force-balanced state: G = G_A + G_NA by linear response (Sec. 3.3.2, App. C,
+Sec. 4.3, Eqs. 4.37-4.51; SPEC §3), for both contact laws, and by simulation (Eq. 3.18).
 
-Three routes to the non-affine part, compared against each other and against simulation:
+:func:`rigidity` is the one linear-response routine.  After an affine step Delta gamma
+(x_i += Delta gamma y_i, offset += Delta gamma L, xi_T kept) the generalized force is
+F~ = b Delta gamma (b = dF~/dgamma of the affine step); relaxing by a non-affine displacement
+u Delta gamma changes it by -M u Delta gamma, so force balance (Eq. 3.33) is M u = b and
 
-* **direct linear response** (:func:`nonaffine_direct`): after an affine step Delta gamma the
-  generalized force is F~ = b Delta gamma (b = dF~/dgamma of the affine step, xi_T untouched);
-  relaxing by a non-affine displacement u Delta gamma changes it by -J u Delta gamma, so the FB
-  condition (3.33) is J u = b.  Solved with a sparse LU on the zero-mode complement: the dof of
-  grains without contacts and rows/columns of J that vanish identically are removed, the two
-  translations are pinned (x, y of one grain), and the translation part of u is projected out.
-  Then G_NA = (d sigma_xy/dq) . u.
-* **eigen-expansion of J** (:func:`nonaffine_eigen`): u = sum'_n R_n <L_n|M^{-1} b> / lambda_n
-  over modes with lambda t0^2/m > 1e-12 (Eq. 3.40 with J itself), split into Regions I and II at
-  omega_c t0 = 1e-2 (Eqs. 3.55-3.56).
-* **the thesis's formula as printed** (:func:`thesis_nonaffine`): the modified matrix J~ of
-  Eqs. (3.38)-(3.39) (or of App. C, Eqs. C.8-C.10, which keep the off-diagonal blocks), the
-  vector Xi of Eq. (3.37) built from the normal Jacobian J_N, Theta of Eq. (3.47), and
-  G_NA = -(1/L^2) sum'_n <L~_n|Xi><Theta|R~_n>/lambda~_n (Eq. 3.46).
+    G = G_A + G_NA,   G_A = d sigma/d gamma |_affine (Eqs. 3.42, 4.43 / 4.49),
+                      G_NA = <s|u> = sum'_n <s|Phi_n><Phi_n|b> / lambda_n (Eqs. 3.40, 4.47),
 
-:func:`simulated_rigidity` is the numerical experiment of Eq. (3.18): step strain
-Delta gamma = 1e-6 and relaxation to |F~| < F_Th.  The relaxation uses FIRE with tangential
-history (``relax(..., method="fire")``): the thesis's damped dynamics needs more than 2e6 steps
-after a 1e-6 step at N = 64 (measured for the kernel, COMMON notes), FIRE ~1e3-1e5 iterations;
-both stop at the same FB criterion, and the linear response does not depend on the path as long
-as no contact opens or closes and there is no slip (mu = infinity).
+with s = d sigma / dq.  The physics options are arguments:
 
-Units: rigidity in G* = k_N d^{1/2} (Hertz), lengths in d, t0 = m = 1.
+* ``matrix``: "jacobian" — M = J, the exact derivative of the force kernel with its history
+  terms (Ch. 3's linear response, and the exact check of Ch. 4); "hessian" — the Hessian of
+  Eq. (4.20) with the thesis's |Xi> of Eq. (4.38) (normal part only), Ch. 4's analysis.
+* ``stress``: "xy" — sigma_xy of Eq. (3.16) (Ch. 3); "sym" — the symmetrised stress of
+  Eq. (4.15) (Ch. 4's g).
+* ``method``: "solve" — the pinned sparse solve (:func:`solve_pinned`); "eig" — the
+  eigen-expansion of Eq. (4.47) with dense ``eigh`` (symmetric matrix: Hessian only),
+  excluding lambda_n <= 1e-12.
+
+The pinned solve works on the active coordinates (grains with contacts; l only with friction),
+removes x, y of the first active grain (the translational zero modes, App. A) and factors the
+rest with SuperLU in symmetric mode (minimum-degree ordering of M^T + M, diagonal pivots
+preferred), falling back to COLAMD with partial pivoting and then to dense least squares (or a
+ValueError) when the residual stays above ``rcond``.
+
+Ch. 3's aggregate :func:`linear_response` adds the eigen-expansion of M^{-1} J
+(:func:`thesis_repro.modes.nonaffine_eigen`, Regions I/II of Eqs. 3.55-3.56) and the thesis's
+printed formula (:mod:`thesis_repro.printed`).  :func:`simulated_rigidity` is the numerical
+experiment of Eq. (3.18): step strain Delta gamma = 1e-6 and relaxation to |F~| < F_Th, with
+FIRE and tangential history (the thesis's damped dynamics needs more than 2e6 steps after a
+1e-6 step at N = 64; both stop at the same FB criterion, and the linear response does not
+depend on the path as long as no contact opens or closes and there is no slip).
+:func:`lambda_min` is the smallest non-zero Hessian eigenvalue (Eq. 4.33), :func:`sigma_theory`
+the theory stress of Eq. (4.51).
+
+Units: rigidity and stress in force / length (G* = k_N d^{1/2} for Hertz, k_N for Hooke),
+lengths in d, t0 = m = 1.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .geometry import pair_separation
+from ._threads import blas_threads
+from .contacts import active_dofs, contact_geometry
 from .guards import check_finite, check_matrix, check_model, check_packing
-from .modes import ZERO_MODE_THRESHOLD, UnjammedWarning, eigenmodes
+from .matrices import LinearTerms, hessian, jacobian, linear_response_terms
+from .model import ContactModel
+from .modes import (OMEGA_C, ZERO_MODE_THRESHOLD, EigenResult, UnjammedWarning,  # noqa: F401
+                    eigenmodes, expansion, nonaffine_eigen)
 from .rattlers import touching_pairs
 
-#: Region I / II boundary omega_c t0 (Sec. 3.4.2)
-OMEGA_C = 1e-2
+__all__ = ["Rigidity", "rigidity", "solve_pinned", "PinnedFactor", "splu_symmetric",
+           "nonaffine_direct", "derivatives", "linear_response", "lambda_min", "sigma_theory",
+           "jamming_check", "JammingCheck", "unjammed_message", "simulated_rigidity",
+           "SimResult", "OMEGA_C"]
 
 
-# --- derivatives at the FB state --------------------------------------------------------------
+# --- result ------------------------------------------------------------------------------------
 
-def _provider(provider):
+@dataclass
+class Rigidity:
+    """Linear-response rigidity of one state (:func:`rigidity`).
+
+    Attributes
+    ----------
+    G, G_A, G_NA : float
+        G = G_A + G_NA [force/d] (G_A, G NaN from :func:`nonaffine_direct`, which has no G_A).
+    u : (3N,) ndarray
+        Non-affine relaxation rate dq/dgamma [d] (zero off ``dofs``); pinned gauge (zero at
+        the pinned x, y) unless a mass vector was given, then the mass-weighted mean
+        translation of the solved grains is removed.
+    residual : float
+        ||M u - b|| / ||b|| on the solved coordinates.
+    dofs : ndarray of int
+        Coordinates solved for.
+    pinned : tuple of int
+        The two flat indices fixed to remove the translations (empty for ``method="eig"``).
+    matrix, stress, method : str
+        The choices made.
+    M : sparse matrix or None
+        The assembled Jacobian or Hessian (3N x 3N), for reuse.
+    factor : PinnedFactor or None
+        The LU used (None when an approximate inverse sufficed, for "eig" or the fallbacks).
+    """
+
+    G: float
+    G_A: float
+    G_NA: float
+    u: np.ndarray
+    residual: float
+    dofs: np.ndarray
+    pinned: tuple = ()
+    matrix: str = "jacobian"
+    stress: str = "xy"
+    method: str = "solve"
+    M: object = None
+    factor: object = None
+
+
+# --- the one pinned solver ---------------------------------------------------------------------
+
+def _pinned(dofs):
+    """(pin, keep): the local positions of x, y of the first active grain (pinned to fix the
+    translation) and of the other active coordinates."""
+    pin = np.flatnonzero((dofs % 3) < 2)[:2]
+    keep = np.setdiff1d(np.arange(len(dofs)), pin)
+    return pin, keep
+
+
+def splu_symmetric(M):
+    """SuperLU factorization for a matrix with symmetric sparsity pattern and a dominant
+    diagonal (Hessian, kernel Jacobian, H + sigma I on the active coordinates).
+
+    Minimum-degree ordering of M^T + M with SuperLU's symmetric mode (diagonal pivots
+    preferred, threshold 0.1: a row exchange only where the diagonal is below a tenth of its
+    column).  The default partial pivoting (threshold 1) destroys the symmetric ordering:
+    measured at N = 1024 (3070 active coordinates) 52 ms against 12 ms per factorization, the
+    same fill (3.0e5 entries in L + U) and the same residual.
+    """
+    return spla.splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
+                     options=dict(SymmetricMode=True))
+
+
+class PinnedFactor:
+    """Sparse LU (SuperLU, minimum-degree ordering of M^T + M) of the active block of M with the
+    translation pinned, as an approximate inverse on the whole active block.
+
+    ``solve(r)`` returns u with u[pin] = 0 and M_kk u_k = r_k; for a right-hand side orthogonal
+    to the translations (every force-like vector: sum_i F_i = 0) this solves the whole active
+    system, since the pinned rows are then implied by the others.
+    """
+
+    def __init__(self, Mk, dofs, pin, keep):
+        self.dofs, self.pin, self.keep = dofs, pin, keep
+        self.lu = splu_symmetric(Mk)
+
+    def solve(self, r):
+        u = np.zeros(len(self.dofs))
+        u[self.keep] = self.lu.solve(r[self.keep])
+        return u
+
+
+def _refine(Ms, bs, solve, pin, *, max_iter: int = 12, rtol: float = 1e-15):
+    """Iterative refinement u <- u + solve(bs - Ms u) with an approximate inverse ``solve`` of the
+    active block Ms (e.g. the LU of a nearby matrix, or of Ms + sigma I).
+
+    Stops when ||r|| <= rtol ||bs|| or when the residual no longer halves; returns u in the
+    gauge of the pinned solve (the rigid translation that makes u vanish at ``pin`` removed;
+    Ms annihilates translations) and ||r|| / ||bs||, or (None, ratio) when the residual did not
+    reach 1e-13 ||bs|| (the caller then factors Ms itself).
+    """
+    nb = max(np.linalg.norm(bs), 1e-300)
+    u = solve(bs)
+    r = bs - Ms @ u
+    rn = np.linalg.norm(r)
+    for _ in range(max_iter):
+        if rn <= rtol * nb:
+            break
+        du = solve(r)
+        u2 = u + du
+        r2 = bs - Ms @ u2
+        rn2 = np.linalg.norm(r2)
+        if not rn2 < 0.5 * rn:
+            if rn2 < rn:
+                u, rn = u2, rn2
+            break
+        u, r, rn = u2, r2, rn2
+    if not (np.all(np.isfinite(u)) and rn <= 1e-13 * nb):
+        return None, rn / nb
+    return u, rn / nb
+
+
+def _gauge(u, dofs, pin):
+    """Remove the rigid translation that makes u vanish at the pinned x, y coordinates."""
+    u = u.copy()
+    comp = dofs % 3
+    for p_ in pin:
+        a = comp[p_]
+        u[comp == a] -= u[p_]
+    return u
+
+
+def _resid(Ms, u, bs):
+    nb = np.linalg.norm(bs)
+    return float(np.linalg.norm(Ms @ u - bs) / nb) if nb > 0 else 0.0
+
+
+def solve_pinned(M, b, dofs, *, Ms=None, approx=None, rcond: float = 1e-8,
+                 singular: str = "lstsq", pin: bool = True):
+    """Solve M u = b on ``dofs`` with the translation fixed by pinning x, y of the first grain.
+
+    Parameters
+    ----------
+    M : sparse (3N, 3N)
+        Jacobian or Hessian [force/d].
+    b : (3N,) ndarray
+        Right-hand side (a force-like vector, sum_i b_i = 0) [force].
+    dofs : ndarray of int
+        Coordinates to solve for (the others get u = 0).
+    Ms : sparse, optional
+        M[dofs][:, dofs] if the caller has it.
+    approx : callable, optional
+        An approximate inverse r -> u of Ms (e.g. the LU of H + sigma I from
+        :func:`lambda_min`, or of the Jacobian of a nearby state), refined iteratively
+        (:func:`_refine`) to the residual a direct solve reaches; if it does not get there,
+        Ms is factored as without it.
+    rcond : float
+        Largest accepted relative residual of a factorization before the next fallback.
+    singular : {"lstsq", "raise"}
+        When SuperLU (symmetric mode, then COLAMD) leaves a residual above ``rcond`` (floppy
+        modes beyond the translations): dense least squares, or a ValueError.
+    pin : bool
+        Remove x, y of the first grain (default).  False solves the whole block.
+
+    Returns
+    -------
+    u : (3N,) ndarray
+        Pinned gauge (u = 0 at the pinned coordinates) [units of b / M].
+    residual : float
+        ||Ms u - bs|| / ||bs||.
+    factor : PinnedFactor or None
+    pinned : tuple of int
+        Flat indices of the pinned coordinates.
+    """
+    if singular not in ("lstsq", "raise"):
+        raise ValueError(f"singular must be 'lstsq' or 'raise', got {singular!r}")
+    dofs = np.asarray(dofs, np.int64)
+    if pin:
+        pin_, keep = _pinned(dofs)
+        if pin_.size < 2:
+            raise ValueError("no grain with x and y kept; nothing to pin")
+    else:
+        pin_, keep = np.zeros(0, np.int64), np.arange(len(dofs))
+    if Ms is None:
+        Ms = M[dofs][:, dofs].tocsr()
+    bs = b[dofs]
+    u, fac = None, None
+    if approx is not None:
+        u, _ = _refine(Ms, bs, approx, pin_)
+        if u is not None:
+            u = _gauge(u, dofs, pin_)
+    if u is None:
+        try:
+            fac = PinnedFactor(Ms[keep][:, keep].tocsc(), dofs, pin_, keep)
+            u = fac.solve(bs)
+        except RuntimeError:          # exactly singular
+            u = np.full(len(dofs), np.nan)
+        res = _resid(Ms, u, bs)
+        if not (np.all(np.isfinite(u)) and res <= rcond):
+            # a pivot too small for a strongly non-symmetric matrix: partial pivoting
+            fac = None
+            try:
+                u = np.zeros(len(dofs))
+                u[keep] = spla.splu(Ms[keep][:, keep].tocsc(), permc_spec="COLAMD").solve(bs[keep])
+            except RuntimeError:
+                u = np.full(len(dofs), np.nan)
+    res = _resid(Ms, u, bs)
+    if not np.all(np.isfinite(u)) or res > rcond:
+        if singular == "raise":
+            raise ValueError(f"the pinned solve failed: relative residual {res:.3e} > rcond "
+                             f"{rcond:.1e}: floppy modes beyond the translations — remove "
+                             "rattler dof, or the packing is not jammed (jamming_check; "
+                             "compress to a higher phi)")
+        # singular beyond translations (e.g. a floppy grain): least squares on the dense block
+        u = np.linalg.lstsq(Ms.toarray(), bs, rcond=None)[0]
+        res = _resid(Ms, u, bs)
+        fac = None
+    out = np.zeros(M.shape[0])
+    out[dofs] = u
+    return out, res, fac, tuple(int(dofs[p]) for p in pin_)
+
+
+def _translation_project(u, dofs, mass):
+    """Remove the mass-weighted (plain when ``mass`` is None) mean x and y displacement of
+    the solved grains."""
+    u = u.copy()
+    comp = dofs % 3
+    for a in (0, 1):
+        idx = dofs[comp == a]
+        if idx.size:
+            w = np.ones(idx.size) if mass is None else mass[idx]
+            u[idx] -= np.sum(w * u[idx]) / np.sum(w)
+    return u
+
+
+# --- rigidity ---------------------------------------------------------------------------------
+
+def rigidity(packing, model: ContactModel, *, matrix: str = "jacobian", stress: str = "xy",
+             method: str = "solve", mass=None, dofs=None, approx=None, geometry=None,
+             terms: LinearTerms | None = None, M=None, singular: str = "lstsq",
+             rcond: float = 1e-8) -> Rigidity:
+    """Linear-response rigidity G = G_A + G_NA at the current (force-balanced) state
+    (Eqs. 3.33-3.42 for Ch. 3, 4.37-4.49 for Ch. 4) [force/d].
+
+    Parameters
+    ----------
+    packing : Packing
+        Force-balanced state (not modified).
+    model : ContactModel
+        Any contact law of the package.
+    matrix : {"jacobian", "hessian"}
+        "jacobian": the exact derivative of the force kernel (history terms included);
+        "hessian": the thesis's Ch. 4 analysis (Hessian of Eq. 4.20, |Xi> of Eq. 4.38).
+    stress : {"xy", "sym"}
+        sigma_xy of Eq. (3.16) or the symmetrised stress of Eq. (4.15).
+    method : {"solve", "eig"}
+        "solve": :func:`solve_pinned`; "eig": the eigen-expansion of Eq. (4.47) with dense
+        ``eigh`` of the active block (needs ``matrix="hessian"``), excluding
+        lambda_n <= 1e-12.
+    mass : (3N,) ndarray, optional
+        Weights of the translation removed from u (the generalized masses for the
+        centre-of-mass frame of Ch. 3); None keeps the pinned gauge.
+    dofs : ndarray of int, optional
+        Coordinates to solve for (default :func:`thesis_repro.contacts.active_dofs`).
+    approx : callable, optional
+        ``method="solve"`` only: an approximate inverse of the active block, refined instead of
+        a new factorization (same G to round-off).
+    geometry : ContactGeometry, optional
+        :func:`thesis_repro.contacts.contact_geometry` of this state and model.
+    terms : LinearTerms, optional
+        :func:`thesis_repro.matrices.linear_response_terms` of this state (M, b, s, G_A).
+    M : sparse matrix, optional
+        The assembled matrix of this state, if the caller has it.
+    singular, rcond :
+        See :func:`solve_pinned`.
+
+    Returns
+    -------
+    Rigidity
+    """
+    if method not in ("solve", "eig"):
+        raise ValueError(f"method must be 'solve' or 'eig', got {method!r}")
+    if matrix not in ("jacobian", "hessian"):
+        raise ValueError(f"matrix must be 'jacobian' or 'hessian', got {matrix!r}")
+    if method == "eig" and matrix != "hessian":
+        raise ValueError("method='eig' uses the symmetric eigenproblem: needs matrix='hessian'")
+    if terms is None:
+        terms = linear_response_terms(packing, model, matrix=matrix, stress=stress,
+                                      geometry=geometry, assemble_matrix=M is None)
+    geometry = terms.geometry if geometry is None else geometry
+    if M is None:
+        M = terms.M
+    b, s = terms.b, terms.s
+    n = packing.n
+    if dofs is None:
+        dofs = active_dofs(packing, model, geometry=geometry)
+    dofs = np.asarray(dofs, np.int64)
+    fac, pinned = None, ()
+    if method == "solve":
+        u, res, fac, pinned = solve_pinned(M, b, dofs, approx=approx, singular=singular,
+                                           rcond=rcond)
+    else:
+        Md = M[dofs][:, dofs].toarray()
+        with blas_threads(1):
+            lam, phi = np.linalg.eigh(0.5 * (Md + Md.T))
+        keep = lam > ZERO_MODE_THRESHOLD
+        coef = (phi[:, keep].T @ b[dofs]) / lam[keep]
+        u = np.zeros(3 * n)
+        u[dofs] = phi[:, keep] @ coef
+        res = float(np.linalg.norm(Md @ u[dofs] - b[dofs]) / max(np.linalg.norm(b), 1e-300))
+    if mass is not None:
+        u = _translation_project(u, dofs, np.asarray(mass, float).ravel())
+    gNA = float(s @ u)
+    return Rigidity(terms.G_A + gNA, terms.G_A, gNA, u, float(res), dofs, pinned, matrix,
+                    terms.stress, method, M, fac)
+
+
+def nonaffine_direct(J, b, s, *, keep=None, mass=None, pin: bool = True,
+                     rcond: float = 1e-8) -> Rigidity:
+    """G_NA = s . u with J u = b (Eq. 3.33 as force balance after the affine step), for given
+    matrices (:func:`solve_pinned` with ``singular="raise"``).
+
+    Parameters
+    ----------
+    J : (3N, 3N) sparse or dense
+        Jacobian or Hessian [force/d].
+    b : (3N,) array
+        dF~/dgamma of the affine step [force].
+    s : (3N,) array
+        d sigma / dq [force/d^2].
+    keep : (3N,) bool, optional
+        Dof to solve for (e.g. non-rattlers).  Default: every dof whose row or column of J has a
+        nonzero entry (grains without contacts and the rotations of a frictionless packing drop
+        out).  The removed dof get u = 0.
+    mass : (3N,) array, optional
+        Weights of the translation projection (centre-of-mass frame); None: plain mean.
+    pin : bool
+        Remove x and y of the first kept grain (the translational zero modes, App. A).
+    rcond : float
+        Maximum accepted relative residual; above it a ValueError says that the kept block is
+        singular (floppy modes beyond translations: pass ``keep`` without rattlers).
+
+    Returns
+    -------
+    Rigidity
+        With G_A and G NaN (not known from the matrices alone).
+    """
+    J = sp.csr_matrix(J) if not sp.issparse(J) else J.tocsr()
+    n3 = J.shape[0]
+    b = np.asarray(b, dtype=np.float64).ravel()
+    s = np.asarray(s, dtype=np.float64).ravel()
+    if J.shape != (n3, n3) or b.shape != (n3,) or s.shape != (n3,):
+        raise ValueError(f"J must be square and b, s of length {n3}")
+    check_matrix("J", J)
+    check_finite("b", b)
+    check_finite("s", s)
+    if keep is None:
+        a = abs(J)
+        keep = (np.asarray(a.sum(axis=1)).ravel() > 0) | (np.asarray(a.sum(axis=0)).ravel() > 0)
+    keep = np.asarray(keep, bool)
+    if keep.shape != (n3,):
+        raise ValueError(f"keep must have {n3} entries")
+    dofs = np.flatnonzero(keep)
+    if pin and not np.any(keep[0::3] & keep[1::3]):
+        raise ValueError("no grain with x and y kept; nothing to pin")
+    u, res, _, pinned = solve_pinned(J, b, dofs, rcond=rcond, singular="raise", pin=pin)
+    u = _translation_project(u, dofs, None if mass is None else np.asarray(mass).ravel())
+    return Rigidity(math.nan, math.nan, float(s @ u), u, res, dofs, pinned, method="solve")
+
+
+def derivatives(packing, model, provider=None, *, normal_part: bool = True) -> dict:
+    """Everything Ch. 3's linear response needs at the FB state (Eqs. 3.16, 3.20, 3.33-3.42).
+
+    Parameters
+    ----------
+    packing : Packing at force balance
+    model : ContactModel
+    provider : module or namespace, optional
+        Supplies ``jacobian``, ``affine_force_derivative``, ``stress_gradient``,
+        ``affine_rigidity`` (e.g. finite differences); default: the one-pass
+        :func:`thesis_repro.matrices.linear_response_terms` (matrix "jacobian", stress "xy").
+    normal_part : bool
+        Also return J_N, the Jacobian of the normal forces alone (model without friction),
+        needed by the thesis's Xi (Eq. 3.37) and printed G_A (Eq. 3.42).
+
+    Returns
+    -------
+    dict with ``J`` (csr 3N x 3N) [force/d], ``JN`` (csr or None), ``b`` = dF~/dgamma (3N,)
+    [force], ``s`` = d sigma_xy/dq (3N,) [force/d^2], ``GA`` = d sigma_xy/dgamma of the affine
+    step [force/d].
+    """
+    n3 = 3 * packing.n
     if provider is None:
-        from . import matrices as provider  # noqa: PLW0621  (lazy: built in parallel)
-    return provider
+        t = linear_response_terms(packing, model)
+        J, b, s, GA = _as_csr(t.M, n3), t.b, t.s, float(t.G_A)
+        JN = jacobian(packing, model.frictionless(), geometry=None) if normal_part else None
+    else:
+        pr = provider
+        J = _as_csr(pr.jacobian(packing, model), n3)
+        b = pr.affine_force_derivative(packing, model)
+        s = pr.stress_gradient(packing, model)
+        GA = float(pr.affine_rigidity(packing, model))
+        JN = _as_csr(pr.jacobian(packing, model.frictionless()), n3) if normal_part else None
+    b = np.asarray(b, dtype=np.float64).ravel()
+    s = np.asarray(s, dtype=np.float64).ravel()
+    if b.shape != (n3,) or s.shape != (n3,):
+        raise ValueError("affine_force_derivative and stress_gradient must return 3N values")
+    return {"J": J, "JN": JN, "b": b, "s": s, "GA": GA}
 
 
 def _as_csr(J, n3):
@@ -64,326 +479,89 @@ def _as_csr(J, n3):
     raise ValueError(f"Jacobian has shape {J.shape}, expected ({n3}, {n3})")
 
 
-def derivatives(packing, model, provider=None, *, normal_part: bool = True) -> dict:
-    """Everything the linear response needs at the FB state.
+def sigma_theory(sigma_prev: float, g_prev: float, dgamma: float) -> float:
+    """sigma_th(gamma + Delta gamma) = sigma(gamma) + g(gamma) Delta gamma (Eq. 4.51) [force/d]."""
+    return float(sigma_prev + g_prev * dgamma)
+
+
+def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
+               return_vector: bool = False, dense_max: int = 300, geometry=None, dofs=None,
+               return_solver: bool = False):
+    """Smallest non-zero eigenvalue of the Hessian (Eq. 4.33) [force/d].
+
+    Zero modes (|lambda| <= 1e-12 k_N: translations, rattlers) are excluded; negative eigenvalues
+    beyond that threshold are *returned* (they flag a saddle).
 
     Parameters
     ----------
-    packing : Packing at force balance
-    model : ContactModel
-    provider : module or namespace, optional
-        Supplies ``jacobian``, ``affine_force_derivative``, ``stress_gradient``,
-        ``affine_stress_derivative`` (default :mod:`thesis_repro.matrices`).
-    normal_part : bool
-        Also return J_N, the Jacobian of the normal forces alone (model without friction),
-        needed by the thesis's Xi (Eq. 3.37) and printed G_A (Eq. 3.42).
-
-    Returns
-    -------
-    dict with ``J`` (csr 3N x 3N), ``JN`` (csr or None), ``b`` = dF~/dgamma (3N,),
-    ``s`` = d sigma_xy/dq (3N,), ``GA`` = d sigma_xy/dgamma of the affine step [G*].
+    method : {"auto", "dense", "shift-invert"}
+        "dense": LAPACK ``syevr`` of the active block for its lowest 8 eigenpairs only (the whole
+        spectrum if they are all zero modes); "shift-invert": ARPACK ``eigsh`` in shift-invert
+        mode about sigma = -1e-6 k_N on the active block, with one sparse LU factorization of
+        H + 1e-6 I, a fixed start vector (reproducible results, ARPACK's own random start
+        depends on the call history) and k = 4 eigenpairs, doubled until a non-zero eigenvalue is
+        among them; "auto": dense up to ``dense_max`` active coordinates, shift-invert above
+        (tests/benchmarks/test_aqs_speed.py::test_bench_lambda_min compares the two).
+    H : sparse matrix, optional
+        The Hessian of this state (computed if omitted).
+    return_vector : bool
+        Also return the eigenvector (3N,) (zero on inactive coordinates).
+    geometry, dofs : optional
+        :func:`thesis_repro.contacts.contact_geometry` and
+        :func:`thesis_repro.contacts.active_dofs` of this state, if the caller has them.
+    return_solver : bool
+        Also return (last) the solve r -> (H_s + sigma I)^{-1} r of the shift-invert LU on the
+        active block (None for the dense method), an approximate inverse of the Hessian that
+        :func:`rigidity` can refine instead of factoring H again.
     """
-    pr = _provider(provider)
-    n3 = 3 * packing.n
-    if hasattr(pr, "linear_response_terms"):     # one pass over the contacts
-        t = pr.linear_response_terms(packing, model)
-        J, b, s, GA = _as_csr(t["J"], n3), t["b"], t["s"], float(t["GA"])
+    if method not in ("auto", "dense", "shift-invert"):
+        raise ValueError(f"method must be 'auto', 'dense' or 'shift-invert', got {method!r}")
+    check_packing(packing)
+    if H is not None:
+        check_matrix("H", H, (3 * packing.n, 3 * packing.n))
+    if dofs is None:
+        g = contact_geometry(packing, model) if geometry is None else geometry
+        dofs = active_dofs(packing, model, geometry=g)
+    if H is None:
+        H = hessian(packing, model, geometry=geometry)
+    Hs = H[dofs][:, dofs]
+    m = len(dofs)
+    solver = None
+    if method == "auto":
+        method = "dense" if m <= dense_max else "shift-invert"
+    if method == "dense":
+        Hd = Hs.toarray()
+        with blas_threads(1):
+            lam, phi = sla.eigh(Hd, subset_by_index=[0, min(7, m - 1)], driver="evr")
+            if not np.any(np.abs(lam) > ZERO_MODE_THRESHOLD):
+                lam, phi = np.linalg.eigh(Hd)
     else:
-        J = _as_csr(pr.jacobian(packing, model), n3)
-        b = pr.affine_force_derivative(packing, model)
-        s = pr.stress_gradient(packing, model)
-        GA = float(pr.affine_stress_derivative(packing, model))
-    JN = _as_csr(pr.jacobian(packing, model.frictionless()), n3) if normal_part else None
-    b = np.asarray(b, dtype=np.float64).ravel()
-    s = np.asarray(s, dtype=np.float64).ravel()
-    if b.shape != (n3,) or s.shape != (n3,):
-        raise ValueError("affine_force_derivative and stress_gradient must return 3N values")
-    return {"J": J, "JN": JN, "b": b, "s": s, "GA": GA}
-
-
-# --- direct linear response -------------------------------------------------------------------
-
-@dataclass
-class DirectResult:
-    """G_NA [G*]; u = dq/dgamma non-affine (3N,) with the translation removed; residual
-    ||J u - b|| / ||b|| on the kept dof; kept : (3N,) mask of the dof solved for."""
-
-    G_NA: float
-    u: np.ndarray
-    residual: float
-    kept: np.ndarray
-    pinned: tuple = field(default=())
-
-
-def _translation_project(u, kept, mass):
-    """Remove the (mass-weighted when ``mass`` given) mean x and y displacement of kept grains."""
-    u = u.copy()
-    for a in (0, 1):
-        idx = np.flatnonzero(kept[a::3]) * 3 + a
-        if idx.size:
-            w = np.ones(idx.size) if mass is None else mass[idx]
-            u[idx] -= np.sum(w * u[idx]) / np.sum(w)
-    return u
-
-
-def _lu_solve(A, rhs, rcond):
-    """x with A x = rhs by SuperLU.
-
-    First SuperLU's symmetric mode (minimum-degree ordering of A^T + A, diagonal pivots
-    preferred with threshold 0.1): J has a symmetric sparsity pattern (every contact couples
-    i and j both ways) and is symmetric positive semi-definite at xi_T = 0, where this mode
-    needs ~2x less fill than COLAMD at N = 1024 and ~2.5x less at N = 16384 (1.1 s instead of
-    3.7 s there, measured).  If that factorisation fails or leaves a relative residual above
-    ``rcond`` (a pivot too small for a strongly non-symmetric J), it falls back to COLAMD with
-    partial pivoting.  Raises RuntimeError when A is exactly singular.
-    """
-    nr = np.linalg.norm(rhs)
-    try:
-        lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
-                       options={"SymmetricMode": True})
-        x = lu.solve(rhs)
-        if np.all(np.isfinite(x)) and np.linalg.norm(A @ x - rhs) <= rcond * max(nr, 1e-300):
-            return x
-    except RuntimeError:
-        pass
-    return spla.splu(A, permc_spec="COLAMD").solve(rhs)
-
-
-def nonaffine_direct(J, b, s, *, keep=None, mass=None, pin: bool = True,
-                     rcond: float = 1e-8) -> DirectResult:
-    """Solve J u = b (Eq. 3.33 as force balance after the affine step) with a sparse LU.
-
-    Parameters
-    ----------
-    J : (3N, 3N) sparse or dense
-        Jacobian [G*].
-    b : (3N,) array
-        dF~/dgamma of the affine step [G*  d].
-    s : (3N,) array
-        d sigma_xy / dq [G* / d].
-    keep : (3N,) bool, optional
-        Dof to solve for (e.g. non-rattlers).  Default: every dof whose row or column of J has a
-        nonzero entry (grains without contacts and the rotations of a frictionless packing drop
-        out).  The removed dof get u = 0.
-    mass : (3N,) array, optional
-        Weights of the translation projection (centre-of-mass frame, as in the M-weighted
-        eigen-expansion); None: plain mean.
-    pin : bool
-        Remove x and y of the first kept grain (the translational zero modes, App. A).
-    rcond : float
-        Maximum accepted relative residual ||J u - b||/||b||; above it a ValueError says that the
-        kept block is singular (floppy modes beyond translations: pass ``keep`` without rattlers).
-
-    Returns
-    -------
-    DirectResult
-    """
-    J = sp.csr_matrix(J) if not sp.issparse(J) else J.tocsr()
-    n3 = J.shape[0]
-    b = np.asarray(b, dtype=np.float64).ravel()
-    s = np.asarray(s, dtype=np.float64).ravel()
-    if J.shape != (n3, n3) or b.shape != (n3,) or s.shape != (n3,):
-        raise ValueError(f"J must be square and b, s of length {n3}")
-    check_matrix("J", J)
-    check_finite("b", b)
-    check_finite("s", s)
-    if keep is None:
-        a = abs(J)
-        keep = (np.asarray(a.sum(axis=1)).ravel() > 0) | (np.asarray(a.sum(axis=0)).ravel() > 0)
-    keep = np.asarray(keep, bool).copy()
-    if keep.shape != (n3,):
-        raise ValueError(f"keep must have {n3} entries")
-    solve = keep.copy()
-    pinned = ()
-    if pin:
-        grains = np.flatnonzero(keep[0::3] & keep[1::3])
-        if grains.size == 0:
-            raise ValueError("no grain with x and y kept; nothing to pin")
-        g = int(grains[0])
-        solve[3 * g] = solve[3 * g + 1] = False
-        pinned = (3 * g, 3 * g + 1)
-    idx = np.flatnonzero(solve)
-    A = J[idx][:, idx].tocsc()
-    rhs = b[idx]
-    try:
-        x = _lu_solve(A, rhs, rcond)
-    except RuntimeError as exc:  # exactly singular
-        raise ValueError(f"the kept block of J is singular ({exc}): floppy modes beyond the "
-                         "translations — remove rattler dof via `keep`, or the packing is not "
-                         "jammed (rigidity.jamming_check; compress to a higher phi)") from None
-    u = np.zeros(n3)
-    u[idx] = x
-    kidx = np.flatnonzero(keep)
-    nb = np.linalg.norm(b[kidx])
-    # u vanishes outside the kept dof, so (J u)[kept] is the kept block times u[kept]
-    res = float(np.linalg.norm((J @ u)[kidx] - b[kidx]) / nb) if nb > 0 else 0.0
-    if not np.all(np.isfinite(u)) or res > rcond:
-        raise ValueError(f"direct solve failed: relative residual {res:.3e} > rcond {rcond:.1e} "
-                         "(floppy modes beyond the translations: remove rattler dof via `keep`)")
-    u = _translation_project(u, keep, None if mass is None else np.asarray(mass).ravel())
-    return DirectResult(float(s @ u), u, res, keep, pinned)
-
-
-# --- eigen-expansion --------------------------------------------------------------------------
-
-@dataclass
-class EigenResult:
-    """G_NA and its Region I/II parts [G*]; u (3N,); per-mode contributions c_n with lambda_n;
-    n_excluded : modes dropped by the zero-mode threshold; method, residual of the eigensolver."""
-
-    G_NA: float
-    G_I: float
-    G_II: float
-    u: np.ndarray
-    lam: np.ndarray
-    contrib: np.ndarray
-    n_excluded: int
-    method: str
-    eig_residual: float
-
-
-def expansion(modes, b, s, *, mass=None, threshold: float = ZERO_MODE_THRESHOLD,
-              omega_c: float = OMEGA_C, prefactor: float = 1.0) -> EigenResult:
-    """Mode sum u = sum'_n R_n <L_n|M^{-1} b>/lambda_n and G_NA = prefactor sum'_n
-    (s . R_n) <L_n|M^{-1} b>/lambda_n (Eqs. 3.40, 3.46, 3.55-3.56).
-
-    ``modes`` comes from :func:`thesis_repro.modes.eigenmodes` (of M^{-1}K with the same
-    ``mass``, or of K with ``mass=None``).  Modes with Re lambda <= ``threshold`` are excluded;
-    Region I is Re lambda < omega_c^2.
-    """
-    check_finite("b", b)
-    check_finite("s", s)
-    lam = modes.lam
-    inc = np.real(lam) > threshold
-    bb = b if mass is None else b / np.asarray(mass).ravel()
-    a = np.zeros(lam.shape, dtype=np.result_type(lam, modes.L))
-    a[inc] = (modes.L[:, inc].conj().T @ bb) / lam[inc]
-    proj = s @ modes.R
-    c = prefactor * proj * a
-    u = modes.R @ a          # a = 0 on the excluded modes (no copy of R[:, inc])
-    reg1 = inc & (np.real(lam) < omega_c ** 2)
-    reg2 = inc & ~reg1
-    tot = np.sum(c[inc])
-    return EigenResult(float(np.real(tot)), float(np.real(np.sum(c[reg1]))),
-                       float(np.real(np.sum(c[reg2]))), np.real(u), lam, np.real(c),
-                       int((~inc).sum()), modes.method, modes.residual)
-
-
-def nonaffine_eigen(J, b, s, *, mass=None, threshold: float = ZERO_MODE_THRESHOLD,
-                    omega_c: float = OMEGA_C, modes=None) -> EigenResult:
-    """G_NA by the eigen-expansion of M^{-1} J (``mass`` given) or J (``mass=None``)
-    [Eq. 3.40 with J; Eqs. 3.55-3.56 for the Region I/II split at ``omega_c``]."""
-    if modes is None:
-        modes = eigenmodes(J, mass)
-    return expansion(modes, np.asarray(b, float).ravel(), np.asarray(s, float).ravel(),
-                     mass=mass, threshold=threshold, omega_c=omega_c)
-
-
-# --- the thesis's formula as printed ------------------------------------------------------------
-
-def _pair_geometry(packing):
-    pi, pj = touching_pairs(packing)
-    _, ry, _ = pair_separation(packing.q, pi, pj, packing.L, packing.gamma)
-    return pi, pj, ry
-
-
-def thesis_jtilde(J, n: int, variant: str = "3.39"):
-    """Modified Jacobian J~ (dense copy).
-
-    ``variant="3.39"``: Eqs. (3.38)-(3.39) as printed — J~_ii^{l zeta} = -J_ii^{l zeta} and,
-    for i != j, J~_ij^{zeta l} = -J_ij^{zeta l} (zeta = x, y).
-    ``variant="C"``: Eqs. (C.8)-(C.10) — only the diagonal J~_ii^{l zeta} flipped; C.10 restates
-    C.9 through J_ji^{zeta l} = -J_ij^{zeta l}, so the off-diagonal blocks are unchanged.
-    """
-    if variant not in ("3.39", "C"):
-        raise ValueError(f"variant must be '3.39' or 'C', got {variant!r}")
-    A = J.toarray() if sp.issparse(J) else np.array(J, dtype=np.float64)
-    if A.shape != (3 * n, 3 * n):
-        raise ValueError(f"J must be ({3 * n}, {3 * n}), got {A.shape}")
-    i = np.arange(n)
-    for z in (0, 1):
-        A[3 * i + 2, 3 * i + z] *= -1.0                 # (3.38) / (C.8)
-    if variant == "3.39":
-        B = A.reshape(n, 3, n, 3)
-        diag = B[i, :, i, :].copy()
-        B[:, 0:2, :, 2] *= -1.0                         # (3.39), i != j ...
-        B[i, :, i, :] = diag                            # ... diagonal blocks restored
-    return A
-
-
-def _pair_block_entries(A, rows_grain, cols_grain, a, b):
-    """A[3*rows+a, 3*cols+b] for arrays of grains (dense or sparse A)."""
-    r = 3 * rows_grain + a
-    c = 3 * cols_grain + b
-    if sp.issparse(A):
-        return np.asarray(A.tocsr()[r, c]).ravel()
-    return A[r, c]
-
-
-def thesis_xi(JN, packing) -> np.ndarray:
-    """|Xi> of Eq. (3.37): Xi_i^alpha = sum_{j != i} J_N,ji^{alpha x} r_ij^y (3N,).
-
-    ``JN`` in the sign of Eq. (3.20) (-dF~_N/dq), the same convention as J~ (Eqs. 3.38-3.39), so
-    that Eq. (C.14) J~ u = Xi is the force balance J u = b when J~ = J (then Xi = b at
-    xi_T = 0).  With J_N of Eq. (3.27) (no minus sign) Xi = -b and Eq. (3.46) would give G_NA
-    with the opposite sign (> 0 at small k_T/k_N), contradicting the thesis's own Fig. 3.12;
-    the consistent sign is therefore the only reading under which the printed formula can hold.
-    """
-    pi, pj, ry = _pair_geometry(packing)
-    xi = np.zeros(3 * packing.n)
-    for a in range(3):
-        # i = pi, j = pj: J_N[j, i] block, r_ij^y = ry ; i = pj, j = pi: r_ji^y = -ry
-        np.add.at(xi, 3 * pi + a, _pair_block_entries(JN, pj, pi, a, 0) * ry)
-        np.add.at(xi, 3 * pj + a, -_pair_block_entries(JN, pi, pj, a, 0) * ry)
-    return xi
-
-
-def thesis_theta(Jt, packing) -> np.ndarray:
-    """<Theta| of Eq. (3.47): Theta_i^alpha = sum_{j != i} r_ij^y J~_ji^{x alpha} (3N,)."""
-    pi, pj, ry = _pair_geometry(packing)
-    th = np.zeros(3 * packing.n)
-    for a in range(3):
-        np.add.at(th, 3 * pi + a, _pair_block_entries(Jt, pj, pi, 0, a) * ry)
-        np.add.at(th, 3 * pj + a, -_pair_block_entries(Jt, pi, pj, 0, a) * ry)
-    return th
-
-
-def thesis_affine(JN, packing, *, sign: str = "3.27") -> float:
-    """G_A as printed in Eq. (3.42): (1/2L^2) sum_{i != j} (r_ij^y)^2 J_N,ji^{xx} [G*].
-
-    ``JN`` is the normal-force Jacobian in the convention of Eq. (3.20) (-dF~/dq, as returned by
-    ``matrices.jacobian`` for the frictionless model).  Eq. (3.27) defines J_N without the minus
-    sign (+df_N/dq_j); ``sign="3.27"`` (default) uses that definition and gives the affine
-    derivative of the stress (> 0 for a compressed packing); ``sign="3.20"`` inserts J_N with
-    the minus sign of Eq. (3.20) and gives exactly -G_A.
-    """
-    if sign not in ("3.27", "3.20"):
-        raise ValueError(f"sign must be '3.27' or '3.20', got {sign!r}")
-    pi, pj, ry = _pair_geometry(packing)
-    e1 = _pair_block_entries(JN, pj, pi, 0, 0)
-    e2 = _pair_block_entries(JN, pi, pj, 0, 0)
-    val = float(np.sum(ry ** 2 * (e1 + e2)) / (2 * packing.L ** 2))
-    return -val if sign == "3.27" else val
-
-
-def thesis_nonaffine(J, JN, packing, *, variant: str = "3.39", mass=None,
-                     threshold: float = ZERO_MODE_THRESHOLD, omega_c: float = OMEGA_C):
-    """G_NA of Eq. (3.46) with J~ (Eqs. 3.38-3.39 or C.8-C.10), Xi (3.37), Theta (3.47).
-
-    The eigen-decomposition is of J~ itself as printed (``mass=None``) or of M^{-1} J~.
-
-    Returns
-    -------
-    EigenResult (u is the mode sum of Eq. 3.40), and the vectors (Xi, Theta) as a dict.
-    """
-    n = packing.n
-    Jt = thesis_jtilde(J, n, variant)
-    Xi = thesis_xi(JN, packing)
-    Th = thesis_theta(Jt, packing)
-    md = eigenmodes(Jt, mass)
-    res = expansion(md, Xi, Th, mass=mass, threshold=threshold, omega_c=omega_c,
-                    prefactor=-1.0 / packing.L ** 2)
-    return res, {"Xi": Xi, "Theta": Th, "Jtilde": Jt, "modes": md}
+        shift = 1e-6
+        A = (Hs + shift * sp.identity(m, format="csr")).tocsc()
+        lu = splu_symmetric(A)
+        solver = lu.solve
+        op = spla.LinearOperator((m, m), matvec=lu.solve, dtype=float)
+        v0 = np.random.default_rng(20141214).standard_normal(m)
+        k = min(4, m - 2)
+        while True:
+            lam, phi = spla.eigsh(Hs, k=k, sigma=-shift, which="LM", OPinv=op, v0=v0)
+            o = np.argsort(lam)
+            lam, phi = lam[o], phi[:, o]
+            if np.any(np.abs(lam) > ZERO_MODE_THRESHOLD) or k >= m - 2:
+                break
+            k = min(2 * k, m - 2)
+    nz = np.flatnonzero(np.abs(lam) > ZERO_MODE_THRESHOLD)
+    if nz.size == 0:
+        raise RuntimeError("no non-zero eigenvalue found")
+    a = nz[0]
+    out = (float(lam[a]),)
+    if return_vector:
+        v = np.zeros(3 * packing.n)
+        v[dofs] = phi[:, a]
+        out += (v,)
+    if return_solver:
+        out += (solver,)
+    return out[0] if len(out) == 1 else out
 
 
 # --- jamming check -----------------------------------------------------------------------------
@@ -472,10 +650,8 @@ def jamming_check(packing, model=None, *, z_th: int = 2, tol: float | None = Non
         z_need = 4.0 - 4.0 / nb if nb else 4.0
     z = 2.0 * nc / nb if nb else 0.0
     if nc:
-        from .matrices import contact_arrays
-        from .model import ContactModel
-        ca = contact_arrays(packing, ContactModel(normal=(model.normal if model is not None
-                                                          else "hertz")))
+        ca = contact_geometry(packing, ContactModel(normal=(model.normal if model is not None
+                                                            else "hertz")))
         okc = back[ca.i] & back[ca.j]
         fmean = float(np.mean(ca.fn[okc])) if okc.any() else 0.0
     else:
@@ -501,10 +677,8 @@ def jamming_check(packing, model=None, *, z_th: int = 2, tol: float | None = Non
                f"100 F_Th = {floor:.1e}: residual overlaps of the relaxation, {count})" + fix)
     extra = None
     if spectral and msg is None:
-        from . import matrices as mx
-        from .model import ContactModel
         m_ = model if model is not None else ContactModel(normal="hertz")
-        J = mx.jacobian(packing, m_)
+        J = jacobian(packing, m_)
         keep = np.repeat(back, 3)
         if not m_.frictional:
             keep &= np.tile([True, True, False], packing.n)
@@ -610,8 +784,10 @@ def simulated_rigidity(packing, model, dgamma: float = 1e-6, *, tol: float | Non
 def linear_response(packing, model, *, provider=None, mass=None, keep=None,
                     threshold: float = ZERO_MODE_THRESHOLD, omega_c: float = OMEGA_C,
                     eigen: bool = True, thesis: bool = True, derivs=None) -> dict:
-    """G_A, G_NA by the direct solve, by the eigen-expansion of M^{-1}J and by the thesis's
-    printed formula (both J~ variants), for one FB packing [G*].
+    """Ch. 3's linear response of one FB packing [G*]: G_A and G_NA by :func:`rigidity`
+    (matrix "jacobian", stress sigma_xy of Eq. 3.16, pinned solve, centre-of-mass gauge), by
+    the eigen-expansion of M^{-1} J (Eqs. 3.40, 3.55-3.56) and by the thesis's printed formula
+    (both J~ variants, Eqs. 3.37-3.47; :mod:`thesis_repro.printed`).
 
     Returns a dict of floats (and the vectors ``u_direct``, ``u_eigen``) — see the keys.
 
@@ -630,9 +806,14 @@ def linear_response(packing, model, *, provider=None, mass=None, keep=None,
     if mass is None:
         mass = packing.gmass.ravel()
     out = {"GA": d["GA"]}
-    dr = nonaffine_direct(d["J"], d["b"], d["s"], keep=keep, mass=mass)
-    out.update(GNA_direct=dr.G_NA, residual_direct=dr.residual, u_direct=dr.u)
-    out["G_direct"] = d["GA"] + dr.G_NA
+    terms = LinearTerms(d["J"], d["b"], d["s"], d["GA"], None, "jacobian", "xy")
+    if keep is None:
+        a = abs(d["J"])
+        keep = (np.asarray(a.sum(axis=1)).ravel() > 0) | (np.asarray(a.sum(axis=0)).ravel() > 0)
+    r = rigidity(packing, model, terms=terms, mass=mass, dofs=np.flatnonzero(keep),
+                 singular="raise")
+    out.update(GNA_direct=r.G_NA, residual_direct=r.residual, u_direct=r.u)
+    out["G_direct"] = r.G
     if eigen:
         er = nonaffine_eigen(d["J"], d["b"], d["s"], mass=mass, threshold=threshold,
                              omega_c=omega_c)
@@ -640,6 +821,7 @@ def linear_response(packing, model, *, provider=None, mass=None, keep=None,
                    n_excluded=er.n_excluded, eig_residual=er.eig_residual)
         out["G_eigen"] = d["GA"] + er.G_NA
     if thesis:
+        from .printed import thesis_affine, thesis_nonaffine
         out["GA_thesis"] = thesis_affine(d["JN"], packing)
         for v in ("3.39", "C"):
             tr_, _ = thesis_nonaffine(d["J"], d["JN"], packing, variant=v, mass=None,

@@ -62,7 +62,7 @@ def build_states():
         s = p.copy()
         tr.step_strain(s, 0.1)
         tr.relax(s, prep_model, 1e-12, method="fire")
-        ncross = int(np.sum(mx.contact_arrays(s, prep_model).k != 0))
+        ncross = int(np.sum(mx.contact_geometry(s, prep_model).k != 0))
         states.append((f"seed {seed}, gamma = 0.1 ({ncross} contacts across images)", s))
     return states
 
@@ -114,7 +114,7 @@ print(f"{'state':40s} {'k_T/k_N':>8s} {'nullity':>7s} {'predicted':>9s} {'z=0':>
       f"{'s+/s_max':>9s} {'spin residual':>13s}")
 rows = []
 for label, p in states[:2]:
-    ca = mx.contact_arrays(p, prep_model)
+    ca = mx.contact_geometry(p, prep_model)
     z = np.bincount(np.concatenate([ca.i, ca.j]), minlength=p.n)
     n0, n1 = int(np.sum(z == 0)), int(np.sum(z == 1))
     spin = np.zeros((p.n, 3))

@@ -22,13 +22,13 @@
 # substituted).
 #
 # **Computation.** The force kernel is the definition of the model, so the reference is the
-# finite-difference Jacobian of the kernel itself (`matrices.jacobian_fd`: central differences,
+# finite-difference Jacobian of the kernel itself (`fd.jacobian_fd`: central differences,
 # h = 1e-7, every coordinate displaced, ξ_T advanced by the kernel's own increment rule).  Against
 # it we compare, per block type (rows = force component, columns = coordinate; diagonal blocks
 # J_ii and off-diagonal blocks J_ij):
 #
 # * `printed (t literal)` — the printed elements with ξ_T t_ij = −ξ_T (t_ij as defined after
-#   Eq. 3.9), assembled by `thesis_repro.appendix_b.printed_jacobian`;
+#   Eq. 3.9), assembled by `thesis_repro.printed.printed_jacobian`;
 # * `printed (t -> +xi)` — the same with ξ_T t_ij = +ξ_T (the reading that makes B.23 follow
 #   from B.12);
 # * `corrected` — the analytic J of `thesis_repro.matrices.jacobian`, derived from the kernel's
@@ -38,13 +38,13 @@
 # tangential ones (J_T, B.26, B.28, …) with a model whose normal stiffness is 1e-10 k_T, so that
 # neither hides below the other's round-off.  The error measure is
 # max|ΔJ| / max|J_fd| over the entries of one block type; the finite-difference error bound
-# (`matrices.fd_error_bound`) is printed alongside.
+# (`fd.fd_error_bound`) is printed alongside.
 
 # %%
 import numpy as np
 
 import thesis_repro as tr
-from thesis_repro import appendix_b as ab
+from thesis_repro import fd, printed as ab
 from thesis_repro import matrices as mx
 from thesis_repro.cached import cached
 from thesis_repro.figures import scale_from_env
@@ -82,7 +82,7 @@ STATES = {"xi_T = 0": (p0, thesis),
           "xi_T != 0, projection on": (stored_strained(thesis), thesis),
           "xi_T != 0, projection off": (stored_strained(noproj), noproj)}
 for name, (p, m) in STATES.items():
-    ca = mx.contact_arrays(p, m)
+    ca = mx.contact_geometry(p, m)
     e = np.hypot(*ca.e0.T)
     xin = np.abs(np.sum(ca.xi * ca.n, axis=1))
     print(f"{name:28s}: {len(ca.r)} contacts, xi_N in [{ca.xn.min():.1e}, {ca.xn.max():.1e}], "
@@ -97,12 +97,12 @@ def table(p, model, part):
         m = model.with_(kt=0.0)
     else:
         m = model.with_(kn=1e-10 * model.kt)
-    Jf = mx.jacobian_fd(p, m, h=H)
-    bound = mx.fd_error_bound(p, m, h=H) / np.abs(Jf).max()
+    Jf = fd.jacobian_fd(p, m, h=H)
+    bound = fd.fd_error_bound(p, m, h=H) / np.abs(Jf).max()
     cands = {"printed (t literal)": ab.printed_jacobian(p, m, "literal"),
              "printed (t -> +xi)": ab.printed_jacobian(p, m, "plus"),
              "corrected": mx.jacobian(p, m)}
-    errs = {k: mx.block_errors(J, Jf) for k, J in cands.items()}
+    errs = {k: fd.block_errors(J, Jf) for k, J in cands.items()}
     return errs, bound
 
 

@@ -15,7 +15,7 @@
 # %%
 import numpy as np
 
-from thesis_repro import ch3, rigidity as rg
+from thesis_repro import ch3, printed, rigidity as rg
 from thesis_repro.cached import cached
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
 from thesis_repro.model import thesis_hertz
@@ -37,20 +37,20 @@ def measure_rows():
         sim = rg.simulated_rigidity(p, m, 1e-6)
         u_sim = rg._translation_project(sim.u_na, np.ones(3 * p.n, bool), mass)
         J = d["J"].toarray()
-        Xi = rg.thesis_xi(d["JN"], p)
+        Xi = printed.thesis_xi(d["JN"], p)
         nb = np.linalg.norm(d["b"])
         res_J = np.linalg.norm(J @ u_sim - d["b"]) / nb
-        res_339 = np.linalg.norm(rg.thesis_jtilde(J, p.n, "3.39") @ u_sim - Xi) / nb
-        res_C = np.linalg.norm(rg.thesis_jtilde(J, p.n, "C") @ u_sim - Xi) / nb
+        res_339 = np.linalg.norm(printed.thesis_jtilde(J, p.n, "3.39") @ u_sim - Xi) / nb
+        res_C = np.linalg.norm(printed.thesis_jtilde(J, p.n, "C") @ u_sim - Xi) / nb
         xi_b = np.abs(Xi - d["b"]).max() / np.abs(d["b"]).max()
-        th_J = np.abs(-rg.thesis_theta(J, p) / p.L ** 2 - d["s"]).max() / np.abs(d["s"]).max()
-        th_t = np.abs(-rg.thesis_theta(rg.thesis_jtilde(J, p.n, "3.39"), p) / p.L ** 2
+        th_J = np.abs(-printed.thesis_theta(J, p) / p.L ** 2 - d["s"]).max() / np.abs(d["s"]).max()
+        th_t = np.abs(-printed.thesis_theta(printed.thesis_jtilde(J, p.n, "3.39"), p) / p.L ** 2
                       - d["s"]).max() / np.abs(d["s"]).max()
-        ga = rg.thesis_affine(d["JN"], p) / d["GA"]
+        ga = printed.thesis_affine(d["JN"], p) / d["GA"]
         dr = rg.nonaffine_direct(d["J"], d["b"], d["s"], mass=mass)
         er = rg.nonaffine_eigen(d["J"], d["b"], d["s"], mass=mass)
-        t339, _ = rg.thesis_nonaffine(d["J"], d["JN"], p, variant="3.39")
-        tC, _ = rg.thesis_nonaffine(d["J"], d["JN"], p, variant="C")
+        t339, _ = printed.thesis_nonaffine(d["J"], d["JN"], p, variant="3.39")
+        tC, _ = printed.thesis_nonaffine(d["J"], d["JN"], p, variant="C")
         rows.append((kt, res_J, res_339, res_C, xi_b, th_J, th_t, ga, sim.G - d["GA"], dr.G_NA,
                      er.G_NA, t339.G_NA, tC.G_NA))
     return np.array(rows)

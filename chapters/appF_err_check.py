@@ -11,14 +11,14 @@
 # kernel Jacobian, to F_Th = 1e-14): the model *without* the projection (`harmonic_noproj`: the kernel
 # advances xi_T by the tangential relative displacement of each step, Eq. 4.10's first term, and never
 # removes its normal part) and the Chapter 4 model *with* it. Err is evaluated on the stored xi_T of
-# every touching contact at every accepted state (`thesis_repro.ch4.err_f1`).
+# every touching contact at every accepted state (`thesis_repro.contacts.err_f1`).
 
 # %%
 import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
-from thesis_repro import ch4, ch4_runs as runs
-from thesis_repro.hessian import pair_geometry
+from thesis_repro import ch4_runs as runs
+from thesis_repro.contacts import contact_geometry as pair_geometry, err_f1
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
 
 SCALE = scale_from_env()
@@ -60,13 +60,13 @@ p_end = noproj.packing
 p0 = runs.start_packing("harmonic_noproj", spec.n, spec.seed)
 m0 = runs.model_for("harmonic_noproj")
 ge, g0 = pair_geometry(p_end, m0), pair_geometry(p0, m0)
-ke, k0 = ge["i"] * p_end.n + ge["j"], g0["i"] * p0.n + g0["j"]
+ke, k0 = ge.i * p_end.n + ge.j, g0.i * p0.n + g0.j
 common, ie, i0 = np.intersect1d(ke, k0, return_indices=True)
-xi = ge["xi"][ie]
+xi = ge.xi[ie]
 nrm = np.hypot(xi[:, 0], xi[:, 1])
 ok = nrm > 0
-err_c = np.abs(xi[ok, 0] * ge["nx"][ie][ok] + xi[ok, 1] * ge["ny"][ie][ok]) / nrm[ok]
-rot = np.abs(ge["nx"][ie][ok] * g0["ny"][i0][ok] - ge["ny"][ie][ok] * g0["nx"][i0][ok])
+err_c = np.abs(xi[ok, 0] * ge.n[:, 0][ie][ok] + xi[ok, 1] * ge.n[:, 1][ie][ok]) / nrm[ok]
+rot = np.abs(ge.n[:, 0][ie][ok] * g0.n[:, 1][i0][ok] - ge.n[:, 1][ie][ok] * g0.n[:, 0][i0][ok])
 fig, ax = new_figure()
 ax.loglog(rot, err_c, "o", ms=3, label="contacts, Eq. (4.10) without projection")
 lim = np.array([max(rot.min(), 1e-8), rot.max()])
@@ -78,7 +78,7 @@ save_figure(fig, "fig_F_1_rotation", dict(sin_rotation=rot, err=err_c), meta,
 print(f"{ok.sum()} contacts present at gamma = 0 and {p_end.gamma:.3f}: median Err {np.median(err_c):.2e}, "
       f"median |sin rotation| {np.median(rot):.2e}; correlation of logs "
       f"{np.corrcoef(np.log(err_c + 1e-30), np.log(rot + 1e-30))[0, 1]:.2f}")
-print(f"with projection, final state: max Err = {ch4.err_f1(proj.packing, runs.model_for('harmonic')):.2e}")
+print(f"with projection, final state: max Err = {err_f1(proj.packing, runs.model_for('harmonic')):.2e}")
 
 # %% [markdown]
 # ## Verdict (numbers printed above)

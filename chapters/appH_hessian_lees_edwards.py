@@ -21,7 +21,8 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 import thesis_repro as tr
-from thesis_repro import ch4, ch4_runs as runs, hessian as hs
+from thesis_repro import ch4_runs as runs, contacts as ct, matrices as hs
+from thesis_repro.fd import jacobian_fd
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
 
 SCALE = scale_from_env()
@@ -35,9 +36,9 @@ meta = dict(N=spec.n, samples=1, scale=SCALE, seed=spec.seed, phi=0.90, kt=1.0)
 
 def image_types(p):
     """Per touching pair: 0 = inside the box, 1 = x image only, 2 = sheared y image."""
-    g = hs.pair_geometry(p)
-    raw = p.q[g["i"], 0] - p.q[g["j"], 0]
-    ty = np.where(g["k"] != 0, 2, np.where(np.abs(raw - g["rx"]) > 1e-9, 1, 0))
+    g = ct.contact_geometry(p)
+    raw = p.q[g.i, 0] - p.q[g.j, 0]
+    ty = np.where(g.k != 0, 2, np.where(np.abs(raw - g.rx) > 1e-9, 1, 0))
     return g, ty
 
 
@@ -47,22 +48,22 @@ def check(p, label):
     asym = np.abs(H - H.T)
     blocks = lambda i, j: np.abs(H[3 * i:3 * i + 3, 3 * j:3 * j + 3] - H[3 * j:3 * j + 3, 3 * i:3 * i + 3].T).max()
     img = np.flatnonzero(ty > 0)
-    asym_img = max((blocks(g["i"][c], g["j"][c]) for c in img), default=0.0)
-    grains = np.unique(np.r_[g["i"][img], g["j"][img]])
+    asym_img = max((blocks(g.i[c], g.j[c]) for c in img), default=0.0)
+    grains = np.unique(np.r_[g.i[img], g.j[img]])
     dofs = (3 * grains[:, None] + np.arange(3)).ravel()
-    err_fd = ch4.err_f1(p, m_noproj)
-    Jfd = hs.jacobian_fd(p, m_noproj, H_FD, dofs=dofs)
+    err_fd = ct.err_f1(p, m_noproj)
+    Jfd = jacobian_fd(p, m_noproj, H_FD, dofs=dofs)
     fd = np.abs(H[:, dofs] - Jfd).max()
     # relabel: move grain j of the first y-image pair (or x-image pair) onto its image
     q = p.copy()
     c = img[np.argmax(ty[img])] if img.size else None
     if c is not None:
-        j = g["j"][c]
+        j = g.j[c]
         if ty[c] == 2:
-            q.q[j, 0] -= g["k"][c] * p.offset
-            q.q[j, 1] -= g["k"][c] * p.L
+            q.q[j, 0] -= g.k[c] * p.offset
+            q.q[j, 1] -= g.k[c] * p.L
         else:
-            q.q[j, 0] += np.round((q.q[g["i"][c], 0] - q.q[j, 0] - g["rx"][c]) / p.L) * p.L
+            q.q[j, 0] += np.round((q.q[g.i[c], 0] - q.q[j, 0] - g.rx[c]) / p.L) * p.L
         q.contacts.qref = None
     relabel = abs(hs.hessian(q, model) - hs.hessian(p, model)).max()
     r = p.copy(); r.gamma += 1.0; r.contacts.qref = None
@@ -111,7 +112,7 @@ for gam in (0.25, 0.5):
 # %%
 g, ty = image_types(base)
 c = int(np.flatnonzero(ty == 2)[0])
-i, j, k = int(g["i"][c]), int(g["j"][c]), int(g["k"][c])
+i, j, k = int(g.i[c]), int(g.j[c]), int(g.k[c])
 gam = base.gamma + np.linspace(-0.01, 0.01, 21)
 el, el_rel, sym = [], [], []
 for gg in gam:

@@ -5,7 +5,7 @@
 # (App. I.1–I.3) equals the Hessian of Eq. (4.20) (App. H.1), because the tangential force is no
 # longer history dependent (App. I.2 drops the terms that involve (n . f_T) / r).
 #
-# **Computation.** `thesis_repro.hessian.harmonic_jacobian` is the exact derivative of the package's
+# **Computation.** `thesis_repro.matrices.jacobian` is the exact derivative of the package's
 # force kernel with its tangential-history rule (checked against finite differences of
 # `evaluate_forces` in tests/test_hessian.py); `hessian` is Eq. (4.20). We measure max|J - H| (k_N)
 # at gamma = 0 (the state right after friction is switched on, xi_T = 0) and at every accepted state
@@ -21,7 +21,7 @@
 import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
-from thesis_repro import aqs, ch4, ch4_runs as runs, hessian as hs
+from thesis_repro import aqs, ch4_runs as runs, contacts as ct, fd, matrices as hs
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
 
 SCALE = scale_from_env()
@@ -39,22 +39,22 @@ def decompose(p, m):
     """max|J - H| split into the translational (xy rows/cols), the torque row, and the l column
     parts, and the predicted size max_c k_T |xi_T| / r (projection) or k_T |xi_T . n| / r (no
     projection)."""
-    D = (hs.harmonic_jacobian(p, m) - hs.hessian(p, m)).toarray()
+    D = (hs.jacobian(p, m) - hs.hessian(p, m)).toarray()
     n = p.n
     t = np.r_[[a for i in range(n) for a in (3 * i, 3 * i + 1)]]
     l = np.arange(2, 3 * n, 3)
-    g = hs.pair_geometry(p)
-    xi = g["xi"]
-    xin = xi[:, 0] * g["nx"] + xi[:, 1] * g["ny"]
+    g = ct.contact_geometry(p)
+    xi = g.xi
+    xin = xi[:, 0] * g.n[:, 0] + xi[:, 1] * g.n[:, 1]
     if m.projection:
-        pred = m.kt * np.hypot(xi[:, 0] - xin * g["nx"], xi[:, 1] - xin * g["ny"]) / g["r"]
+        pred = m.kt * np.hypot(xi[:, 0] - xin * g.n[:, 0], xi[:, 1] - xin * g.n[:, 1]) / g.r
     else:
-        pred = m.kt * np.abs(xin) / g["r"]
+        pred = m.kt * np.abs(xin) / g.r
     return dict(total=np.abs(D).max(), tt=np.abs(D[np.ix_(t, t)]).max(),
                 lt=np.abs(D[np.ix_(l, t)]).max(), tl=np.abs(D[np.ix_(t, l)]).max(),
                 ll=np.abs(D[np.ix_(l, l)]).max(), pred=pred.max() if pred.size else 0.0,
-                sym_J=np.abs(hs.harmonic_jacobian(p, m).toarray()
-                             - hs.harmonic_jacobian(p, m).toarray().T).max())
+                sym_J=np.abs(hs.jacobian(p, m).toarray()
+                             - hs.jacobian(p, m).toarray().T).max())
 
 
 # %% [markdown]
@@ -62,7 +62,7 @@ def decompose(p, m):
 
 # %%
 d0 = decompose(start, model)
-Jfd = hs.jacobian_fd(start, model, 1e-5)
+Jfd = fd.jacobian_fd(start, model, 1e-5)
 print(f"gamma = 0: max|J - H| = {d0['total']:.1e} k_N; max|J_fd - H| = "
       f"{np.abs(Jfd - hs.hessian(start, model).toarray()).max():.1e} k_N (FD step 1e-5); "
       f"recorded in the run: {R['jh_diff'][0]:.1e}")

@@ -123,7 +123,7 @@ print(f"max |g_H - g_J| = {np.nanmax(np.abs(R['g_th'] - R['g_th_jac'])):.2e} k_N
 
 # %%
 import thesis_repro as tr
-from thesis_repro import aqs, ch4
+from thesis_repro import aqs, rigidity as rg
 from thesis_repro.relaxers import relax_to_fb
 from thesis_repro.cached import cached
 
@@ -154,8 +154,8 @@ def _rm_translation(p, u):
     return u.ravel()
 
 
-lm, vm = ch4.lambda_min(pm, model, return_vector=True)
-lp, vp = ch4.lambda_min(pp, model, return_vector=True)
+lm, vm = rg.lambda_min(pm, model, return_vector=True)
+lp, vp = rg.lambda_min(pp, model, return_vector=True)
 fig, axs = new_figure(1, 2, figsize=(9, 4))
 _quiver(axs[0], pm, vm, 3 * pm.L / 10, f"gamma_c-: lambda_min = {lm:.4f} [k_N]", _vlim(vm, vp))
 sc = _quiver(axs[1], pp, vp, 3 * pp.L / 10, f"gamma_c+: lambda_min = {lp:.4f} [k_N]",
@@ -168,8 +168,8 @@ save_figure(fig, "fig_4_4", dict(minus_vec=vm, plus_vec=vp), dict(meta, gamma_mi
 print(f"Fig. 4.4: overlap |<v(gamma_c-)|v(gamma_c+)>| = {abs(vm @ vp):.3f} (1 = same mode); "
       f"lambda_min {lm:.5f} -> {lp:.5f}")
 
-g_th, parts = ch4.rigidity(pp, model, matrix="hessian", return_parts=True)
-u_th = _rm_translation(pp, parts["dqdgamma"])
+r_th = rg.rigidity(pp, model, matrix="hessian", stress="sym")
+u_th = _rm_translation(pp, r_th.u)
 
 
 def _strained(p, dgamma=1e-8):
@@ -195,8 +195,8 @@ save_figure(fig, "fig_4_5", dict(theory=u_th, simulation=u_sim), dict(meta, gamm
             caption=f"non-affine relaxation rate at gamma_c+ = {pp.gamma:.8f}: theory vs "
                     "simulation")
 rel = np.linalg.norm(u_sim - u_th) / np.linalg.norm(u_th)
-_, parts_j = ch4.rigidity(pp, model, matrix="jacobian", return_parts=True)
-u_j = _rm_translation(pp, parts_j["dqdgamma"])
+r_j = rg.rigidity(pp, model, matrix="jacobian", stress="sym")
+u_j = _rm_translation(pp, r_j.u)
 rel_j = np.linalg.norm(u_sim - u_j) / np.linalg.norm(u_j)
 print(f"Fig. 4.5: |u_sim - u_th| / |u_th| = {rel:.2e} with the Hessian theory, {rel_j:.2e} with the "
       f"exact kernel Jacobian (they differ by the projection's history term, App. I)")

@@ -265,7 +265,7 @@ def test_analysis_with_shared_factorizations_equals_direct(start):
     as approximate inverses gives the records of fresh direct solves to round-off: g to 1e-12
     k_N (condition number ~1e3 times eps), lambda_min to 1e-10 relative (ARPACK's convergence
     to machine precision of the shift-inverted spectrum)."""
-    from thesis_repro import ch4
+    from thesis_repro import rigidity as rg
     from thesis_repro.relaxers import relax_to_fb
     m, p0 = start
     p = p0.copy()
@@ -274,8 +274,8 @@ def test_analysis_with_shared_factorizations_equals_direct(start):
     assert st.converged
     cfg = aqs.AQSConfig()
     ob = aqs.analyze_state(p, m, cfg, jacobian_factor=getattr(st, "jacobian_factor", None))
-    g_h = ch4.rigidity(p, m, matrix="hessian")
-    g_j = ch4.rigidity(p, m, matrix="jacobian")
-    lam = ch4.lambda_min(p, m, method="dense")
+    g_h = rg.rigidity(p, m, matrix="hessian", stress="sym").G
+    g_j = rg.rigidity(p, m, matrix="jacobian", stress="sym").G
+    lam = rg.lambda_min(p, m, method="dense")
     assert abs(ob["g_th"] - g_h) < 1e-12 and abs(ob["g_th_jac"] - g_j) < 1e-12
     assert abs(ob["lambda_min"] - lam) < 1e-10 * abs(lam)

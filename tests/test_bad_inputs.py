@@ -19,8 +19,8 @@ import pytest
 import scipy.sparse as sp
 
 from thesis_repro import matrices, modes, rigidity
-from thesis_repro import ch4
-from thesis_repro.hessian import hessian, pair_geometry
+from thesis_repro.contacts import contact_geometry
+from thesis_repro.matrices import hessian
 from thesis_repro.integrate import FireParams, evaluate_forces, fire, velocity_verlet
 from thesis_repro.model import ContactModel, thesis_harmonic, thesis_hertz
 from thesis_repro.packing import Packing, bidisperse_diameters, box_side, new_packing
@@ -354,11 +354,11 @@ def test_fire_cap_reports_status(fb):
 @pytest.mark.parametrize("build", [
     lambda p: matrices.jacobian(p, MODEL),
     lambda p: matrices.effective_hessian(p, MODEL),
-    lambda p: matrices.contact_arrays(p, MODEL),
+    lambda p: contact_geometry(p, MODEL),
     lambda p: hessian(p, MODEL),
-    lambda p: pair_geometry(p),
+    lambda p: contact_geometry(p),
     lambda p: rigidity.derivatives(p, MODEL),
-], ids=["jacobian", "effective_hessian", "contact_arrays", "hessian", "pair_geometry",
+], ids=["jacobian", "effective_hessian", "contact_geometry", "hessian", "geometry_only",
         "derivatives"])
 @pytest.mark.parametrize("spoilt", ["nan", "coincident"])
 def test_matrices_guard_state(fb, build, spoilt):
@@ -373,9 +373,9 @@ def test_matrices_guard_state(fb, build, spoilt):
         build(p)
 
 
-def test_contact_arrays_bad_floor(fb):
+def test_contact_geometry_bad_floor(fb):
     with pytest.raises(ValueError, match=r"xn_floor must be finite and > 0"):
-        matrices.contact_arrays(fb.copy(), MODEL, xn_floor=-1e-12)
+        contact_geometry(fb.copy(), MODEL, xn_floor=-1e-12)
 
 
 def test_hessian_symmetric(fb):
@@ -498,13 +498,14 @@ def test_linear_response_correct_sign(fb):
 
 
 @pytest.mark.parametrize("call, match", [
-    (lambda p: ch4.rigidity(p, MODEL, matrix="inverse"), r"matrix"),
-    (lambda p: ch4.rigidity(p, MODEL, method="guess"), r"method"),
-    (lambda p: ch4.lambda_min(p, MODEL, method="power"), r"method must be 'auto'"),
-    (lambda p: ch4.lambda_min(p, MODEL, H=sp.eye(3)), r"H must have shape \(48, 48\)"),
-    (lambda p: ch4.lambda_min(spoil(p, "q", (2, 1), np.nan), MODEL), r"packing\.q\[2, 1\]"),
-    (lambda p: ch4.rigidity(spoil(p, "gamma", None, np.nan), MODEL), r"packing\.gamma must "
-                                                                      r"be finite"),
+    (lambda p: rigidity.rigidity(p, MODEL, matrix="inverse"), r"matrix"),
+    (lambda p: rigidity.rigidity(p, MODEL, method="guess"), r"method"),
+    (lambda p: rigidity.rigidity(p, MODEL, stress="xx"), r"stress"),
+    (lambda p: rigidity.lambda_min(p, MODEL, method="power"), r"method must be 'auto'"),
+    (lambda p: rigidity.lambda_min(p, MODEL, H=sp.eye(3)), r"H must have shape \(48, 48\)"),
+    (lambda p: rigidity.lambda_min(spoil(p, "q", (2, 1), np.nan), MODEL), r"packing\.q\[2, 1\]"),
+    (lambda p: rigidity.rigidity(spoil(p, "gamma", None, np.nan), MODEL), r"packing\.gamma "
+                                                                           r"must be finite"),
     (lambda p: rigidity.linear_response(p, "hooke"), r"model must be a ContactModel"),
     (lambda p: rigidity.simulated_rigidity(p, MODEL, dgamma=0.0), r"dgamma"),
     (lambda p: rigidity.simulated_rigidity(p, MODEL, dgamma=math.nan), r"dgamma"),

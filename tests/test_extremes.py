@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import matrices as mx
+from thesis_repro import fd, matrices as mx
 from thesis_repro.atlas import tile_packing
 from thesis_repro.ch3 import with_friction
 from thesis_repro.integrate import FireParams
@@ -286,9 +286,9 @@ def test_dgamma_1e10_within_F_Th_floor(path32):
     m = model_for(kt)
     out = check_invariants(p, m, dgamma=1e-10, eigen=False)
     sim = simulated_rigidity(p, m, 1e-10)
-    ca = mx.contact_arrays(p, m)
+    ca = mx.contact_geometry(p, m)
     sig_abs = np.sum(np.abs(ca.f[:, 0] * ca.ry)) / p.L ** 2
-    GA = mx.affine_stress_derivative(p, m)
+    GA = mx.affine_rigidity(p, m)
     # two evaluations, each summing P terms: <= 2 P eps sig_abs, over Delta gamma
     tol_a = 2 * len(ca.r) * EPS * sig_abs / 1e-10 + 1e3 * abs(GA) * 1e-10
     assert abs(sim.G_A_step - GA) <= tol_a, (sim.G_A_step, GA, tol_a)
@@ -317,16 +317,16 @@ def two_disks(xn, angle=0.7, L=6.0, xi=(2e-3, 1e-3)):
 def test_hertz_jacobian_small_overlap_matches_fd(xn):
     """Overlaps xi_N -> 0, where the Hertz history term (k_T/2) xi_N^{-1/2} xi_T grows: J still
     equals the central differences of the kernel taken with h = xi_N / 100 (no pair opens
-    within +-h), within mx.fd_error_bound."""
+    within +-h), within fd.fd_error_bound."""
     m = tr.thesis_hertz(1.0)
     p = two_disks(xn)
     J = mx.jacobian(p, m).toarray()
     h = xn / 100
     with warnings.catch_warnings():
         warnings.simplefilter("error")           # a pair opening within 4 h would warn
-        Jf = mx.jacobian_fd(p, m, h=h)
+        Jf = fd.jacobian_fd(p, m, h=h)
     err = np.abs(J - Jf).max()
-    bound = mx.fd_error_bound(p, m, h=h)
+    bound = fd.fd_error_bound(p, m, h=h)
     print(f"xn={xn}: max|J - FD| = {err:.3e}, bound {bound:.3e}, max|J| = {np.abs(J).max():.3e}")
     assert err <= bound
     assert zero_mode_error(mx.jacobian(p, m)) <= 64 * EPS
@@ -338,7 +338,7 @@ def test_hertz_jacobian_unresolved_overlap_is_finite(xn):
     factor is capped at k_T / (2 xn_floor^{1/2}) (matrices module doc)."""
     m = tr.thesis_hertz(1.0)
     p = two_disks(xn)
-    ca = mx.contact_arrays(p, m)
+    ca = mx.contact_geometry(p, m)
     J = mx.jacobian(p, m)
     assert np.all(np.isfinite(J.data))
     if len(ca.r):
@@ -357,7 +357,7 @@ def test_marginal_packing_with_history_passes_invariants(path32):
     tr.fire(p, m, F_TH, raise_on_failure=True)
     if not jammed(p):
         pytest.fail("the marginal packing unjammed under a 1e-4 strain step: choose another")
-    ca = mx.contact_arrays(p, m)
+    ca = mx.contact_geometry(p, m)
     out = check_invariants(p, m, simulate=False)
     print(f"phi_J={phi_j}: min xi_N {ca.xn.min():.3e}, max |xi_T| "
           f"{np.hypot(*ca.xi.T).max():.3e}: {out}")
@@ -393,7 +393,7 @@ def test_below_jamming_is_reported_with_counts_and_fix(below_above):
         with pytest.raises(ValueError, match=r"not jammed.*Compress to a higher phi"):
             linear_response(p, model)
     J = mx.jacobian(p80, FREE)
-    npairs = len(mx.contact_arrays(p80, FREE).i)
+    npairs = len(mx.contact_geometry(p80, FREE).i)
     with pytest.warns(tr.modes.UnjammedWarning, match=r"not jammed: M\^-1 J has (\d+) zero") as w:
         tr.modes.spectrum(J, p80.gmass.ravel(), keep=xy_dof(n), expected_zero_modes=2)
     extra = int(re.search(r"has (\d+) zero", str(w[0].message)).group(1))

@@ -1,6 +1,6 @@
-"""Harmonic Hessian (Eq. 4.20, App. H) and kernel Jacobian (App. I) against finite differences of
-the force kernel, and the linear-response pieces of ch4.py (|b>, <s|, g_A) against finite
-differences of ``evaluate_forces``.
+"""Hessian (Eq. 4.20, App. H) and kernel Jacobian (App. I) of the harmonic model against finite
+differences of the force kernel, and the Ch. 4 linear-response pieces (|b>, <s| of the
+symmetrised stress, g_A, g) against finite differences of ``evaluate_forces``.
 
 Finite-difference tolerance: central differences with step h have truncation error
 <= h^2/6 max|d^3 F/dq^3|; for harmonic contacts d^3F ~ k / r^2 with r >= d_small = 1/1.4, i.e.
@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import ch4
-from thesis_repro import hessian as hs
+from thesis_repro import contacts as ct, fd, matrices as mx, rigidity as rg
 
 H_FD = 1e-5
 TOL_FD = 1e-8       # see module docstring
@@ -40,25 +39,26 @@ def noproj_state():
 
 
 def _crosses_sheared_boundary(p):
-    g = hs.pair_geometry(p)
-    return np.any(g["k"] != 0)
+    return np.any(ct.contact_geometry(p).k != 0)
 
 
 @pytest.mark.parametrize("which", ["proj", "noproj"])
 def test_kernel_jacobian_equals_finite_differences(which, proj_state, noproj_state):
     m, p = proj_state if which == "proj" else noproj_state
     assert p.gamma > 0.019 and _crosses_sheared_boundary(p), "need pairs across sheared images"
-    J = hs.harmonic_jacobian(p, m).toarray()
-    Jfd = hs.jacobian_fd(p, m, H_FD)
+    J = mx.jacobian(p, m).toarray()
+    Jfd = fd.jacobian_fd(p, m, H_FD)
     err = np.abs(J - Jfd).max()
     assert err < TOL_FD, f"max |J - J_fd| = {err:.3e} k_N"
 
 
 def test_hessian_is_printed_jacobian_and_symmetric(proj_state):
     m, p = proj_state
-    H = hs.hessian(p, m)
-    Jp = hs.harmonic_jacobian(p, m, history=False)
+    H = mx.hessian(p, m)
+    Jp = mx.jacobian(p, m, history=False)
     assert abs(H - Jp).max() == 0.0
+    # and the App. E effective Hessian with the contact stiffnesses (same terms, other order)
+    assert abs(H - mx.effective_hessian(p, m, "contact")).max() <= 8 * 2.2e-16 * abs(H).max()
     Hd = H.toarray()
     # symmetric by construction up to the summation order of duplicates (a few ulp of k_N)
     assert np.abs(Hd - Hd.T).max() < 1e-14
@@ -70,9 +70,9 @@ def test_hessian_equals_kernel_jacobian_when_history_is_tangential(proj_state):
     round-off, so the no-projection kernel evaluated there must give J_fd = H to FD accuracy."""
     m, p = proj_state
     m0 = m.with_(projection=False)
-    assert ch4.err_f1(p, m0) < 1e-14
-    H = hs.hessian(p, m0).toarray()
-    Jfd = hs.jacobian_fd(p, m0, H_FD)
+    assert ct.err_f1(p, m0) < 1e-14
+    H = mx.hessian(p, m0).toarray()
+    Jfd = fd.jacobian_fd(p, m0, H_FD)
     err = np.abs(H - Jfd).max()
     assert err < TOL_FD, f"max |H - J_fd| = {err:.3e} k_N"
 
@@ -82,22 +82,22 @@ def test_jacobian_minus_hessian_history_terms(proj_state, noproj_state):
     k_T max |xi_T . n| / r (c gains -k_T (xi.n) u^T / r); with projection it is n f_T^T / r and
     therefore of the size of max |f_T| / r — not round-off."""
     m, p = noproj_state
-    g = hs.pair_geometry(p)
-    xin = np.abs(g["xi"][:, 0] * g["nx"] + g["xi"][:, 1] * g["ny"])
-    bound = m.kt * np.max(xin / g["r"]) * 2 * (1 + 1e-9)      # two contacts may share an entry
-    d = abs(hs.harmonic_jacobian(p, m) - hs.hessian(p, m)).max()
+    g = ct.contact_geometry(p, m)
+    xin = np.abs(np.sum(g.xi * g.n, axis=1))
+    bound = m.kt * np.max(xin / g.r) * 2 * (1 + 1e-9)      # two contacts may share an entry
+    d = abs(mx.jacobian(p, m) - mx.hessian(p, m)).max()
     assert d <= bound
     mp, pp = proj_state
-    gp = hs.pair_geometry(pp)
-    ft = mp.kt * np.hypot(gp["xi"][:, 0], gp["xi"][:, 1]) / gp["r"]
-    dp = abs(hs.harmonic_jacobian(pp, mp) - hs.hessian(pp, mp)).max()
+    gp = ct.contact_geometry(pp, mp)
+    ft = mp.kt * np.hypot(gp.xi[:, 0], gp.xi[:, 1]) / gp.r
+    dp = abs(mx.jacobian(pp, mp) - mx.hessian(pp, mp)).max()
     assert 0.5 * ft.max() <= dp <= 2 * ft.max() * (1 + 1e-9), (dp, ft.max())
 
 
 def test_translational_zero_modes(proj_state):
     m, p = proj_state
-    H = hs.hessian(p, m)
-    J = hs.harmonic_jacobian(p, m)
+    H = mx.hessian(p, m)
+    J = mx.jacobian(p, m)
     n = p.n
     for a in (0, 1):
         e = np.zeros((n, 3))
@@ -113,7 +113,7 @@ def test_hessian_lees_edwards_periodic_in_gamma(proj_state):
     q = p.copy()
     q.gamma += 1.0
     q.contacts.qref = None
-    d = abs(hs.hessian(p, m) - hs.hessian(q, m)).max()
+    d = abs(mx.hessian(p, m) - mx.hessian(q, m)).max()
     assert d < 1e-12
 
 
@@ -122,12 +122,12 @@ def test_frictionless_hertz_hessian_equals_fd():
     p = tr.prepare(32, [0.90], m, seed=5, increment=1e-2, tol_intermediate=1e-10)[0.9]
     tr.step_strain(p, 0.05)
     tr.relax(p, m, tr.F_TH, method="fire")
-    H = hs.hessian(p, m).toarray()
+    H = mx.hessian(p, m).toarray()
     # Hertz: d^3 f / d xi^3 = (3/8) k_N xi^{-3/2} grows for shallow contacts, so the FD step and
     # the truncation bound h^2/6 * (3/8) xi_min^{-3/2} follow the shallowest overlap
-    xmin = hs.pair_geometry(p)["xn"].min()
+    xmin = ct.contact_geometry(p, m).xn.min()
     h = min(1e-6, 0.1 * xmin)
-    Jfd = hs.jacobian_fd(p, m, h)
+    Jfd = fd.jacobian_fd(p, m, h)
     tol = 10 * (h**2 / 6 * 0.375 * xmin**-1.5 + 1e-16 * 10 / h) + 1e-10
     assert np.abs(H - Jfd).max() < tol
 
@@ -145,12 +145,12 @@ def test_affine_force_derivative_and_stress_gradient_fd(which, proj_state, nopro
         Fs.append(F.ravel())
         Ss.append(obs["sigma_sym"])
     b_fd = (Fs[0] - Fs[1]) / (2 * h)
-    b = ch4.affine_force_derivative(p, m, matrix="jacobian")
+    b = mx.affine_force_derivative(p, m, matrix="jacobian")
     assert np.abs(b - b_fd).max() < TOL_FD
     gA_fd = (Ss[0] - Ss[1]) / (2 * h)
-    assert abs(ch4.affine_rigidity(p, m, matrix="jacobian") - gA_fd) < TOL_FD
+    assert abs(mx.affine_rigidity(p, m, stress="sym", matrix="jacobian") - gA_fd) < TOL_FD
     # <s| = d sigma / dq with the history advanced by the displacement
-    s = ch4.stress_gradient(p, m, matrix="jacobian")
+    s = mx.stress_gradient(p, m, stress="sym", matrix="jacobian")
     rng = np.random.default_rng(0)
     for d in rng.choice(3 * p.n, 12, replace=False):
         vals = []
@@ -167,47 +167,58 @@ def test_affine_force_derivative_and_stress_gradient_fd(which, proj_state, nopro
 
 def test_rigidity_solve_equals_eigen_expansion(proj_state):
     m, p = proj_state
-    g1 = ch4.rigidity(p, m, matrix="hessian", method="solve")
-    g2 = ch4.rigidity(p, m, matrix="hessian", method="eig")
+    g1 = rg.rigidity(p, m, matrix="hessian", stress="sym", method="solve").G
+    g2 = rg.rigidity(p, m, matrix="hessian", stress="sym", method="eig").G
     # both solve the same linear system; condition number ~ lambda_max / lambda_min ~ 1e2
     assert abs(g1 - g2) < 1e-11
 
 
 def test_lambda_min_dense_equals_shift_invert(proj_state):
     m, p = proj_state
-    l1 = ch4.lambda_min(p, m, method="dense")
-    l2 = ch4.lambda_min(p, m, method="shift-invert")
+    l1 = rg.lambda_min(p, m, method="dense")
+    l2 = rg.lambda_min(p, m, method="shift-invert")
     assert l1 > 0 and abs(l1 - l2) < 1e-10 * max(1.0, l1)
 
 
 def test_bad_input():
     p = tr.new_packing(8, 0.5, seed=0)
-    with pytest.raises(ValueError, match="tangential"):
-        hs.hessian(p, tr.thesis_hertz(1e-2))
     with pytest.raises(ValueError, match="model"):
-        hs.hessian(p, "hooke")
+        mx.hessian(p, "hooke")
     with pytest.raises(ValueError, match="h must"):
-        hs.jacobian_fd(p, tr.thesis_harmonic(), h=0.0)
+        fd.jacobian_fd(p, tr.thesis_harmonic(), h=0.0)
     with pytest.raises(ValueError, match="matrix"):
-        ch4.rigidity(p, tr.thesis_harmonic(), matrix="dense")
+        rg.rigidity(p, tr.thesis_harmonic(), matrix="dense")
     with pytest.raises(ValueError, match="method"):
-        ch4.rigidity(p, tr.thesis_harmonic(), method="svd")
+        rg.rigidity(p, tr.thesis_harmonic(), method="svd")
+    with pytest.raises(ValueError, match="stress"):
+        rg.rigidity(p, tr.thesis_harmonic(), stress="yx")
 
 
 def test_assembly_equals_numpy_reference_and_slicing(proj_state):
-    """The numba assembly gives the same matrix as the numpy COO assembly (the same sums of the
-    same contact terms, only in another order: equal to round-off of entries ~ k_N); the
+    """The numba assembly gives the same matrix as a plain numpy COO assembly of the four
+    blocks -K, -K D, -D K, -D K D (the same terms in the same order: equal bit for bit); the
     reduced assembly on an index equals slicing the full matrix."""
+    import scipy.sparse as sp
     m, p = proj_state
-    g, A, b, c, s = hs.pair_blocks(p, m, kind="jacobian")
-    J = hs.assemble(p.n, g["i"], g["j"], A, b, c, s)
-    J0 = hs._assemble_coo(p.n, g["i"], g["j"], A, b, c, s)
-    assert abs(J - J0).max() < 1e-15
-    dofs = ch4.active_dofs(p, m, geom=g)
-    pin, keep = ch4._pinned(dofs)
+    g = ct.contact_geometry(p, m)
+    K = mx.contact_matrices(g, m, "jacobian")
+    J = mx.assemble(g, K, p.n)
+    D = np.array([-1.0, -1.0, 1.0])
+    a = np.arange(3)
+    rows, cols, vals = [], [], []
+    for (bi, bj), B in zip(((g.i, g.i), (g.i, g.j), (g.j, g.i), (g.j, g.j)),
+                           (-K, -K * D, -D[:, None] * K, -D[:, None] * K * D)):
+        rows.append((3 * bi[:, None, None] + a[None, :, None] + 0 * a[None, None, :]).ravel())
+        cols.append((3 * bj[:, None, None] + a[None, None, :] + 0 * a[None, :, None]).ravel())
+        vals.append(B.ravel())
+    J0 = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                       shape=J.shape).tocsr()
+    assert abs(J - J0).max() == 0.0
+    dofs = ct.active_dofs(p, m, geometry=g)
+    pin, keep = rg._pinned(dofs)
     idx = np.full(3 * p.n, -1, np.int64)
     idx[dofs[keep]] = np.arange(keep.size)
-    Jk = hs.assemble(p.n, g["i"], g["j"], A, b, c, s, index=idx, size=keep.size, fmt="csc")
+    Jk = mx.assemble(g, K, p.n, index=idx, size=keep.size, fmt="csc")
     assert abs(Jk - J0[dofs][:, dofs][keep][:, keep]).max() < 1e-15
 
 
@@ -218,25 +229,25 @@ def test_refined_solve_equals_direct_solve(proj_state, matrix):
     Tolerance: both are backward stable solves of a system with condition number
     lambda_max / lambda_min ~ 1e2..1e3, so |Delta g| ~ 1e3 * eps * |g_NA| < 1e-12 k_N."""
     m, p = proj_state
-    g0, parts = ch4.rigidity(p, m, matrix=matrix, return_parts=True)
-    M, dofs = parts["matrix"], parts["dofs"]
-    pin, keep = ch4._pinned(dofs)
+    r0 = rg.rigidity(p, m, matrix=matrix, stress="sym")
+    g0, M, dofs = r0.G, r0.M, r0.dofs
+    pin, keep = rg._pinned(dofs)
     Ms = M[dofs][:, dofs].toarray()
-    b = ch4.affine_force_derivative(p, m, matrix=matrix)[dofs]
+    b = mx.affine_force_derivative(p, m, matrix=matrix)[dofs]
     uk = np.linalg.solve(Ms[np.ix_(keep, keep)], b[keep])
     u = np.zeros(3 * p.n)
     u[dofs[keep]] = uk
-    g_dense = parts["g_A"] + ch4.stress_gradient(p, m, matrix=matrix) @ u
+    g_dense = r0.G_A + mx.stress_gradient(p, m, stress="sym", matrix=matrix) @ u
     # approximate inverses: shifted LU, and the pinned LU of a displaced state
-    lam, solver = ch4.lambda_min(p, m, method="shift-invert", return_solver=True)
+    lam, solver = rg.lambda_min(p, m, method="shift-invert", return_solver=True)
     q = p.copy()
     q.q[:, :2] += 1e-7 * np.random.default_rng(0).standard_normal((p.n, 2))
-    Mq = (hs.hessian(q, m) if matrix == "hessian" else hs.harmonic_jacobian(q, m))
-    fac = ch4.PinnedFactor(Mq[dofs][:, dofs][keep][:, keep].tocsc(), dofs, pin, keep)
+    Mq = (mx.hessian(q, m) if matrix == "hessian" else mx.jacobian(q, m))
+    fac = rg.PinnedFactor(Mq[dofs][:, dofs][keep][:, keep].tocsc(), dofs, pin, keep)
     for approx in (solver, fac.solve):
-        g1, pr = ch4.rigidity(p, m, matrix=matrix, return_parts=True, approx=approx)
-        assert pr["factor"] is None          # no new factorization was needed
-        assert abs(g1 - g_dense) < 1e-12, (g1, g_dense)
+        r1 = rg.rigidity(p, m, matrix=matrix, stress="sym", approx=approx)
+        assert r1.factor is None          # no new factorization was needed
+        assert abs(r1.G - g_dense) < 1e-12, (r1.G, g_dense)
         # the relaxation field in the gauge of the pinned solve
-        assert np.abs(pr["dqdgamma"] - u).max() < 1e-9 * np.abs(u).max()
+        assert np.abs(r1.u - u).max() < 1e-9 * np.abs(u).max()
     assert abs(g0 - g_dense) < 1e-12

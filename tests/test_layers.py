@@ -23,13 +23,13 @@ LAYERS = {
     "model": "kernel", "geometry": "kernel", "forces": "kernel", "neighbors": "kernel",
     "packing": "kernel", "integrate": "kernel", "guards": "kernel",
     # what is measured on one force-balanced state
-    "matrices": "analysis", "hessian": "analysis", "modes": "analysis", "rattlers": "analysis",
-    "rigidity": "analysis", "ch4": "analysis",
+    "contacts": "analysis", "matrices": "analysis", "modes": "analysis", "rattlers": "analysis",
+    "rigidity": "analysis", "printed": "analysis", "fd": "analysis", "_threads": "analysis",
     # what is done to a packing
     "protocols": "protocols", "relaxers": "protocols", "aqs": "protocols",
     # the computations behind each chapter and their parameters per scale
     "ch3": "studies", "ch4_runs": "studies", "ch4_linear": "studies", "precursor": "studies",
-    "atlas": "studies", "appendix_b": "studies", "scales": "studies", "estimators": "studies",
+    "atlas": "studies", "scales": "studies", "estimators": "studies",
     "verlet_accuracy": "studies", "verlet_reference": "studies", "verlet_errors": "studies",
     "verlet_orders": "studies",
     # files: records, cached values, the sweep engine, foreign packing formats

@@ -3,7 +3,7 @@
 Every analytic derivative is compared with central differences of the force kernel itself
 (``evaluate_forces`` with ``dq`` = the displacement and ``update=False``).
 
-Finite-difference error budget (h = 1e-7, derived in ``matrices.fd_error_bound``): truncation
+Finite-difference error budget (h = 1e-7, derived in ``fd.fd_error_bound``): truncation
 h^2/6 |F'''| with |F'''| dominated by the Hertz law (3/8) k_N xi_N^{-3/2} (<= 2e5 for the
 smallest overlap xi_N ~ 2e-4 of these packings, so ~3e-10 absolute), plus round-off
 2 R / h with R ~ 8 eps sum|f| + eps L k (~1e-15, so ~2e-8 absolute at most); relative to
@@ -24,7 +24,7 @@ import pytest
 import scipy.sparse as sp
 
 import thesis_repro as tr
-from thesis_repro import matrices as mx
+from thesis_repro import contacts as ct, fd, matrices as mx, printed
 from thesis_repro.model import ContactModel
 from thesis_repro.neighbors import Contacts
 from thesis_repro.packing import Packing
@@ -74,7 +74,7 @@ def random_history(p, seed, scale=1e-3, perpendicular=False):
     q = p.copy()
     c = q.contacts
     rng = np.random.default_rng(seed)
-    ca = mx.contact_arrays(q, PREP)
+    ca = mx.contact_geometry(q, PREP)
     key = c.pi * q.n + c.pj
     idx = np.searchsorted(key, ca.i * q.n + ca.j)
     xi = scale * rng.standard_normal((len(idx), 2))
@@ -106,10 +106,10 @@ def rel_err(J, Jf):
 
 def check_fd(p, model, label=""):
     J = mx.jacobian(p, model).toarray()
-    Jf = mx.jacobian_fd(p, model, h=H)
+    Jf = fd.jacobian_fd(p, model, h=H)
     err = float(np.max(np.abs(J - Jf)))
     scale = float(np.max(np.abs(J)))
-    bound = mx.fd_error_bound(p, model, h=H)
+    bound = fd.fd_error_bound(p, model, h=H)
     assert np.all(np.isfinite(J))
     # the FD bound must resolve the 1e-6 criterion, and the measured error must respect it
     assert bound < 1e-6 * scale, f"{label}: FD bound {bound:.2e} vs |J| {scale:.2e}"
@@ -232,11 +232,11 @@ def test_asymmetry_is_exactly_history(fb32, relaxed_history, state):
     H2 = mx.history_terms(p2, m).toarray()
     assert np.abs(H2 - 2 * Hh).max() <= 8 * EPS * np.abs(J).max()
     # kernel-level statement
-    Jf, J0f = mx.jacobian_fd(p, m), mx.jacobian_fd(p0, m)
+    Jf, J0f = fd.jacobian_fd(p, m), fd.jacobian_fd(p0, m)
     Hf = Jf - J0f
-    bound = mx.fd_error_bound(p, m) + mx.fd_error_bound(p0, m)
+    bound = fd.fd_error_bound(p, m) + fd.fd_error_bound(p0, m)
     assert np.abs(Hf - Hh).max() <= bound
-    assert np.abs((Jf - Hf) - (Jf - Hf).T).max() <= 2 * mx.fd_error_bound(p0, m)
+    assert np.abs((Jf - Hf) - (Jf - Hf).T).max() <= 2 * fd.fd_error_bound(p0, m)
 
 
 def test_is_symmetric_helper():
@@ -320,7 +320,7 @@ def test_two_disk_blocks_closed_form(angle, nl, tl, pr, xi_kind, across):
     c.touch[0] = 1
     kt, kn = 0.7, 1.3
     m = model_of(nl, tl, pr, kt, kn=kn)
-    ca = mx.contact_arrays(p, m)
+    ca = mx.contact_geometry(p, m)
     assert abs(ca.xn[0] - xn) < 1e-14 and (ca.k[0] != 0) == across
     J = mx.jacobian(p, m).toarray()
     r = 0.5 * (1 + 1 / 1.4) - xn
@@ -333,8 +333,8 @@ def test_two_disk_blocks_closed_form(angle, nl, tl, pr, xi_kind, across):
     np.testing.assert_allclose(J[3:6, 0:3], D @ J00, rtol=0, atol=tol)
     np.testing.assert_allclose(J[3:6, 3:6], D @ J00 @ D, rtol=0, atol=tol)
     # and the kernel agrees
-    Jf = mx.jacobian_fd(p, m)
-    assert np.abs(J - Jf).max() <= mx.fd_error_bound(p, m)
+    Jf = fd.jacobian_fd(p, m)
+    assert np.abs(J - Jf).max() <= fd.fd_error_bound(p, m)
 
 
 def test_printed_B26_sign_is_wrong():
@@ -343,7 +343,7 @@ def test_printed_B26_sign_is_wrong():
     angle, xn = 0.8, 0.02
     p = two_disks(angle, xn)
     m = model_of("hertz", "hertz", True, 1.0)
-    Jf = mx.jacobian_fd(p, m)
+    Jf = fd.jacobian_fd(p, m)
     r = 0.5 * (1 + 1 / 1.4) - xn
     nx, ny = math.cos(angle), math.sin(angle)
     normal = 1.0 * xn**1.5 / r - (1.5 + xn / r) * math.sqrt(xn) * nx**2       # B.25
@@ -351,17 +351,17 @@ def test_printed_B26_sign_is_wrong():
     corrected = normal - math.sqrt(xn) * ny**2
     err_c = abs(Jf[0, 3] - corrected)
     err_p = abs(Jf[0, 3] - printed)
-    assert err_c < mx.fd_error_bound(p, m) and err_p > 1e3 * err_c
+    assert err_c < fd.fd_error_bound(p, m) and err_p > 1e3 * err_c
 
 
 # ------------------------------------------------------------------------- Lees–Edwards
 def test_lees_edwards_images(sheared):
     """gamma = 0.1: contacts across sheared images exist; J, b, s and G_A equal FD there."""
     m = model_of("hertz", "hertz", True, 1e-2)
-    ca = mx.contact_arrays(sheared, m)
+    ca = mx.contact_geometry(sheared, m)
     assert sheared.gamma == pytest.approx(0.1) and np.sum(ca.k != 0) > 0
     check_fd(sheared, m, "sheared")
-    b, bf = mx.affine_force_derivative(sheared, m), mx.affine_force_derivative(sheared, m, h=H)
+    b, bf = mx.affine_force_derivative(sheared, m), fd.affine_force_derivative_fd(sheared, m, h=H)
     assert np.abs(b - bf).max() < 1e-6 * np.abs(b).max()
 
 
@@ -374,16 +374,16 @@ def test_affine_derivatives_fd(fb32, relaxed_history, state, nl, tl, pr):
     (|r^y| <= 1.2), so the FD error budget is that of the J test times 1.2."""
     p = xi_state(state, fb32, relaxed_history)
     m = model_of(nl, tl, pr, 1.0)
-    b, bf = mx.affine_force_derivative(p, m), mx.affine_force_derivative(p, m, h=H)
+    b, bf = mx.affine_force_derivative(p, m), fd.affine_force_derivative_fd(p, m, h=H)
     assert np.abs(b - bf).max() < 1e-6 * np.abs(b).max()
-    s, sf = mx.stress_gradient(p, m), mx.stress_gradient(p, m, h=H)
+    s, sf = mx.stress_gradient(p, m), fd.stress_gradient_fd(p, m, h=H)
     assert np.abs(s - sf).max() < 1e-6 * np.abs(s).max()
-    ga, gaf = mx.affine_stress_derivative(p, m), mx.affine_stress_derivative(p, m, h=H)
+    ga, gaf = mx.affine_rigidity(p, m), fd.affine_rigidity_fd(p, m, h=H)
     assert abs(ga - gaf) < 1e-6 * abs(ga)
     # sigma_xy is a cancelling sum over the contacts, summed in a different order (and with
     # FMA) by the force kernel: the round-off bound is ~64 eps times the scale of its terms,
     # sum |f_ij| |r_ij| / L^2, which is at least the virial pressure (not |sigma_xy| itself)
-    ca = mx.contact_arrays(p, m)
+    ca = mx.contact_geometry(p, m)
     scale = np.sum(np.abs(ca.f).sum(axis=1) * np.hypot(ca.rx, ca.ry)) / p.L**2
     sig = mx.shear_stress(p, m)
     assert abs(sig - tr.shear_stress(p, m)) <= 64 * np.finfo(float).eps * scale
@@ -393,9 +393,9 @@ def test_G_A_closed_form_at_zero_history(fb32):
     """xi_T = 0: G_A = (1/L^2) sum (r^y)^2 [f_N' (n^x)^2 - (f_N/r)(n^y)^2] (Eq. 3.42 with
     J_N of Eq. 3.27), positive for a compressed packing."""
     m = model_of("hertz", "hertz", True, 1.0)
-    ca = mx.contact_arrays(fb32, m)
+    ca = mx.contact_geometry(fb32, m)
     ref = np.sum(ca.ry**2 * (ca.dfn * ca.n[:, 0]**2 - ca.fn / ca.r * ca.n[:, 1]**2)) / fb32.L**2
-    ga = mx.affine_stress_derivative(fb32, m)
+    ga = mx.affine_rigidity(fb32, m)
     assert ga > 0 and ga == pytest.approx(ref, rel=1e-12)
 
 
@@ -421,7 +421,7 @@ def test_linear_response_sign_convention(fb32, relaxed_history, state):
     # after the affine step alone the force is b dgamma (first order); adding u cancels it
     assert np.abs(F_aff.ravel() - b * dg).max() < 1e-3 * np.abs(b).max() * dg
     assert np.abs(F_na).max() < 1e-3 * np.abs(b).max() * dg
-    G = mx.affine_stress_derivative(p, m) + mx.stress_gradient(p, m) @ u
+    G = mx.affine_rigidity(p, m) + mx.stress_gradient(p, m) @ u
     assert (obs["sigma_xy"] - sig0) / dg == pytest.approx(G, rel=1e-4)
 
 
@@ -457,13 +457,13 @@ def test_vanishing_overlap_guard():
     m = model_of("hertz", "hertz", True, 1.0)
     xi = np.array([2e-3, 1e-3])
     L = 6.0
-    floor = mx.XN_FLOOR_ULPS * EPS * L
+    floor = ct.XN_FLOOR_ULPS * EPS * L
     seen_tiny = False
     for xn in [1e-6, 1e-10, 1e-13, 1e-15, 1e-16, 3e-17, 0.0, -1e-16]:
         p = two_disks(0.7, xn, L=L)
         p.contacts.xi[0] = xi
         p.contacts.touch[0] = 1
-        ca = mx.contact_arrays(p, m)
+        ca = mx.contact_geometry(p, m)
         J = mx.jacobian(p, m).toarray()
         assert np.all(np.isfinite(J))
         if len(ca.r) == 0:
@@ -486,23 +486,22 @@ def test_bad_arguments(fb32):
         mx.jacobian(fb32, "hertz")
     for h in (0.0, -1e-7, float("nan"), "x"):
         with pytest.raises(ValueError, match="h"):
-            mx.jacobian_fd(fb32, m, h=h)
+            fd.jacobian_fd(fb32, m, h=h)
     with pytest.raises(ValueError):
-        mx.block_errors(np.zeros((3, 3)), np.zeros((6, 6)))
+        fd.block_errors(np.zeros((3, 3)), np.zeros((6, 6)))
 
 
 # ------------------------------------------------------------------------- printed App. B
 def test_printed_appendix_b_at_zero_history(fb32):
     """At xi_T = 0 the printed App. B Jacobian differs from the kernel's only in the
     off-diagonal xx elements (B.26's first-term sign), by exactly 2 k_T xi_N^{1/2} (n^y)^2."""
-    from thesis_repro import appendix_b as ab
     p = fb32.copy()
     p.contacts.xi[:] = 0.0
     m = model_of("hertz", "hertz", True, 1.0)
-    Jp = ab.printed_jacobian(p, m).toarray()
+    Jp = printed.printed_jacobian(p, m).toarray()
     J = mx.jacobian(p, m).toarray()
     D = Jp - J
-    ca = mx.contact_arrays(p, m)
+    ca = mx.contact_geometry(p, m)
     expect = np.zeros_like(D)
     val = 2.0 * ca.ke * ca.n[:, 1]**2
     expect[3 * ca.i, 3 * ca.j] = val
@@ -510,27 +509,31 @@ def test_printed_appendix_b_at_zero_history(fb32):
     # a few roundings of O(1) entries
     assert np.abs(D - expect).max() <= 16 * EPS * np.abs(J).max()
     with pytest.raises(ValueError, match="Hertz"):
-        ab.printed_jacobian(p, model_of("hooke", "linear", True, 1.0))
+        printed.printed_jacobian(p, model_of("hooke", "linear", True, 1.0))
 
 
 def test_fd_warns_near_contact_switch():
     """jacobian_fd warns when a pair is within 4 h of opening (FD would straddle it)."""
     p = two_disks(0.4, 1e-8)
     with pytest.warns(RuntimeWarning, match="straddle"):
-        mx.jacobian_fd(p, model_of("hertz", "hertz", True, 1.0))
+        fd.jacobian_fd(p, model_of("hertz", "hertz", True, 1.0))
 
 
 @pytest.mark.parametrize("kt", [0.0, 1e-4, 1.0])
 def test_linear_response_terms_equal_the_separate_functions(relaxed_history, kt):
     """The one-pass J, b, s, G_A (used by rigidity.derivatives) are the same arithmetic as
-    jacobian / affine_force_derivative / stress_gradient / affine_stress_derivative, on a state
+    jacobian or hessian / affine_force_derivative / stress_gradient / affine_rigidity, on a state
     with xi_T != 0: equal to round-off of the summation order (1e-14 relative)."""
     m = ContactModel(normal="hertz") if kt == 0 else tr.thesis_hertz(kt)
     p = relaxed_history
-    t = mx.linear_response_terms(p, m)
-    J = mx.jacobian(p, m)
-    assert abs(t["J"] - J).max() <= 1e-14 * abs(J).max()
-    for key, ref in (("b", mx.affine_force_derivative(p, m)), ("s", mx.stress_gradient(p, m))):
-        assert np.abs(t[key] - ref).max() <= 1e-14 * np.abs(ref).max(), key
-    GA = mx.affine_stress_derivative(p, m)
-    assert abs(t["GA"] - GA) <= 1e-14 * abs(GA)
+    for matrix in mx.MATRICES:
+        for stress in mx.STRESSES:
+            t = mx.linear_response_terms(p, m, matrix=matrix, stress=stress)
+            M = mx.jacobian(p, m) if matrix == "jacobian" else mx.hessian(p, m)
+            assert abs(t.M - M).max() <= 1e-14 * abs(M).max()
+            kw = dict(matrix=matrix)
+            for got, ref in ((t.b, mx.affine_force_derivative(p, m, **kw)),
+                             (t.s, mx.stress_gradient(p, m, stress=stress, **kw))):
+                assert np.abs(got - ref).max() <= 1e-14 * np.abs(ref).max(), (matrix, stress)
+            GA = mx.affine_rigidity(p, m, stress=stress, **kw)
+            assert abs(t.G_A - GA) <= 1e-14 * abs(GA)

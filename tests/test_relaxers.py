@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import ch4
+from thesis_repro.contacts import active_dofs, contact_geometry
 from thesis_repro import relaxers as rx
 
 
@@ -40,7 +40,7 @@ def test_newton_converges_quadratically_and_matches_fire(state, projection):
     # |u| ~ |dq/dgamma| dgamma ~ 7e-6 d: |u|^2 / r * (k_T / lambda_min) ~ 5e-10 d (r >= 0.7 d,
     # lambda_min ~ 0.2 k_N).  We allow 1e-8 d and the corresponding stress 1e-10 k_N.
     dq = np.abs(a.q - b.q).max()
-    ds = abs(ch4.stress(a, m) - ch4.stress(b, m))
+    ds = abs(tr.shear_stress(a, m, symmetrized=True) - tr.shear_stress(b, m, symmetrized=True))
     assert dq < 1e-8 and ds < 1e-10, (dq, ds)
 
 
@@ -100,7 +100,7 @@ def test_relax_frictionless_jammed_increment(jammed):
     """One compression increment above jamming: FIRE to 1e-6 + Newton reaches F_Th, at an
     energy minimum (no state with a lower energy along +-(the lowest Hessian mode)), and in far
     fewer iterations than the thesis's FIRE alone."""
-    from thesis_repro.hessian import hessian
+    from thesis_repro.matrices import hessian
     from thesis_repro.protocols import rescale_to
     m, p0 = jammed
     a = p0.copy()
@@ -115,7 +115,7 @@ def test_relax_frictionless_jammed_increment(jammed):
     # a minimum, not a saddle: the translational Hessian on the grains with contacts has no
     # eigenvalue below -1e-10 (round-off of a matrix with entries ~ k_N xi^{1/2} ~ 0.1)
     H = hessian(a, m).toarray()
-    dofs = ch4.active_dofs(a, m)
+    dofs = active_dofs(a, m)
     lam = np.linalg.eigvalsh(H[np.ix_(dofs, dofs)])
     assert lam.min() > -1e-10, lam[:3]
 
@@ -129,8 +129,8 @@ def test_relax_frictionless_harmonic_stage_below_jamming():
     st = rx.relax_frictionless(p, m, tr.F_TH)
     assert st.converged and st.method == "harmonic FIRE", st
     # a Hertz FB state below jamming: every overlap below (F_Th / k_N)^{2/3} = 4.6e-10 d
-    g = rx.pair_geometry(p, m)
-    assert g["xn"].size == 0 or g["xn"].max() < tr.F_TH ** (2 / 3)
+    g = contact_geometry(p, m)
+    assert g.xn.size == 0 or g.xn.max() < tr.F_TH ** (2 / 3)
     assert tr.residual(p, m) < tr.F_TH
 
 

@@ -6,7 +6,7 @@ import pytest
 
 import thesis_repro as tr
 from thesis_repro import matrices as mx
-from thesis_repro import rigidity as rg
+from thesis_repro import printed, rigidity as rg
 
 import fd_reference as fd
 
@@ -66,21 +66,21 @@ def test_derivatives_match_kernel_finite_differences(packs, kt):
 def test_thesis_vectors_at_zero_history(packs):
     m = tr.thesis_hertz(1e-2)
     d = rg.derivatives(packs, m)
-    Xi = rg.thesis_xi(d["JN"], packs)
+    Xi = printed.thesis_xi(d["JN"], packs)
     # xi_T = 0: the affine step creates no tangential force, so Xi (3.37, sign of 3.20) = b
     assert np.allclose(Xi, d["b"], atol=1e-12 * np.abs(d["b"]).max())
-    Th = rg.thesis_theta(d["J"], packs)      # Theta of Eq. 3.47 built with J itself
+    Th = printed.thesis_theta(d["J"], packs)      # Theta of Eq. 3.47 built with J itself
     # -Theta/L^2 = d sigma/dq up to the f^x term that sums to F^x ~ F_Th at force balance
     assert np.allclose(-Th / packs.L ** 2, d["s"], atol=1e-10 * np.abs(d["s"]).max())
-    assert np.isclose(rg.thesis_affine(d["JN"], packs), d["GA"], rtol=1e-12)
-    assert np.isclose(rg.thesis_affine(d["JN"], packs, sign="3.20"), -d["GA"], rtol=1e-12)
+    assert np.isclose(printed.thesis_affine(d["JN"], packs), d["GA"], rtol=1e-12)
+    assert np.isclose(printed.thesis_affine(d["JN"], packs, sign="3.20"), -d["GA"], rtol=1e-12)
 
 
 def test_jtilde_flips_only_printed_blocks(packs):
     J = mx.jacobian(packs, tr.thesis_hertz(1.0)).toarray()
     n = packs.n
-    A = rg.thesis_jtilde(J, n, "3.39").reshape(n, 3, n, 3)
-    C = rg.thesis_jtilde(J, n, "C").reshape(n, 3, n, 3)
+    A = printed.thesis_jtilde(J, n, "3.39").reshape(n, 3, n, 3)
+    C = printed.thesis_jtilde(J, n, "C").reshape(n, 3, n, 3)
     B = J.reshape(n, 3, n, 3)
     i = np.arange(n)
     flip = np.zeros((n, 3, n, 3), bool)
@@ -91,7 +91,7 @@ def test_jtilde_flips_only_printed_blocks(packs):
     off[i, :, i, :] = False
     assert np.array_equal(A, np.where(flip | off, -B, B))
     with pytest.raises(ValueError):
-        rg.thesis_jtilde(J, n, "3.40")
+        printed.thesis_jtilde(J, n, "3.40")
 
 
 def test_simulated_rigidity_matches_direct(packs):
@@ -103,7 +103,7 @@ def test_simulated_rigidity_matches_direct(packs):
     assert np.isclose(sim.G, lr["G_direct"], rtol=1e-4), (sim.G, lr["G_direct"])
     assert sim.residual < tr.F_TH
     mass = packs.gmass.ravel()
-    u_sim = rg._translation_project(sim.u_na, np.ones(sim.u_na.size, bool), mass)
+    u_sim = rg._translation_project(sim.u_na, np.arange(sim.u_na.size), mass)
     # same bound for the displacement field (Eq. 3.40 LHS vs the response of J u = b)
     assert np.linalg.norm(u_sim - lr["u_direct"]) < 1e-3 * np.linalg.norm(lr["u_direct"])
 

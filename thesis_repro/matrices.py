@@ -46,7 +46,7 @@ Conventions
   §2).  The linear response of the FB state to a strain step is then ``J u = b`` with
   ``u = dq/dgamma`` the non-affine displacement rate, and
   ``G = dsigma_xy/dgamma = G_A + s . u``, ``s = dsigma_xy/dq`` (:func:`stress_gradient`),
-  ``G_A`` = :func:`affine_stress_derivative`.  (Sign check: after the affine step the force is
+  ``G_A`` = :func:`affine_rigidity`.  (Sign check: after the affine step the force is
   b dgamma; a displacement u dgamma adds -J u dgamma; force balance needs J u = b.)
 
 Per-contact derivation (pair p = (i, j), i < j, as stored in ``Contacts``)
@@ -79,7 +79,7 @@ K is symmetric when xi = 0, hence J is symmetric then; the non-symmetric part of
 of the terms linear in xi (the c_h e0 n^T and the projection-rotation terms), the "history
 terms".  The columns of x and y translations cancel pairwise, so J e_x = J e_y = 0 (App. A,
 Eqs. A.3-A.7).  For the affine step the increment is absent (xi is kept), so b uses K without
-the ``P dr`` part of A (``increment=False``).
+the ``P dr`` part of A (``kind="affine"`` of :func:`contact_matrices`).
 
 Corrections to the printed elements of App. B (B.25-B.60), for i != j (the diagonal blocks
 follow from A.3 and the rules above), writing xi for the vector xi_T:

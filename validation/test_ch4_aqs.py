@@ -16,8 +16,7 @@ from thesis_repro.report import record_claim
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import ch4, ch4_runs as runs
-from thesis_repro import hessian as hs
+from thesis_repro import ch4_runs as runs, rigidity as rg
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 
@@ -322,13 +321,13 @@ def test_C20_linear_response_G0(phi):
         p = base.copy()
         tr.switch_on_friction(p)
         tr.relax(p, m, tr.F_TH, method="fire")
-        s0 = ch4.stress(p, m)
-        gj = ch4.rigidity(p, m, matrix="jacobian")
-        gh = ch4.rigidity(p, m, matrix="hessian")
+        s0 = tr.shear_stress(p, m, symmetrized=True)
+        gj = rg.rigidity(p, m, matrix="jacobian", stress="sym").G
+        gh = rg.rigidity(p, m, matrix="hessian", stress="sym").G
         q = p.copy()
         tr.step_strain(q, 1e-7)
         assert rx.relax_to_fb(q, m, tr.F_TH).converged
-        gs = (ch4.stress(q, m) - s0) / 1e-7
+        gs = (tr.shear_stress(q, m, symmetrized=True) - s0) / 1e-7
         print(f"C20 phi={phi} kt={kt:g}: G0 sim {gs:.8f}, theory J {gj:.8f}, H {gh:.8f}")
         worst = max(worst, abs(gs - gj), abs(gs - gh))
         assert abs(gs - gj) < 2e-5 and abs(gs - gh) < 2e-5

@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 import thesis_repro as tr
-from thesis_repro.hessian import pair_geometry
+from thesis_repro.contacts import contact_geometry
 from thesis_repro.rattlers import find_rattlers
 from thesis_repro.rigidity import linear_response
 
@@ -27,9 +27,9 @@ PHIS = [0.84, 0.85, 0.86, 0.87, 0.88, 0.89, 0.90]
 
 
 def pressure(p, model):
-    g = pair_geometry(p, model)
-    fn = model.kn * (g["xn"] ** 1.5 if model.normal == "hertz" else g["xn"])
-    return float(np.sum(fn * g["r"]) / (2 * p.L ** 2))
+    g = contact_geometry(p, model)
+    fn = model.kn * (g.xn ** 1.5 if model.normal == "hertz" else g.xn)
+    return float(np.sum(fn * g.r) / (2 * p.L ** 2))
 
 
 def summary(p, model):

@@ -45,7 +45,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import ch4, ch4_runs as runs
+from thesis_repro import ch4_runs as runs, rigidity as rg
 from thesis_repro.relaxers import relax_to_fb
 
 SIZES = [128] + ([1024] if os.environ.get("THESIS_REPRO_BENCH_LARGE") else [])
@@ -93,8 +93,8 @@ def _step(p, method):
     q = p.copy()
     tr.step_strain(q, 1e-4)
     st = relax_to_fb(q, MODEL, tr.F_TH, method=method, damped_max_steps=DAMPED_CAP)
-    g = ch4.rigidity(q, MODEL, matrix="hessian")
-    lam = ch4.lambda_min(q, MODEL)
+    g = rg.rigidity(q, MODEL, matrix="hessian", stress="sym").G
+    lam = rg.lambda_min(q, MODEL)
     return q, st, g, lam
 
 
@@ -113,10 +113,10 @@ def test_bench_aqs_step(benchmark, n, method):
         relaxer=st.method,
         max_dq_vs_fire_newton=float(np.abs(d).max()),
         max_dq_vs_fire_newton_mod_translation=float(np.abs(_mod_translation(q, d)).max()),
-        dsigma_vs_fire_newton=float(abs(ch4.stress(q, MODEL) - ch4.stress(ref, MODEL))),
+        dsigma_vs_fire_newton=float(abs(tr.shear_stress(q, MODEL, symmetrized=True) - tr.shear_stress(ref, MODEL, symmetrized=True))),
         max_dq_vs_damped=float(np.abs(dd).max()),
         max_dq_vs_damped_mod_translation=float(np.abs(_mod_translation(q, dd)).max()),
-        dsigma_vs_damped=float(abs(ch4.stress(q, MODEL) - ch4.stress(dref, MODEL))),
+        dsigma_vs_damped=float(abs(tr.shear_stress(q, MODEL, symmetrized=True) - tr.shear_stress(dref, MODEL, symmetrized=True))),
         damped_residual=float(dst.residual), damped_converged=bool(dst.converged),
         damped_dq_floor=float(dst.residual / lam),
         g=float(g), lambda_min=float(lam))
@@ -129,9 +129,9 @@ def test_bench_aqs_step(benchmark, n, method):
 def test_bench_theory_g(benchmark, n, method):
     _, ref = _start(n)
     other = "eig" if method == "solve" else "solve"
-    g = benchmark.pedantic(lambda: ch4.rigidity(ref, MODEL, matrix="hessian", method=method),
+    g = benchmark.pedantic(lambda: rg.rigidity(ref, MODEL, matrix="hessian", method=method, stress="sym").G,
                            rounds=3 if n <= 128 else 1, iterations=1)
-    g2 = ch4.rigidity(ref, MODEL, matrix="hessian", method=other)
+    g2 = rg.rigidity(ref, MODEL, matrix="hessian", method=other, stress="sym").G
     benchmark.extra_info.update(g=float(g), abs_diff_other_method=float(abs(g - g2)))
     # solve and eigen-expansion are the same linear algebra: agree to ~1e-10 relative (the
     # eigen-expansion drops lambda <= 1e-12 modes, whose overlap with |b> is round-off)
@@ -143,9 +143,9 @@ def test_bench_theory_g(benchmark, n, method):
 def test_bench_lambda_min(benchmark, n, method):
     _, ref = _start(n)
     other = "shift-invert" if method == "dense" else "dense"
-    lam = benchmark.pedantic(lambda: ch4.lambda_min(ref, MODEL, method=method),
+    lam = benchmark.pedantic(lambda: rg.lambda_min(ref, MODEL, method=method),
                              rounds=3 if n <= 128 else 1, iterations=1)
-    lam2 = ch4.lambda_min(ref, MODEL, method=other)
+    lam2 = rg.lambda_min(ref, MODEL, method=other)
     benchmark.extra_info.update(lambda_min=float(lam), abs_diff_other_method=float(abs(lam - lam2)))
     # ARPACK shift-invert converges eigenvalues to ~1e-12 relative (tol = 0 -> machine precision)
     assert abs(lam - lam2) < 1e-9 * abs(lam2)
@@ -159,9 +159,9 @@ def _analysis(q, st, shared):
     if shared:
         return aqs.analyze_state(q, MODEL, cfg, jacobian_factor=getattr(st, "jacobian_factor",
                                                                         None))
-    g_th = ch4.rigidity(q, MODEL, matrix="hessian")
-    g_j = ch4.rigidity(q, MODEL, matrix="jacobian")
-    lam = ch4.lambda_min(q, MODEL)
+    g_th = rg.rigidity(q, MODEL, matrix="hessian", stress="sym").G
+    g_j = rg.rigidity(q, MODEL, matrix="jacobian", stress="sym").G
+    lam = rg.lambda_min(q, MODEL)
     return dict(g_th=g_th, g_th_jac=g_j, lambda_min=lam)
 
 
@@ -211,7 +211,7 @@ def test_bench_prep_through_jamming(benchmark, n, relaxer):
     increment), where the cost of the preparation concentrates (docs/relaxer-speed.md), with
     each relaxer from the same state.  extra_info: FIRE + Newton iterations, the largest
     residual reached, and Z and pressure of the phi = 0.86 snapshot."""
-    from thesis_repro.hessian import pair_geometry
+    from thesis_repro.contacts import contact_geometry
     m = tr.ContactModel("hertz")
     p0 = _prep_start(n)
     log = []
@@ -224,10 +224,10 @@ def test_bench_prep_through_jamming(benchmark, n, relaxer):
         return snap
 
     snap = benchmark.pedantic(run, rounds=1, iterations=1)
-    g = pair_geometry(snap, m)
+    g = contact_geometry(snap, m)
     benchmark.extra_info.update(
         increments=len(log), iterations=int(sum(s.iterations for s in log)),
         max_residual=float(max(s.residual for s in log)),
-        Z=float(2 * g["i"].size / snap.n),
-        pressure=float(np.sum(g["xn"] ** 1.5 * g["r"]) / (2 * snap.L ** 2)))
+        Z=float(2 * g.i.size / snap.n),
+        pressure=float(np.sum(g.xn ** 1.5 * g.r) / (2 * snap.L ** 2)))
     assert all(s.converged and s.residual < tr.F_TH for s in log)

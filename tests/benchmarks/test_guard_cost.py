@@ -15,7 +15,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import guards, hessian, integrate, matrices
+from thesis_repro import contacts, guards, integrate
 from thesis_repro.integrate import evaluate_forces
 
 from conftest import jammed_packing
@@ -23,10 +23,8 @@ from conftest import jammed_packing
 MODEL = tr.thesis_harmonic(1.0)
 PATCHES = [(integrate, "check_packing", lambda p, *a, **k: p),
            (integrate, "check_real", lambda name, x, *a, **k: float(x)),
-           (hessian, "check_packing", lambda p, *a, **k: p),
-           (hessian, "check_no_coincident", lambda *a, **k: None),
-           (matrices, "check_packing", lambda p, *a, **k: p),
-           (matrices, "check_no_coincident", lambda *a, **k: None),
+           (contacts, "check_packing", lambda p, *a, **k: p),
+           (contacts, "check_no_coincident", lambda *a, **k: None),
            (guards, "check_packing", lambda p, *a, **k: p)]
 
 

@@ -57,7 +57,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import ch4, matrices as mx, modes as md
+from thesis_repro import matrices as mx, modes as md, rigidity as rg
 from thesis_repro.atlas import theory_G, tile_packing
 from thesis_repro.bench import measure_peak_memory
 from thesis_repro.relaxers import relax_to_fb
@@ -259,8 +259,8 @@ def _aqs_step(base):
     p = base.copy()
     tr.step_strain(p, AQS_STEP)
     st = relax_to_fb(p, HARMONIC, tr.F_TH, method="fire+newton")
-    g = ch4.rigidity(p, HARMONIC, matrix="hessian")
-    lam = ch4.lambda_min(p, HARMONIC, method="shift-invert")
+    g = rg.rigidity(p, HARMONIC, matrix="hessian", stress="sym").G
+    lam = rg.lambda_min(p, HARMONIC, method="shift-invert")
     return st, g, lam
 
 

@@ -55,6 +55,11 @@ MODEL = tr.thesis_harmonic(1.0)
 _cache = {}
 
 
+
+def _sym(p):
+    """Symmetrised shear stress of Eq. (4.15) from the kernel [k_N]."""
+    return tr.shear_stress(p, MODEL, symmetrized=True)
+
 def _start(n):
     if n not in _cache:
         p = runs.start_packing("harmonic", n, 1)
@@ -113,10 +118,10 @@ def test_bench_aqs_step(benchmark, n, method):
         relaxer=st.method,
         max_dq_vs_fire_newton=float(np.abs(d).max()),
         max_dq_vs_fire_newton_mod_translation=float(np.abs(_mod_translation(q, d)).max()),
-        dsigma_vs_fire_newton=float(abs(tr.shear_stress(q, MODEL, symmetrized=True) - tr.shear_stress(ref, MODEL, symmetrized=True))),
+        dsigma_vs_fire_newton=float(abs(_sym(q) - _sym(ref))),
         max_dq_vs_damped=float(np.abs(dd).max()),
         max_dq_vs_damped_mod_translation=float(np.abs(_mod_translation(q, dd)).max()),
-        dsigma_vs_damped=float(abs(tr.shear_stress(q, MODEL, symmetrized=True) - tr.shear_stress(dref, MODEL, symmetrized=True))),
+        dsigma_vs_damped=float(abs(_sym(q) - _sym(dref))),
         damped_residual=float(dst.residual), damped_converged=bool(dst.converged),
         damped_dq_floor=float(dst.residual / lam),
         g=float(g), lambda_min=float(lam))
@@ -129,7 +134,8 @@ def test_bench_aqs_step(benchmark, n, method):
 def test_bench_theory_g(benchmark, n, method):
     _, ref = _start(n)
     other = "eig" if method == "solve" else "solve"
-    g = benchmark.pedantic(lambda: rg.rigidity(ref, MODEL, matrix="hessian", method=method, stress="sym").G,
+    g = benchmark.pedantic(lambda: rg.rigidity(ref, MODEL, matrix="hessian", method=method,
+                                               stress="sym").G,
                            rounds=3 if n <= 128 else 1, iterations=1)
     g2 = rg.rigidity(ref, MODEL, matrix="hessian", method=other, stress="sym").G
     benchmark.extra_info.update(g=float(g), abs_diff_other_method=float(abs(g - g2)))

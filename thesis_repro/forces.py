@@ -94,6 +94,17 @@ def pair_kernel(static_key: tuple):
     order the particle arrays are in.  For a pair without image (k = m = 0) r_ij is the plain
     difference; across the boundary it is summed error-free (:func:`_image_separation`), so
     the force round-off does not grow with the box side.
+
+    Parameters
+    ----------
+    static_key : tuple
+        ``ContactModel.static_key``: the compile-time choices (normal law, tangential spring and
+        its scaling, projection, slip, dissipation kind).
+
+    Returns
+    -------
+    numba.core.registry.CPUDispatcher
+        The compiled kernel; it writes ``F`` and ``obs`` in place and returns nothing.
     """
     hertz, fric, tang_hertz, proj, slip, dashpot, drag = static_key
 
@@ -239,6 +250,19 @@ def pair_images(q, pi, pj, L, offset, kimg, mimg):
     The two-stage rounding of ``geometry.minimum_image``: k = floor(r^y / L + 1/2) boxes in y,
     then m = floor((r^x - k offset) / L + 1/2) in x.  For a pair closer than L/2 this is the
     unique image within L/2 (every other Lees–Edwards lattice vector is at least L long).
+
+    Parameters
+    ----------
+    q : (N, 3) ndarray
+        Unwrapped generalized coordinates [d].
+    pi, pj : (P,) int ndarrays
+        Pair indices.
+    L : float
+        Box side [d].
+    offset : float
+        Lees–Edwards image offset gamma L [d].
+    kimg, mimg : (P,) int32 ndarrays
+        Outputs: y and x image counts [dimensionless], written in place.
     """
     invL = 1.0 / L
     for p in range(pi.shape[0]):
@@ -256,7 +280,20 @@ def pair_images(q, pi, pj, L, offset, kimg, mimg):
 
 @njit(cache=True, boundscheck=False, nogil=True)
 def contact_distances(diam, pi, pj):
-    """(d_i + d_j) / 2 of every pair [d] (stored with the pair list by the loops)."""
+    """(d_i + d_j) / 2 of every pair [d] (stored with the pair list by the loops).
+
+    Parameters
+    ----------
+    diam : (N,) ndarray
+        Diameters [d].
+    pi, pj : (P,) int ndarrays
+        Pair indices.
+
+    Returns
+    -------
+    (P,) ndarray
+        Contact distances [d].
+    """
     out = np.empty(pi.shape[0])
     for p in range(pi.shape[0]):
         out[p] = 0.5 * (diam[pi[p]] + diam[pj[p]])
@@ -269,6 +306,16 @@ def force_kernel(static_key: tuple):
 
     Minimum images taken at the current positions (:func:`pair_images`), then
     :func:`pair_kernel`; the signature is the one of the module docstring.
+
+    Parameters
+    ----------
+    static_key : tuple
+        ``ContactModel.static_key`` (compile-time physics choices).
+
+    Returns
+    -------
+    numba.core.registry.CPUDispatcher
+        The compiled kernel; it writes ``F`` and ``obs`` in place and returns nothing.
     """
     pk = pair_kernel(static_key)
 
@@ -287,7 +334,18 @@ def force_kernel(static_key: tuple):
 
 @njit(cache=True)
 def max_abs(F):
-    """max_i,alpha |F_i^alpha| — the FB criterion |F~_i^alpha| < F_Th (Sec. 3.2)."""
+    """max_i,alpha |F_i^alpha| — the FB criterion |F~_i^alpha| < F_Th (Sec. 3.2).
+
+    Parameters
+    ----------
+    F : (N, 3) ndarray
+        Generalized force (F^x, F^y, 2T/d) [k_N d^{3/2} for Hertz, k_N d for Hooke].
+
+    Returns
+    -------
+    float
+        Largest absolute component [same units as F].
+    """
     m = 0.0
     for i in range(F.shape[0]):
         for a in range(F.shape[1]):

@@ -41,7 +41,22 @@ def minimum_image(rx, ry, L, offset):
 
 @njit(cache=True)
 def wrap_positions(q, L, offset):
-    """Positions folded into [0, L)^2 through Lees–Edwards images (for cell binning only)."""
+    """Positions folded into [0, L)^2 through Lees–Edwards images (for cell binning only).
+
+    Parameters
+    ----------
+    q : (N, 3) ndarray
+        Unwrapped generalized coordinates (x, y, l) [d]; only x and y are read.
+    L : float
+        Box side [d].
+    offset : float
+        Lees–Edwards image offset gamma L [d] (Eq. 4.13).
+
+    Returns
+    -------
+    (N, 2) ndarray
+        Folded positions [d], each in [0, L).
+    """
     n = q.shape[0]
     out = np.empty((n, 2))
     for i in range(n):
@@ -62,7 +77,29 @@ def wrap_positions(q, L, offset):
 
 
 def pair_separation(q, i, j, L, gamma):
-    """Vectorised minimum-image separations r_i - r_j [d] for index arrays ``i``, ``j``."""
+    """Vectorised minimum-image separations r_i - r_j [d] for index arrays ``i``, ``j``.
+
+    The Lees–Edwards minimum image (Eq. 4.13): the y image is removed first, shifting x by
+    k gamma L, then the x image.
+
+    Parameters
+    ----------
+    q : (N, 3) ndarray
+        Unwrapped generalized coordinates (x, y, l) [d].
+    i, j : int arrays
+        Pair indices.
+    L : float
+        Box side [d].
+    gamma : float
+        Shear strain of the images [dimensionless]; the image offset is gamma L.
+
+    Returns
+    -------
+    rx, ry : ndarrays
+        Minimum-image separation components [d].
+    k : ndarray
+        Number of y images removed (float, integral values) [dimensionless].
+    """
     rx = q[i, 0] - q[j, 0]
     ry = q[i, 1] - q[j, 1]
     k = np.floor(ry / L + 0.5)

@@ -46,6 +46,20 @@ def check_finite(name: str, a, *, hint: str | None = None) -> np.ndarray:
     """Raise ValueError if the array ``a`` holds NaN or inf; returns ``a`` as an ndarray.
 
     The message names ``name``, the first bad index and ``hint`` (how to fix it).
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    a : array_like
+        Values to check (any units).
+    hint : str, optional
+        How to fix it, appended to the message.
+
+    Returns
+    -------
+    ndarray
+        ``a`` as an ndarray.
     """
     a = np.asarray(a)
     if a.dtype == np.float64 and a.flags.c_contiguous:
@@ -67,7 +81,21 @@ def check_finite(name: str, a, *, hint: str | None = None) -> np.ndarray:
 
 
 def check_real(name: str, value, *, allow_inf: bool = False) -> float:
-    """A finite real number (``ValueError`` naming ``name`` otherwise)."""
+    """A finite real number (``ValueError`` naming ``name`` otherwise).
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    value : float
+        Value to check (any units).
+    allow_inf : bool
+        Accept +-inf (NaN is always refused).
+
+    Returns
+    -------
+    float
+    """
     try:
         x = float(value)
     except (TypeError, ValueError):
@@ -78,7 +106,19 @@ def check_real(name: str, value, *, allow_inf: bool = False) -> float:
 
 
 def check_positive(name: str, value) -> float:
-    """A finite real number > 0 (``ValueError`` naming ``name`` otherwise)."""
+    """A finite real number > 0 (``ValueError`` naming ``name`` otherwise).
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    value : float
+        Value to check (any units).
+
+    Returns
+    -------
+    float
+    """
     x = check_real(name, value)
     if not x > 0:
         raise ValueError(f"{name} must be > 0, got {x}")
@@ -86,7 +126,22 @@ def check_positive(name: str, value) -> float:
 
 
 def check_masses(name: str, mass, n: int | None = None) -> np.ndarray:
-    """Finite, strictly positive masses of shape (n,) or (n, 3) (or any shape if n is None)."""
+    """Finite, strictly positive masses of shape (n,) or (n, 3) (or any shape if n is None).
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    mass : array_like
+        Masses or generalized masses [m] (or moments of inertia [m d^2]).
+    n : int, optional
+        Number of grains the shape must match.
+
+    Returns
+    -------
+    ndarray
+        ``mass`` as a float64 ndarray.
+    """
     mass = check_finite(name, np.asarray(mass, dtype=np.float64))
     if n is not None and mass.shape[0] != n:
         raise ValueError(f"{name} must have {n} rows (one per grain or DOF), got shape "
@@ -146,7 +201,21 @@ def check_packing(packing, name: str = "packing", *, history: bool = True):
 
     Checks the type, consistent shapes, finite q, v and (if ``history``, i.e. the model reads
     them) the tangential histories xi, finite positive diam, mass, inertia and L, and a finite
-    gamma.  Returns ``packing``.
+    gamma.
+
+    Parameters
+    ----------
+    packing : Packing
+        State to check.
+    name : str
+        Argument name used in the error message.
+    history : bool
+        Also check the tangential histories xi_T.
+
+    Returns
+    -------
+    Packing
+        ``packing`` itself.
     """
     if not _PACKING:
         from .packing import Packing
@@ -205,7 +274,22 @@ def _check_packing_slow(packing, name, history=True):
 
 
 def check_matrix(name: str, A, shape: tuple | None = None):
-    """A finite dense or scipy.sparse matrix (of ``shape`` if given); returns ``A``."""
+    """A finite dense or scipy.sparse matrix (of ``shape`` if given); returns ``A``.
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    A : ndarray or scipy.sparse matrix
+        Matrix to check (any units).
+    shape : tuple, optional
+        Required shape.
+
+    Returns
+    -------
+    ndarray or scipy.sparse matrix
+        ``A`` itself.
+    """
     import scipy.sparse as sp
     if sp.issparse(A):
         if shape is not None and A.shape != tuple(shape):
@@ -236,7 +320,20 @@ def check_matrix(name: str, A, shape: tuple | None = None):
 
 
 def check_model(model, name: str = "model"):
-    """A :class:`~thesis_repro.model.ContactModel` (ValueError naming ``name`` otherwise)."""
+    """A :class:`~thesis_repro.model.ContactModel` (ValueError naming ``name`` otherwise).
+
+    Parameters
+    ----------
+    model : object
+        Value to check.
+    name : str
+        Argument name used in the error message.
+
+    Returns
+    -------
+    ContactModel
+        ``model`` itself.
+    """
     from .model import ContactModel
     if not isinstance(model, ContactModel):
         raise ValueError(f"{name} must be a ContactModel (e.g. thesis_harmonic(1.0)), got "
@@ -245,7 +342,20 @@ def check_model(model, name: str = "model"):
 
 
 def check_edges(edges, name: str = "edges") -> np.ndarray:
-    """Finite, strictly increasing bin edges (at least two)."""
+    """Finite, strictly increasing bin edges (at least two).
+
+    Parameters
+    ----------
+    edges : array_like
+        Bin edges (units of the binned quantity).
+    name : str
+        Argument name used in the error message.
+
+    Returns
+    -------
+    ndarray
+        ``edges`` as a float64 ndarray.
+    """
     e = check_finite(name, np.asarray(edges, dtype=np.float64))
     if e.ndim != 1 or e.size < 2 or not np.all(np.diff(e) > 0):
         raise ValueError(f"{name} must be a 1-d, strictly increasing array of >= 2 bin edges")
@@ -254,6 +364,21 @@ def check_edges(edges, name: str = "edges") -> np.ndarray:
 
 # --- coincident grains ---------------------------------------------------------------------
 def coincident_message(i: int, j: int, packing=None, r: float = 0.0) -> str:
+    """The error message for grains i and j at (near) zero distance, with how to fix it.
+
+    Parameters
+    ----------
+    i, j : int
+        Grain indices.
+    packing : Packing, optional
+        Names the position of grain i when given.
+    r : float
+        Their distance [d]; 0 for coincident grains.
+
+    Returns
+    -------
+    str
+    """
     where = ""
     if packing is not None:
         where = f" at ({packing.q[i, 0]:.6g}, {packing.q[i, 1]:.6g})"
@@ -264,7 +389,17 @@ def coincident_message(i: int, j: int, packing=None, r: float = 0.0) -> str:
 
 
 def coincident_pair(packing):
-    """First neighbor pair (i, j) at zero distance through the Lees-Edwards images, or None."""
+    """First neighbor pair (i, j) at zero distance through the Lees-Edwards images, or None.
+
+    Parameters
+    ----------
+    packing : Packing
+        State to scan (its neighbor list is brought up to date).
+
+    Returns
+    -------
+    tuple of int or None
+    """
     packing.ensure_contacts()
     c = packing.contacts
     if c.pi.size == 0:
@@ -284,7 +419,13 @@ def coincident_pair(packing):
 
 
 def raise_if_coincident(packing):
-    """Raise ValueError if two neighbor grains coincide (called when a kernel divided by 0)."""
+    """Raise ValueError if two neighbor grains coincide (called when a kernel divided by 0).
+
+    Parameters
+    ----------
+    packing : Packing
+        State to scan.
+    """
     pair = coincident_pair(packing)
     if pair is not None:
         raise ValueError(coincident_message(*pair, packing))
@@ -298,7 +439,19 @@ NEAR_COINCIDENT = 1e-8
 
 def check_no_coincident(r, i, j, packing=None, dsum=None):
     """Raise ValueError if a computed contact distance array ``r`` has a zero, or (with the
-    contact diameters ``dsum``) an entry below ``NEAR_COINCIDENT * dsum``."""
+    contact diameters ``dsum``) an entry below ``NEAR_COINCIDENT * dsum``.
+
+    Parameters
+    ----------
+    r : (C,) ndarray
+        Contact distances |r_ij| [d].
+    i, j : (C,) int ndarrays
+        Pair indices of each distance.
+    packing : Packing, optional
+        Names the position in the message.
+    dsum : (C,) ndarray, optional
+        Contact distances (d_i + d_j) / 2 [d].
+    """
     if not r.size:
         return
     bound = 0.0 if dsum is None else NEAR_COINCIDENT * dsum

@@ -41,7 +41,7 @@ class RelaxStatus:
     residual : float
         max_i,alpha |F~_i^alpha| at exit [force units of the model].
     tol : float
-        The requested threshold.
+        The requested threshold [force units of the model].
     method : str
         Which loop produced it.
     """
@@ -53,6 +53,18 @@ class RelaxStatus:
     method: str = ""
 
     def raise_if_failed(self):
+        """Raise if the loop did not converge, else return this status.
+
+        Returns
+        -------
+        RelaxStatus
+            ``self``.
+
+        Raises
+        ------
+        RuntimeError
+            With the residual reached and the iteration count.
+        """
         if not self.converged:
             raise RuntimeError(
                 f"{self.method} did not converge: residual {self.residual:.3e} after "
@@ -64,7 +76,13 @@ class RelaxStatus:
 
 
 class NotConvergedError(RuntimeError):
-    """Raised when an iteration cap is hit; carries the :class:`RelaxStatus`."""
+    """Raised when an iteration cap is hit; carries the :class:`RelaxStatus`.
+
+    Parameters
+    ----------
+    status : RelaxStatus
+        The unconverged status (kept as ``.status``).
+    """
 
     def __init__(self, status: RelaxStatus):
         self.status = status
@@ -335,11 +353,11 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
         Store the tangential history (and reset opened contacts).  False probes the force
         without changing the state.
     v : ndarray (N, 3), optional
-        Velocities for the dissipative terms (default: ``packing.v``).
+        Velocities for the dissipative terms [d / t0] (default: ``packing.v``).
     dq : ndarray (N, 3), optional
-        Displacement since the last evaluation, incrementing xi_T (default: zero).
+        Displacement since the last evaluation, incrementing xi_T [d] (default: zero).
     gamma_dot, doffset : float
-        Image velocity rate and offset increment for sheared images.
+        Image velocity rate [1/t0] and offset increment [d] for sheared images.
 
     Returns
     -------
@@ -383,6 +401,10 @@ def velocity_verlet(packing, model: ContactModel, dt: float, nsteps: int, *,
 
     Parameters
     ----------
+    packing : Packing
+        State advanced in place.
+    model : ContactModel
+        Force law.
     dt : float
         Time step [t0], > 0.
     nsteps : int
@@ -439,8 +461,20 @@ def velocity_verlet(packing, model: ContactModel, dt: float, nsteps: int, *,
 class FireParams:
     """FIRE parameters of Sec. 2.3.1 (times in t0).
 
-    dt_ini = 0.01 t0, dt_max = 10 dt_ini, f_inc = 1.1, f_dec = 0.5, f_chi = 0.99,
-    chi_start = 0.1, N_min = 5.
+    Parameters
+    ----------
+    dt_ini : float
+        Initial time step [t0] (0.01).
+    dt_max : float
+        Largest time step [t0] (10 dt_ini).
+    f_inc, f_dec : float
+        Factors that grow and shrink the time step [dimensionless] (1.1, 0.5).
+    f_chi : float
+        Factor that shrinks the mixing parameter chi [dimensionless] (0.99).
+    chi_start : float
+        Mixing parameter chi after a restart [dimensionless] (0.1).
+    n_min : int
+        Uphill-free steps before the time step may grow (5).
     """
 
     dt_ini: float = 0.01
@@ -619,6 +653,10 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
 
     Parameters
     ----------
+    packing : Packing
+        State relaxed in place.
+    model : ContactModel
+        Force law.
     tol : float
         Force threshold F_Th [force units of the model], > 0.
     max_iter : int

@@ -50,7 +50,7 @@ class ContactModel:
         Tangential stiffness k_T >= 0 [same units as k_N].  ``kt == 0`` is the frictionless
         model: no tangential history and no torques are computed at all.
     kn : float
-        Normal stiffness k_N > 0 (default 1, the internal unit).
+        Normal stiffness k_N > 0 [k_N] (default 1, the internal unit).
     tangential : {"hertz", "linear"} or None
         Scaling of the tangential spring: k_T xi_N^{1/2} xi_T (Eq. 3.8) or k_T xi_T (Eq. 4.9).
         Default: "hertz" for a Hertzian normal law, "linear" for Hooke.
@@ -58,13 +58,14 @@ class ContactModel:
         Remove the component of the integrated tangential displacement along the current
         normal after each increment (second term of Eq. 3.9 / 4.10).  Default True.
     mu : float
-        Coulomb friction coefficient of Eq. (2.13); ``math.inf`` (default) means no slip, as in
-        both chapters of the thesis.
+        Coulomb friction coefficient of Eq. (2.13) [dimensionless]; ``math.inf`` (default) means
+        no slip, as in both chapters of the thesis.
     damping : {"none", "contact", "drag"}
-        Dissipation: none; contact dashpots -eta v_N, -eta v_T (Eqs. 3.7-3.8, eta in
-        force/velocity); drag -m_i eta v_i, -I_i eta omega_i (Eqs. 4.4-4.5, eta in 1/time).
+        Dissipation: none; contact dashpots -eta v_N, -eta v_T (Eqs. 3.7-3.8); drag
+        -m_i eta v_i, -I_i eta omega_i (Eqs. 4.4-4.5).
     eta : float
-        Damping coefficient (see ``damping``); ignored when ``damping == "none"``.
+        Damping coefficient: [force / velocity, i.e. (m k_N)^{1/2} d^{1/4} for Hertz] for
+        ``damping="contact"``, [1/t0] for ``damping="drag"``; ignored when ``damping == "none"``.
     """
 
     normal: str = "hertz"
@@ -128,16 +129,38 @@ class ContactModel:
         return self._static[5] or self._static[6]
 
     def params(self) -> np.ndarray:
-        """Runtime numeric parameters ``[k_N, k_T, mu, eta]`` for the kernel."""
+        """Runtime numeric parameters ``[k_N, k_T, mu, eta]`` for the kernel.
+
+        Returns
+        -------
+        (4,) float64 ndarray
+            ``[kn, kt, mu, eta]`` in the units of the fields; an infinite ``mu`` (no slip) is passed
+            as 0, which the slip-free kernels never read.
+        """
         mu = self.mu if math.isfinite(self.mu) else 0.0
         return np.array([self.kn, self.kt, mu, self.eta], dtype=np.float64)
 
     def frictionless(self) -> "ContactModel":
-        """Same normal law with k_T = 0 and no dissipation (the preparation potential, Eq. 2.16)."""
+        """Same normal law with k_T = 0 and no dissipation (the preparation potential, Eq. 2.16).
+
+        Returns
+        -------
+        ContactModel
+        """
         return ContactModel(normal=self.normal, kt=0.0, kn=self.kn)
 
     def with_(self, **changes) -> "ContactModel":
-        """Copy with some fields changed (validated again)."""
+        """Copy with some fields changed (validated again).
+
+        Parameters
+        ----------
+        **changes
+            Field names of :class:`ContactModel` and their new values (units as in the class).
+
+        Returns
+        -------
+        ContactModel
+        """
         kw = dict(normal=self.normal, kt=self.kt, kn=self.kn, tangential=self.tangential,
                   projection=self.projection, mu=self.mu, damping=self.damping, eta=self.eta)
         kw.update(changes)
@@ -146,7 +169,19 @@ class ContactModel:
 
 def thesis_hertz(kt_over_kn: float, *, damping: str = "contact") -> ContactModel:
     """The Chapter 3 model: Hertz normal, Hertz-scaled tangential spring, contact dashpots
-    with eta_D = (m k_N)^{1/2} d^{1/4} = 1 in internal units, no slip (Sec. 3.2)."""
+    with eta_D = (m k_N)^{1/2} d^{1/4} = 1 in internal units, no slip (Sec. 3.2).
+
+    Parameters
+    ----------
+    kt_over_kn : float
+        k_T / k_N [dimensionless] (Eq. 3.8), >= 0.
+    damping : {"contact", "none", "drag"}
+        Dissipation kind (see :class:`ContactModel`); Chapter 3 uses contact dashpots.
+
+    Returns
+    -------
+    ContactModel
+    """
     return ContactModel(normal="hertz", kt=kt_over_kn, damping=damping,
                         eta=1.0 if damping != "none" else 0.0)
 
@@ -154,6 +189,20 @@ def thesis_hertz(kt_over_kn: float, *, damping: str = "contact") -> ContactModel
 def thesis_harmonic(kt_over_kn: float = 1.0, *, projection: bool = True,
                     damping: str = "drag") -> ContactModel:
     """The Chapter 4 model: Hooke normal and linear tangential spring, drag
-    eta_D = (k_N/m)^{1/2} = 1 in internal units, no dashpots, no slip (Sec. 4.2)."""
+    eta_D = (k_N/m)^{1/2} = 1 in internal units, no dashpots, no slip (Sec. 4.2).
+
+    Parameters
+    ----------
+    kt_over_kn : float
+        k_T / k_N [dimensionless] (Eq. 4.9), >= 0.
+    projection : bool
+        Project the tangential history onto the tangent line (second term of Eq. 4.10).
+    damping : {"drag", "none", "contact"}
+        Dissipation kind (see :class:`ContactModel`); Chapter 4 uses drag (Eqs. 4.4-4.5).
+
+    Returns
+    -------
+    ContactModel
+    """
     return ContactModel(normal="hooke", kt=kt_over_kn, projection=projection, damping=damping,
                         eta=1.0 if damping != "none" else 0.0)

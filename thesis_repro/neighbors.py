@@ -120,7 +120,24 @@ def spatial_order(q, L, offset, width):
     sort of the Lees–Edwards-wrapped positions; stable, so ties keep the index order).
 
     Used by the integration loops to lay particle data out so that the neighbours of a grain
-    sit close to it in memory; the order is a permutation of range(N), nothing more."""
+    sit close to it in memory; the order is a permutation of range(N), nothing more.
+
+    Parameters
+    ----------
+    q : (N, 3) ndarray
+        Unwrapped generalized coordinates (x, y, l) [d]; only x and y are read.
+    L : float
+        Box side [d].
+    offset : float
+        Lees–Edwards image offset gamma L [d].
+    width : float
+        Target cell side [d].
+
+    Returns
+    -------
+    (N,) int64 ndarray
+        The permutation.
+    """
     n = q.shape[0]
     nc = max(int(np.floor(L / width)), 1)
     _, cell, count = _bin_cells(q, L, offset, nc)
@@ -133,7 +150,39 @@ def spatial_order(q, L, offset, width):
 
 @njit(cache=True)
 def rebuild_pairs(q, diam, L, offset, skin, pi, pj, xi, touch):
-    """New candidate pairs with the history of the old list carried over (matched by key)."""
+    """New candidate pairs with the history of the old list carried over (matched by key).
+
+    A candidate is a pair whose minimum-image distance (Eq. 4.13) is below
+    (d_i + d_j) / 2 + skin; a pair of the old list that was touching keeps its xi_T.
+
+    Parameters
+    ----------
+    q : (N, 3) ndarray
+        Unwrapped generalized coordinates [d].
+    diam : (N,) ndarray
+        Diameters [d].
+    L : float
+        Box side [d].
+    offset : float
+        Lees–Edwards image offset gamma L [d].
+    skin : float
+        Verlet skin [d].
+    pi, pj : (P,) int64 ndarrays
+        Old pair indices, sorted by i N + j.
+    xi : (P, 2) ndarray
+        Old tangential histories xi_T [d].
+    touch : (P,) uint8 ndarray
+        Old contact flags.
+
+    Returns
+    -------
+    pi, pj : (P', ) int64 ndarrays
+        New pairs, i < j, sorted by i N + j.
+    xi : (P', 2) ndarray
+        Carried-over histories [d] (zero for new pairs).
+    touch : (P',) uint8 ndarray
+        Carried-over contact flags.
+    """
     n = q.shape[0]
     npi, npj = _candidate_pairs(q, diam, L, offset, skin)
     m = npi.shape[0]
@@ -155,7 +204,20 @@ def rebuild_pairs(q, diam, L, offset, skin, pi, pj, xi, touch):
 @njit(cache=True, nogil=True, boundscheck=False)
 def max_disp2(q, qref):
     """max_i |r_i - r_i^ref|^2 [d^2], the largest squared displacement since the neighbour
-    build (the skin test of :func:`needs_rebuild` and of the integration loops)."""
+    build (the skin test of :func:`needs_rebuild` and of the integration loops).
+
+    Parameters
+    ----------
+    q : (N, 3) ndarray
+        Current coordinates [d]; only x and y are read.
+    qref : (N, 2) ndarray
+        Positions at the neighbour build [d].
+
+    Returns
+    -------
+    float
+        The largest squared displacement [d^2].
+    """
     dmax2 = 0.0
     for i in range(q.shape[0]):
         dx = q[i, 0] - qref[i, 0]
@@ -168,7 +230,28 @@ def max_disp2(q, qref):
 
 @njit(cache=True)
 def needs_rebuild(q, qref, L, gamma, gref, skin):
-    """True when some separation may have changed by more than the skin since the build."""
+    """True when some separation may have changed by more than the skin since the build.
+
+    The bound is 2 max_i |r_i - r_i^ref| + |gamma - gamma_ref| L: two grains each moving by the
+    largest displacement, plus the shift of the Lees–Edwards images.
+
+    Parameters
+    ----------
+    q : (N, 3) ndarray
+        Current coordinates [d].
+    qref : (N, 2) ndarray
+        Positions at the build [d].
+    L : float
+        Box side [d].
+    gamma, gref : float
+        Current strain and strain at the build [dimensionless].
+    skin : float
+        Skin used at the build [d].
+
+    Returns
+    -------
+    bool
+    """
     return 2.0 * np.sqrt(max_disp2(q, qref)) + abs(gamma - gref) * L > skin
 
 
@@ -206,6 +289,12 @@ class Contacts:
         self._skin_used = self.skin
 
     def copy(self) -> "Contacts":
+        """Deep copy of the pair list and its histories.
+
+        Returns
+        -------
+        Contacts
+        """
         c = Contacts(self.skin)
         c.pi, c.pj = self.pi.copy(), self.pj.copy()
         c.xi, c.touch = self.xi.copy(), self.touch.copy()
@@ -215,7 +304,25 @@ class Contacts:
         return c
 
     def effective_skin(self, L: float, dmax: float) -> float:
-        """Skin reduced where the box is small, so that a pair has one image within the cutoff."""
+        """Skin reduced where the box is small, so that a pair has one image within the cutoff.
+
+        Parameters
+        ----------
+        L : float
+            Box side [d].
+        dmax : float
+            Largest diameter [d].
+
+        Returns
+        -------
+        float
+            min(skin, (L/2 - dmax) / 2) [d].
+
+        Raises
+        ------
+        ValueError
+            If L <= 2 dmax (no valid minimum image).
+        """
         room = 0.5 * L - dmax
         if room <= 0:
             raise ValueError(
@@ -224,7 +331,19 @@ class Contacts:
         return min(self.skin, 0.5 * room)
 
     def rebuild(self, q, diam, L, gamma):
-        """Rebuild the pair list at the current positions, keeping live histories."""
+        """Rebuild the pair list at the current positions, keeping live histories.
+
+        Parameters
+        ----------
+        q : (N, 3) ndarray
+            Unwrapped generalized coordinates [d].
+        diam : (N,) ndarray
+            Diameters [d].
+        L : float
+            Box side [d].
+        gamma : float
+            Shear strain of the Lees–Edwards images [dimensionless].
+        """
         skin = self.effective_skin(L, float(diam.max()))
         self.pi, self.pj, self.xi, self.touch = rebuild_pairs(
             q, diam, L, gamma * L, skin, self.pi, self.pj, self.xi, self.touch)
@@ -235,17 +354,38 @@ class Contacts:
         self._skin_used = skin
 
     def ensure(self, q, diam, L, gamma):
-        """Rebuild if the list is stale (never built, box changed, or moved beyond the skin)."""
+        """Rebuild if the list is stale (never built, box changed, or moved beyond the skin).
+
+        Parameters
+        ----------
+        q : (N, 3) ndarray
+            Unwrapped generalized coordinates [d].
+        diam : (N,) ndarray
+            Diameters [d].
+        L : float
+            Box side [d].
+        gamma : float
+            Shear strain of the Lees–Edwards images [dimensionless].
+        """
         if (self.qref is None or self.Lref != L or self.qref.shape[0] != q.shape[0]
                 or needs_rebuild(q, self.qref, L, gamma, self.gref, self._skin_used)):
             self.rebuild(q, diam, L, gamma)
 
     @property
     def skin_used(self) -> float:
+        """Skin of the last build [d] (the configured skin, reduced in small boxes)."""
         return self._skin_used
 
     def touching(self):
-        """Index arrays (i, j) and xi_T of the pairs currently in contact."""
+        """Index arrays (i, j) and xi_T of the pairs currently in contact.
+
+        Returns
+        -------
+        pi, pj : int64 ndarrays
+            Pair indices of the touching pairs.
+        xi : (C, 2) ndarray
+            Their tangential histories xi_T [d].
+        """
         m = self.touch.astype(bool)
         return self.pi[m], self.pj[m], self.xi[m]
 

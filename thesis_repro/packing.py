@@ -27,7 +27,25 @@ def _as_int(name, value, *, minimum):
 
 
 def check_phi(phi, name="phi"):
-    """Validate an area fraction: a finite float in (0, 1)."""
+    """Validate an area fraction: a finite float in (0, 1).
+
+    Parameters
+    ----------
+    phi : float
+        Area fraction [dimensionless].
+    name : str
+        Argument name used in the error message.
+
+    Returns
+    -------
+    float
+        ``phi`` as a float.
+
+    Raises
+    ------
+    ValueError
+        If ``phi`` is not a finite number in (0, 1).
+    """
     try:
         phi = float(phi)
     except (TypeError, ValueError):
@@ -39,6 +57,16 @@ def check_phi(phi, name="phi"):
 
 def bidisperse_diameters(n: int) -> np.ndarray:
     """Diameters of an N-grain 50:50 mixture of d = 1 and d/1.4 (first half large) [d].
+
+    Parameters
+    ----------
+    n : int
+        Number of grains N (even, >= 2).
+
+    Returns
+    -------
+    (N,) ndarray
+        Diameters [d]: ``n // 2`` of 1, then ``n // 2`` of 1/1.4.
 
     Raises
     ------
@@ -54,7 +82,20 @@ def bidisperse_diameters(n: int) -> np.ndarray:
 
 
 def box_side(diam: np.ndarray, phi: float) -> float:
-    """Side L of the square box at area fraction phi = sum(pi d_i^2 / 4) / L^2 [d]."""
+    """Side L of the square box at area fraction phi = sum(pi d_i^2 / 4) / L^2 [d].
+
+    Parameters
+    ----------
+    diam : (N,) ndarray
+        Diameters [d].
+    phi : float
+        Area fraction [dimensionless], in (0, 1).
+
+    Returns
+    -------
+    float
+        Box side L [d].
+    """
     phi = check_phi(phi)
     return math.sqrt(float(np.sum(np.pi * diam**2 / 4.0)) / phi)
 
@@ -78,7 +119,7 @@ class Packing:
     L : float
         Box side [d].
     gamma : float
-        Accumulated shear strain; the Lees–Edwards image offset is gamma L.
+        Accumulated shear strain [dimensionless]; the Lees–Edwards image offset is gamma L.
     contacts : Contacts
         Neighbor pairs and tangential history.
     """
@@ -119,6 +160,7 @@ class Packing:
     # --- derived quantities --------------------------------------------------------------
     @property
     def n(self) -> int:
+        """Number of grains N."""
         return self.q.shape[0]
 
     @property
@@ -146,6 +188,12 @@ class Packing:
         return 2.0 * self.q[:, 2] / self.diam
 
     def copy(self) -> "Packing":
+        """Deep copy (arrays and contact history), independent of this packing.
+
+        Returns
+        -------
+        Packing
+        """
         return Packing(self.q.copy(), self.v.copy(), self.diam.copy(), self.mass.copy(),
                        self.inertia.copy(), self.L, self.gamma, self.contacts.copy())
 
@@ -154,7 +202,13 @@ class Packing:
         self.contacts.ensure(self.q, self.diam, self.L, self.gamma)
 
     def wrapped_positions(self) -> np.ndarray:
-        """Positions folded into the primary box [0, L)^2 through Lees–Edwards images."""
+        """Positions folded into the primary box [0, L)^2 through Lees–Edwards images.
+
+        Returns
+        -------
+        (N, 2) ndarray
+            Folded positions [d].
+        """
         from .geometry import wrap_positions
         return wrap_positions(self.q, self.L, self.offset)
 
@@ -168,13 +222,18 @@ def new_packing(n: int, phi: float, *, seed=None, rng: np.random.Generator | Non
     n : int
         Number of grains N (even, >= 2).
     phi : float
-        Area fraction in (0, 1).
+        Area fraction [dimensionless], in (0, 1).
     seed : int, optional
         Seed of ``numpy.random.default_rng`` (used when ``rng`` is not given).
     rng : numpy.random.Generator, optional
         Source of randomness; same seed, same packing, bit for bit.
     skin : float
         Verlet skin of the neighbor list [d].
+
+    Returns
+    -------
+    Packing
+        At rest (v = 0), gamma = 0, with an empty contact list.
     """
     diam = bidisperse_diameters(n)
     L = box_side(diam, phi)

@@ -56,12 +56,34 @@ def _check_mass(mass, n):
 
 
 def mass_vector(packing) -> np.ndarray:
-    """Diagonal of M in the order (x0, y0, l0, x1, ...): (m_i, m_i, 4 I_i/d_i^2) [m]."""
+    """Diagonal of M in the order (x0, y0, l0, x1, ...): (m_i, m_i, 4 I_i/d_i^2) [m].
+
+    Parameters
+    ----------
+    packing : Packing
+        State whose masses and moments of inertia are read.
+
+    Returns
+    -------
+    (3N,) ndarray
+        Generalized masses [m].
+    """
     return packing.gmass.ravel().copy()
 
 
 def asymmetry(J) -> float:
-    """max |J - J^T| / max |J| (0 for an exactly symmetric matrix; dimensionless)."""
+    """max |J - J^T| / max |J| (0 for an exactly symmetric matrix; dimensionless).
+
+    Parameters
+    ----------
+    J : (n, n) ndarray or scipy.sparse matrix
+        Matrix to measure (any units).
+
+    Returns
+    -------
+    float
+        Relative asymmetry [dimensionless].
+    """
     if sp.issparse(J):
         J = sp.csr_matrix(J)
         D = (J - J.T).tocsr()
@@ -84,7 +106,8 @@ class Modes:
         Eigenvalues sorted by real part [k_N d^{1/2} / m = t0^-2 with M; k_N d^{1/2} without].
         Real when J was symmetric, complex otherwise.
     R, L : ndarray (3N, 3N) or None
-        Right and left eigenvectors as columns, biorthonormal: L^H R = I.
+        Right and left eigenvectors as columns, biorthonormal: L^H R = I [units fixed by that
+        normalisation].
     method : str
         ``"eigh"`` (symmetric to round-off) or ``"eig"``.
     asymmetry : float
@@ -94,6 +117,7 @@ class Modes:
     max_imag : float
         max |Im lambda_n| (0 for eigh).
     mass : ndarray (3N,) or None
+        Diagonal of M [m]; None when J itself was decomposed.
     """
 
     lam: np.ndarray
@@ -113,11 +137,32 @@ class Modes:
             return np.where(lr >= 0, np.sqrt(np.abs(lr)), np.nan)
 
     def included(self, threshold: float = ZERO_MODE_THRESHOLD) -> np.ndarray:
-        """Mask of modes with Re lambda t0^2/m > ``threshold`` (the sum' of Eq. 3.40)."""
+        """Mask of modes with Re lambda t0^2/m > ``threshold`` (the sum' of Eq. 3.40).
+
+        Parameters
+        ----------
+        threshold : float
+            Zero-mode threshold on Re lambda [1/t0^2 with M; k_N d^{1/2} without] (default 1e-12).
+
+        Returns
+        -------
+        (3N,) bool ndarray
+        """
         return np.real(self.lam) > threshold
 
     def unit_right(self) -> np.ndarray:
-        """Right eigenvectors normalised to <R_n|R_n> = 1 (for psi and p_n, Eqs. 3.51, D.1)."""
+        """Right eigenvectors normalised to <R_n|R_n> = 1 (for psi and p_n, Eqs. 3.51, D.1).
+
+        Returns
+        -------
+        (3N, 3N) ndarray
+            Columns of unit Euclidean norm [dimensionless].
+
+        Raises
+        ------
+        ValueError
+            If the eigenvectors were not computed.
+        """
         if self.R is None:
             raise ValueError("eigenvectors were not computed (vectors=False)")
         return self.R / np.linalg.norm(self.R, axis=0)
@@ -180,12 +225,12 @@ def eigenmodes(J, mass=None, *, symmetric: bool | None = None, sym_tol: float = 
     J : (3N, 3N) array or scipy.sparse matrix
         Jacobian J = -dF~/dq (Eq. 3.20) [k_N d^{1/2}].
     mass : (3N,) array, optional
-        Diagonal of M (:func:`mass_vector`); None decomposes J itself.
+        Diagonal of M [m] (:func:`mass_vector`); None decomposes J itself.
     symmetric : bool, optional
         Force ``eigh`` (True) or ``eig`` (False); default: ``eigh`` when
         :func:`asymmetry` (J) <= ``sym_tol``.
     sym_tol : float
-        Relative asymmetry accepted as round-off (default 1e-12).
+        Relative asymmetry accepted as round-off [dimensionless] (default 1e-12).
     vectors : bool
         Compute eigenvectors (needed for psi, p_n, mode sums).
     check : bool
@@ -303,7 +348,20 @@ def _biorthonormalise(Lv, R, lam, cluster_tol: float = 1e-9):
 # --- DOS on the thesis's logarithmic bins ----------------------------------------------------
 
 def log_bin_edges(n_bins: int = N_LOG, d_omega: float = DELTA_OMEGA) -> np.ndarray:
-    """Edges omega^(s) = (2^s - 1) Delta omega, s = 0..n_bins (Sec. 3.4.1) [1/t0]."""
+    """Edges omega^(s) = (2^s - 1) Delta omega, s = 0..n_bins (Sec. 3.4.1) [1/t0].
+
+    Parameters
+    ----------
+    n_bins : int
+        Number of bins N_log (thesis: 60).
+    d_omega : float
+        Width Delta omega of the first bin [1/t0] (thesis: 8.67e-18).
+
+    Returns
+    -------
+    (n_bins + 1,) ndarray
+        Bin edges [1/t0].
+    """
     if not isinstance(n_bins, (int, np.integer)) or n_bins < 1 or n_bins > 1000:
         raise ValueError(f"n_bins must be an integer in [1, 1000], got {n_bins!r}")
     if not (math.isfinite(d_omega) and d_omega > 0):
@@ -313,7 +371,18 @@ def log_bin_edges(n_bins: int = N_LOG, d_omega: float = DELTA_OMEGA) -> np.ndarr
 
 
 def bin_centers(edges: np.ndarray) -> np.ndarray:
-    """Geometric centres sqrt(omega^(s) omega^(s+1)) (arithmetic for the first bin from 0)."""
+    """Geometric centres sqrt(omega^(s) omega^(s+1)) (arithmetic for the first bin from 0).
+
+    Parameters
+    ----------
+    edges : (n + 1,) ndarray
+        Bin edges [1/t0].
+
+    Returns
+    -------
+    (n,) ndarray
+        Bin centres [1/t0].
+    """
     lo, hi = edges[:-1], edges[1:]
     return np.where(lo > 0, np.sqrt(lo * np.where(lo > 0, hi, 1.0)), 0.5 * hi)
 
@@ -355,7 +424,22 @@ def density_of_states(omegas, n_modes, edges=None):
 
 def binned_average(omegas, values, edges=None) -> np.ndarray:
     """Conditional average sum_n v_n delta(omega - omega_n) / sum_n delta(omega - omega_n)
-    on the log bins (Eqs. 3.53-3.54, D.2); 0 in empty bins, as in the thesis."""
+    on the log bins (Eqs. 3.53-3.54, D.2); 0 in empty bins, as in the thesis.
+
+    Parameters
+    ----------
+    omegas : 1-D array or list of 1-D arrays
+        Frequencies of the included modes of each sample [1/t0].
+    values : 1-D array or list of 1-D arrays
+        The per-mode quantity v_n (psi^T, psi^R, p_n; dimensionless), same shapes as ``omegas``.
+    edges : array, optional
+        Bin edges [1/t0] (default :func:`log_bin_edges`).
+
+    Returns
+    -------
+    (n_bins,) ndarray
+        Average of v in each bin (units of ``values``).
+    """
     edges = log_bin_edges() if edges is None else check_edges(edges)
     om = _collect(omegas)
     va = _collect(values)
@@ -372,7 +456,18 @@ def binned_average(omegas, values, edges=None) -> np.ndarray:
 
 def participation_fractions(R) -> tuple[np.ndarray, np.ndarray]:
     """psi_n^T and psi_n^R of Eqs. (3.51)-(3.52) from right eigenvectors (columns, order
-    x0, y0, l0, ...), each normalised to unit norm first (dimensionless)."""
+    x0, y0, l0, ...), each normalised to unit norm first (dimensionless).
+
+    Parameters
+    ----------
+    R : (3N, M) ndarray
+        Right eigenvectors as columns.
+
+    Returns
+    -------
+    psi_t, psi_r : (M,) ndarrays
+        Translational and rotational fractions [dimensionless], psi_t + psi_r = 1.
+    """
     R = check_finite("R", np.asarray(R))
     if R.ndim != 2 or R.shape[0] % 3:
         raise ValueError(f"R must have 3N rows, got shape {R.shape}")
@@ -385,7 +480,18 @@ def participation_fractions(R) -> tuple[np.ndarray, np.ndarray]:
 
 def participation_ratio(R) -> np.ndarray:
     """p_n = (sum_i |R_n,i|^2)^2 / (N sum_i |R_n,i|^4) of Eq. (D.1), |R_n,i| the 3-vector norm
-    of grain i's block (1/N for a mode on one grain, ~1 for an extended mode)."""
+    of grain i's block (1/N for a mode on one grain, ~1 for an extended mode).
+
+    Parameters
+    ----------
+    R : (3N, M) ndarray
+        Right eigenvectors as columns.
+
+    Returns
+    -------
+    (M,) ndarray
+        Participation ratios [dimensionless].
+    """
     R = check_finite("R", np.asarray(R))
     if R.ndim != 2 or R.shape[0] % 3:
         raise ValueError(f"R must have 3N rows, got shape {R.shape}")
@@ -398,11 +504,24 @@ def participation_ratio(R) -> np.ndarray:
 class Spectrum:
     """Per-sample spectral summary used by the chapter (plain arrays).
 
-    omega : frequencies of all 3N modes [1/t0] (NaN where Re lambda < 0)
-    lam : eigenvalues of M^{-1}J [1/t0^2]
-    included : mask of modes with lambda t0^2/m > 1e-12
-    psi_t, psi_r : Eqs. (3.51)-(3.52); p : Eq. (D.1)
-    residual, asymmetry, method, max_imag : diagnostics of :func:`eigenmodes`
+    Attributes
+    ----------
+    omega : (3N,) ndarray
+        Frequencies of all modes [1/t0] (NaN where Re lambda < 0).
+    lam : (3N,) ndarray
+        Eigenvalues of M^{-1} J [1/t0^2].
+    included : (3N,) bool ndarray
+        Modes with lambda t0^2/m > 1e-12 (the sum' of Eq. 3.40).
+    psi_t, psi_r : (3N,) ndarrays
+        Participation fractions of Eqs. (3.51)-(3.52) [dimensionless].
+    p : (3N,) ndarray
+        Participation ratio of Eq. (D.1) [dimensionless].
+    residual, asymmetry : float
+        Eigen-residual and relative asymmetry of J (see :func:`eigenmodes`) [dimensionless].
+    method : str
+        ``"eigh"`` or ``"eig"``.
+    max_imag : float
+        max |Im lambda_n| [1/t0^2].
     """
 
     omega: np.ndarray
@@ -446,11 +565,20 @@ def spectrum(J, mass, *, threshold: float = ZERO_MODE_THRESHOLD, sym_tol: float 
 
     Parameters
     ----------
-    J : (3N, 3N) matrix (dense or sparse); mass : (3N,) diagonal of M
+    J : (3N, 3N) ndarray or scipy.sparse matrix
+        Jacobian J = -dF~/dq (Eq. 3.20) [k_N d^{1/2}].
+    mass : (3N,) ndarray
+        Diagonal of M [m] (:func:`mass_vector`).
+    threshold : float
+        Zero-mode threshold on lambda [1/t0^2] (default 1e-12, Sec. 3.4.1).
+    sym_tol : float
+        Relative asymmetry accepted as round-off [dimensionless] (see :func:`eigenmodes`).
     keep : (3N,) bool, optional
         Decompose only the block of these dof (rattlers removed, or the 2N translational dof
         of a frictionless packing); psi and p_n are evaluated on the eigenvectors embedded back
         into the 3N dof (zeros elsewhere), so p_n keeps the 1/N scale of Eq. (D.1).
+    keep_vectors : bool
+        Also return the :class:`Modes` (with left vectors).
     expected_zero_modes : int, optional
         Number of zero modes (lambda t0^2/m <= ``threshold``) a jammed packing has in the
         decomposed block: 2 (the translations, App. A) once the rattlers are removed with

@@ -16,7 +16,18 @@ from .guards import check_packing
 
 
 def touching_pairs(packing) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs (i < j) whose minimum-image distance is below (d_i + d_j)/2, i.e. xi_N > 0."""
+    """Pairs (i < j) whose minimum-image distance is below (d_i + d_j)/2, i.e. xi_N > 0.
+
+    Parameters
+    ----------
+    packing : Packing
+        State to scan (its neighbor list is brought up to date).
+
+    Returns
+    -------
+    pi, pj : int64 ndarrays
+        Indices of the touching pairs.
+    """
     check_packing(packing)          # a NaN grain would silently have no contacts
     packing.ensure_contacts()
     c = packing.contacts
@@ -31,7 +42,20 @@ def touching_pairs(packing) -> tuple[np.ndarray, np.ndarray]:
 
 def coordination(packing, active=None) -> np.ndarray:
     """Z_i: number of touching partners of each grain among the ``active`` ones (default all);
-    inactive grains get Z = 0."""
+    inactive grains get Z = 0.
+
+    Parameters
+    ----------
+    packing : Packing
+        State to scan.
+    active : (N,) bool ndarray, optional
+        Grains still in the backbone.
+
+    Returns
+    -------
+    (N,) int ndarray
+        Contact numbers Z_i.
+    """
     n = packing.n
     pi, pj = touching_pairs(packing)
     act = np.ones(n, bool) if active is None else np.asarray(active, bool)
@@ -43,8 +67,19 @@ def coordination(packing, active=None) -> np.ndarray:
 
 @dataclass
 class RattlerResult:
-    """rattler : bool mask (N,); passes : number of removal passes until converged;
-    removed_per_pass : rattlers newly found in each pass; z : final Z_i of the backbone."""
+    """Outcome of the iterated rattler removal (App. D.1).
+
+    Attributes
+    ----------
+    rattler : (N,) bool ndarray
+        True for rattlers.
+    passes : int
+        Removal passes until the set stopped changing.
+    removed_per_pass : list of int
+        Rattlers newly found in each pass.
+    z : (N,) int ndarray
+        Final contact numbers Z_i of the backbone (0 for rattlers).
+    """
 
     rattler: np.ndarray
     passes: int
@@ -53,10 +88,16 @@ class RattlerResult:
 
     @property
     def count(self) -> int:
+        """Number of rattlers."""
         return int(self.rattler.sum())
 
     def dof_mask(self) -> np.ndarray:
-        """(3N,) mask of the degrees of freedom of non-rattlers (order x0, y0, l0, ...)."""
+        """(3N,) mask of the degrees of freedom of non-rattlers (order x0, y0, l0, ...).
+
+        Returns
+        -------
+        (3N,) bool ndarray
+        """
         return np.repeat(~self.rattler, 3)
 
 
@@ -67,6 +108,7 @@ def find_rattlers(packing, z_th: int = 2, *, max_passes: int | None = None,
     Parameters
     ----------
     packing : Packing
+        State to analyse.
     z_th : int
         Z_Th >= 0; grains with Z_i <= Z_Th are rattlers (thesis: 2).
     max_passes : int, optional
@@ -74,6 +116,10 @@ def find_rattlers(packing, z_th: int = 2, *, max_passes: int | None = None,
     pairs : (pi, pj) index arrays, optional
         The contacts to count (default :func:`touching_pairs`), e.g. only those carrying a
         force above the force-balance noise.
+
+    Returns
+    -------
+    RattlerResult
 
     Raises
     ------

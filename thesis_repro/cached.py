@@ -102,7 +102,26 @@ class _Encoder:
 
 
 def encode(value) -> tuple[dict, object]:
-    """``(arrays, tree)`` of a value (module docstring); raises ValueError for what is not stored."""
+    """``(arrays, tree)`` of a value (module docstring); raises ValueError for what is not stored.
+
+    Parameters
+    ----------
+    value : object
+        Numbers, strings, None, arrays, packings, lists, tuples, dicts, and dataclasses or
+        namedtuples of the package, nested.
+
+    Returns
+    -------
+    arrays : dict of str -> ndarray
+        The arrays, stored in the npz.
+    tree : object
+        JSON-able structure that refers to them.
+
+    Raises
+    ------
+    ValueError
+        For a value the encoding does not cover.
+    """
     enc = _Encoder()
     tree = enc(value)
     return enc.arrays, tree
@@ -119,7 +138,25 @@ def _class(path: str):
 
 
 def decode(tree, arrays):
-    """Inverse of :func:`encode`."""
+    """Inverse of :func:`encode`.
+
+    Parameters
+    ----------
+    tree : object
+        The JSON structure written by :func:`encode`.
+    arrays : mapping of str -> ndarray
+        The stored arrays.
+
+    Returns
+    -------
+    object
+        The value.
+
+    Raises
+    ------
+    ValueError
+        For a malformed tree or a class outside the package.
+    """
     if tree is None or isinstance(tree, (bool, int, float, str)):
         return tree
     if isinstance(tree, list):
@@ -169,6 +206,8 @@ def cached(name: str, params: dict, fn, *args, store: Store | None = None, statu
         (:func:`thesis_repro.store.canonical`).  The key is their hash.
     fn : callable
         The computation; its return value must be encodable (module docstring).
+    *args, **kwargs
+        Passed to ``fn`` (not part of the key: ``params`` must determine the value).
     store : Store, optional
         Default ``Store()`` (``THESIS_REPRO_RESULTS`` or ``./results``).
     status : callable, optional

@@ -115,6 +115,18 @@ class CorruptRecordWarning(UserWarning):
 def canonical(obj):
     """JSON-able canonical form of a parameter value (see module docstring).
 
+    Parameters
+    ----------
+    obj : object
+        A parameter value: None, bool, int, float, str, a dataclass instance, or lists, tuples
+        and str-keyed dicts of them.
+
+    Returns
+    -------
+    object
+        Its canonical form: numpy scalars as Python numbers, tuples as lists, non-finite floats
+        as "nan"/"inf"/"-inf", dataclasses as dicts of their init fields with ``__type__``.
+
     Raises
     ------
     ValueError
@@ -152,7 +164,23 @@ def canonical(obj):
 
 def check_name(name: str) -> str:
     """Validate a unit name (folder name): letters, digits, ``_ - .``, not starting with '.' or
-    '_' (folders starting with '_' hold the command's own files: ``_validation``, ``_bench``)."""
+    '_' (folders starting with '_' hold the command's own files: ``_validation``, ``_bench``).
+
+    Parameters
+    ----------
+    name : str
+        Unit name to check.
+
+    Returns
+    -------
+    str
+        ``name`` itself.
+
+    Raises
+    ------
+    ValueError
+        If the name has other characters or starts with '.' or '_'.
+    """
     if not isinstance(name, str) or not name or name[0] in "._" or set(name) - _NAME_OK:
         raise ValueError(f"unit name must be a non-empty str of letters, digits, '_', '-', '.' "
                          f"not starting with '.' or '_', got {name!r}")
@@ -160,7 +188,20 @@ def check_name(name: str) -> str:
 
 
 def unit_key(name: str, params: dict) -> str:
-    """Hash of the canonical parameters: first 24 hex digits of SHA-256 (module docstring)."""
+    """Hash of the canonical parameters: first 24 hex digits of SHA-256 (module docstring).
+
+    Parameters
+    ----------
+    name : str
+        Unit name (folder).
+    params : dict
+        Parameters of the unit, JSON-able (:func:`canonical`).
+
+    Returns
+    -------
+    str
+        24 lowercase hex digits.
+    """
     check_name(name)
     if not isinstance(params, dict):
         raise ValueError(f"params must be a dict, got {type(params).__name__}")
@@ -193,7 +234,13 @@ def _git_commit() -> str | None:
 
 
 def provenance() -> dict:
-    """Versions (package, python, numpy, scipy, numba), git commit and host; cached per process."""
+    """Versions (package, python, numpy, scipy, numba), git commit and host; cached per process.
+
+    Returns
+    -------
+    dict
+        ``versions`` (module -> version string or None), ``git_commit`` (or None) and ``host``.
+    """
     global _PROVENANCE
     if _PROVENANCE is None:
         from . import __version__
@@ -218,9 +265,11 @@ class Record:
     Attributes
     ----------
     name, key : str
+        Unit name and record key (:func:`unit_key`).
     params : dict
         Canonical parameters.
     arrays : dict of str -> ndarray
+        The stored arrays (``record["x"]`` reads one).
     meta : dict
         The whole sidecar (module docstring); ``scalars``, ``status``, ``wall_time_s`` are
         shortcuts into it.
@@ -234,14 +283,17 @@ class Record:
 
     @property
     def scalars(self) -> dict:
+        """Small JSON results of the unit (``meta["scalars"]``)."""
         return self.meta.get("scalars", {})
 
     @property
     def status(self) -> dict:
+        """Convergence status of the unit (``meta["status"]``)."""
         return self.meta.get("status", {})
 
     @property
     def wall_time_s(self) -> float | None:
+        """Compute time of the unit [s], or None when not recorded."""
         return self.meta.get("wall_time_s")
 
     def __getitem__(self, item):
@@ -250,7 +302,17 @@ class Record:
 
 @dataclass
 class UnitResult:
-    """What a unit computation returns: arrays, small JSON scalars and a convergence status."""
+    """What a unit computation returns: arrays, small JSON scalars and a convergence status.
+
+    Attributes
+    ----------
+    arrays : dict of str -> array_like
+        Numeric arrays stored in the npz.
+    scalars : dict
+        Small JSON-able results stored in the sidecar.
+    status : dict
+        Convergence status (e.g. ``converged``, ``residual``, ``iterations``).
+    """
 
     arrays: dict = field(default_factory=dict)
     scalars: dict = field(default_factory=dict)
@@ -258,7 +320,22 @@ class UnitResult:
 
 
 def as_unit_result(value) -> UnitResult:
-    """Accept a :class:`UnitResult`, a dict of arrays, or ``(arrays, scalars[, status])``."""
+    """Accept a :class:`UnitResult`, a dict of arrays, or ``(arrays, scalars[, status])``.
+
+    Parameters
+    ----------
+    value : UnitResult, dict or tuple
+        What a unit function returned.
+
+    Returns
+    -------
+    UnitResult
+
+    Raises
+    ------
+    ValueError
+        For any other shape of value.
+    """
     if isinstance(value, UnitResult):
         return value
     if isinstance(value, dict):
@@ -294,19 +371,40 @@ def _atomic_write_bytes(path: Path, data: bytes):
 
 
 def meta_digest(meta: dict) -> str:
-    """SHA-256 of the sidecar's values without ``meta_sha256`` (module docstring)."""
+    """SHA-256 of the sidecar's values without ``meta_sha256`` (module docstring).
+
+    Parameters
+    ----------
+    meta : dict
+        The sidecar.
+
+    Returns
+    -------
+    str
+        64 hex digits.
+    """
     body = {k: v for k, v in meta.items() if k != "meta_sha256"}
     text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
 def default_root() -> Path:
-    """``THESIS_REPRO_RESULTS`` or ``./results``."""
+    """``THESIS_REPRO_RESULTS`` or ``./results``.
+
+    Returns
+    -------
+    pathlib.Path
+    """
     return Path(os.environ.get("THESIS_REPRO_RESULTS", "results"))
 
 
 def compute_enabled() -> bool:
-    """False when ``THESIS_REPRO_NO_COMPUTE`` is set to a true value (1, yes, true)."""
+    """False when ``THESIS_REPRO_NO_COMPUTE`` is set to a true value (1, yes, true).
+
+    Returns
+    -------
+    bool
+    """
     return os.environ.get("THESIS_REPRO_NO_COMPUTE", "").strip().lower() not in ("1", "yes", "true")
 
 
@@ -330,6 +428,19 @@ class Store:
 
     # paths ----------------------------------------------------------------------------------
     def paths(self, name: str, key: str) -> tuple[Path, Path]:
+        """Paths of the npz and the JSON sidecar of one record.
+
+        Parameters
+        ----------
+        name : str
+            Unit name (folder).
+        key : str
+            Record key (:func:`unit_key`).
+
+        Returns
+        -------
+        npz, sidecar : pathlib.Path
+        """
         d = self.root / check_name(name)
         return d / f"{key}.npz", d / f"{key}.json"
 
@@ -353,6 +464,11 @@ class Store:
             Compute time of the unit [s].
         cpu_time_s : float, optional
             CPU time of the process that computed the unit [s] (``time.process_time``).
+
+        Returns
+        -------
+        Record
+            The record as written.
         """
         key = unit_key(name, params)
         arrays = {} if arrays is None else dict(arrays)
@@ -392,7 +508,20 @@ class Store:
 
     # read -----------------------------------------------------------------------------------
     def verify(self, name: str, key: str) -> tuple[bool, str]:
-        """Check one record: ``(True, "ok")``, ``(False, "missing")`` or ``(False, reason)``."""
+        """Check one record: ``(True, "ok")``, ``(False, "missing")`` or ``(False, reason)``.
+
+        Parameters
+        ----------
+        name : str
+            Unit name (folder).
+        key : str
+            Record key (:func:`unit_key`).
+
+        Returns
+        -------
+        ok : bool
+        reason : str
+        """
         ok, reason, _ = self._read(name, key)
         return ok, reason
 
@@ -462,13 +591,38 @@ class Store:
         return new
 
     def lookup(self, name: str, params: dict) -> tuple[Record | None, str]:
-        """``(record, "ok")``, ``(None, "missing")`` or ``(None, reason)`` for a corrupt one."""
+        """``(record, "ok")``, ``(None, "missing")`` or ``(None, reason)`` for a corrupt one.
+
+        Parameters
+        ----------
+        name : str
+            Unit name (folder).
+        params : dict
+            Parameters of the unit, JSON-able (:func:`canonical`).
+
+        Returns
+        -------
+        record : Record or None
+        reason : str
+        """
         key = unit_key(name, params)
         ok, reason, rec = self._read(name, key)
         return (rec if ok else None), reason
 
     def load(self, name: str, params: dict) -> Record | None:
-        """The valid record of ``(name, params)`` or None (missing or corrupt; corrupt warns)."""
+        """The valid record of ``(name, params)`` or None (missing or corrupt; corrupt warns).
+
+        Parameters
+        ----------
+        name : str
+            Unit name (folder).
+        params : dict
+            Parameters of the unit, JSON-able (:func:`canonical`).
+
+        Returns
+        -------
+        Record or None
+        """
         key = unit_key(name, params)
         ok, reason, rec = self._read(name, key)
         if ok:
@@ -479,7 +633,19 @@ class Store:
         return None
 
     def has(self, name: str, params: dict) -> bool:
-        """True if a valid record exists (checksum verified)."""
+        """True if a valid record exists (checksum verified).
+
+        Parameters
+        ----------
+        name : str
+            Unit name (folder).
+        params : dict
+            Parameters of the unit, JSON-able (:func:`canonical`).
+
+        Returns
+        -------
+        bool
+        """
         return self.verify(name, unit_key(name, params))[0]
 
     def get_or_compute(self, name: str, params: dict, fn, *args, **kwargs) -> Record:
@@ -487,6 +653,21 @@ class Store:
 
         ``fn`` returns a :class:`UnitResult`, a dict of arrays, or ``(arrays, scalars[,
         status])``; its wall time is recorded.  A corrupt record is recomputed.
+
+        Parameters
+        ----------
+        name : str
+            Unit name (folder).
+        params : dict
+            Parameters of the unit, JSON-able (:func:`canonical`).
+        fn : callable
+            The unit computation, called as ``fn(params, *args, **kwargs)``.
+        *args, **kwargs
+            Passed to ``fn`` (not part of the key: they must not change the result).
+
+        Returns
+        -------
+        Record
 
         Raises
         ------
@@ -516,18 +697,43 @@ class Store:
                          wall_time_s=wall, cpu_time_s=cpu)
 
     def keys(self, name: str) -> list[str]:
-        """Keys of the sidecars present under ``name`` (not verified)."""
+        """Keys of the sidecars present under ``name`` (not verified).
+
+        Parameters
+        ----------
+        name : str
+            Unit name (folder).
+
+        Returns
+        -------
+        list of str
+        """
         d = self.root / check_name(name)
         return sorted(p.stem for p in d.glob("*.json")) if d.is_dir() else []
 
     def names(self) -> list[str]:
-        """Unit names present in the store."""
+        """Unit names present in the store.
+
+        Returns
+        -------
+        list of str
+        """
         if not self.root.is_dir():
             return []
         return sorted(p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(("_", ".")))
 
     def records(self, name: str):
-        """Iterate over the valid records of ``name`` (corrupt ones warn and are skipped)."""
+        """Iterate over the valid records of ``name`` (corrupt ones warn and are skipped).
+
+        Parameters
+        ----------
+        name : str
+            Unit name (folder).
+
+        Yields
+        ------
+        Record
+        """
         for key in self.keys(name):
             ok, reason, rec = self._read(name, key)
             if ok:
@@ -537,7 +743,13 @@ class Store:
                               stacklevel=2)
 
     def clean(self) -> int:
-        """Remove stray temporary files left by killed writers; returns how many."""
+        """Remove stray temporary files left by killed writers.
+
+        Returns
+        -------
+        int
+            How many files were removed.
+        """
         n = 0
         if self.root.is_dir():
             for p in self.root.rglob(".tmp-*"):
@@ -556,6 +768,18 @@ def packing_arrays(packing, prefix: str = "") -> dict:
     """Arrays that restore a :class:`~thesis_repro.Packing` exactly, including xi_T histories.
 
     Keys (with ``prefix``): q, v, diam, mass, inertia, L, gamma, pi, pj, xi, touch, skin.
+
+    Parameters
+    ----------
+    packing : Packing
+        State to serialise.
+    prefix : str
+        Prepended to every key (several packings in one record).
+
+    Returns
+    -------
+    dict of str -> ndarray
+        Lengths in [d], velocities in [d / t0], masses in [m], inertia in [m d^2].
     """
     c = packing.contacts
     return {f"{prefix}q": packing.q, f"{prefix}v": packing.v, f"{prefix}diam": packing.diam,
@@ -567,7 +791,19 @@ def packing_arrays(packing, prefix: str = "") -> dict:
 
 def packing_from_arrays(arrays, prefix: str = ""):
     """Inverse of :func:`packing_arrays`; the neighbor list is rebuilt on first use, keeping the
-    stored tangential histories of the touching pairs."""
+    stored tangential histories of the touching pairs.
+
+    Parameters
+    ----------
+    arrays : mapping of str -> ndarray
+        As written by :func:`packing_arrays` (e.g. ``Record.arrays``).
+    prefix : str
+        The prefix used when writing.
+
+    Returns
+    -------
+    Packing
+    """
     from .neighbors import Contacts
     from .packing import Packing
     a = {k[len(prefix):]: arrays[k] for k in arrays if k.startswith(prefix)}

@@ -62,6 +62,16 @@ def grid(**axes) -> list[dict]:
     A scalar is an axis of length 1.  ``grid(seed=range(2), phi=[0.84, 0.9], kt=1e-4)`` ->
     4 dicts.
 
+    Parameters
+    ----------
+    **axes
+        Parameter name -> iterable of values (or a scalar); units those of the parameter.
+
+    Returns
+    -------
+    list of dict
+        One parameter point per combination.
+
     Raises
     ------
     ValueError
@@ -95,7 +105,18 @@ class _InlineExecutor(cf.Executor):
 
 
 def default_workers() -> int:
-    """``THESIS_REPRO_WORKERS`` or ``os.cpu_count()``."""
+    """``THESIS_REPRO_WORKERS`` or ``os.cpu_count()``.
+
+    Returns
+    -------
+    int
+        Number of local worker processes, >= 1.
+
+    Raises
+    ------
+    ValueError
+        If ``THESIS_REPRO_WORKERS`` is not an integer >= 1.
+    """
     w = os.environ.get("THESIS_REPRO_WORKERS")
     if w:
         try:
@@ -131,16 +152,24 @@ class ExecutorFactory:
 
     @property
     def kind(self) -> str:
+        """``"inline"``, ``"process-pool(n)"`` or ``"dask(address)"`` (recorded with the sweep)."""
         if self.scheduler:
             return f"dask({self.scheduler})"
         return "inline" if self.workers == 1 else f"process-pool({self.workers})"
 
     @property
     def rebuildable(self) -> bool:
+        """True for a local process pool, which is rebuilt after a worker dies."""
         return not self.scheduler and self.workers > 1
 
     def window(self) -> int:
-        """How many units to keep in flight."""
+        """How many units to keep in flight.
+
+        Returns
+        -------
+        int
+            The worker count (twice the dask threads for a dask cluster).
+        """
         if self._client is not None:
             try:
                 n = sum(w.get("nthreads", 1) for w in self._client.scheduler_info()["workers"].values())
@@ -150,6 +179,12 @@ class ExecutorFactory:
         return self.workers
 
     def new(self) -> cf.Executor:
+        """A fresh executor: inline for one worker, a process pool, or a dask executor.
+
+        Returns
+        -------
+        concurrent.futures.Executor
+        """
         if self.scheduler:
             return self._dask_executor()
         if self.workers == 1:
@@ -175,6 +210,7 @@ class ExecutorFactory:
         return self._client.get_executor()
 
     def close(self):
+        """Close the dask client and local cluster, if any."""
         if self._client is not None:
             self._client.close()
             self._client = None
@@ -184,7 +220,19 @@ class ExecutorFactory:
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None) -> ExecutorFactory:
-    """An :class:`ExecutorFactory` (use as ``run_sweep(..., executor=make_executor(2))``)."""
+    """An :class:`ExecutorFactory` (use as ``run_sweep(..., executor=make_executor(2))``).
+
+    Parameters
+    ----------
+    workers : int, optional
+        Local worker processes (>= 1); default :func:`default_workers`.
+    scheduler : str, optional
+        Dask scheduler address, scheduler JSON file or ``"local"`` (see :class:`ExecutorFactory`).
+
+    Returns
+    -------
+    ExecutorFactory
+    """
     return ExecutorFactory(workers, scheduler)
 
 
@@ -193,7 +241,21 @@ def make_executor(workers: int | None = None, scheduler: str | None = None) -> E
 # --------------------------------------------------------------------------------------------
 @dataclass
 class UnitFailure:
-    """A unit that raised or whose worker died."""
+    """A unit that raised or whose worker died.
+
+    Attributes
+    ----------
+    params : dict
+        The unit's parameters.
+    key : str
+        Its record key.
+    error : str
+        Exception type name.
+    message : str
+        Exception message.
+    traceback : str
+        Formatted traceback ("" when the worker died).
+    """
 
     params: dict
     key: str
@@ -216,8 +278,11 @@ class SweepResult:
     computed, cached : int
         Units computed in this call / served from the store.
     failures : list of UnitFailure
+        The units that raised or whose worker died.
     wall_time_s : float
+        Wall time of the sweep [s].
     executor : str
+        :attr:`ExecutorFactory.kind` of the executor used.
     """
 
     records: list
@@ -229,10 +294,17 @@ class SweepResult:
 
     @property
     def ok(self) -> bool:
+        """True when no unit failed."""
         return not self.failures
 
     def raise_on_failure(self):
-        """Raise RuntimeError listing the failed units (one line each)."""
+        """Raise RuntimeError listing the failed units (one line each).
+
+        Returns
+        -------
+        SweepResult
+            ``self`` when nothing failed.
+        """
         if self.failures:
             lines = "\n".join(str(f) for f in self.failures)
             raise RuntimeError(f"{len(self.failures)} of {len(self.records)} units failed:\n{lines}")
@@ -247,7 +319,17 @@ def _timed_call(fn, params):
 
 
 def progress_enabled(progress=None) -> bool:
-    """Progress bar on? ``None`` = auto: stderr is a terminal and ``CI`` is not set."""
+    """Progress bar on? ``None`` = auto: stderr is a terminal and ``CI`` is not set.
+
+    Parameters
+    ----------
+    progress : bool, optional
+        Forced on or off; None decides automatically.
+
+    Returns
+    -------
+    bool
+    """
     if progress is not None:
         return bool(progress)
     return sys.stderr.isatty() and not os.environ.get("CI")
@@ -276,6 +358,8 @@ def run_sweep(fn, points, *, name: str, store: Store | None = None, executor=Non
         See :class:`ExecutorFactory` (ignored if ``executor`` is given).
     progress : bool, optional
         Force the progress bar on/off; default auto (:func:`progress_enabled`).
+    desc : str, optional
+        Label of the progress bar (default ``name``).
 
     Returns
     -------
@@ -427,6 +511,11 @@ def demo_unit(params: dict) -> UnitResult:
     params : dict
         ``seed`` (int), ``n`` (int >= 1); optional ``fail`` (raise ValueError), ``die``
         (terminate the worker process with ``os._exit(3)``), ``sleep`` [s].
+
+    Returns
+    -------
+    UnitResult
+        ``arrays["eigenvalues"]`` (ascending), ``scalars["trace"]`` and a converged status.
     """
     if params.get("sleep"):
         time.sleep(float(params["sleep"]))

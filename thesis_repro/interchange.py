@@ -88,10 +88,22 @@ class InterchangeError(ValueError):
 class Imported:
     """A packing read from a file.
 
-    packing : Packing in the file's units; format : one of :data:`FORMATS`; path : the file;
-    frame : frame index (dump, GSD) or None; step : LAMMPS timestep / GSD step, if any;
-    history : whether the tangential history xi_T came from the file (else xi_T = 0);
-    assumptions : one sentence per quantity that the file did not hold and was assumed.
+    Attributes
+    ----------
+    packing : Packing
+        The state, in the file's units.
+    format : str
+        One of :data:`FORMATS`.
+    path : str
+        The file.
+    frame : int or None
+        Frame index (dump, GSD) or None.
+    step : int or None
+        LAMMPS timestep / GSD step, if any.
+    history : bool
+        Whether the tangential history xi_T came from the file (else xi_T = 0).
+    assumptions : list of str
+        One sentence per quantity that the file did not hold and was assumed.
     """
 
     packing: Packing
@@ -112,11 +124,12 @@ def fold_into_cell(q, L, offset):
     Parameters
     ----------
     q : (N, 2) or (N, 3) array
-        Unwrapped positions [length] (extra columns ignored).
+        Unwrapped positions [length unit of the file, d for the package] (extra columns
+        ignored).
     L : float
-        Box side [length].
+        Box side [same length unit].
     offset : float
-        Lees–Edwards offset gamma L = LAMMPS tilt xy [length].
+        Lees–Edwards offset gamma L = LAMMPS tilt xy [same length unit].
 
     Returns
     -------
@@ -223,7 +236,9 @@ def write_lammps_data(packing: Packing, path, *, wrap: bool = True) -> Path:
     Parameters
     ----------
     packing : Packing
+        State to write.
     path : str or Path
+        Output file.
     wrap : bool
         Fold positions into the cell with image flags (default) or write q as it is (image flags
         0; LAMMPS folds on reading).
@@ -283,8 +298,14 @@ def read_lammps_data(path, *, unwrap: bool = False) -> Imported:
     Parameters
     ----------
     path : str or Path
+        LAMMPS data file.
     unwrap : bool
         Add the image flags to the positions (default: positions as written).
+
+    Returns
+    -------
+    Imported
+        The packing (in the file's units) with what was assumed.
 
     Raises
     ------
@@ -415,6 +436,24 @@ def write_lammps_dump(packing: Packing, path, *, step: int = 0, append: bool = F
     LAMMPS itself has no rotation angle for spheres).  The tangential history is not written
     (the format has no per-contact data).  ``append`` adds a frame to an existing file
     (not atomic); otherwise the file is written atomically.
+
+    Parameters
+    ----------
+    packing : Packing
+        State to write.
+    path : str or Path
+        Output file.
+    step : int
+        LAMMPS timestep written in the header.
+    append : bool
+        Add a frame to an existing file.
+    wrap : bool
+        Fold positions into the cell with image flags (default) or write q as it is.
+
+    Returns
+    -------
+    Path
+        The file written.
     """
     _check_packing(packing)
     p = packing
@@ -458,10 +497,17 @@ def read_lammps_dump(path, *, frame: int = -1, unwrap: bool = False) -> Imported
 
     Parameters
     ----------
+    path : str or Path
+        LAMMPS dump file.
     frame : int
         Index of the frame (Python convention; -1 = last).
     unwrap : bool
         Add image flags (``ix iy``) to ``x y`` positions.
+
+    Returns
+    -------
+    Imported
+        The packing (in the file's units) with what was assumed.
     """
     path = Path(path)
     try:
@@ -595,6 +641,22 @@ def write_gsd(packing: Packing, path, *, step: int = 0, append: bool = False) ->
     image flags; diameter; mass; moment_inertia (0, 0, I); orientation quaternion
     (cos theta/2, 0, 0, sin theta/2) with theta = 2 l / d; velocity; typeid by diameter.  These
     are float32 (the schema's type).  ``append`` adds a frame to an existing file.
+
+    Parameters
+    ----------
+    packing : Packing
+        State to write.
+    path : str or Path
+        Output file.
+    step : int
+        GSD step of the frame.
+    append : bool
+        Add a frame to an existing file.
+
+    Returns
+    -------
+    Path
+        The file written.
     """
     _check_packing(packing)
     from .store import packing_arrays
@@ -656,6 +718,20 @@ def read_gsd(path, *, frame: int = -1, unwrap: bool = False) -> Imported:
     diameters, masses, moments of inertia (0 -> m d^2 / 8), orientations (theta = 2 atan2(q_z,
     q_w), l = d theta / 2) and velocities come from HOOMD's float32 fields (see the module
     docstring for what float32 means for a packing), xi_T = 0 and the angular velocities are 0.
+
+    Parameters
+    ----------
+    path : str or Path
+        GSD file.
+    frame : int
+        Index of the frame (Python convention; -1 = last).
+    unwrap : bool
+        Add the image flags to the positions.
+
+    Returns
+    -------
+    Imported
+        The packing (in the file's units) with what was assumed.
 
     Raises
     ------
@@ -742,7 +818,23 @@ _SUFFIX = {".data": "lammps-data", ".lmp": "lammps-data", ".dat": "lammps-data",
 
 
 def detect_format(path) -> str:
-    """Format of ``path`` from its suffix, else from its first bytes."""
+    """Format of ``path`` from its suffix, else from its first bytes.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to inspect.
+
+    Returns
+    -------
+    str
+        One of :data:`FORMATS`; a file that is neither GSD nor a dump is taken as a data file.
+
+    Raises
+    ------
+    InterchangeError
+        If the file cannot be read.
+    """
     path = Path(path)
     fmt = _SUFFIX.get(path.suffix.lower())
     if fmt:
@@ -764,12 +856,19 @@ def load(path, *, format: str | None = None, frame: int = -1, unwrap: bool = Fal
 
     Parameters
     ----------
+    path : str or Path
+        File to read.
     format : {"lammps-data", "lammps-dump", "gsd"}, optional
         Default: from the suffix (.data/.lmp/.dat, .dump/.lammpstrj, .gsd) or the content.
     frame : int
         Frame of a dump or GSD file (-1 = last).
     unwrap : bool
         Apply image flags to the positions.
+
+    Returns
+    -------
+    Imported
+        The packing (in the file's units) with what was assumed.
     """
     path = Path(path)
     if not path.is_file():
@@ -785,12 +884,41 @@ def load(path, *, format: str | None = None, frame: int = -1, unwrap: bool = Fal
 
 
 def read_packing(path, **kw) -> Packing:
-    """The :class:`Packing` of :func:`load` (same arguments)."""
+    """The :class:`Packing` of :func:`load` (same arguments).
+
+    Parameters
+    ----------
+    path : str or Path
+        File to read.
+    **kw
+        ``format``, ``frame``, ``unwrap`` of :func:`load`.
+
+    Returns
+    -------
+    Packing
+    """
     return load(path, **kw).packing
 
 
 def save(packing: Packing, path, *, format: str | None = None, **kw) -> Path:
-    """Write ``packing`` in the format named by ``format`` or by the suffix of ``path``."""
+    """Write ``packing`` in the format named by ``format`` or by the suffix of ``path``.
+
+    Parameters
+    ----------
+    packing : Packing
+        State to write.
+    path : str or Path
+        Output file.
+    format : {"lammps-data", "lammps-dump", "gsd"}, optional
+        Default: from the suffix of ``path``.
+    **kw
+        Passed to the writer (``wrap``, ``step``, ``append``).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     fmt = format or _SUFFIX.get(Path(path).suffix.lower())
     if fmt == "lammps-data":
         return write_lammps_data(packing, path, **kw)

@@ -61,9 +61,16 @@ MODELS = ("hertz", "harmonic")
 
 
 class AnalysisError(ValueError):
-    """The packing cannot be analysed; the message is one line saying why.  ``numbers`` holds
-    what was measured before the failure (e.g. the force-balance residual, the contact counts
-    of an unjammed packing), or None."""
+    """The packing cannot be analysed; the message is one line saying why.
+
+    Parameters
+    ----------
+    message : str
+        The reason, one line.
+    numbers : dict, optional
+        What was measured before the failure (e.g. the force-balance residual, the contact
+        counts of an unjammed packing), kept as ``.numbers``; None otherwise.
+    """
 
     def __init__(self, message, numbers=None):
         super().__init__(message)
@@ -74,12 +81,23 @@ class AnalysisError(ValueError):
 class Analysis:
     """Result of :func:`analyze`.
 
-    numbers : dict of everything written to summary.json (floats, ints, strings, lists);
-    packing : the analysed packing in internal units (relaxed when asked);
-    model : the ContactModel used; spectrum : :class:`thesis_repro.modes.Spectrum` of all
-    coordinates with stiffness; spectrum_no_rattlers : that of the backbone (rattlers'
-    coordinates removed, App. D.1); dos : dict of binned arrays (omega, D, psi_t, psi_r, p, and
-    the same with suffix ``_nr`` without rattlers); files : written paths.
+    Attributes
+    ----------
+    numbers : dict
+        Everything written to summary.json (floats, ints, strings, lists), in internal units.
+    packing : Packing
+        The analysed packing in internal units (relaxed when asked).
+    model : ContactModel
+        The contact model used.
+    spectrum : thesis_repro.modes.Spectrum
+        Spectrum of all coordinates with stiffness.
+    dos : dict of str -> ndarray
+        Binned arrays: omega [1/t0], D [t0], psi_t, psi_r, p [dimensionless], and the same with
+        suffix ``_nr`` without rattlers.
+    spectrum_no_rattlers : thesis_repro.modes.Spectrum
+        That of the backbone (rattlers' coordinates removed, App. D.1).
+    files : dict of str -> Path
+        Written paths.
     """
 
     numbers: dict
@@ -97,7 +115,18 @@ def analysis_model(model="hertz", kt: float = 1.0) -> ContactModel:
     ``"hertz"``: Hertz normal law k_N xi_N^{3/2} and Hertz-scaled tangential spring
     k_T xi_N^{1/2} xi_T (Eqs. 3.7-3.8, Chapter 3); ``"harmonic"``: Hooke normal law and linear
     tangential spring (Eqs. 4.8-4.9, Chapter 4); both with the projection of Eq. (3.9), no slip.
-    A :class:`ContactModel` is passed through.  ``kt`` = k_T / k_N >= 0 (0: frictionless).
+    A :class:`ContactModel` is passed through.
+
+    Parameters
+    ----------
+    model : {"hertz", "harmonic"} or ContactModel
+        Contact law, or a model passed through.
+    kt : float
+        k_T / k_N [dimensionless], >= 0 (0: frictionless).
+
+    Returns
+    -------
+    ContactModel
     """
     if isinstance(model, ContactModel):
         return model
@@ -109,8 +138,17 @@ def analysis_model(model="hertz", kt: float = 1.0) -> ContactModel:
 def to_internal_units(packing: Packing) -> tuple[Packing, dict]:
     """Copy of ``packing`` in the package's units: lengths / d_max, masses / m(d_max).
 
-    Returns the copy (velocities zero, tangential histories scaled with the lengths) and
-    ``{"length": d_max, "mass": m}`` in the input's units.
+    Parameters
+    ----------
+    packing : Packing
+        State in the file's units.
+
+    Returns
+    -------
+    packing : Packing
+        The copy (velocities zero, tangential histories scaled with the lengths) [d, m].
+    units : dict
+        ``{"length": d_max, "mass": m}`` in the input's units.
     """
     d0 = float(packing.diam.max())
     m0 = float(packing.mass[int(np.argmax(packing.diam))])
@@ -146,14 +184,16 @@ def analyze(source, model="hertz", *, kt: float = 1.0, relax: bool = False,
     model : {"hertz", "harmonic"} or ContactModel
         Contact model of the Jacobian (:func:`analysis_model`).
     kt : float
-        k_T / k_N (thesis: 1e-4 ... 10), ignored for a ContactModel.
+        k_T / k_N [dimensionless] (thesis: 1e-4 ... 10), ignored for a ContactModel.
     relax : bool
         Relax to |F~| < ``tol`` with the model (FIRE with tangential history) first.  Without
         it a state that is not force-balanced is an error.
     tol : float, optional
-        F_Th in units of k_N d^{3/2} (Hertz) or k_N d (harmonic); default 1e-14 (Sec. 3.2).
+        F_Th [k_N d^{3/2} (Hertz) or k_N d (harmonic)]; default 1e-14 (Sec. 3.2).
     simulate : bool
         Also measure G by step strain ``dgamma`` and relaxation (Eq. 3.18).
+    dgamma : float
+        Step strain of the simulated G [dimensionless].
     z_th : int
         Rattler threshold Z_Th (App. D.1; thesis 2).
     out : str or Path, optional

@@ -37,9 +37,14 @@ def log_kde(omega, u, h: float = KDE_BANDWIDTH) -> np.ndarray:
     omega : array
         Frequencies > 0 [1/t0].
     u : array
-        Points ln omega at which to evaluate.
+        Points ln omega at which to evaluate [ln(1/t0)].
     h : float
-        Kernel standard deviation on ln omega (> 0).
+        Kernel standard deviation on ln omega [dimensionless] (> 0).
+
+    Returns
+    -------
+    ndarray
+        f(u), same shape as ``u`` [per unit ln omega]; it integrates to 1 over u.
     """
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"h must be finite and > 0, got {h}")
@@ -57,6 +62,22 @@ def dos_peak(omega, h: float = KDE_BANDWIDTH, *, lo: float | None = None, hi: fl
     ``points`` values of ln omega (spacing (ln hi - ln lo) / (points - 1), far below ``h``) and
     refined by a parabola through the three points around it.  Default window: the range of
     ``omega`` widened by 3 h.
+
+    Parameters
+    ----------
+    omega : array
+        Frequencies > 0 [1/t0].
+    h : float
+        Kernel standard deviation on ln omega [dimensionless].
+    lo, hi : float, optional
+        Search window [1/t0].
+    points : int
+        Grid points in ln omega.
+
+    Returns
+    -------
+    float
+        Peak frequency [1/t0].
     """
     w = _finite_positive(omega)
     a = np.log(lo) if lo is not None else np.log(w.min()) - 3 * h
@@ -75,13 +96,38 @@ def dos_peak(omega, h: float = KDE_BANDWIDTH, *, lo: float | None = None, hi: fl
 
 
 def band_median(omega) -> float:
-    """Median frequency of a band of modes [1/t0]."""
+    """Median frequency of a band of modes [1/t0].
+
+    Parameters
+    ----------
+    omega : array
+        Frequencies of the band [1/t0].
+
+    Returns
+    -------
+    float
+        Median [1/t0].
+    """
     return float(np.median(_finite_positive(omega)))
 
 
 def zero_crossing(x, y, *, log_x: bool = True) -> float:
     """First sign change of ``y`` from < 0 to >= 0 along increasing ``x``, interpolated linearly
     (in ln x with ``log_x``); NaN if ``y`` never changes sign that way.
+
+    Parameters
+    ----------
+    x : array
+        Increasing abscissa (e.g. frequency [1/t0]); > 0 with ``log_x``.
+    y : array
+        Ordinate, same length (any units).
+    log_x : bool
+        Interpolate in ln x.
+
+    Returns
+    -------
+    float
+        The crossing abscissa [units of x], or NaN.
 
     Raises
     ------
@@ -107,7 +153,20 @@ def zero_crossing(x, y, *, log_x: bool = True) -> float:
 
 def mean_se(values) -> tuple[float, float, float, int]:
     """(mean, sample standard deviation, standard error, n) over independent samples (NaN
-    dropped); sd and se are NaN for n < 2."""
+    dropped); sd and se are NaN for n < 2.
+
+    Parameters
+    ----------
+    values : array_like
+        One value per independent sample (any units).
+
+    Returns
+    -------
+    mean, sd, se : float
+        In the units of ``values``.
+    n : int
+        Number of finite values.
+    """
     v = np.asarray(values, dtype=float).ravel()
     v = v[np.isfinite(v)]
     n = int(v.size)

@@ -177,7 +177,21 @@ def _check(scale: str):
 
 
 def ch3_grid(scale: str, which: str = "main") -> dict:
-    """Chapter 3 grid ``which`` ('main' or 'small') at ``scale`` (a copy of :data:`CH3`)."""
+    """Chapter 3 grid ``which`` ('main' or 'small') at ``scale`` (a copy of :data:`CH3`).
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Quick scale (N <= 128, minutes) or the thesis's scale.
+    which : {"main", "small"}
+        The main grid or the small-system grid.
+
+    Returns
+    -------
+    dict
+        ``n``, ``phis`` [dimensionless], ``kts`` (k_T / k_N) [dimensionless], ``seeds``,
+        ``increment`` (Delta phi of the compression) [dimensionless], ...
+    """
     _check(scale)
     if which not in ("main", "small"):
         raise ValueError(f"which must be 'main' or 'small', got {which!r}")
@@ -185,13 +199,38 @@ def ch3_grid(scale: str, which: str = "main") -> dict:
 
 
 def ch4_params(scale: str) -> dict:
-    """Chapter 4 study parameters at ``scale`` (a copy of :data:`CH4`)."""
+    """Chapter 4 study parameters at ``scale`` (a copy of :data:`CH4`).
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Quick scale (N <= 128, minutes) or the thesis's scale.
+
+    Returns
+    -------
+    dict
+        ``n``, ``phi``, ``kt``, ``seeds``, ``gamma_max`` and the strain steps [dimensionless], ...
+    """
     _check(scale)
     return dict(CH4[scale])
 
 
 def figure_scale(fig: str, scale: str) -> dict:
-    """N, samples, phis, kts, strain steps and source of thesis figure ``fig`` at ``scale``."""
+    """N, samples, phis, kts, strain steps and source of thesis figure ``fig`` at ``scale``.
+
+    Parameters
+    ----------
+    fig : str
+        Thesis figure label, a key of :data:`FIGURES` (e.g. ``"3.4"``).
+    scale : {"quick", "paper"}
+        Quick scale (N <= 128, minutes) or the thesis's scale.
+
+    Returns
+    -------
+    dict
+        The row of :data:`FIGURES` with ``N``, ``samples``, ``phis``, ``kts`` and ``F_Th``
+        [k_N d^{3/2} or k_N d] filled in from the grid the figure uses.
+    """
     _check(scale)
     if fig not in FIGURES:
         raise ValueError(f"fig must be one of {sorted(FIGURES)}, got {fig!r}")
@@ -227,7 +266,12 @@ def _fmt(v) -> str:
 
 
 def markdown() -> str:
-    """The scale table as Markdown (the body of ``docs/paper-scale.md``)."""
+    """The scale table as Markdown (the body of ``docs/paper-scale.md``).
+
+    Returns
+    -------
+    str
+    """
     lines = ["| Figure | N (paper) | samples (paper) | N (quick) | samples (quick) | phi (paper) "
              "| k_T/k_N (paper) | strain steps | thesis source |",
              "|---|---|---|---|---|---|---|---|---|"]

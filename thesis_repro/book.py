@@ -79,7 +79,17 @@ def _rel(path, start) -> str:
 
 def chapter_notebooks(figures_dir) -> list[Path]:
     """Executed chapter notebooks ``<chapter>.ipynb`` of ``figures_dir`` in reading order
-    (not ``*.failed.ipynb`` or other variants)."""
+    (not ``*.failed.ipynb`` or other variants).
+
+    Parameters
+    ----------
+    figures_dir : str or Path
+        Folder the chapters were executed into.
+
+    Returns
+    -------
+    list of Path
+    """
     from .runner import _rank, chapter_prefix
     d = Path(figures_dir)
     if not d.is_dir():
@@ -132,9 +142,17 @@ def render_chapter(nb_path, html_path, *, nav_html: str = "", exporter=None) -> 
 
     Parameters
     ----------
-    nb_path, html_path : path
+    nb_path, html_path : str or Path
+        Executed notebook and the HTML file to write.
     nav_html : str
         HTML of the navigation bar (links relative to ``html_path``).
+    exporter : nbconvert.HTMLExporter, optional
+        Reused exporter (default: a new one with the book's template).
+
+    Returns
+    -------
+    Path
+        ``html_path``.
     """
     import nbformat
     exp = exporter if exporter is not None else _exporter()
@@ -158,7 +176,20 @@ def _verdict_class(verdict: str) -> str:
 def headline(entry: dict, limit: int = 120) -> str:
     """The claim's first recorded headline number with its scale (``report.claim_headline``);
     for a claim that records no headline, the first value of its
-    first recorded measurement, as ``name = value``."""
+    first recorded measurement, as ``name = value``.
+
+    Parameters
+    ----------
+    entry : dict
+        One claim of the validation summary (:func:`thesis_repro.report.build_summary`).
+    limit : int
+        Longest text kept, in characters (longer is cut with "...").
+
+    Returns
+    -------
+    str
+        "" when the claim recorded nothing.
+    """
     from .report import claim_headline, fmt_value
     ours, _, scale = claim_headline(entry)
     if ours:        # the first (decisive) headline; the others are in the details block

@@ -99,7 +99,17 @@ _CLAIM_RE = re.compile(r"(?<![A-Za-z0-9])C(\d{1,2})(?![0-9])")
 
 
 def claim_ids(text: str) -> list[str]:
-    """Claim ids C1..C22 mentioned in ``text`` (in order, unique)."""
+    """Claim ids C1..C22 mentioned in ``text`` (in order, unique).
+
+    Parameters
+    ----------
+    text : str
+        Test docstring or node id.
+
+    Returns
+    -------
+    list of str
+    """
     out = []
     for m in _CLAIM_RE.finditer(text or ""):
         cid = f"C{int(m.group(1))}"
@@ -191,7 +201,18 @@ def record_claim(claim_id: str, *, measured, tolerance, verdict: str | None = No
 
 
 def read_claims(path) -> list[dict]:
-    """Lines written by :func:`record_claim` (unparsable lines are skipped)."""
+    """Lines written by :func:`record_claim` (unparsable lines are skipped).
+
+    Parameters
+    ----------
+    path : str or Path
+        The JSON-lines file.
+
+    Returns
+    -------
+    list of dict
+        One per line; [] when the file is missing.
+    """
     out = []
     p = Path(path)
     if not p.exists():
@@ -227,6 +248,16 @@ def _item_claims(item) -> list[str]:
 
 
 def pytest_collection_modifyitems(session, config, items):
+    """pytest hook: note each test's claims and first docstring line; with
+    ``THESIS_REPRO_ONLY_CLAIMS`` keep only the tests of those claims.
+
+    Parameters
+    ----------
+    session, config : pytest objects
+        As pytest passes them.
+    items : list of pytest.Item
+        Collected tests, filtered in place.
+    """
     only = [c.strip() for c in os.environ.get("THESIS_REPRO_ONLY_CLAIMS", "").split(",") if c.strip()]
     keep, drop = [], []
     for item in items:
@@ -244,6 +275,13 @@ def pytest_collection_modifyitems(session, config, items):
 
 
 def pytest_runtest_logreport(report):
+    """pytest hook: accumulate each test's outcome, duration [s] and failure line.
+
+    Parameters
+    ----------
+    report : pytest.TestReport
+        One phase (setup, call, teardown) of one test.
+    """
     rec = _OUTCOMES.setdefault(report.nodeid, {"nodeid": report.nodeid, "outcome": "passed",
                                                "duration": 0.0, "message": ""})
     rec["duration"] += float(getattr(report, "duration", 0.0) or 0.0)
@@ -267,6 +305,15 @@ def _crash_line(report) -> str:
 
 
 def pytest_sessionfinish(session, exitstatus):
+    """pytest hook: write the outcomes to ``THESIS_REPRO_OUTCOMES`` (atomic), if set.
+
+    Parameters
+    ----------
+    session : pytest.Session
+        As pytest passes it.
+    exitstatus : int
+        pytest's exit status, recorded.
+    """
     path = os.environ.get("THESIS_REPRO_OUTCOMES")
     if not path:
         return
@@ -300,6 +347,18 @@ def build_summary(outcomes: dict | None, claims: list[dict], figures_dir=None, *
         ``{"claims": {cid: {...}}, "tests": [...], "scale": ..., "time": ...}`` where each claim
         has ``section, statement, verdict, test_verdict, tests (nodeid, outcome, message),
         records (recorded lines), figures (ids present in figures_dir)``.
+
+    Parameters
+    ----------
+    outcomes : dict, optional
+        Test outcomes as written by :func:`pytest_sessionfinish`; None when the tests were not
+        run.
+    claims : list of dict
+        Recorded claim lines (:func:`read_claims`).
+    figures_dir : str or Path, optional
+        Folder whose figure files are linked per claim.
+    scale : {"quick", "paper"}, optional
+        Scale of the run, recorded.
     """
     tests = list((outcomes or {}).get("tests", []))
     fdir = Path(figures_dir) if figures_dir is not None else None
@@ -348,7 +407,17 @@ def build_summary(outcomes: dict | None, claims: list[dict], figures_dir=None, *
 
 
 def is_partial(summary: dict | None) -> bool:
-    """True for the summary of a validation run restricted by ``--only`` or ``-k``."""
+    """True for the summary of a validation run restricted by ``--only`` or ``-k``.
+
+    Parameters
+    ----------
+    summary : dict or None
+        Validation summary.
+
+    Returns
+    -------
+    bool
+    """
     return bool(summary) and bool(summary.get("partial") or summary.get("only_claims")
                                   or summary.get("keyword"))
 
@@ -359,6 +428,17 @@ def load_summary(results_dir=None, *, partial: bool = False) -> dict | None:
     A summary of a partial run (``--only`` / ``-k``, :func:`is_partial`) never stands for the
     full verdicts: it is returned only with ``partial=True`` (then from ``partial.json``, where
     ``thesis-repro validate`` keeps it).
+
+    Parameters
+    ----------
+    results_dir : str or Path, optional
+        The results folder (default ``THESIS_REPRO_RESULTS`` or ``./results``).
+    partial : bool
+        Accept the summary of a partial run.
+
+    Returns
+    -------
+    dict or None
     """
     root = Path(results_dir if results_dir is not None else
                 os.environ.get("THESIS_REPRO_RESULTS", "results"))
@@ -379,6 +459,17 @@ def describe_claim(summary: dict | None, claim_id: str) -> str:
 
     Everything in it comes from ``summary`` (:func:`build_summary`); a missing summary or a
     claim without tests gives "not yet computed".
+
+    Parameters
+    ----------
+    summary : dict or None
+        Validation summary (:func:`build_summary`).
+    claim_id : str
+        ``"C1"`` ... ``"C22"``.
+
+    Returns
+    -------
+    str
     """
     if claim_id not in CLAIMS:
         raise ValueError(f"claim_id must be one of C1..C22, got {claim_id!r}")
@@ -410,7 +501,17 @@ def describe_claim(summary: dict | None, claim_id: str) -> str:
 
 
 def fmt_value(v) -> str:
-    """Compact text of a measured value (4 significant digits)."""
+    """Compact text of a measured value (4 significant digits).
+
+    Parameters
+    ----------
+    v : object
+        Number, string, list or dict (nested values formatted alike).
+
+    Returns
+    -------
+    str
+    """
     if isinstance(v, bool) or v is None:
         return str(v)
     if isinstance(v, int):
@@ -427,7 +528,17 @@ def fmt_value(v) -> str:
 
 
 def claim_text(entry: dict) -> tuple[str, str]:
-    """(measured, tolerance) text of a claim's recorded lines."""
+    """(measured, tolerance) text of a claim's recorded lines.
+
+    Parameters
+    ----------
+    entry : dict
+        One claim of the summary (``summary["claims"][cid]``).
+
+    Returns
+    -------
+    measured, tolerance : str
+    """
     meas, tol = [], []
     for r in entry.get("records", []):
         m = fmt_value(r.get("measured"))
@@ -451,7 +562,17 @@ def _first(joined: str) -> str:
 
 def claim_headline(entry: dict) -> tuple[str, str, str]:
     """(ours, thesis, scale) text of a claim's recorded lines: the headline numbers, the thesis's
-    own numbers and "scale, N = ..., n samples" (unique, joined by " | ")."""
+    own numbers and "scale, N = ..., n samples" (unique, joined by " | ").
+
+    Parameters
+    ----------
+    entry : dict
+        One claim of the summary (``summary["claims"][cid]``).
+
+    Returns
+    -------
+    ours, thesis, scale : str
+    """
     ours, th, sc = [], [], []
     for r in entry.get("records", []):
         if r.get("headline") and r["headline"] not in ours:
@@ -470,7 +591,17 @@ def claim_headline(entry: dict) -> tuple[str, str, str]:
 
 
 def beside_thesis(summary: dict) -> list[str]:
-    """One line per recorded thesis number: "C9: thesis <value> — ours <headline> (<scale>)"."""
+    """One line per recorded thesis number: "C9: thesis <value> — ours <headline> (<scale>)".
+
+    Parameters
+    ----------
+    summary : dict
+        Validation summary (:func:`build_summary`).
+
+    Returns
+    -------
+    list of str
+    """
     out = []
     for cid, e in summary.get("claims", {}).items():
         for r in e.get("records", []):
@@ -501,6 +632,11 @@ def write_report(summary: dict, out_dir, figures_dir, *, chapters: list | None =
         Chapter runs (``ChapterRun.as_dict()``) to list with status, time and notebook link.
     timings : dict, optional
         Named durations [s] (e.g. chapters, validation, total) for the closing note.
+
+    Returns
+    -------
+    md, html : Path
+        The two files written.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -23,7 +23,9 @@ included, so the check follows the modules wherever they live):
   (``d``, ``t0``, ``m``, ``k_N``, ``G*``, ``rad``) or the word ``units``/``unit``/
   ``dimensionless``, or says ``dimensionless``.  Parameters annotated or defaulted as
   ``bool``, ``int`` or ``str`` are flags, counts or names, not quantities, and are exempt
-  (``increment`` is a strain step in one function and a boolean switch in another).
+  (``increment`` is a strain step in one function and a boolean switch in another); so is an
+  entry whose documented type names no numeric type (``v : object`` of a formatter, a
+  ``Packing``): the rule is for numbers and arrays of numbers.
 
 :data:`EXEMPT` lists the few callables that are exempt, each with its reason.  The test
 reports every offender in one failure message (``module:qualname: what is missing``).
@@ -115,6 +117,18 @@ def _entries(lines: list[str]) -> dict[str, str]:
     return out
 
 
+#: Words of a documented type that make the entry a number or an array of numbers.
+_NUMERIC_TYPE = re.compile(r"float|array|sparse|matrix|complex|number|real|scalar|sequence|"
+                           r"list|tuple|\(")
+
+
+def _numeric_entry(text: str) -> bool:
+    head = text.splitlines()[0]
+    if " : " not in head:
+        return True                     # no type given: the description must say the unit
+    return bool(_NUMERIC_TYPE.search(head.split(" : ", 1)[1]))
+
+
 def _has_unit(text: str) -> bool:
     return bool(_UNIT_IN_BRACKETS.search(text)) or "dimensionless" in text
 
@@ -171,7 +185,7 @@ def _check_params(where: str, params, doc: str, problems: list[str],
         problems.append(f"{where}: parameters not documented: {', '.join(missing)}")
     for p in params:
         if p.name in entries and _PHYS.fullmatch(p.name) and not _flag_like(p) \
-                and not _has_unit(entries[p.name]):
+                and _numeric_entry(entries[p.name]) and not _has_unit(entries[p.name]):
             problems.append(f"{where}: parameter {p.name!r} has no unit in brackets "
                             "(or 'dimensionless')")
 

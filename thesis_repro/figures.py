@@ -48,7 +48,22 @@ STYLE = {
 
 
 def scale_from_env(default: str = "quick") -> str:
-    """Scale of a chapter run: ``THESIS_REPRO_SCALE`` ('quick' or 'paper')."""
+    """Scale of a chapter run: ``THESIS_REPRO_SCALE`` ('quick' or 'paper').
+
+    Parameters
+    ----------
+    default : {"quick", "paper"}
+        Scale when the variable is not set.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ValueError
+        If the variable names another scale.
+    """
     s = os.environ.get("THESIS_REPRO_SCALE", default)
     if s not in ("quick", "paper"):
         raise ValueError(f"THESIS_REPRO_SCALE must be 'quick' or 'paper', got {s!r}")
@@ -56,14 +71,32 @@ def scale_from_env(default: str = "quick") -> str:
 
 
 def figure_dir() -> Path:
-    """Output folder for figures: ``THESIS_REPRO_FIGURES`` (default ./figures), created."""
+    """Output folder for figures: ``THESIS_REPRO_FIGURES`` (default ./figures), created.
+
+    Returns
+    -------
+    Path
+    """
     d = Path(os.environ.get("THESIS_REPRO_FIGURES", "figures"))
     d.mkdir(parents=True, exist_ok=True)
     return d
 
 
 def new_figure(nrows=1, ncols=1, **kw):
-    """A matplotlib figure in the package style."""
+    """A matplotlib figure in the package style.
+
+    Parameters
+    ----------
+    nrows, ncols : int
+        Panel grid.
+    **kw
+        Passed to ``matplotlib.pyplot.subplots`` (e.g. ``figsize`` [inch], ``sharey``).
+
+    Returns
+    -------
+    fig : matplotlib.figure.Figure
+    axes : Axes or ndarray of Axes
+    """
     with plt.rc_context(STYLE):
         return plt.subplots(nrows, ncols, **kw)
 
@@ -84,7 +117,17 @@ class FigureCheckError(ValueError):
 
 
 def figure_label(name: str) -> str:
-    """``"Fig. 3.10"`` for ``"fig_3_10"``, ``"Fig. X.1"`` for ``"fig_X_1"``."""
+    """``"Fig. 3.10"`` for ``"fig_3_10"``, ``"Fig. X.1"`` for ``"fig_X_1"``.
+
+    Parameters
+    ----------
+    name : str
+        Figure id.
+
+    Returns
+    -------
+    str
+    """
     parts = name.split("_")
     if len(parts) >= 3 and parts[0] == "fig":
         return "Fig. " + ".".join(parts[1:])
@@ -92,7 +135,21 @@ def figure_label(name: str) -> str:
 
 
 def caption_line(name: str, meta: dict, caption: str | None = None) -> str:
-    """One-line caption: figure number, what it shows, and N, samples, scale from ``meta``."""
+    """One-line caption: figure number, what it shows, and N, samples, scale from ``meta``.
+
+    Parameters
+    ----------
+    name : str
+        Figure id, e.g. ``"fig_3_2"``.
+    meta : dict
+        Figure metadata (``N``, ``samples``, ``scale``, ...).
+    caption : str, optional
+        What the figure shows, in a few words.
+
+    Returns
+    -------
+    str
+    """
     what = (caption or meta.get("caption") or "").strip().rstrip(".")
     n_s = meta.get("samples")
     samples = f"{n_s} sample{'' if n_s == 1 else 's'}" if isinstance(n_s, int) else \
@@ -209,6 +266,13 @@ def check_figure(fig, *, margin_px: float = 0.5) -> list[str]:
     -------
     list of str
         One line per problem, naming the panel and the text or artist.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure to check.
+    margin_px : float
+        Overlap tolerated on each side [pixels].
     """
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
@@ -275,7 +339,13 @@ def tidy_log_axes(fig):
     """The package's rule for log axes (applied by :func:`save_figure`): no labels on minor
     ticks (on a narrow panel spanning about a decade they run into each other), and an axis
     showing fewer than two labelled decades is widened to whole decades so that it keeps two
-    labels to read the scale by."""
+    labels to read the scale by.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        Changed in place.
+    """
     from matplotlib.ticker import NullFormatter
     for ax in fig.axes:
         for axis, get, set_ in ((ax.xaxis, ax.get_xlim, ax.set_xlim),
@@ -313,7 +383,23 @@ def _in_kernel() -> bool:
 def figure_output(name: str, png: Path, caption: str) -> tuple[dict, dict]:
     """Notebook display data of a saved figure: the PNG inline (base64) in an HTML
     ``<figure id=name>`` with its caption and links to the PNG/PDF/CSV files beside the
-    notebook; returns (data by MIME type, metadata)."""
+    notebook.
+
+    Parameters
+    ----------
+    name : str
+        Figure id.
+    png : Path
+        The saved PNG (the PDF and CSV sit beside it).
+    caption : str
+        Caption line.
+
+    Returns
+    -------
+    data : dict
+        Display data by MIME type.
+    metadata : dict
+    """
     data = base64.b64encode(Path(png).read_bytes()).decode("ascii")
     links = " · ".join(f"<a href='{html.escape(name)}.{ext}'>{ext}</a>"
                        for ext in ("png", "pdf", "csv"))
@@ -338,6 +424,7 @@ def save_figure(fig, name: str, columns: dict, meta: dict, outdir=None, *,
     Parameters
     ----------
     fig : matplotlib Figure
+        The drawn figure (closed afterwards).
     name : str
         Thesis figure id, e.g. ``"fig_3_2"``.
     columns : dict of str -> 1-D array
@@ -345,6 +432,8 @@ def save_figure(fig, name: str, columns: dict, meta: dict, outdir=None, *,
     meta : dict
         Must hold at least ``N``, ``samples`` and ``scale``; stored as JSON in the CSV header
         and in the PNG/PDF metadata.
+    outdir : str or Path, optional
+        Output folder (default :func:`figure_dir`).
     caption : str, optional
         What the figure shows, in a few words; the stored caption line adds N, samples, scale
         (:func:`caption_line`).
@@ -408,7 +497,17 @@ def save_figure(fig, name: str, columns: dict, meta: dict, outdir=None, *,
 
 
 def read_figure_meta(csv_path) -> dict:
-    """The metadata JSON of a figure's CSV header (``{}`` if absent or unreadable)."""
+    """The metadata JSON of a figure's CSV header (``{}`` if absent or unreadable).
+
+    Parameters
+    ----------
+    csv_path : str or Path
+        A figure CSV written by :func:`save_figure`.
+
+    Returns
+    -------
+    dict
+    """
     try:
         with open(csv_path) as fh:
             first = fh.readline()

@@ -58,7 +58,17 @@ PROGRESS_DELAY_S = 3.0  # a chapter shorter than this shows no progress bar
 
 
 def chapter_prefix(path) -> str | None:
-    """``ch3`` for ``ch3_hertz_jacobian_dos.py``; None if the name has no chapter prefix."""
+    """``ch3`` for ``ch3_hertz_jacobian_dos.py``; None if the name has no chapter prefix.
+
+    Parameters
+    ----------
+    path : str or Path
+        Chapter script.
+
+    Returns
+    -------
+    str or None
+    """
     m = _PREFIX.match(Path(path).stem)
     return m.group(1) if m else None
 
@@ -74,13 +84,28 @@ def _rank(path):
 
 
 def repo_root() -> Path:
-    """The checkout holding the package (for the default chapters/ and validation/ folders)."""
+    """The checkout holding the package (for the default chapters/ and validation/ folders).
+
+    Returns
+    -------
+    Path
+    """
     return Path(__file__).resolve().parent.parent
 
 
 def default_dir(kind: str) -> Path:
     """``chapters``/``validation``/``tests/benchmarks`` folder: env ``THESIS_REPRO_<KIND>``, else
-    ``./<kind>`` if it exists, else the one beside the package."""
+    ``./<kind>`` if it exists, else the one beside the package.
+
+    Parameters
+    ----------
+    kind : {"chapters", "validation", "tests/benchmarks"}
+        Which folder.
+
+    Returns
+    -------
+    Path
+    """
     env = os.environ.get(f"THESIS_REPRO_{kind.upper().replace('/', '_')}")
     if env:
         return Path(env)
@@ -91,7 +116,23 @@ def default_dir(kind: str) -> Path:
 
 
 def discover_chapters(directory) -> list[Path]:
-    """Chapter scripts ``*.py`` of ``directory`` (not starting with '_' or '.'), ordered."""
+    """Chapter scripts ``*.py`` of ``directory`` (not starting with '_' or '.'), ordered.
+
+    Parameters
+    ----------
+    directory : str or Path
+        The chapters folder.
+
+    Returns
+    -------
+    list of Path
+        In reading order (ch2, ch3, appA-E, ch4, appF-J, other scripts, then ch5).
+
+    Raises
+    ------
+    ValueError
+        If the folder does not exist.
+    """
     d = Path(directory)
     if not d.is_dir():
         raise ValueError(f"chapters folder {str(d)!r} does not exist")
@@ -101,6 +142,18 @@ def discover_chapters(directory) -> list[Path]:
 
 def select_chapters(chapters, only=None) -> list[Path]:
     """Filter by a list of names: prefixes (``ch3``, ``appD``) or stems.
+
+    Parameters
+    ----------
+    chapters : list of Path
+        Chapter scripts (:func:`discover_chapters`).
+    only : list of str, optional
+        Names to keep; None or empty keeps all.
+
+    Returns
+    -------
+    list of Path
+        In reading order.
 
     Raises
     ------
@@ -120,7 +173,19 @@ def select_chapters(chapters, only=None) -> list[Path]:
 
 
 def resolve_chapter(name, directory) -> Path:
-    """A chapter given as a path, a stem or a prefix."""
+    """A chapter given as a path, a stem or a prefix.
+
+    Parameters
+    ----------
+    name : str or Path
+        Path of a script, or a stem or prefix of one in ``directory``.
+    directory : str or Path
+        The chapters folder.
+
+    Returns
+    -------
+    Path
+    """
     p = Path(name)
     if p.suffix == ".py" and p.is_file():
         return p
@@ -129,7 +194,25 @@ def resolve_chapter(name, directory) -> Path:
 
 @dataclass
 class ChapterRun:
-    """Outcome of one chapter execution."""
+    """Outcome of one chapter execution.
+
+    Attributes
+    ----------
+    name : str
+        Chapter stem.
+    path : str
+        Script executed.
+    ok : bool
+        True when every cell ran.
+    seconds : float
+        Wall time of the execution [s].
+    notebook : str or None
+        Executed notebook written.
+    error : str
+        First line of the error, "" when ok.
+    figures : list of str
+        Figure files the chapter wrote.
+    """
 
     name: str
     path: str
@@ -140,6 +223,12 @@ class ChapterRun:
     figures: list = field(default_factory=list)
 
     def as_dict(self):
+        """The fields as a JSON-able dict.
+
+        Returns
+        -------
+        dict
+        """
         return dict(self.__dict__)
 
 
@@ -170,7 +259,17 @@ def _kernel_manager_class():
 
 def chapter_notebook(path):
     """The chapter as a notebook (jupytext), with a first cell defining ``__file__`` (and sending
-    tqdm bars to the runner's progress file when it runs under :func:`execute_chapter`)."""
+    tqdm bars to the runner's progress file when it runs under :func:`execute_chapter`).
+
+    Parameters
+    ----------
+    path : str or Path
+        Chapter script (jupytext percent format).
+
+    Returns
+    -------
+    nbformat.NotebookNode
+    """
     import jupytext
     import nbformat
     nb = jupytext.read(str(path))
@@ -251,7 +350,13 @@ def _file_tqdm_class():
 def forward_progress() -> bool:
     """In a chapter kernel run by :func:`execute_chapter`: make ``tqdm.auto.tqdm`` (which the
     package's progress bars import when they start) report to the runner's progress file.
-    Does nothing (returns False) outside such a kernel."""
+    Does nothing (returns False) outside such a kernel.
+
+    Returns
+    -------
+    bool
+        True when the bars were redirected.
+    """
     if not os.environ.get("THESIS_REPRO_PROGRESS"):
         return False
     import warnings
@@ -271,7 +376,12 @@ def forward_progress() -> bool:
 
 def progress_wanted() -> bool:
     """Should a chapter turn on the package's progress bars (``progress=`` arguments)?  Under
-    :func:`execute_chapter` (they are forwarded to the runner) or in a script on a terminal."""
+    :func:`execute_chapter` (they are forwarded to the runner) or in a script on a terminal.
+
+    Returns
+    -------
+    bool
+    """
     return bool(os.environ.get("THESIS_REPRO_PROGRESS")) or (
         sys.stderr.isatty() and not os.environ.get("CI"))
 
@@ -279,20 +389,54 @@ def progress_wanted() -> bool:
 def progress(iterable=None, *, total=None, desc: str = "", unit: str = "it"):
     """A progress bar for a chapter's own long loop: forwarded to the runner's terminal under
     ``thesis-repro``; a plain tqdm bar on stderr when the chapter runs as a script on a terminal;
-    silent otherwise."""
+    silent otherwise.
+
+    Parameters
+    ----------
+    iterable : iterable, optional
+        What to iterate over.
+    total : int, optional
+        Number of items, when ``iterable`` has no length.
+    desc : str
+        Label of the bar.
+    unit : str
+        Name of one item.
+
+    Returns
+    -------
+    tqdm.tqdm
+    """
     from tqdm.auto import tqdm
     return tqdm(iterable, total=total, desc=desc, unit=unit, leave=False,
                 disable=not progress_wanted())
 
 
 def terminal_progress_enabled() -> bool:
-    """Runner-side bars: only on a terminal and not in CI."""
+    """Runner-side bars: only on a terminal and not in CI.
+
+    Returns
+    -------
+    bool
+    """
     return sys.stderr.isatty() and not os.environ.get("CI")
 
 
 def cell_seconds(nb, previous) -> list:
     """Seconds each cell of ``nb`` took in ``previous`` (an executed notebook recorded with
-    nbclient's timing metadata), matched by source; None where unknown."""
+    nbclient's timing metadata), matched by source; None where unknown.
+
+    Parameters
+    ----------
+    nb : nbformat.NotebookNode
+        Notebook about to be executed.
+    previous : nbformat.NotebookNode or None
+        The previously executed one.
+
+    Returns
+    -------
+    list of float or None
+        Seconds per cell [s].
+    """
     import datetime as dt
 
     def dur(c):

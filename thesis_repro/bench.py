@@ -70,17 +70,26 @@ def _reset_hwm() -> bool:
 def measure_peak_memory(fn, *args, **kw) -> tuple[object, dict]:
     """Run ``fn(*args, **kw)`` once and measure its peak memory.
 
+    Parameters
+    ----------
+    fn : callable
+        The stage to measure.
+    *args, **kw
+        Its arguments.
+
     Returns
     -------
-    (result, info) with info = dict(
+    result : object
+        What ``fn`` returned.
+    info : dict
         traced_peak_MiB : peak of Python/numpy allocations traced by :mod:`tracemalloc` [MiB]
-            (numba's NRT and C libraries such as SuperLU allocate outside it);
+        (numba's NRT and C libraries such as SuperLU allocate outside it);
         rss_delta_MiB : rise of the resident-set high-water mark over the resident set before
-            the call [MiB] (VmHWM reset through /proc/self/clear_refs; catches every allocator,
-            misses memory reused from the allocator's free lists);
+        the call [MiB] (VmHWM reset through /proc/self/clear_refs; catches every allocator,
+        misses memory reused from the allocator's free lists);
         rss_hwm_MiB : the process's resident-set high-water mark during the call [MiB];
         peak_MiB : max(traced_peak_MiB, rss_delta_MiB), the stage's own peak;
-        rss_method : "VmHWM reset" or "ru_maxrss" (fallback: only a new process maximum shows)).
+        rss_method : "VmHWM reset" or "ru_maxrss" (fallback: only a new process maximum shows).
     """
     import resource
     gc.collect()
@@ -112,7 +121,33 @@ def measure_peak_memory(fn, *args, **kw) -> tuple[object, dict]:
 # --------------------------------------------------------------------------------------------
 @dataclass
 class Record:
-    """One benchmark of the JSON: ``seconds`` = median / ops [s]."""
+    """One benchmark of the JSON: ``seconds`` = median / ops [s].
+
+    Attributes
+    ----------
+    name, fullname : str
+        Test name (with parameters) and node id.
+    params : dict
+        pytest parameters of the test.
+    size : int or None
+        System size N, when the test is parametrised by it.
+    seconds : float
+        Time per operation [s].
+    median, stddev : float
+        Of the rounds [s].
+    rounds : int
+        Rounds timed.
+    ops : float
+        Operations per round.
+    stage : str or None
+        Pipeline stage (``extra_info["stage"]``).
+    extra : dict
+        ``extra_info`` (accuracy reached, peak memory, ...).
+    group : str or None
+        pytest-benchmark group.
+    options : dict
+        pytest-benchmark options (timer, min_rounds, ...).
+    """
 
     name: str
     fullname: str
@@ -130,10 +165,12 @@ class Record:
 
     @property
     def function(self) -> str:
+        """Test function name (without the parameters)."""
         return self.name.split("[")[0]
 
     @property
     def peak_MiB(self) -> float | None:
+        """Peak memory of the stage [MiB], or None when not measured."""
         v = self.extra.get("peak_MiB")
         return float(v) if isinstance(v, (int, float)) else None
 
@@ -148,7 +185,17 @@ def _size(params: dict, extra: dict):
 
 
 def load(data) -> list[Record]:
-    """Records of a pytest-benchmark JSON (path, JSON text already parsed to a dict)."""
+    """Records of a pytest-benchmark JSON (path, JSON text already parsed to a dict).
+
+    Parameters
+    ----------
+    data : str, Path or dict
+        JSON file or its parsed content.
+
+    Returns
+    -------
+    list of Record
+    """
     if isinstance(data, (str, Path)):
         data = json.loads(Path(data).read_text())
     if not isinstance(data, dict) or not isinstance(data.get("benchmarks"), list):
@@ -178,12 +225,16 @@ def fit_exponent(sizes, seconds) -> dict:
 
     Parameters
     ----------
-    sizes : sequence of N (> 0), at least two distinct; seconds : times (> 0) [s].
+    sizes : sequence of int
+        System sizes N (> 0), at least two distinct.
+    seconds : sequence of float
+        Times (> 0) [s].
 
     Returns
     -------
-    dict(exponent=a, prefactor=e^c [s], points=[(N, t), ...] sorted by N, rms_log=rms residual
-    of the fit in ln t).
+    dict
+        ``exponent`` = a, ``prefactor`` = e^c [s], ``points`` = [(N, t), ...] sorted by N,
+        ``rms_log`` = rms residual of the fit in ln t.
     """
     n = np.asarray(sizes, float)
     t = np.asarray(seconds, float)
@@ -207,7 +258,17 @@ def _fmt_params(params: dict, drop=()) -> str:
 
 
 def series_key(r: Record) -> str:
-    """Stage name, or test function [non-size parameters]."""
+    """Stage name, or test function [non-size parameters].
+
+    Parameters
+    ----------
+    r : Record
+        One benchmark.
+
+    Returns
+    -------
+    str
+    """
     if r.stage:
         return str(r.stage)
     rest = _fmt_params(r.params, SIZE_KEYS)
@@ -215,7 +276,18 @@ def series_key(r: Record) -> str:
 
 
 def exponents(records) -> list[dict]:
-    """Cost exponent of every series measured at >= 2 sizes (see :func:`fit_exponent`)."""
+    """Cost exponent of every series measured at >= 2 sizes (see :func:`fit_exponent`).
+
+    Parameters
+    ----------
+    records : list of Record
+        Benchmarks (:func:`load`).
+
+    Returns
+    -------
+    list of dict
+        One fit per series, with its ``series`` key.
+    """
     groups: dict[str, list[Record]] = {}
     for r in records:
         if r.size is not None and np.isfinite(r.seconds) and r.seconds > 0:
@@ -231,14 +303,34 @@ def exponents(records) -> list[dict]:
 
 
 def accuracy(extra: dict) -> dict:
-    """The extra_info entries that state an accuracy or a convergence."""
+    """The extra_info entries that state an accuracy or a convergence.
+
+    Parameters
+    ----------
+    extra : dict
+        A benchmark's ``extra_info``.
+
+    Returns
+    -------
+    dict
+    """
     return {k: v for k, v in extra.items()
             if ACCURACY_PATTERN.search(k) and k not in MEMORY_KEYS and k != "ops"}
 
 
 def comparisons(records) -> list[dict]:
     """Side-by-side alternatives: same test function and all other parameters, differing in one
-    parameter of :data:`ALT_KEYS`.  Each row: value, seconds, ratio to the fastest, accuracy."""
+    parameter of :data:`ALT_KEYS`.  Each row: value, seconds, ratio to the fastest, accuracy.
+
+    Parameters
+    ----------
+    records : list of Record
+        Benchmarks (:func:`load`).
+
+    Returns
+    -------
+    list of dict
+    """
     out = []
     for key in ALT_KEYS:
         groups: dict[tuple, list[Record]] = {}
@@ -260,7 +352,17 @@ def comparisons(records) -> list[dict]:
 
 
 def stage_table(records) -> dict:
-    """{stage: {N: Record}} of the stage benchmarks (``extra_info["stage"]`` set)."""
+    """{stage: {N: Record}} of the stage benchmarks (``extra_info["stage"]`` set).
+
+    Parameters
+    ----------
+    records : list of Record
+        Benchmarks (:func:`load`).
+
+    Returns
+    -------
+    dict
+    """
     tab: dict[str, dict[int, Record]] = {}
     for r in records:
         if r.stage and r.size is not None:
@@ -269,7 +371,18 @@ def stage_table(records) -> dict:
 
 
 def summarise(data) -> dict:
-    """Everything above from a pytest-benchmark JSON (path or parsed dict)."""
+    """Everything above from a pytest-benchmark JSON (path or parsed dict).
+
+    Parameters
+    ----------
+    data : str, Path or dict
+        JSON file or its parsed content.
+
+    Returns
+    -------
+    dict
+        ``records``, ``stages``, ``exponents``, ``comparisons``, ``machine``, ``datetime``.
+    """
     raw = json.loads(Path(data).read_text()) if isinstance(data, (str, Path)) else data
     recs = load(raw)
     return dict(records=recs, stages=stage_table(recs), exponents=exponents(recs),
@@ -281,6 +394,17 @@ def summarise(data) -> dict:
 # formatting
 # --------------------------------------------------------------------------------------------
 def fmt_time(s) -> str:
+    """A duration with its SI prefix, 3 significant digits ("n/a" for None or non-finite).
+
+    Parameters
+    ----------
+    s : float or None
+        Duration [s].
+
+    Returns
+    -------
+    str
+    """
     if s is None or not np.isfinite(s):
         return "n/a"
     if s < 1e-6:
@@ -307,6 +431,19 @@ def _fmt_val(v) -> str:
 
 
 def fmt_extra(extra: dict, drop=()) -> str:
+    """``key=value`` text of a benchmark's extra_info.
+
+    Parameters
+    ----------
+    extra : dict
+        A benchmark's ``extra_info``.
+    drop : iterable of str
+        Keys left out.
+
+    Returns
+    -------
+    str
+    """
     return ", ".join(f"{k}={_fmt_val(v)}" for k, v in extra.items() if k not in drop)
 
 
@@ -316,7 +453,12 @@ def _mem(r: Record) -> str:
 
 
 def machine_description() -> dict:
-    """nproc, CPU model, load averages and UTC date of this machine (for the README)."""
+    """nproc, CPU model, load averages and UTC date of this machine (for the README).
+
+    Returns
+    -------
+    dict
+    """
     model = None
     try:
         with open("/proc/cpuinfo") as fh:
@@ -340,7 +482,17 @@ def _stage_extra(r: Record) -> str:
 
 
 def format_text(summary: dict) -> str:
-    """Plain-text summary for the terminal."""
+    """Plain-text summary for the terminal.
+
+    Parameters
+    ----------
+    summary : dict
+        From :func:`summarise`.
+
+    Returns
+    -------
+    str
+    """
     lines = [f"{'benchmark':<48} {'median [s]':>12} {'stddev [s]':>12} {'rounds':>6} "
              f"{'peak':>10}  extra"]
     for r in summary["records"]:
@@ -368,7 +520,21 @@ def _md_escape(s: str) -> str:
 
 def format_markdown(summary: dict, machine: dict | None = None, title: str = "Benchmarks") -> str:
     """Markdown for the README: stage table (time per operation and peak memory at each N, fitted
-    exponent), alternatives, all benchmarks, and the machine it ran on."""
+    exponent), alternatives, all benchmarks, and the machine it ran on.
+
+    Parameters
+    ----------
+    summary : dict
+        From :func:`summarise`.
+    machine : dict, optional
+        :func:`machine_description` of the machine that ran the benchmarks.
+    title : str
+        Heading.
+
+    Returns
+    -------
+    str
+    """
     out = [f"## {title}", ""]
     m = machine or {}
     mi = summary.get("machine") or {}

@@ -27,12 +27,15 @@ included, so the check follows the modules wherever they live):
   entry whose documented type names no numeric type (``v : object`` of a formatter, a
   ``Packing``): the rule is for numbers and arrays of numbers.
 
-:data:`EXEMPT` lists the few callables that are exempt, each with its reason.  The test
-reports every offender in one failure message (``module:qualname: what is missing``).
+:data:`EXEMPT` lists the callables exempt from every check and :data:`DOCSTRING_ONLY` those
+that need a docstring but no sections (``fnmatch`` patterns on ``module:qualname``), each with
+its reason.  The test reports every offender in one failure message
+(``module:qualname: what is missing``).
 """
 from __future__ import annotations
 
 import ast
+import fnmatch
 import importlib
 import inspect
 import pkgutil
@@ -67,6 +70,13 @@ _UNIT_IN_BRACKETS = re.compile(
 
 #: Public callables exempt from the check, each with the reason.
 EXEMPT: dict[str, str] = {}
+
+#: Callables that need a docstring but no Parameters/Returns sections, each with the reason.
+DOCSTRING_ONLY: dict[str, str] = {
+    "cli:cmd_*": "a verb's handler: its one argument is the parsed argparse.Namespace of the "
+                 "verb (the options are documented by --help) and it returns the exit code "
+                 "listed in the module docstring",
+}
 
 _SECTION_UNDERLINE = re.compile(r"^\s*-{3,}\s*$")
 
@@ -201,11 +211,17 @@ def _signature_params(func, drop_first: bool):
     return sig, params
 
 
+def _docstring_only(where: str) -> bool:
+    return any(fnmatch.fnmatchcase(where, pat) for pat in DOCSTRING_ONLY)
+
+
 def _check_function(where: str, func, problems: list[str], *, drop_first: bool = False) -> None:
     func = inspect.unwrap(getattr(func, "py_func", func))
     doc = func.__doc__
     if not doc or not doc.strip():
         problems.append(f"{where}: no docstring")
+        return
+    if _docstring_only(where):
         return
     sig, params = _signature_params(func, drop_first)
     if sig is None:
@@ -318,6 +334,8 @@ def test_exempt_entries_exist():
             if inspect.isclass(obj):
                 names.update(f"{short}:{name}.{k}" for k in obj.__dict__)
     stale = sorted(set(EXEMPT) - names)
+    stale += sorted(pat for pat in DOCSTRING_ONLY
+                    if not any(fnmatch.fnmatchcase(n, pat) for n in names))
     assert not stale, f"exemptions for callables that no longer exist: {stale}"
 
 

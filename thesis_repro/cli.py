@@ -13,7 +13,8 @@ Verbs
 ``analyze``    analyse a packing from a LAMMPS data/dump or GSD file into a report folder.
 
 Exit codes: 0 success, 1 something failed (listed in the output and the report), 2 bad input
-(one line on stderr, no traceback), 130 interrupted.
+(one line on stderr, no traceback), 130 interrupted.  Each verb has a handler
+``cmd_<verb>(args) -> int`` that takes the parsed ``argparse.Namespace`` and returns that code.
 """
 from __future__ import annotations
 
@@ -83,6 +84,12 @@ def _csv(text):
 # parser
 # --------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``thesis-repro`` with one sub-parser per verb.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
     fmt = argparse.RawDescriptionHelpFormatter
     p = _Parser(prog="thesis-repro", formatter_class=fmt, epilog=EPILOG_MAIN,
                 description="Reproduce 'Eigenvalue analysis of amorphous solids consisting of "
@@ -265,7 +272,8 @@ def _add_analyze_parser(sub, fmt):
 
 def cmd_analyze(args) -> int:
     """``thesis-repro analyze FILE``: one line per headline number; exit 2 when the packing
-    cannot be analysed (the reason in one line)."""
+    cannot be analysed (the reason in one line).
+    """
     from .analysis import AnalysisError, analyze
     out = Path(args.out) if args.out else Path(f"{Path(args.file).stem}_analysis")
     try:
@@ -432,7 +440,22 @@ def _figure_files(fig: Path) -> dict:
 
 
 def chapter_digest(chapter: Path, scale: str, package_dir=None) -> str:
-    """SHA-256 of the scale, the chapter's source and every .py of the package."""
+    """SHA-256 of the scale, the chapter's source and every .py of the package.
+
+    Parameters
+    ----------
+    chapter : Path
+        Chapter script.
+    scale : {"quick", "paper"}
+        Scale of the run.
+    package_dir : str or Path, optional
+        Package folder (default: this package).
+
+    Returns
+    -------
+    str
+        64 hex digits.
+    """
     h = hashlib.sha256(scale.encode())
     pkg = Path(package_dir) if package_dir is not None else PACKAGE_DIR
     for f in [Path(chapter)] + sorted(pkg.glob("*.py")):
@@ -488,7 +511,22 @@ def _run_chapters(chapters, args, env, label="", *, cache=False) -> list:
 
 def source_digest(validation_dir: Path, scale: str, package_dir=None) -> str:
     """SHA-256 of the scale and every .py of the package, the validation suite and conftest.py
-    beside it: the validation verdicts are reused only while this is unchanged."""
+    beside it: the validation verdicts are reused only while this is unchanged.
+
+    Parameters
+    ----------
+    validation_dir : Path
+        Folder of the validation suite.
+    scale : {"quick", "paper"}
+        Scale of the run.
+    package_dir : str or Path, optional
+        Package folder (default: this package).
+
+    Returns
+    -------
+    str
+        64 hex digits.
+    """
     h = hashlib.sha256(scale.encode())
     pkg = Path(package_dir) if package_dir is not None else PACKAGE_DIR
     files = sorted(pkg.glob("*.py")) + sorted(Path(validation_dir).rglob("*.py"))
@@ -502,7 +540,31 @@ def source_digest(validation_dir: Path, scale: str, package_dir=None) -> str:
 
 
 def run_validation(validation_dir: Path, args, *, only_claims=None, keyword=None) -> dict:
-    """Run pytest on ``validation_dir`` with the claims plugin; write and return the summary."""
+    """Run pytest on ``validation_dir`` with the claims plugin; write and return the summary.
+
+    Parameters
+    ----------
+    validation_dir : Path
+        Folder of the validation suite.
+    args : argparse.Namespace
+        Options of the verb (``results``, ``scale``, ``workers``, ...).
+    only_claims : list of str, optional
+        Run only the tests of these claims (a partial run).
+    keyword : str, optional
+        pytest ``-k`` expression (a partial run).
+
+    Returns
+    -------
+    dict
+        The summary (:func:`thesis_repro.report.build_summary`) with ``pytest_exit`` and
+        ``partial``; a partial run is written to ``partial.json``, a full one to
+        ``summary.json``.
+
+    Raises
+    ------
+    RuntimeError
+        If pytest did not run the suite.
+    """
     from .report import build_summary, read_claims
     partial = bool(only_claims or keyword)
     vdir = Path(args.results) / "_validation"
@@ -582,6 +644,9 @@ def _write_report(args, summary, chapters=None, timings=None):
 # verbs
 # --------------------------------------------------------------------------------------------
 def cmd_reproduce(args) -> int:
+    """``thesis-repro reproduce``: every chapter as a notebook, the validation suite, Chapter 5
+    and the report.
+    """
     from .report import build_summary, is_partial, load_summary
     from .runner import LAST, chapter_prefix, discover_chapters, select_chapters
     t_all = time.perf_counter()
@@ -641,6 +706,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_figures(args) -> int:
+    """``thesis-repro figures``: re-run the chapters from stored results only (no computing)."""
     from .report import load_summary
     from .runner import discover_chapters, select_chapters
     chdir = _chapters_dir(args)
@@ -667,6 +733,7 @@ def cmd_figures(args) -> int:
 
 
 def cmd_validate(args) -> int:
+    """``thesis-repro validate``: run the validation suite and print the claims' verdicts."""
     from .report import CLAIMS
     vdir = _validation_dir(args)
     if args.only:
@@ -688,6 +755,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    """``thesis-repro bench``: run the benchmark suite (or read its JSON) and print a summary."""
     from . import bench
     machine = bench.machine_description()
     rc = 0
@@ -741,6 +809,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_notebook(args) -> int:
+    """``thesis-repro notebook CHAPTER``: execute one chapter into an ``.ipynb`` with outputs."""
     from .runner import execute_chapter, resolve_chapter
     chdir = _chapters_dir(args)
     try:
@@ -757,6 +826,7 @@ def cmd_notebook(args) -> int:
 
 
 def cmd_report(args) -> int:
+    """``thesis-repro report``: rewrite report.md / report.html from the last validation summary."""
     from .report import load_summary
     summary = load_summary(args.results)
     if summary is None:
@@ -772,6 +842,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_results(args) -> int:
+    """``thesis-repro results``: list (and verify) the records of the result store."""
     from .store import Store
     st = Store(args.results)
     if args.clean:
@@ -824,7 +895,18 @@ VERBS = {"reproduce": cmd_reproduce, "figures": cmd_figures, "validate": cmd_val
 
 
 def main(argv=None) -> int:
-    """Entry point of ``thesis-repro``; returns the exit code (module docstring)."""
+    """Entry point of ``thesis-repro``; returns the exit code (module docstring).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments without the program name (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 success, 1 something failed, 2 bad input, 130 interrupted.
+    """
     parser = build_parser()
     import signal
 

@@ -41,7 +41,18 @@ CH3_OPTS = dict(spectra=True, rigidity=True, simulate=True, hessian=True)
 
 def grids(scale: str) -> dict:
     """The grids :func:`required` and :func:`redraw` use at ``scale``: ``ch3`` (main grid) and
-    ``ch4`` (n, seeds, gamma_max, dgamma_in, dgamma_th)."""
+    ``ch4`` (n, seeds, gamma_max, dgamma_in, dgamma_th).
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Scale of the grids (:mod:`thesis_repro.scales`).
+
+    Returns
+    -------
+    dict
+        ``{"ch3": {...}, "ch4": {...}}``; strains [dimensionless].
+    """
     c4 = scales.ch4_params(scale)
     return {"ch3": scales.ch3_grid(scale, "main"),
             "ch4": dict(n=c4["n"], seeds=tuple(c4["seeds"]), gamma_max=c4["gamma_max"],
@@ -75,7 +86,19 @@ def required(g: dict, root=None) -> list[tuple[str, dict]]:
     """(unit, params) of every record the redrawn figures read, for grids ``g`` (:func:`grids`).
 
     The App. G branch runs are keyed by the first event of the first sample's run, so they are
-    listed only when ``root`` (a store) holds that run."""
+    listed only when ``root`` (a store) holds that run.
+
+    Parameters
+    ----------
+    g : dict
+        Grids of :func:`grids`.
+    root : str or Path, optional
+        Folder of the store.
+
+    Returns
+    -------
+    list of (str, dict)
+    """
     from . import ch3, ch4_runs
     c3, c4 = g["ch3"], g["ch4"]
     phis = tuple(sorted(float(p) for p in c3["phis"]))
@@ -96,7 +119,19 @@ def required(g: dict, root=None) -> list[tuple[str, dict]]:
 
 
 def missing(root, g: dict) -> list[str]:
-    """Records of :func:`required` not (validly) in the store at ``root``, one line each."""
+    """Records of :func:`required` not (validly) in the store at ``root``, one line each.
+
+    Parameters
+    ----------
+    root : str or Path
+        Folder of the store.
+    g : dict
+        Grids of :func:`grids`.
+
+    Returns
+    -------
+    list of str
+    """
     from .store import Store
     st = Store(root)
     return [f"{unit} {json.dumps(par, sort_keys=True, default=str)}"
@@ -120,7 +155,21 @@ def _env(**kv):
 def redraw(root, g: dict, out, scale: str) -> dict:
     """Draw Figs 3.5, 3.11, D.1, 4.1, 4.9 and G.2 from the store at ``root`` without computing.
 
-    Returns ``{figure: {png, pdf, csv paths}}``.
+    Parameters
+    ----------
+    root : str or Path
+        Folder of the store.
+    g : dict
+        Grids of :func:`grids`.
+    out : str or Path
+        Figure folder.
+    scale : {"quick", "paper"}
+        Scale recorded in the figure metadata.
+
+    Returns
+    -------
+    dict
+        ``{figure: {png, pdf, csv paths}}``.
 
     Raises
     ------
@@ -259,6 +308,11 @@ def _machine() -> dict:
 def store_provenance(root) -> dict:
     """Provenance of every record of the store at ``root``.
 
+    Parameters
+    ----------
+    root : str or Path
+        Folder of the store.
+
     Returns
     -------
     dict
@@ -312,7 +366,17 @@ def store_provenance(root) -> dict:
 
 
 def provenance_markdown(prov: dict) -> str:
-    """A short Markdown table of :func:`store_provenance` (per unit and total)."""
+    """A short Markdown table of :func:`store_provenance` (per unit and total).
+
+    Parameters
+    ----------
+    prov : dict
+        From :func:`store_provenance`.
+
+    Returns
+    -------
+    str
+    """
     m = prov["machine"]
     lines = [f"Commit `{prov['commit']}` · {m['host']} ({m['cpu']}, {m['cpus']} CPUs, "
              f"{m['memory_GiB']} GiB) · {prov['date']}", "",
@@ -329,7 +393,20 @@ def provenance_markdown(prov: dict) -> str:
 
 def write_provenance(root, out) -> Path:
     """Write :func:`store_provenance` of ``root`` as JSON to ``out`` (atomic) and the Markdown
-    table beside it (``.md``)."""
+    table beside it (``.md``).
+
+    Parameters
+    ----------
+    root : str or Path
+        Folder of the store.
+    out : str or Path
+        JSON file to write.
+
+    Returns
+    -------
+    Path
+        The JSON file.
+    """
     prov = store_provenance(root)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -342,6 +419,18 @@ def write_provenance(root, out) -> Path:
 
 
 def main(argv=None) -> int:
+    """``python -m thesis_repro.paper provenance|check|redraw`` (module docstring).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0, or 1 when ``check`` finds missing records.
+    """
     import argparse
     ap = argparse.ArgumentParser(prog="python -m thesis_repro.paper")
     ap.add_argument("verb", choices=("provenance", "check", "redraw"))

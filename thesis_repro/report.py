@@ -341,13 +341,6 @@ def build_summary(outcomes: dict | None, claims: list[dict], figures_dir=None, *
                   scale: str | None = None) -> dict:
     """Per-claim verdicts from the pytest outcomes and the recorded claim lines.
 
-    Returns
-    -------
-    dict
-        ``{"claims": {cid: {...}}, "tests": [...], "scale": ..., "time": ...}`` where each claim
-        has ``section, statement, verdict, test_verdict, tests (nodeid, outcome, message),
-        records (recorded lines), figures (ids present in figures_dir)``.
-
     Parameters
     ----------
     outcomes : dict, optional
@@ -359,6 +352,13 @@ def build_summary(outcomes: dict | None, claims: list[dict], figures_dir=None, *
         Folder whose figure files are linked per claim.
     scale : {"quick", "paper"}, optional
         Scale of the run, recorded.
+
+    Returns
+    -------
+    dict
+        ``{"claims": {cid: {...}}, "tests": [...], "scale": ..., "time": ...}`` where each claim
+        has ``section, statement, verdict, test_verdict, tests (nodeid, outcome, message),
+        records (recorded lines), figures (ids present in figures_dir)``.
     """
     tests = list((outcomes or {}).get("tests", []))
     fdir = Path(figures_dir) if figures_dir is not None else None

@@ -98,14 +98,39 @@ class Measurement:
     has_history: bool
 
     def order(self, kind: str, variable: str, convention: str = "fresh") -> OrderFit:
-        """The fit of ``variable`` for ``kind`` ("local"/"global") and ``convention``."""
+        """The fit of ``variable`` for ``kind`` ("local"/"global") and ``convention``.
+
+        Parameters
+        ----------
+        kind : {"local", "global"}
+            One-step or fixed-time error.
+        variable : {"q", "qdot", "xi"}
+            State component.
+        convention : {"fresh", "scheme"}
+            First-step force of the local errors (global errors use "fresh").
+
+        Returns
+        -------
+        OrderFit
+
+        Raises
+        ------
+        KeyError
+            If that fit was not measured.
+        """
         key = (kind, variable, "fresh" if kind == "global" else convention)
         if key not in self.fits:
             raise KeyError(f"no fit for {key} in {self.name}")
         return self.fits[key]
 
     def rows(self):
-        """Table rows (system, kind, convention, variable, slope, stderr, n, dt range, derived)."""
+        """Table rows (system, kind, convention, variable, slope, stderr, n, dt range, derived).
+
+        Returns
+        -------
+        list of dict
+            One per fit; dt range [t0].
+        """
         out = []
         for (kind, var, conv), f in self.fits.items():
             out.append({"system": self.name, "kind": kind, "convention": conv, "variable": var,
@@ -165,6 +190,11 @@ def measure(system, *, local_dts=None, t_final: float = 1.0, nsteps=None,
 def scale_grids(scale: str) -> dict:
     """dt grids of Chapter 2 per scale ('quick': 16 local / 10 global points, no variants;
     'paper': 31 / 19 points and the variant systems).
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Scale of the run.
 
     Returns
     -------

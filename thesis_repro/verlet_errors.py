@@ -53,9 +53,19 @@ GLOBAL_FLOOR = 1e-11
 def state_errors(a: State, b: State) -> tuple[float, float, float]:
     """Max-norm differences of two states.
 
+    Parameters
+    ----------
+    a, b : State
+        States of the same system.
+
     Returns
     -------
-    (e_q [d], e_qdot [d/t0], e_xi [d]); e_xi is NaN when the system has no history.
+    e_q : float
+        max |q_a - q_b| [d].
+    e_qdot : float
+        max |qdot_a - qdot_b| [d/t0].
+    e_xi : float
+        max |xi_a - xi_b| [d]; NaN when the system has no history.
     """
     eq = float(np.max(np.abs(a.q - b.q)))
     ev = float(np.max(np.abs(a.qdot - b.qdot)))
@@ -90,7 +100,19 @@ class ErrorCurve:
     t_final: float = math.nan
 
     def fit(self, variable: str, **kw) -> "OrderFit":
-        """:func:`fit_order` of ``variable`` in {"q", "qdot", "xi"} (keywords passed on)."""
+        """:func:`fit_order` of ``variable`` in {"q", "qdot", "xi"} (keywords passed on).
+
+        Parameters
+        ----------
+        variable : {"q", "qdot", "xi"}
+            State component.
+        **kw
+            ``floor``, ``dt_max`` of :func:`fit_order`.
+
+        Returns
+        -------
+        OrderFit
+        """
         if variable not in ("q", "qdot", "xi"):
             raise ValueError(f"variable must be 'q', 'qdot' or 'xi', got {variable!r}")
         return fit_order(self.dt, getattr(self, variable), **kw)
@@ -221,6 +243,15 @@ def predicted_qdot_coefficient(system, convention: str = "fresh", h: float = 1e-
     generalized acceleration.  The directional derivative is taken by central differences of the
     system's acceleration (the force kernel for :class:`TwoDiskContact`) with step ``h`` [t0].
 
+    Parameters
+    ----------
+    system : Oscillator or TwoDiskContact
+        The test system.
+    convention : {"fresh", "scheme"}
+        First-step force convention (c = 1/4 or 1/2).
+    h : float
+        Central-difference step [t0]: q-dot is varied by +-h f~.
+
     Returns
     -------
     float
@@ -239,6 +270,18 @@ def measured_qdot_coefficient(curve: ErrorCurve, floor: float = LOCAL_FLOOR) -> 
     """err_qdot / dt^2 [d/t0^3] at the smallest dt of a local curve whose error exceeds ``floor``.
 
     The measured counterpart of :func:`predicted_qdot_coefficient`.
+
+    Parameters
+    ----------
+    curve : ErrorCurve
+        A local error curve.
+    floor : float
+        Error floor [d/t0] below which points are round-off.
+
+    Returns
+    -------
+    float
+        err_qdot / dt^2 [d/t0^3].
 
     Raises
     ------

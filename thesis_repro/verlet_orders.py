@@ -83,11 +83,12 @@ def fit_order(dt, err, *, floor: float = 1e-13, dt_max: float = math.inf) -> Ord
     Parameters
     ----------
     dt, err : array_like
-        Time steps [t0] (> 0) and errors (same length).
+        Time steps [t0] (> 0) and errors (same length) [units of the state component].
     floor : float
-        Points with err < floor are excluded (round-off / reference-accuracy regime).
+        Points with err < floor are excluded (round-off / reference-accuracy regime) [units of
+        err].
     dt_max : float
-        Points with dt > dt_max are excluded (pre-asymptotic regime).
+        Points with dt > dt_max are excluded (pre-asymptotic regime) [t0].
 
     Returns
     -------
@@ -171,6 +172,16 @@ def expected_orders(system) -> dict:
     normal (``rotating_normal=True``).  For a
     :func:`~thesis_repro.verlet_reference.central_impact_system` (dn/dt = 0 at t = 0) call
     ``derived_orders(..., rotating_normal=False)`` instead: local xi_T order 3.
+
+    Parameters
+    ----------
+    system : Oscillator or TwoDiskContact
+        A system of :func:`thesis_repro.verlet_reference.standard_systems`.
+
+    Returns
+    -------
+    dict
+        As :func:`derived_orders`.
     """
     return derived_orders(system.velocity_dependent, system.has_history,
                           rotating_normal=isinstance(system, TwoDiskContact))

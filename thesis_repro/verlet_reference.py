@@ -71,7 +71,12 @@ class State:
     xi: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def copy(self) -> "State":
-        """An independent copy (arrays copied)."""
+        """An independent copy (arrays copied).
+
+        Returns
+        -------
+        State
+        """
         return State(self.q.copy(), self.qdot.copy(), self.xi.copy())
 
 
@@ -115,12 +120,35 @@ class Oscillator:
         return self.gamma > 0
 
     def acceleration(self, state: State, v=None) -> np.ndarray:
-        """f(x, v) = -omega^2 x - gamma v [d/t0^2] (v defaults to the state's velocity)."""
+        """f(x, v) = -omega^2 x - gamma v [d/t0^2] (v defaults to the state's velocity).
+
+        Parameters
+        ----------
+        state : State
+            Position x [d] and velocity [d/t0].
+        v : ndarray, optional
+            Velocity used instead of the state's [d/t0].
+
+        Returns
+        -------
+        (1,) ndarray
+            Acceleration [d/t0^2].
+        """
         v = state.qdot if v is None else v
         return -self.omega ** 2 * state.q - self.gamma * v
 
     def reference(self, t: float) -> State:
-        """Exact state at time t (any sign) [t0]."""
+        """Exact state at time t (any sign) [t0].
+
+        Parameters
+        ----------
+        t : float
+            Time [t0].
+
+        Returns
+        -------
+        State
+        """
         w, g = self.omega, self.gamma
         wd = math.sqrt(w * w - 0.25 * g * g)
         A = self.x0
@@ -132,17 +160,44 @@ class Oscillator:
         return State(np.array([x]), np.array([v]))
 
     def initial(self) -> State:
-        """State at t = 0: x0 [d], v0 [d/t0]."""
+        """State at t = 0: x0 [d], v0 [d/t0].
+
+        Returns
+        -------
+        State
+        """
         return State(np.array([self.x0]), np.array([self.v0]))
 
     def fastest_rate(self) -> float:
-        """Largest |eigenvalue| of the linear flow, = omega when underdamped [1/t0]."""
+        """Largest |eigenvalue| of the linear flow, = omega when underdamped [1/t0].
+
+        Returns
+        -------
+        float
+            [1/t0].
+        """
         return float(np.abs(np.linalg.eigvals(
             np.array([[0.0, 1.0], [-self.omega ** 2, -self.gamma]]))).max())
 
     def integrate(self, state: State, dt: float, nsteps: int, acc0=None) -> State:
         """``nsteps`` steps of Eqs. (2.42)–(2.44) of length ``dt`` [t0] from ``state``
-        (:func:`verlet_1dof`; ``acc0``: first-step acceleration [d/t0^2], default fresh)."""
+        (:func:`verlet_1dof`).
+
+        Parameters
+        ----------
+        state : State
+            Start state (not modified).
+        dt : float
+            Time step [t0].
+        nsteps : int
+            Number of steps.
+        acc0 : ndarray, optional
+            First-step acceleration [d/t0^2]; default the fresh f(x, v).
+
+        Returns
+        -------
+        State
+        """
         return verlet_1dof(self, state, dt, nsteps, acc0=acc0)
 
 
@@ -282,7 +337,12 @@ class TwoDiskContact:
         return self.model.velocity_dependent
 
     def initial(self) -> State:
-        """A copy of the state at t = 0."""
+        """A copy of the state at t = 0.
+
+        Returns
+        -------
+        State
+        """
         return self.state0.copy()
 
     # --- independent implementation of the continuous force law --------------------------
@@ -378,6 +438,16 @@ class TwoDiskContact:
         """Largest |eigenvalue| of the Jacobian of :meth:`rhs` at t = 0 [1/t0].
 
         Central differences with step ``h``; sets the asymptotic regime dt << 1 / rate.
+
+        Parameters
+        ----------
+        h : float
+            Absolute step on every component of y [d for q and xi_T, d/t0 for q-dot].
+
+        Returns
+        -------
+        float
+            [1/t0].
         """
         y0 = self._pack(self.state0)
         J = np.empty((y0.size, y0.size))
@@ -396,6 +466,20 @@ class TwoDiskContact:
     def reference(self, t: float, *, rtol: float = REF_RTOL, atol: float = REF_ATOL,
                   check_contact: bool = True) -> State:
         """State at time t (either sign) [t0] from solve_ivp (DOP853) of :meth:`rhs`.
+
+        Parameters
+        ----------
+        t : float
+            Time [t0].
+        rtol, atol : float
+            solve_ivp tolerances: relative [dimensionless] and absolute [units of each component:
+            d, d/t0].
+        check_contact : bool
+            Refuse a trajectory on which the contact opens.
+
+        Returns
+        -------
+        State
 
         Raises
         ------
@@ -424,7 +508,17 @@ class TwoDiskContact:
 
     # --- kernel side --------------------------------------------------------------------
     def packing(self, s: State) -> Packing:
-        """A 2-grain :class:`Packing` holding state ``s`` (history written into its contacts)."""
+        """A 2-grain :class:`Packing` holding state ``s`` (history written into its contacts).
+
+        Parameters
+        ----------
+        s : State
+            The state.
+
+        Returns
+        -------
+        Packing
+        """
         p = Packing(s.q.copy(), s.qdot.copy(), self.diam.copy(), self.mass.copy(),
                     self.inertia.copy(), self.L, 0.0, Contacts())
         p.ensure_contacts()
@@ -442,7 +536,20 @@ class TwoDiskContact:
 
     def acceleration(self, s: State, v=None) -> np.ndarray:
         """Kernel's generalized acceleration F~/M [d/t0^2], shape (2, 3), at (q, xi_T) of ``s``
-        with velocity ``v`` [d/t0] (default the state's q-dot)."""
+        with velocity ``v`` [d/t0] (default the state's q-dot).
+
+        Parameters
+        ----------
+        s : State
+            Positions [d] and tangential history [d].
+        v : (2, 3) ndarray, optional
+            Generalized velocities [d/t0].
+
+        Returns
+        -------
+        (2, 3) ndarray
+            [d/t0^2].
+        """
         p = self.packing(s)
         F, _ = evaluate_forces(p, self.model, update=False, v=s.qdot if v is None else v)
         return F / self.gmass
@@ -454,6 +561,17 @@ class TwoDiskContact:
         Otherwise one step of Eqs. (2.42)–(2.44) with the first-step acceleration ``acc0``
         [d/t0^2], assembled from :func:`evaluate_forces` exactly as the kernel's loop does
         (:func:`kernel_step`).
+
+        Parameters
+        ----------
+        s : State
+            Start state (not modified).
+        dt : float
+            Time step [t0].
+        nsteps : int
+            Number of steps.
+        acc0 : (2, 3) ndarray, optional
+            First-step acceleration [d/t0^2].
 
         Returns
         -------

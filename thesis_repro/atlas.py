@@ -72,7 +72,21 @@ def tile_packing(p: Packing, reps: int) -> Packing:
 
 
 def timed(fn, *args, **kw):
-    """(result, wall time [s]) of ``fn(*args, **kw)``."""
+    """(result, wall time [s]) of ``fn(*args, **kw)``.
+
+    Parameters
+    ----------
+    fn : callable
+        What to time.
+    *args, **kw
+        Its arguments.
+
+    Returns
+    -------
+    result : object
+    seconds : float
+        Wall time [s].
+    """
     t0 = time.perf_counter()
     out = fn(*args, **kw)
     return out, time.perf_counter() - t0
@@ -84,13 +98,45 @@ def timed(fn, *args, **kw):
 
 def fb_packing(n: int, phi: float, seed: int, *, increment: float = 1e-2,
                tol_intermediate: float | None = 1e-10) -> Packing:
-    """Frictionless Hertzian FB packing of :func:`thesis_repro.ch3.prepare_packings` (cached)."""
+    """Frictionless Hertzian FB packing of :func:`thesis_repro.ch3.prepare_packings` (cached).
+
+    Parameters
+    ----------
+    n : int
+        Number of grains N.
+    phi : float
+        Area fraction [dimensionless].
+    seed : int
+        Seed of the random start.
+    increment : float
+        Compression increment Delta phi [dimensionless] (Sec. 2.3).
+    tol_intermediate : float or None
+        F_Th of the intermediate relaxations [k_N d^{3/2} for Hertz, k_N d for Hooke]; None
+        relaxes only at the target.
+
+    Returns
+    -------
+    Packing
+    """
     return prepare_packings(n, (phi,), (seed,), increment=increment,
                             tol_intermediate=tol_intermediate)[(seed, phi)]
 
 
 def theory_G(p: Packing, model: ContactModel) -> float:
-    """G = G_A + G_NA by the sparse direct solve on the rattler-free dof [G*] (Eq. 3.33)."""
+    """G = G_A + G_NA by the sparse direct solve on the rattler-free dof [G*] (Eq. 3.33).
+
+    Parameters
+    ----------
+    p : Packing
+        FB state.
+    model : ContactModel
+        Force law.
+
+    Returns
+    -------
+    float
+        G [G* = k_N d^{1/2}].
+    """
     keep = find_rattlers(p, 2).dof_mask()
     if not model.frictional:
         keep = keep.copy()
@@ -116,6 +162,29 @@ def knob_dt(p0: Packing, kt: float = 1.0, *, dts=(0.04, 0.02, 0.01, 0.005, 0.002
     with dt_min / ``ref_factor``.  The error is max_i,alpha |q(T; dt) - q_ref(T)| [d] (the
     reference's own error is ~ ref_factor^-p of the smallest dt's).  Cost = number of steps
     (one force evaluation each) and wall time [s].
+
+    Parameters
+    ----------
+    p0 : Packing
+        FB start state (from :func:`fb_packing` or :func:`harmonic_packing`).
+    kt : float
+        k_T / k_N [dimensionless] of the Chapter 3 model.
+    dts : sequence of float
+        Time steps [t0].
+    t_final : float
+        Integration time T [t0].
+    v_scale : float
+        Size of the random start velocities [d/t0].
+    seed : int
+        Seed of the velocities.
+    ref_factor : int
+        The reference runs with dt_min / ref_factor.
+
+    Returns
+    -------
+    dict
+        One array per column (one entry per point) and the scalars of the run:
+        ``dt`` [t0], ``err_q`` [d], ``steps``, ``wall`` [s], ``order`` (fitted slope).
     """
     model = thesis_hertz(kt)
     base = with_friction(p0)
@@ -156,6 +225,24 @@ def knob_fth(p0: Packing, kt: float = 1e-4, *, tols=(1e-6, 1e-8, 1e-10, 1e-12, 1
     the F_Th = 1e-14 snapshot, so looser thresholds return it unchanged).  Error against the
     F_Th = 1e-14 simulation and against theory (sparse solve); cost = FIRE iterations of the
     strained-state relaxation and wall time.
+
+    Parameters
+    ----------
+    p0 : Packing
+        FB start state (from :func:`fb_packing` or :func:`harmonic_packing`).
+    kt : float
+        k_T / k_N [dimensionless] of the Chapter 3 model.
+    tols : sequence of float
+        F_Th values [k_N d^{3/2}].
+    dgamma : float
+        Step strain [dimensionless].
+
+    Returns
+    -------
+    dict
+        One array per column (one entry per point) and the scalars of the run:
+        ``F_th`` [k_N d^{3/2}], ``G`` [G*], ``err_ref``, ``err_theory`` [dimensionless],
+        ``iterations``, ``wall`` [s].
     """
     model = thesis_hertz(kt)
     p = with_friction(p0)
@@ -180,7 +267,26 @@ def knob_fth(p0: Packing, kt: float = 1e-4, *, tols=(1e-6, 1e-8, 1e-10, 1e-12, 1
 def knob_dgamma(p0: Packing, kt: float = 1e-4, *,
                 dgammas=(1e-10, 1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3), tol: float = F_TH):
     """|G_sim(Delta gamma) - G_theory| / G_theory: round-off (F_Th floor ~ F_Th / Delta gamma) at
-    small steps, truncation (non-linearity, contact changes) at large ones; optimum marked."""
+    small steps, truncation (non-linearity, contact changes) at large ones; optimum marked.
+
+    Parameters
+    ----------
+    p0 : Packing
+        FB start state (from :func:`fb_packing` or :func:`harmonic_packing`).
+    kt : float
+        k_T / k_N [dimensionless] of the Chapter 3 model.
+    dgammas : sequence of float
+        Step strains [dimensionless].
+    tol : float
+        F_Th of the relaxations [k_N d^{3/2}].
+
+    Returns
+    -------
+    dict
+        One array per column (one entry per point) and the scalars of the run:
+        ``dgamma``, ``G`` [G*], ``err`` [dimensionless], ``iterations``, ``wall`` [s],
+        ``contacts_changed``, ``dgamma_opt``, ``err_opt``.
+    """
     model = thesis_hertz(kt)
     p = with_friction(p0)
     G_th = theory_G(p, model)
@@ -204,7 +310,23 @@ def knob_dgamma(p0: Packing, kt: float = 1e-4, *,
 
 def low_frequency_stats(p: Packing, model: ContactModel, omega_low: float = 0.1) -> dict:
     """Contact number, lowest non-zero frequency and fraction of modes below ``omega_low``
-    [1/t0] of M^{-1}J on the rattler-free dof (dense eigen-decomposition)."""
+    [1/t0] of M^{-1}J on the rattler-free dof (dense eigen-decomposition).
+
+    Parameters
+    ----------
+    p : Packing
+        FB state.
+    model : ContactModel
+        Force law.
+    omega_low : float
+        Frequency bound [1/t0].
+
+    Returns
+    -------
+    dict
+        ``Z`` (contact number of the backbone), ``omega_min`` [1/t0], ``frac_low``
+        [dimensionless], ``n_rattlers``.
+    """
     rat = find_rattlers(p, 2)
     keep = rat.dof_mask()
     J = mx.jacobian(p, model).toarray()[np.ix_(keep, keep)]
@@ -221,7 +343,30 @@ def low_frequency_stats(p: Packing, model: ContactModel, omega_low: float = 0.1)
 def knob_compression(n: int, seeds, *, increments=(1e-2, 3e-3, 1e-3), phi: float = 0.90,
                      kt: float = 1e-4, tol_intermediate: float | None = 1e-10):
     """Compression increment Phi (Sec. 2.3): G (theory), contact number Z, low-frequency DOS
-    statistics versus the wall time of the preparation (random start at 0.6 included)."""
+    statistics versus the wall time of the preparation (random start at 0.6 included).
+
+    Parameters
+    ----------
+    n : int
+        Number of grains N.
+    seeds : sequence of int
+        Seeds of the random starts.
+    increments : sequence of float
+        Compression increments Delta phi [dimensionless].
+    phi : float
+        Target area fraction [dimensionless].
+    kt : float
+        k_T / k_N [dimensionless] of the Chapter 3 model.
+    tol_intermediate : float or None
+        F_Th of the intermediate relaxations [k_N d^{3/2}].
+
+    Returns
+    -------
+    dict
+        One array per column (one entry per point) and the scalars of the run:
+        ``increment``, ``seed``, ``wall`` [s], ``G`` [G*], ``Z``, ``omega_min`` [1/t0],
+        ``frac_low``, ``n_rattlers``.
+    """
     model = thesis_hertz(kt)
     rows = []
     random_start(n, FREE, seed=seeds[0])          # warm-up: numba compilation is not a cost
@@ -242,7 +387,32 @@ def knob_compression(n: int, seeds, *, increments=(1e-2, 3e-3, 1e-3), phi: float
 def knob_size(ns, seeds, *, phi: float = 0.90, kt: float = 1e-4, increment: float = 1e-2,
               tol_intermediate: float | None = 1e-10, dense_max: int = 1024):
     """System size N: G, G_NA, the DOS peak (omega of the largest D on the thesis's bins) and
-    costs (preparation wall time without cache, analysis wall time)."""
+    costs (preparation wall time without cache, analysis wall time).
+
+    Parameters
+    ----------
+    ns : sequence of int
+        System sizes N.
+    seeds : sequence of int
+        Seeds per size.
+    phi : float
+        Area fraction [dimensionless].
+    kt : float
+        k_T / k_N [dimensionless] of the Chapter 3 model.
+    increment : float
+        Compression increment Delta phi [dimensionless].
+    tol_intermediate : float or None
+        F_Th of the intermediate relaxations [k_N d^{3/2}].
+    dense_max : int
+        Largest N whose DOS peak is computed (dense eigen-decomposition).
+
+    Returns
+    -------
+    dict
+        One array per column (one entry per point) and the scalars of the run:
+        ``N``, ``seed``, ``G``, ``GA``, ``GNA`` [G*], ``omega_peak`` [1/t0], ``t_prep``,
+        ``t_solve``, ``t_eig`` [s].
+    """
     from .modes import bin_centers, density_of_states, log_bin_edges
     model = thesis_hertz(kt)
     rows = []
@@ -281,7 +451,24 @@ def knob_solver(packings, kt: float = 1e-4, *, repeat: int = 1):
     G_NA from the eig and eigh expansions is compared with the direct solve (relative
     difference); the lowest non-zero eigenvalue of M^{-1}J from shift-invert ARPACK
     (sigma = 0 on the rattler-free, translation-pinned block) with that of the dense eigh.
-    Times are the best of ``repeat`` [s], dense LAPACK on one BLAS thread."""
+    Times are the best of ``repeat`` [s], dense LAPACK on one BLAS thread.
+
+    Parameters
+    ----------
+    packings : sequence of Packing
+        FB states.
+    kt : float
+        k_T / k_N [dimensionless] of the Chapter 3 model.
+    repeat : int
+        Timings per solver (the best is kept).
+
+    Returns
+    -------
+    dict
+        One array per column (one entry per point) and the scalars of the run:
+        ``N``, ``t_solve``, ``t_eig``, ``t_eigh``, ``t_shift`` [s], ``err_eig``, ``err_eigh``,
+        ``err_shift`` [dimensionless], ``symmetric``.
+    """
     from .ch4 import blas_threads
     with blas_threads(1):
         return _knob_solver(packings, kt, repeat)
@@ -336,7 +523,26 @@ def _knob_solver(packings, kt, repeat):
 
 def harmonic_packing(n: int, phi: float, seed: int, *, increment: float = 1e-2,
                      tol_intermediate: float | None = 1e-10) -> Packing:
-    """Frictionless Hooke FB packing, friction switched on (Chapter 4 start state, xi_T = 0)."""
+    """Frictionless Hooke FB packing, friction switched on (Chapter 4 start state, xi_T = 0).
+
+    Parameters
+    ----------
+    n : int
+        Number of grains N.
+    phi : float
+        Area fraction [dimensionless].
+    seed : int
+        Seed of the random start.
+    increment : float
+        Compression increment Delta phi [dimensionless] (Sec. 2.3).
+    tol_intermediate : float or None
+        F_Th of the intermediate relaxations [k_N d^{3/2} for Hertz, k_N d for Hooke]; None
+        relaxes only at the target.
+
+    Returns
+    -------
+    Packing
+    """
     free = ContactModel(normal="hooke")
     p = random_start(n, free, seed=seed)
     p = compress(p, free, [phi], increment=increment, tol_intermediate=tol_intermediate)[phi][0]
@@ -351,7 +557,28 @@ def knob_relaxer(p0: Packing, *, tols=(1e-8, 1e-11, 1e-14), dgamma: float = 1e-4
     """Relaxers of :mod:`thesis_repro.relaxers` after one AQS step (harmonic model,
     ``thesis_harmonic(1)``): cost (wall time, iterations) to reach each F_Th and the error of
     the step's g_sim = Delta sigma / Delta gamma against FIRE+Newton at 1e-14.  Damped dynamics
-    is capped at ``damped_max_steps`` (unconverged points are flagged)."""
+    is capped at ``damped_max_steps`` (unconverged points are flagged).
+
+    Parameters
+    ----------
+    p0 : Packing
+        FB start state (from :func:`fb_packing` or :func:`harmonic_packing`).
+    tols : sequence of float
+        F_Th values [k_N d].
+    dgamma : float
+        The AQS step [dimensionless].
+    methods : sequence of str
+        Relaxers (:data:`thesis_repro.relaxers.METHODS`).
+    damped_max_steps : int
+        Step cap of damped dynamics.
+
+    Returns
+    -------
+    dict
+        One array per column (one entry per point) and the scalars of the run:
+        ``method``, ``tol`` [k_N d], ``wall`` [s], ``iterations``, ``converged``,
+        ``residual`` [k_N d], ``g`` [k_N], ``err`` [dimensionless], ``g_ref`` [k_N].
+    """
     from .ch4 import stress
     from .model import thesis_harmonic
     from .relaxers import relax_to_fb
@@ -385,7 +612,26 @@ def knob_backtracking(p0: Packing, *, dgamma_in: float = 1e-3,
                       floors=(1e-3, 1e-4, 1e-5, 1e-6, 1e-7), gamma_max: float = 0.05):
     """Backtracking floor Delta gamma_Th (App. G): strain gamma_c of the first plastic event
     versus the floor, and the cost (trial steps, wall time) of the AQS run to that event.
-    The error is |gamma_c(floor) - gamma_c(smallest floor)|."""
+    The error is |gamma_c(floor) - gamma_c(smallest floor)|.
+
+    Parameters
+    ----------
+    p0 : Packing
+        FB start state (from :func:`fb_packing` or :func:`harmonic_packing`).
+    dgamma_in : float
+        Initial strain step Delta gamma_in [dimensionless].
+    floors : sequence of float
+        Backtracking floors Delta gamma_Th [dimensionless].
+    gamma_max : float
+        Largest strain of the run [dimensionless].
+
+    Returns
+    -------
+    dict
+        One array per column (one entry per point) and the scalars of the run:
+        ``floor``, ``gamma_c``, ``err`` [dimensionless], ``trials``, ``wall`` [s],
+        ``n_events``.
+    """
     from .aqs import AQSConfig, run_aqs
     from .model import thesis_harmonic
     model = thesis_harmonic(1.0)

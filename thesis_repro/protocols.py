@@ -43,6 +43,30 @@ def random_start(n: int, model: ContactModel, *, seed=None, rng=None, phi_ini: f
     The frictionless potential of ``model``'s normal law is minimised until every force is
     below ``tol`` (below jamming this means no overlap at all).  Sequential random insertion
     cannot reach phi = 0.6, hence FIRE (SPEC §2).
+
+    Parameters
+    ----------
+    n : int
+        Number of grains N (even).
+    model : ContactModel
+        Its frictionless normal law is minimised.
+    seed : int, optional
+        Seed of the positions.
+    rng : numpy.random.Generator, optional
+        Source of randomness (instead of ``seed``).
+    phi_ini : float
+        Area fraction of the start [dimensionless] (thesis: 0.6).
+    tol : float
+        Force threshold F_Th [k_N d^{3/2} for Hertz, k_N d for Hooke] (thesis: 1e-14).
+    max_iter : int
+        FIRE iteration cap.
+    skin : float
+        Verlet skin of the neighbor list [d].
+
+    Returns
+    -------
+    Packing
+        At rest, force-balanced.
     """
     p = new_packing(n, phi_ini, seed=seed, rng=rng, skin=skin)
     fire(p, model.frictionless(), tol, max_iter=max_iter, raise_on_failure=True)
@@ -50,7 +74,17 @@ def random_start(n: int, model: ContactModel, *, seed=None, rng=None, phi_ini: f
 
 
 def rescale_to(packing: Packing, phi_new: float) -> None:
-    """Compress/expand affinely to area fraction ``phi_new`` (Eqs. 2.14–2.15), in place."""
+    """Compress/expand affinely to area fraction ``phi_new`` (Eqs. 2.14–2.15), in place.
+
+    Positions and the box side are scaled by (phi / phi_new)^{1/2}; diameters are unchanged.
+
+    Parameters
+    ----------
+    packing : Packing
+        State, changed in place.
+    phi_new : float
+        Target area fraction [dimensionless], in (0, 1).
+    """
     phi_new = check_phi(phi_new, "phi_new")
     s = math.sqrt(packing.phi / phi_new)
     packing.L *= s
@@ -71,14 +105,14 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
     model : ContactModel
         Its frictionless part is used (preparation is frictionless, Sec. 2.3.1).
     phis : sequence of float
-        Target area fractions, each above the current phi and below 1.
+        Target area fractions [dimensionless], each above the current phi and below 1.
     increment : float
-        Phi, the area-fraction increment (thesis: 1e-4).
+        Phi, the area-fraction increment [dimensionless] (thesis: 1e-4).
     tol : float
         F_Th for the snapshots [model force units].
     tol_intermediate : float, optional
-        Looser threshold for the increments between snapshots (a speed/accuracy knob;
-        default: ``tol``).
+        Looser threshold for the increments between snapshots [model force units] (a
+        speed/accuracy knob; default: ``tol``).
     max_iter : int
         FIRE iteration cap per increment.
     fire_params : FireParams
@@ -90,6 +124,8 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
         4.89/4.81, G at k_T/k_N = 1 0.0619/0.0608 vs 0.0611/0.0584); at N = 1024 the whole
         path 0.6 -> 0.90 with eight snapshots took 2.0 CPU-min with dt_max = 0.3, while the
         thesis setting had not passed phi = 0.84 after 50 min wall.  Not the thesis setting.
+    progress : bool
+        Show a progress bar over the increments.
     on_snapshot : callable, optional
         Called as ``on_snapshot(phi, packing_copy, status)`` for each target.
     on_increment : callable, optional
@@ -176,14 +212,33 @@ def _schedule(phi0, targets, increment):
 
 
 def switch_on_friction(packing: Packing) -> None:
-    """theta_i = 0 and xi_T = 0 for every contact, velocities zero (Sec. 2.3.2), in place."""
+    """theta_i = 0 and xi_T = 0 for every contact, velocities zero (Sec. 2.3.2), in place.
+
+    Parameters
+    ----------
+    packing : Packing
+        State, changed in place.
+    """
     packing.q[:, 2] = 0.0
     packing.v[:] = 0.0
     packing.contacts.clear_history()
 
 
 def residual(packing: Packing, model: ContactModel) -> float:
-    """max_i,alpha |F~_i^alpha| of the elastic force (velocities set to zero, state unchanged)."""
+    """max_i,alpha |F~_i^alpha| of the elastic force (velocities set to zero, state unchanged).
+
+    Parameters
+    ----------
+    packing : Packing
+        State (not changed).
+    model : ContactModel
+        Force law.
+
+    Returns
+    -------
+    float
+        [k_N d^{3/2} for Hertz, k_N d for Hooke].
+    """
     F, _ = evaluate_forces(packing, model, v=np.zeros_like(packing.v), update=False)
     return float(np.max(np.abs(F))) if F.size else 0.0
 
@@ -195,6 +250,26 @@ def relax_damped(packing: Packing, model: ContactModel, tol: float = F_TH, *, dt
     The criterion is on the elastic generalized force at zero velocity, checked every
     ``check_every`` steps; velocities are zeroed on exit.  This is the thesis's relaxation
     (Sec. 2.3.2, dt = 0.01 t0); it converges at a rate ~ lambda_min / eta and can be slow.
+
+    Parameters
+    ----------
+    packing : Packing
+        State, changed in place.
+    model : ContactModel
+        Force law.
+    tol : float
+        Force threshold F_Th [k_N d^{3/2} for Hertz, k_N d for Hooke] (thesis: 1e-14).
+    dt : float
+        Time step [t0] (thesis: 0.01).
+    max_steps : int
+        Step cap.
+    check_every : int
+        Steps between two force checks.
+
+    Returns
+    -------
+    RelaxStatus
+        Converged or not, with the residual reached.
     """
     dt, tol = _check_dt(dt), _check_dt(tol, "tol")
     max_steps = _check_count("max_steps", max_steps, 1)
@@ -219,6 +294,25 @@ def relax(packing: Packing, model: ContactModel, tol: float = F_TH, *, method: s
 
     ``method="damped"`` is the thesis's damped dynamics; ``"fire"`` is FIRE with tangential
     history (faster; same FB criterion).
+
+    Parameters
+    ----------
+    packing : Packing
+        State, changed in place.
+    model : ContactModel
+        Force law.
+    tol : float
+        Force threshold F_Th [k_N d^{3/2} for Hertz, k_N d for Hooke] (thesis: 1e-14).
+    method : {"fire", "damped"}
+        Relaxation method.
+    raise_on_failure : bool
+        Raise :class:`NotConvergedError` when the threshold is not reached.
+    **kw
+        Passed to :func:`relax_damped` or :func:`thesis_repro.integrate.fire` (caps, dt).
+
+    Returns
+    -------
+    RelaxStatus
     """
     if method == "damped":
         st = relax_damped(packing, model, tol, **kw)
@@ -236,8 +330,10 @@ def step_strain(packing: Packing, dgamma: float) -> None:
 
     Parameters
     ----------
+    packing : Packing
+        State, changed in place.
     dgamma : float
-        Strain step Delta gamma (finite; sign gives the direction).
+        Strain step Delta gamma [dimensionless] (finite; sign gives the direction).
     """
     try:
         dgamma = float(dgamma)
@@ -251,7 +347,22 @@ def step_strain(packing: Packing, dgamma: float) -> None:
 
 def shear_stress(packing: Packing, model: ContactModel, *, symmetrized: bool = False) -> float:
     """Shear stress sigma_xy = -(1/L^2) sum_{i<j} f^x_ij r^y_ij (Eq. 3.16), or the symmetrized
-    (sigma_xy + sigma_yx)/2 of Eq. (4.15) [force / length]."""
+    (sigma_xy + sigma_yx)/2 of Eq. (4.15) [force / length: k_N d^{1/2} for Hertz, k_N for Hooke].
+
+    Parameters
+    ----------
+    packing : Packing
+        State (not changed).
+    model : ContactModel
+        Force law.
+    symmetrized : bool
+        Eq. (4.15) instead of Eq. (3.16).
+
+    Returns
+    -------
+    float
+        [k_N d^{1/2} for Hertz, k_N for Hooke].
+    """
     _, obs = evaluate_forces(packing, model, v=np.zeros_like(packing.v), update=False)
     return obs["sigma_sym"] if symmetrized else obs["sigma_xy"]
 
@@ -265,6 +376,34 @@ def prepare(n: int, phis, model: ContactModel, *, seed, increment: float = 1e-4,
 
     ``relaxer`` is the relaxer of the compression increments (:func:`compress`); the thesis's
     is "fire".
+
+    Parameters
+    ----------
+    n : int
+        Number of grains N (even).
+    phis : sequence of float
+        Target area fractions [dimensionless].
+    model : ContactModel
+        The frictional model of the FB states (its frictionless part compresses).
+    seed : int
+        Seed of the random start.
+    increment : float
+        Area-fraction increment Phi [dimensionless] (thesis: 1e-4).
+    tol : float
+        Force threshold F_Th [k_N d^{3/2} for Hertz, k_N d for Hooke] (thesis: 1e-14).
+    tol_intermediate : float, optional
+        Looser threshold between snapshots [same units as ``tol``] (see :func:`compress`).
+    phi_ini : float
+        Area fraction of the random start [dimensionless].
+    relax_method : {"damped", "fire"}
+        Relaxation after friction is switched on (damped dynamics for a dissipative model, as
+        in the thesis; FIRE otherwise).
+    progress : bool
+        Show a progress bar of the compression.
+    relaxer : {"fire", "fire+newton"}
+        Relaxer of the compression increments (:func:`compress`).
+    **kw
+        Passed to :func:`compress`.
 
     Returns
     -------

@@ -57,13 +57,35 @@ RECORD_FIELDS = ("gamma", "dgamma", "sigma", "sigma_xy", "g_sim", "g_th", "g_th_
 class AQSConfig:
     """Parameters of an AQS run (strains dimensionless, forces in k_N d).
 
-    dgamma_in : Delta gamma_in (thesis 1e-4); dgamma_th : Delta gamma_Th (1e-4 ... 1e-10, a
-    power-of-ten fraction of dgamma_in); gamma_max : final strain; tol : F_Th; relaxer : one of
-    relaxers.METHODS; g_drop : rigidity-drop criterion [k_N]; eig_expansion : also evaluate g by
-    the eigen-expansion (dense, small N); jacobian_g : also evaluate g with the exact kernel
-    Jacobian; lambda_method : "auto" | "dense" | "shift-invert"; max_steps : cap on trial steps.
+    Attributes
+    ----------
+    dgamma_in : float
+        Initial strain step Delta gamma_in [dimensionless] (thesis 1e-4).
+    dgamma_th : float
+        Backtracking floor Delta gamma_Th [dimensionless] (1e-4 ... 1e-10, a power-of-ten
+        fraction of ``dgamma_in``; Sec. 4.2, App. G).
+    gamma_max : float
+        Final strain [dimensionless].
+    tol : float
+        Force threshold F_Th of every relaxation [k_N d].
+    relaxer : str
+        One of ``relaxers.METHODS``.
+    g_drop : float
+        Rigidity-drop criterion [k_N] (condition (ii) of Sec. 4.4; thesis 1e-2).
+    eig_expansion : bool
+        Also evaluate g by the eigen-expansion (dense, small N).
+    jacobian_g : bool
+        Also evaluate g with the exact kernel Jacobian.
+    lambda_method : {"auto", "dense", "shift-invert"}
+        How lambda_min of the Hessian is found.
+    max_steps : int
+        Cap on trial steps.
+    plastic_criterion : {"thesis", "rearrangement"}
+        Which steps count as plastic (see Notes).
 
-    plastic_criterion : "thesis" (default) | "rearrangement".  "thesis" is the criterion of the
+    Notes
+    -----
+    ``plastic_criterion``: "thesis" (default) | "rearrangement".  "thesis" is the criterion of the
     thesis (Sec. 4.4, conditions (i) sigma decrease, (ii) G drop > 1e-2 k_N; backtracking of
     Sec. 4.2 and App. G; SPEC §2).  "rearrangement" is an opt-in alternative that is NOT the
     thesis's protocol: a stress decrease is plastic only if the set of touching contacts changed
@@ -115,12 +137,32 @@ class AQSConfig:
 
     @property
     def levels(self) -> int:
+        """Number of backtracking levels k, dgamma_th = dgamma_in / 10^k."""
         return int(round(math.log10(self.dgamma_in / self.dgamma_th)))
 
 
 @dataclass
 class AQSResult:
-    """Records of the accepted states (arrays keyed by RECORD_FIELDS), events, final packing."""
+    """Records of the accepted states (arrays keyed by RECORD_FIELDS), events, final packing.
+
+    Attributes
+    ----------
+    records : dict of str -> ndarray
+        One array per field of :data:`RECORD_FIELDS` over the accepted states (strains
+        dimensionless, stresses and rigidities [k_N], forces [k_N d]).
+    events : list of dict
+        Plastic events (see :func:`run_aqs`).
+    packing : Packing
+        The last accepted state.
+    config : AQSConfig
+        The run's configuration.
+    finished : bool
+        True when ``config.gamma_max`` was reached.
+    trials : int
+        Trial steps taken (accepted and rejected).
+    meta : dict
+        Run information (the checkpoint path).
+    """
 
     records: dict
     events: list
@@ -135,7 +177,17 @@ def config_params(config: AQSConfig) -> dict:
     """``dataclasses.asdict(config)`` without ``plastic_criterion`` when it is the default
     "thesis", for result-store parameters: a key computed from it for a default config equals
     the key of the layout before the option existed, so stored default runs stay valid.  (The
-    checkpoints of run_aqs store the full config, criterion included.)"""
+    checkpoints of run_aqs store the full config, criterion included.)
+
+    Parameters
+    ----------
+    config : AQSConfig
+        The configuration.
+
+    Returns
+    -------
+    dict
+    """
     if not isinstance(config, AQSConfig):
         raise ValueError("config must be an AQSConfig")
     d = asdict(config)
@@ -192,7 +244,19 @@ def is_plastic(sigma_prev: float, sigma: float, g_prev: float, g: float, g_drop:
 
 # ----------------------------------------------------------------------------------------------
 def pack_state(p: Packing, prefix: str = "") -> dict:
-    """Arrays that reconstruct a Packing exactly (including its neighbor list)."""
+    """Arrays that reconstruct a Packing exactly (including its neighbor list).
+
+    Parameters
+    ----------
+    p : Packing
+        State to serialise.
+    prefix : str
+        Prepended to every key.
+
+    Returns
+    -------
+    dict of str -> ndarray
+    """
     c = p.contacts
     return {prefix + "q": p.q, prefix + "v": p.v, prefix + "diam": p.diam,
             prefix + "mass": p.mass, prefix + "inertia": p.inertia,
@@ -205,6 +269,19 @@ def pack_state(p: Packing, prefix: str = "") -> dict:
 
 
 def unpack_state(d, prefix: str = "") -> Packing:
+    """Inverse of :func:`pack_state`: the Packing with its neighbor list as it was.
+
+    Parameters
+    ----------
+    d : mapping of str -> ndarray
+        Arrays written by :func:`pack_state` (e.g. a loaded npz).
+    prefix : str
+        The prefix used when writing.
+
+    Returns
+    -------
+    Packing
+    """
     s = d[prefix + "scal"]
     c = Contacts(float(s[2]))
     c.pi = np.array(d[prefix + "pi"], np.int64)
@@ -235,6 +312,25 @@ def analyze_state(p: Packing, model: ContactModel, config: AQSConfig, *,
     Jacobian g solve refines (:func:`thesis_repro.ch4._refine`; a fresh LU whenever the
     refinement does not reach the residual of a direct solve), so g equals the directly solved
     value to round-off.
+
+    Parameters
+    ----------
+    p : Packing
+        FB state (not changed).
+    model : ContactModel
+        Force law (Chapter 4: harmonic).
+    config : AQSConfig
+        Which optional observables to evaluate and how lambda_min is found.
+    jacobian_factor : object, optional
+        The relaxation's last Newton factorization (with ``.dofs`` and ``.solve``).
+
+    Returns
+    -------
+    dict
+        ``sigma``, ``sigma_xy`` (Eqs. 4.15, 3.16) [k_N], ``energy`` [k_N d^2], ``g_th``,
+        ``g_A``, ``g_NA``, ``g_th_eig``, ``g_th_jac`` [k_N], ``residual`` [k_N d], ``err``
+        (Eq. F.1) [dimensionless], ``lambda_min`` [k_N], ``jh_diff`` [k_N]; NaN where not
+        evaluated.
     """
     F, obs = evaluate_forces(p, model, v=np.zeros_like(p.v), update=False)
     geom = pair_geometry(p, model)
@@ -269,6 +365,16 @@ def history_resets(before: Packing, after: Packing) -> int:
     |xi_after - xi_before| > |xi_before| / 2 while |xi_before| exceeds 10 times the net relative
     displacement of the contact point over the step (|Delta r_ij| + |Delta l_i + Delta l_j|):
     a continuous history cannot change by more than the (path) displacement.
+
+    Parameters
+    ----------
+    before, after : Packing
+        The accepted state and the state after the step.
+
+    Returns
+    -------
+    int
+        Number of contacts with a restarted history.
     """
     def table(p):
         c = p.contacts
@@ -363,10 +469,13 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
     model : ContactModel
         Interaction (Chapter 4: ``thesis_harmonic(1.0)``).
     config : AQSConfig
+        Steps, floor, threshold and criterion of the run.
     checkpoint : str, optional
         Path of an npz checkpoint.  If it exists the run resumes from it (``packing`` is then
         ignored; the stored config must equal ``config``); it is rewritten atomically every
         ``checkpoint_every`` accepted steps and at exit.
+    checkpoint_every : int
+        Accepted steps between two checkpoint writes.
     stop_after : int, optional
         Stop after this many accepted steps *in this call* (to test resuming).
     extend_from : str, optional

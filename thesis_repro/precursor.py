@@ -46,7 +46,21 @@ __all__ = ["StateObs", "observe", "RefinedEvent", "refine_event", "approach_stat
 
 @dataclass
 class StateObs:
-    """Observables of one FB state: gamma, sigma (Eq. 4.15), lambda_min, g (Hessian solve)."""
+    """Observables of one FB state: gamma, sigma (Eq. 4.15), lambda_min, g (Hessian solve).
+
+    Attributes
+    ----------
+    gamma : float
+        Strain [dimensionless].
+    sigma : float
+        Symmetrized shear stress (Eq. 4.15) [k_N d^{1/2} for Hertz, k_N for harmonic].
+    lambda_min : float
+        Smallest non-zero Hessian eigenvalue [k_N d^{1/2} for Hertz, k_N for harmonic].
+    g : float
+        Rigidity (Eq. 4.42) [k_N d^{1/2} for Hertz, k_N for harmonic]; NaN when not evaluated.
+    residual : float
+        max |F~| [k_N d^{3/2} for Hertz, k_N d for harmonic].
+    """
 
     gamma: float
     sigma: float
@@ -56,7 +70,21 @@ class StateObs:
 
 
 def observe(p, model: ContactModel, *, rigidity: bool = True) -> StateObs:
-    """sigma (Eq. 4.15), lambda_min of the Hessian (dense eigh), g (Eq. 4.42, sparse solve)."""
+    """sigma (Eq. 4.15), lambda_min of the Hessian (dense eigh), g (Eq. 4.42, sparse solve).
+
+    Parameters
+    ----------
+    p : Packing
+        FB state (not changed).
+    model : ContactModel
+        Force law.
+    rigidity : bool
+        Also solve for g (else NaN).
+
+    Returns
+    -------
+    StateObs
+    """
     F, obs = evaluate_forces(p, model, v=np.zeros_like(p.v), update=False)
     H = hessian(p, model)
     lam = ch4.lambda_min(p, model, method="dense", H=H)
@@ -69,10 +97,20 @@ def observe(p, model: ContactModel, *, rigidity: bool = True) -> StateObs:
 class RefinedEvent:
     """Result of :func:`refine_event`.
 
-    minus, plus : Packing at gamma_c- and gamma_c+ = gamma_c- + dgamma_th.
-    path : list of StateObs of the accepted states (start state first).
-    states : list of the accepted Packings (same order as ``path``).
-    trials : number of relaxations.
+    Attributes
+    ----------
+    minus, plus : Packing
+        States at gamma_c- and gamma_c+ = gamma_c- + dgamma_th.
+    obs_minus, obs_plus : StateObs
+        Their observables.
+    path : list of StateObs
+        The accepted states (start state first).
+    states : list of Packing
+        The accepted Packings (same order as ``path``).
+    trials : int
+        Number of relaxations.
+    sigma_drop : float
+        Stress-drop threshold used [k_N d^{1/2} for Hertz, k_N for harmonic].
     """
 
     minus: object
@@ -105,12 +143,19 @@ def refine_event(p_start, model: ContactModel, dgamma: float, sigma_drop: float,
     ----------
     p_start : Packing
         FB state at gamma_0 before the event (not modified).
+    model : ContactModel
+        Force law (frictionless Hertz control or the Chapter 4 harmonic model).
     dgamma : float
-        Width of the step that contained the event (> 0).
+        Width of the step that contained the event [dimensionless] (> 0).
     sigma_drop : float
         Stress-drop threshold (> 0) [stress units]: a step is plastic when sigma falls by more.
     dgamma_th : float
-        Final resolution Delta gamma_Th; dgamma / dgamma_th must be a power of ten.
+        Final resolution Delta gamma_Th [dimensionless]; dgamma / dgamma_th must be a power of
+        ten.
+    tol : float
+        Force threshold F_Th of the relaxations [k_N d^{3/2} for Hertz, k_N d for harmonic].
+    relaxer : str
+        One of ``relaxers.METHODS``.
     max_trials : int
         Cap on relaxations; RuntimeError with the current strain when exceeded.
 
@@ -169,8 +214,14 @@ def approach_states(event: RefinedEvent, model: ContactModel, distances, *,
     ----------
     event : RefinedEvent
         From :func:`refine_event`.
+    model : ContactModel
+        Force law (frictionless Hertz control or the Chapter 4 harmonic model).
     distances : sequence of float
-        s > 0 with gamma_c - s above the start of the refinement path.
+        s > 0 [dimensionless] with gamma_c - s above the start of the refinement path.
+    tol : float
+        Force threshold F_Th of the relaxations [k_N d^{3/2} for Hertz, k_N d for harmonic].
+    relaxer : str
+        One of ``relaxers.METHODS``.
 
     Returns
     -------
@@ -206,9 +257,18 @@ def approach_states(event: RefinedEvent, model: ContactModel, distances, *,
 def fit_power(s, lam):
     """Least-squares fit log lambda = log A + beta log s.
 
+    Parameters
+    ----------
+    s : array_like
+        Distances gamma_c - gamma > 0 [dimensionless].
+    lam : array_like
+        lambda_min > 0 at those strains [k_N d^{1/2} for Hertz, k_N for harmonic].
+
     Returns
     -------
-    dict(beta, beta_err (1 sigma from the residual scatter), A, rms (of log residuals), n)
+    dict
+        ``beta`` [dimensionless], ``beta_err`` (1 sigma from the residual scatter), ``A`` [units
+        of lam], ``rms`` (of log residuals), ``n``.
     """
     s = np.asarray(s, float)
     lam = np.asarray(lam, float)
@@ -229,9 +289,18 @@ def fit_power(s, lam):
 def fit_sqrt_law(gamma, lam):
     """Fit lambda^2 = a (gamma_c* - gamma) (linear least squares in gamma).
 
+    Parameters
+    ----------
+    gamma : array_like
+        Strains below the event [dimensionless].
+    lam : array_like
+        lambda_min at those strains [k_N d^{1/2} for Hertz, k_N for harmonic].
+
     Returns
     -------
-    dict(a, gamma_c (the extrapolated gamma_c*), rel_rms (rms residual of lambda^2 / max lambda^2))
+    dict
+        ``a`` [units of lam^2], ``gamma_c`` (the extrapolated gamma_c*) [dimensionless],
+        ``rel_rms`` (rms residual of lambda^2 / max lambda^2).
     """
     g = np.asarray(gamma, float)
     y = np.asarray(lam, float) ** 2
@@ -251,9 +320,17 @@ def fit_power_corrected(s, lam):
     O(s^{1/2}) relative correction of the saddle-node normal form (lambda = A s^{1/2}
     (1 + B s^{1/2} + ...), log(1 + x) ~ x).
 
+    Parameters
+    ----------
+    s : array_like
+        Distances gamma_c - gamma > 0 [dimensionless].
+    lam : array_like
+        lambda_min > 0 at those strains [k_N d^{1/2} for Hertz, k_N for harmonic].
+
     Returns
     -------
-    dict(beta, beta_err, A, B, rms, n)
+    dict
+        ``beta``, ``beta_err``, ``A``, ``B``, ``rms``, ``n``.
     """
     s = np.asarray(s, float)
     lam = np.asarray(lam, float)
@@ -279,7 +356,23 @@ APPROACH_S = 10.0 ** (-np.arange(16, 37) / 4.0)
 
 @dataclass(frozen=True)
 class StudySpec:
-    """Parameters of a precursor study (see :func:`precursor_study`)."""
+    """Parameters of a precursor study (see :func:`precursor_study`).
+
+    Attributes
+    ----------
+    kind : {"hertz0", "harmonic"}
+        Frictionless Hertz control or the Chapter 4 harmonic model.
+    n : int
+        Number of grains N.
+    seed : int
+        Seed of the packing.
+    scan_step : float
+        Delta gamma of the coarse scan [dimensionless].
+    scan_max : float
+        Coarse scan range [0, scan_max] [dimensionless] (harmonic: that of the cached run).
+    dgamma_th : float
+        Final resolution of the refinement [dimensionless].
+    """
 
     kind: str             # "hertz0" (frictionless Hertz control) or "harmonic" (Chapter 4)
     n: int
@@ -291,7 +384,18 @@ class StudySpec:
 
 def study_specs(scale: str = "quick") -> dict:
     """quick (= paper for this appendix): Hertz N = 64 seed 2 scanned with Delta gamma = 1e-3 to
-    0.05; harmonic N = 128 seed 1 (the Chapter 4 quick run); both refined to 1e-10 (Fig. G.3)."""
+    0.05; harmonic N = 128 seed 1 (the Chapter 4 quick run); both refined to 1e-10 (Fig. G.3).
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Scale of the run (both give the same specs).
+
+    Returns
+    -------
+    dict of str -> StudySpec
+        Keyed by ``kind``.
+    """
     if scale not in ("quick", "paper"):
         raise ValueError(f"scale must be 'quick' or 'paper', got {scale!r}")
     from .ch4_runs import quick_spec
@@ -315,6 +419,15 @@ DROP_FRACTION = 0.1
 def precursor_params(spec: StudySpec) -> dict:
     """Store parameters of one precursor study: the fields of ``spec``, the approach distances
     :data:`APPROACH_S`, the drop fraction and the force threshold F_Th.
+
+    Parameters
+    ----------
+    spec : StudySpec
+        The study.
+
+    Returns
+    -------
+    dict
 
     Raises
     ------

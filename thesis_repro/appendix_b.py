@@ -71,10 +71,16 @@ def printed_jacobian(packing, model: ContactModel, substitution: str = "literal"
     Parameters
     ----------
     packing : Packing
+        FB state (not changed).
     model : ContactModel
         Must have a Hertz normal law and the Hertz-scaled tangential spring (B.1-B.2).
     substitution : {"literal", "plus"}
         How "xi_T t_ij" is read: ``-xi_T`` (t = -xi_T/|xi_T|, literal) or ``+xi_T``.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix
+        J = -dF~/dq of the printed formulas [k_N d^{1/2}], in the dof order (x0, y0, l0, ...).
     """
     if not isinstance(model, ContactModel):
         raise ValueError(f"model must be a ContactModel, got {type(model).__name__}")

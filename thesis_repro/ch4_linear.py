@@ -38,11 +38,11 @@ def g0_params(n: int = 64, seed: int = 7, phis=(0.86, 0.88, 0.90),
     seed : int
         Seed of the initial packing.
     phis : sequence of float
-        Packing fractions of the compression path.
+        Packing fractions of the compression path [dimensionless].
     kts : sequence of float
-        Tangential stiffnesses k_T / k_N.
+        Tangential stiffnesses k_T / k_N [dimensionless].
     dgamma : float
-        Step strain Delta gamma of the simulated G0, in (0, 1e-4].
+        Step strain Delta gamma of the simulated G0 [dimensionless], in (0, 1e-4].
 
     Returns
     -------
@@ -72,7 +72,7 @@ def g0_table(n: int = 64, seed: int = 7, phis=(0.86, 0.88, 0.90),
     Parameters
     ----------
     n, seed, phis, kts, dgamma
-        See :func:`g0_params`.
+        See :func:`g0_params` (phis, kts and dgamma [dimensionless]).
     store : Store, optional
         Result store; default ``Store()`` (``THESIS_REPRO_RESULTS`` or ``./results``).
 

@@ -20,8 +20,9 @@ included, so the check follows the modules wherever they live):
 * **Units.**  A parameter named like a physical quantity of the thesis (the names in
   :data:`PHYSICAL`, each with the quantity it denotes) states its unit: its entry contains a
   bracketed unit, i.e. a ``[...]`` group holding one of the unit symbols of SPEC §1
-  (``d``, ``t0``, ``m``, ``k_N``, ``G*``, ``rad``) or the word ``units``/``unit``/
-  ``dimensionless``, or says ``dimensionless``.  Parameters annotated or defaulted as
+  (``d``, ``t0``, ``m``, ``k_N``, ``G*``, ``rad``; ``s``, ``MiB``, ``px`` for costs) or the
+  word ``units``/``unit``/``dimensionless``, or says ``dimensionless`` (an interval such as
+  ``[0, 1]`` is not a unit).  Parameters annotated or defaulted as
   ``bool``, ``int`` or ``str`` are flags, counts or names, not quantities, and are exempt
   (``increment`` is a strain step in one function and a boolean switch in another); so is an
   entry whose documented type names no numeric type (``v : object`` of a formatter, a
@@ -66,7 +67,8 @@ _PHYS = re.compile("|".join(f"(?:{k})" for k in PHYSICAL))
 
 #: Unit symbols accepted inside brackets (SPEC §1), or words saying the quantity's unit.
 _UNIT_IN_BRACKETS = re.compile(
-    r"\[[^\[\]]*(?<![\w.])(?:d|t0|t_0|m|k_N|G\*|rad|units?|dimensionless|1)(?![\w(])[^\[\]]*\]")
+    r"\[[^\[\]]*(?<![\w.])(?:d|t0|t_0|m|k_N|G\*|rad|s|MiB|px|units?|dimensionless)(?![\w(])"
+    r"[^\[\]]*\]")
 
 #: Public callables exempt from the check, each with the reason.
 EXEMPT: dict[str, str] = {}
@@ -181,7 +183,7 @@ def _returns_value(func) -> tuple[bool, bool]:
 
 
 def _check_params(where: str, params, doc: str, problems: list[str],
-                  sections=("Parameters", "Other Parameters")) -> None:
+                  sections=("Parameters", "Other Parameters"), strict: bool = True) -> None:
     secs = _sections(doc)
     entries: dict[str, str] = {}
     for s in sections:
@@ -193,6 +195,12 @@ def _check_params(where: str, params, doc: str, problems: list[str],
     missing = [p.name for p in params if p.name not in entries]
     if missing:
         problems.append(f"{where}: parameters not documented: {', '.join(missing)}")
+    if strict:
+        names = {p.name for p in params}
+        unknown = [n for n in entries if n not in names]
+        if unknown and not any(p.kind is p.VAR_KEYWORD for p in params):
+            problems.append(f"{where}: documented parameters not in the signature: "
+                            f"{', '.join(unknown)}")
     for p in params:
         if p.name in entries and _PHYS.fullmatch(p.name) and not _flag_like(p) \
                 and _numeric_entry(entries[p.name]) and not _has_unit(entries[p.name]):
@@ -211,8 +219,19 @@ def _signature_params(func, drop_first: bool):
     return sig, params
 
 
+def _matches(where: str, pat: str) -> bool:
+    """``module:qualname`` matches ``pat`` with or without its subpackage (``app.cli`` = ``cli``)."""
+    mod, _, qual = where.partition(":")
+    return fnmatch.fnmatchcase(where, pat) or fnmatch.fnmatchcase(
+        f"{mod.rpartition('.')[2]}:{qual}", pat)
+
+
+def _exempt(where: str) -> bool:
+    return any(_matches(where, pat) for pat in EXEMPT)
+
+
 def _docstring_only(where: str) -> bool:
-    return any(fnmatch.fnmatchcase(where, pat) for pat in DOCSTRING_ONLY)
+    return any(_matches(where, pat) for pat in DOCSTRING_ONLY)
 
 
 def _check_function(where: str, func, problems: list[str], *, drop_first: bool = False) -> None:
@@ -270,14 +289,14 @@ def _check_class(where: str, cls, problems: list[str]) -> None:
             if init_doc and "Parameters" in _sections(init_doc):
                 _check_params(where, params, init_doc, problems)
             elif any(s in secs for s in sections):
-                _check_params(where, params, combined, problems, sections)
+                _check_params(where, params, combined, problems, sections, strict=False)
             else:
-                _check_params(where, params, doc, problems, sections)
+                _check_params(where, params, doc, problems, sections, strict=False)
     for name, member in cls.__dict__.items():
         if name.startswith("_"):
             continue
         sub = f"{where}.{name}"
-        if sub.split(":", 1)[1] in EXEMPT or sub in EXEMPT:
+        if _exempt(sub):
             continue
         if isinstance(member, property):
             if not (member.fget and member.fget.__doc__ and member.fget.__doc__.strip()):
@@ -311,7 +330,7 @@ def collect() -> tuple[list[str], int]:
         short = module.__name__.removeprefix("thesis_repro.")
         for name, obj in _public(module):
             where = f"{short}:{name}"
-            if where in EXEMPT:
+            if _exempt(where):
                 continue
             if inspect.isclass(obj):
                 n_methods = sum(1 for k, v in obj.__dict__.items() if not k.startswith("_") and (
@@ -333,9 +352,8 @@ def test_exempt_entries_exist():
             names.add(f"{short}:{name}")
             if inspect.isclass(obj):
                 names.update(f"{short}:{name}.{k}" for k in obj.__dict__)
-    stale = sorted(set(EXEMPT) - names)
-    stale += sorted(pat for pat in DOCSTRING_ONLY
-                    if not any(fnmatch.fnmatchcase(n, pat) for n in names))
+    stale = sorted(pat for pat in (*EXEMPT, *DOCSTRING_ONLY)
+                   if not any(_matches(n, pat) for n in names))
     assert not stale, f"exemptions for callables that no longer exist: {stale}"
 
 

@@ -37,7 +37,7 @@ def log_kde(omega, u, h: float = KDE_BANDWIDTH) -> np.ndarray:
     omega : array
         Frequencies > 0 [1/t0].
     u : array
-        Points ln omega at which to evaluate [ln(1/t0)].
+        Points u = ln(omega t0) at which to evaluate [dimensionless].
     h : float
         Kernel standard deviation on ln omega [dimensionless] (> 0).
 

@@ -50,7 +50,7 @@ def wrap_positions(q, L, offset):
     L : float
         Box side [d].
     offset : float
-        Lees–Edwards image offset gamma L [d] (Eq. 4.13).
+        Lees–Edwards image offset gamma L [d].
 
     Returns
     -------
@@ -79,8 +79,8 @@ def wrap_positions(q, L, offset):
 def pair_separation(q, i, j, L, gamma):
     """Vectorised minimum-image separations r_i - r_j [d] for index arrays ``i``, ``j``.
 
-    The Lees–Edwards minimum image (Eq. 4.13): the y image is removed first, shifting x by
-    k gamma L, then the x image.
+    The minimum image under the Lees–Edwards boundary conditions of Secs. 3.2 and 4.2: the y
+    image is removed first, shifting x by k gamma L, then the x image.
 
     Parameters
     ----------

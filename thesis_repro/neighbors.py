@@ -152,7 +152,7 @@ def spatial_order(q, L, offset, width):
 def rebuild_pairs(q, diam, L, offset, skin, pi, pj, xi, touch):
     """New candidate pairs with the history of the old list carried over (matched by key).
 
-    A candidate is a pair whose minimum-image distance (Eq. 4.13) is below
+    A candidate is a pair whose Lees–Edwards minimum-image distance is below
     (d_i + d_j) / 2 + skin; a pair of the old list that was touching keeps its xi_T.
 
     Parameters

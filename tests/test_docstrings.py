@@ -12,7 +12,9 @@ included, so the check follows the modules wherever they live):
   ``__init__``/``__new__`` in its body, a dataclass or a NamedTuple) names the constructor's
   parameters in the class docstring's ``Parameters`` or ``Attributes`` section, or in the
   ``__init__`` docstring.  An entry is a line ``name : type`` (or a bare ``name``, or
-  ``a, b : type``) at the section's base indentation.
+  ``a, b : type``) at the section's base indentation.  Documented names must be parameters of
+  the signature (unless it takes ``**kwargs``), and the sections come in numpy's order
+  (Parameters, Returns/Yields, Raises, Warns, See Also, Notes, References, Examples).
 * **Returns.**  A function that returns something — a return annotation other than ``None``,
   or, without an annotation, a ``return <value>`` in its own body — has a ``Returns`` section
   (a generator: ``Yields`` or ``Returns``).  Properties are exempt: their one-line docstring
@@ -105,6 +107,22 @@ def _sections(doc: str) -> dict[str, list[str]]:
             out[current].append(lines[i])
         i += 1
     return out
+
+
+#: numpy's order of the sections this test reads (numpydoc's "Sections"), by rank.
+_ORDER = {"Parameters": 0, "Attributes": 0, "Other Parameters": 1, "Returns": 2, "Yields": 2,
+          "Receives": 3, "Raises": 4, "Warns": 5, "Warnings": 6, "See Also": 7, "Notes": 8,
+          "References": 9, "Examples": 10}
+
+
+def _check_order(where: str, doc: str, problems: list[str]) -> None:
+    ranks = [(_ORDER[t], t) for t in _sections(doc) if t in _ORDER]
+    for (r0, t0), (r1, t1) in zip(ranks, ranks[1:]):
+        if r1 < r0:
+            problems.append(f"{where}: section {t1!r} after {t0!r} (numpy order: Parameters, "
+                            "Returns/Yields, Raises, Warns, See Also, Notes, References, "
+                            "Examples)")
+            return
 
 
 def _entries(lines: list[str]) -> dict[str, str]:
@@ -242,6 +260,7 @@ def _check_function(where: str, func, problems: list[str], *, drop_first: bool =
         return
     if _docstring_only(where):
         return
+    _check_order(where, doc, problems)
     sig, params = _signature_params(func, drop_first)
     if sig is None:
         return
@@ -279,6 +298,7 @@ def _check_class(where: str, cls, problems: list[str]) -> None:
     if not doc or not doc.strip() or doc.startswith(cls.__name__ + "("):
         problems.append(f"{where}: no docstring")
     else:
+        _check_order(where, doc, problems)
         params = _constructor_params(cls)
         if params:
             init = cls.__dict__.get("__init__")

@@ -262,17 +262,17 @@ def check_figure(fig, *, margin_px: float = 0.5) -> list[str]:
     figure, no two visible texts whose drawn bounding boxes overlap by more than ``margin_px``
     on each side [pixels at the figure's dpi] (boxes that only touch are not an overlap).
 
-    Returns
-    -------
-    list of str
-        One line per problem, naming the panel and the text or artist.
-
     Parameters
     ----------
     fig : matplotlib.figure.Figure
         The figure to check.
     margin_px : float
         Overlap tolerated on each side [pixels].
+
+    Returns
+    -------
+    list of str
+        One line per problem, naming the panel and the text or artist.
     """
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()

@@ -41,7 +41,22 @@ def minimum_image(rx, ry, L, offset):
 
 @njit(cache=True)
 def wrap_positions(q, L, offset):
-    """Positions folded into [0, L)^2 through Lees–Edwards images (for cell binning only)."""
+    """Positions folded into [0, L)^2 through Lees–Edwards images (for cell binning only).
+
+    Parameters
+    ----------
+    q : (N, 3) ndarray
+        Unwrapped generalized coordinates (x, y, l) [d]; only x and y are read.
+    L : float
+        Box side [d].
+    offset : float
+        Lees–Edwards image offset gamma L [d].
+
+    Returns
+    -------
+    (N, 2) ndarray
+        Folded positions [d], each in [0, L).
+    """
     n = q.shape[0]
     out = np.empty((n, 2))
     for i in range(n):
@@ -64,9 +79,26 @@ def wrap_positions(q, L, offset):
 def pair_separation(q, i, j, L, gamma):
     """Vectorised minimum-image separations r_i - r_j [d] for index arrays ``i``, ``j``.
 
-    The image and the arithmetic of the force kernel (:func:`lees_edwards_separation`):
-    ``gamma`` is the strain, the image offset is gamma L.  Returns rx, ry [d] and the number
-    k of boxes crossed in y.
+    The minimum image under the Lees–Edwards boundary conditions of Secs. 3.2 and 4.2, with
+    the image and the arithmetic of the force kernel (:func:`lees_edwards_separation`).
+
+    Parameters
+    ----------
+    q : (N, 3) ndarray
+        Unwrapped generalized coordinates (x, y, l) [d].
+    i, j : int arrays
+        Pair indices.
+    L : float
+        Box side [d].
+    gamma : float
+        Shear strain of the images [dimensionless]; the image offset is gamma L.
+
+    Returns
+    -------
+    rx, ry : ndarrays
+        Minimum-image separation components [d].
+    k : ndarray
+        Number of y images removed (float, integral values) [dimensionless].
     """
     rx, ry, k, _ = lees_edwards_separation(q, i, j, L, gamma * L)
     return rx, ry, k

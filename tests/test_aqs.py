@@ -279,3 +279,13 @@ def test_analysis_with_shared_factorizations_equals_direct(start):
     lam = ch4.lambda_min(p, m, method="dense")
     assert abs(ob["g_th"] - g_h) < 1e-12 and abs(ob["g_th_jac"] - g_j) < 1e-12
     assert abs(ob["lambda_min"] - lam) < 1e-10 * abs(lam)
+
+
+def test_event_view_names_the_stored_scalars():
+    """Event names the stored scalars in the stored order; a record of the wrong length is refused."""
+    assert aqs.Event._fields == aqs.EVENT_SCALARS
+    ev = aqs.Event.of({"scalars": np.arange(8.0)})
+    assert ev.gamma_plus == 1.0 and ev.lambda_plus == 7.0
+    assert ev.drop == 2.0 - 3.0 and ev.width == 1.0 - 0.0
+    with pytest.raises(ValueError, match="scalars"):
+        aqs.Event.of({"scalars": np.arange(7.0)})

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from thesis_repro import ch3, ch4_runs, paper
+from thesis_repro.aqs import Event
 from thesis_repro.runner import repo_root
 from thesis_repro.store import NotComputedError, Store
 
@@ -48,7 +49,7 @@ def _build_fixture(root: Path):
         # App. G branches of the first sample's first event (N = 16 seed 1: gamma_c ~ 0.0144)
         c = R[c4["seeds"][0]]
         assert c.events, "fixture run has no plastic event to branch from"
-        g0 = float(c.events[0]["scalars"][0])
+        g0 = Event.of(c.events[0]).gamma_minus
         for th in c4["th_list"][1:]:
             ch4_runs.branch_run("harmonic", c4["n"], c4["seeds"][0], g0 + 2e-4, th, c)
     finally:

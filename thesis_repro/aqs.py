@@ -30,6 +30,7 @@ import math
 import os
 import tempfile
 from dataclasses import asdict, dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -348,6 +349,44 @@ def _event_record(before: Packing, after: Packing, ob, oa, created, broken):
 
 EVENT_SCALARS = ("gamma_minus", "gamma_plus", "sigma_minus", "sigma_plus", "g_minus", "g_plus",
                  "lambda_minus", "lambda_plus")
+
+
+class Event(NamedTuple):
+    """Named view of the ``scalars`` of a stored event (the order of :data:`EVENT_SCALARS`).
+
+    gamma_c- (the last state before the drop, ``*_minus``) and gamma_c+ (the first after it,
+    ``*_plus``): strain gamma [-], shear stress sigma [k_N/d] (Eq. 4.51 convention of the run),
+    the theoretical rigidity g_th [k_N] (Eq. 4.49) and the lowest non-zero eigenvalue lambda_min
+    [k_N] of the Hessian (Eq. 4.20).  ``Event.of(ev)`` reads an event dict as the run stores it.
+    """
+
+    gamma_minus: float
+    gamma_plus: float
+    sigma_minus: float
+    sigma_plus: float
+    g_minus: float
+    g_plus: float
+    lambda_minus: float
+    lambda_plus: float
+
+    @classmethod
+    def of(cls, ev) -> "Event":
+        """The named scalars of one event dict (``ev["scalars"]``, 8 values)."""
+        sc = np.asarray(ev["scalars"], float)
+        if sc.shape != (len(EVENT_SCALARS),):
+            raise ValueError(f"ev['scalars'] must hold {len(EVENT_SCALARS)} values "
+                             f"{EVENT_SCALARS}, got shape {sc.shape}")
+        return cls(*(float(x) for x in sc))
+
+    @property
+    def drop(self) -> float:
+        """Stress drop sigma(gamma_c-) - sigma(gamma_c+) [k_N/d] (positive for a drop)."""
+        return self.sigma_minus - self.sigma_plus
+
+    @property
+    def width(self) -> float:
+        """Strain bracket gamma_c+ - gamma_c- of the event [-]."""
+        return self.gamma_plus - self.gamma_minus
 
 
 def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig(), *,

@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from . import matrices as mx
+from .aqs import Event
 from .ch3 import prepare_packings, with_friction
 from .integrate import FireParams, fire, velocity_verlet
 from .model import ContactModel, thesis_hertz
@@ -396,7 +397,7 @@ def knob_backtracking(p0: Packing, *, dgamma_in: float = 1e-3,
         t0 = time.perf_counter()
         res = run_aqs(p0, model, cfg)
         wall = time.perf_counter() - t0
-        gc = float(res.events[0]["scalars"][0]) if res.events and "scalars" in res.events[0] \
+        gc = Event.of(res.events[0]).gamma_minus if res.events and "scalars" in res.events[0] \
             else math.nan
         if res.events and "scalars" not in res.events[0]:
             gc = float(res.events[0].get("gamma_minus", math.nan))

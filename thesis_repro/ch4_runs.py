@@ -393,7 +393,7 @@ def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
     if not coarse.events:
         raise ValueError("the coarse run has no plastic event to branch from")
     ev = coarse.events[0]
-    g0 = float(ev["scalars"][0])
+    g0 = aqs.Event.of(ev).gamma_minus
     m = model_for(kind)
     cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig, criterion)
     name = (f"branch_{kind}_N{n}_s{seed}_at{g0:.6f}_g{gamma_max:g}_in{dgamma_in:g}"

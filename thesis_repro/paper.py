@@ -54,11 +54,11 @@ def _branch_params(g: dict, coarse) -> list[tuple[str, dict]]:
     finer than the coarse run's, branched at its first event to gamma_c + 2e-4 (as
     ``chapters/appG`` and ``validation/test_ch4_aqs.py``)."""
     from . import ch4_runs
-    from .aqs import config_params
+    from .aqs import Event, config_params
     c4 = g["ch4"]
     if not coarse.events:
         return []
-    g0 = float(coarse.events[0]["scalars"][0])
+    g0 = Event.of(coarse.events[0]).gamma_minus
     out = []
     for th in c4.get("th_list", ()):
         if th >= c4["dgamma_th"]:
@@ -128,6 +128,7 @@ def redraw(root, g: dict, out, scale: str) -> dict:
         If a record is missing (computing is switched off while this runs).
     """
     from . import ch3, ch4_runs
+    from .aqs import Event
     from .figures import new_figure, save_figure
     c3, c4 = g["ch3"], g["ch4"]
     done = {}
@@ -210,14 +211,14 @@ def redraw(root, g: dict, out, scale: str) -> dict:
         s0 = c4["seeds"][0]
         c = R[s0]
         if c.events:
-            ths, gcs = [c4["dgamma_th"]], [float(c.events[0]["scalars"][1])]
-            g0 = float(c.events[0]["scalars"][0])
+            ths, gcs = [c4["dgamma_th"]], [Event.of(c.events[0]).gamma_plus]
+            g0 = Event.of(c.events[0]).gamma_minus
             for th in c4.get("th_list", ()):
                 if th < c4["dgamma_th"]:
                     _, evs, _ = ch4_runs.branch_run("harmonic", c4["n"], s0, g0 + 2e-4, th, c,
                                                     c4["dgamma_in"])
                     ths.append(th)
-                    gcs.append(float(evs[0]["scalars"][1]) if evs else np.nan)
+                    gcs.append(Event.of(evs[0]).gamma_plus if evs else np.nan)
             fig, ax = new_figure()
             ax.semilogx(ths, gcs, "o-")
             ax.set_xlabel("Delta gamma_Th"); ax.set_ylabel("gamma_c")

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import ch4
+from .aqs import Event
 from .hessian import hessian
 from .integrate import evaluate_forces
 from .model import ContactModel
@@ -407,10 +408,10 @@ def _precursor_unit(params: dict):
                     if a in ("gamma", "sigma", "lambda_min")})
     else:                                                   # "harmonic" (precursor_params)
         c = runs.coarse_run("harmonic", params["n"], params["seed"], params["scan_max"])
-        drops = [e["scalars"][2] - e["scalars"][3] for e in c.events]
+        drops = [Event.of(e).drop for e in c.events]
         e = c.events[int(np.argmax(drops))]
         start = aqs.unpack_state(e, "minus_")
-        dgamma = float(e["scalars"][1] - e["scalars"][0])
+        dgamma = Event.of(e).width
         dgamma = 10.0 ** round(math.log10(dgamma))
         drop = float(max(drops))
         R = c.records

@@ -17,6 +17,7 @@ import pytest
 
 import thesis_repro as tr
 from thesis_repro import ch4, ch4_runs as runs
+from thesis_repro.aqs import Event
 from thesis_repro import hessian as hs
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
@@ -129,7 +130,7 @@ def test_C15_sigma_independent_of_dgamma_th(c15_runs, scale):
     c, Rf, fev = c15_runs
     c15_scale = scale
     Rc = c.records
-    g_ev = c.events[0]["scalars"][0]
+    g_ev = Event.of(c.events[0]).gamma_minus
     k = int(np.flatnonzero(np.isclose(Rc["gamma"], g_ev, rtol=0, atol=1e-12))[0])
     assert np.array_equal(Rc["sigma"][:k + 1], Rf["sigma"][:k + 1])
     sel = np.arange(k + 1, len(Rc["gamma"]))
@@ -142,8 +143,8 @@ def test_C15_sigma_independent_of_dgamma_th(c15_runs, scale):
     # bound for two events out of phase at once (coarse events 0.0690/0.0691 are 1e-4 apart)
     sf_at = np.interp(gc, gf, sf)
     d_all = np.abs(sc - sf_at)
-    drops = np.array([abs(e["scalars"][3] - e["scalars"][2]) for e in c.events
-                      if e["scalars"][0] <= C15_GAMMA])
+    drops = np.array([abs(Event.of(e).drop) for e in c.events
+                      if Event.of(e).gamma_minus <= C15_GAMMA])
     bound = 2 * (drops.max() + np.nanmax(Rc["g_th"]) * 1e-4)
     assert d_all.max() <= bound, (d_all.max(), bound)
     # (2) smooth points: coarse step (gamma_k - 1e-4, gamma_k] without a coarse event and the
@@ -156,7 +157,7 @@ def test_C15_sigma_independent_of_dgamma_th(c15_runs, scale):
     smooth &= ~evf[np.minimum(b, len(gf) - 1)] | exact
     d = d_all[smooth]
     med_drop = np.median(drops)
-    late = gc[smooth] > c.events[min(3, len(c.events) - 1)]["scalars"][1]
+    late = gc[smooth] > Event.of(c.events[min(3, len(c.events) - 1)]).gamma_plus
     print(f"C15: sigma identical (bit for bit) up to gamma = {g_ev:.4f}; to gamma = "
           f"{C15_GAMMA}: coarse {len(drops)} events, fine {int(evf[gf <= C15_GAMMA].sum())}; "
           f"all points max|Delta sigma| = {d_all.max():.2e} <= {bound:.2e}; "
@@ -193,7 +194,7 @@ def gamma_c_series(spec, coarse):
         if th == 1e-4:
             ev = coarse.events[0]
         else:
-            g0 = coarse.events[0]["scalars"][0]
+            g0 = Event.of(coarse.events[0]).gamma_minus
             _, evs, _ = runs.branch_run("harmonic", spec.n, spec.seed, g0 + 2e-4, th, coarse)
             ev = evs[0]
         out[th] = ev
@@ -204,7 +205,7 @@ def test_C17_gamma_c_converges(gamma_c_series, spec):
     """Fig. G.2: gamma_c (strain of the plastic step's end) converges as Delta gamma_Th -> 0;
     the thesis finds it unchanged below 1e-6.  Decimal refinement brackets gamma_c within
     Delta gamma_Th, so |gamma_c(th) - gamma_c(1e-8)| <= th + 1e-8 is the convergence bound."""
-    gc = {th: ev["scalars"][1] for th, ev in gamma_c_series.items()}
+    gc = {th: Event.of(ev).gamma_plus for th, ev in gamma_c_series.items()}
     ref = gc[min(gc)]
     below = {th: abs(g - ref) for th, g in gc.items() if th <= 1e-6}
     ok = all(abs(g - ref) <= th + min(gc) + 1e-13 for th, g in gc.items())
@@ -230,8 +231,8 @@ def test_C16_no_precursor_and_C22_discontinuity(fine, spec):
     R, events, _ = fine
     rows = []
     for ev in events:
-        g_minus, g_plus = ev["scalars"][0], ev["scalars"][1]
-        lam_m, lam_p = ev["scalars"][6], ev["scalars"][7]
+        g_minus, g_plus = Event.of(ev).gamma_minus, Event.of(ev).gamma_plus
+        lam_m, lam_p = Event.of(ev).lambda_minus, Event.of(ev).lambda_plus
         far = np.flatnonzero(np.abs(R["gamma"] - (g_plus - 1e-4)) < 5e-9)
         if far.size == 0:
             far = np.flatnonzero(R["gamma"] <= g_plus - 1e-4)[-1:]

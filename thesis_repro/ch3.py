@@ -564,3 +564,102 @@ def per_seed(samples: dict, phi, kt, key: str) -> np.ndarray:
     """Array over seeds (sorted) of a scalar result."""
     return np.array([float(rec[key]) for (ph, k, s), rec in sorted(samples.items(),
                      key=lambda x: x[0][2]) if _same(ph, phi) and _same(k, kt)])
+
+
+# ---------------------------------------------------------------------------------------------
+# The chapter's figures as study calls (chapters/ch3_hertz_jacobian_dos.py): one call per figure,
+# every value a record of the store.
+
+#: analysis options of the chapter's samples (the same records as validation and the paper run)
+CHAPTER_OPTS = dict(spectra=True, rigidity=True, simulate=True, hessian=True)
+
+#: Fig. 3.3: mode targets omega t0 per k_T/k_N (omega_R = (k_T/k_N)^{1/2}, 1.3e-2 and 1)
+FIG33_KTS = (1e-8, 1e-4)
+
+
+def samples(scale: str, *, progress: bool = False):
+    """Parameters and samples of the chapter at ``scale``: ``(P, S)`` with ``P`` from
+    :func:`parameters` and ``S = run(...)`` over phi, k_T/k_N = 0 and ``P["kts"]``, seeds
+    (spectra, both rigidities, the simulated step strain of Eq. 3.18 and the effective Hessian)."""
+    P = parameters(scale)
+    S = run(P["n"], P["phis"], (0.0,) + tuple(P["kts"]), P["seeds"], increment=P["increment"],
+            tol_intermediate=P["tol_intermediate"], progress=progress, **CHAPTER_OPTS)
+    return P, S
+
+
+def fig33_modes(scale: str) -> dict:
+    """Right eigenvectors of M^{-1} J nearest omega t0 = (k_T/k_N)^{1/2}, 1.3e-2, 1 (Fig. 3.3).
+
+    First seed, densest phi, k_T/k_N in :data:`FIG33_KTS`.  Returns ``{"xy": (N, 2) positions
+    folded into the box [d], kt: [(omega [1/t0], unit right eigenvector (N, 3))]}``; the modes
+    are one record of the store (unit ``ch3_fig33_modes``).
+    """
+    from .cached import cached
+    from . import matrices as mx, modes as md
+
+    P = parameters(scale)
+    phi, seed = max(P["phis"]), P["seeds"][0]
+    packs = prepare_packings(P["n"], P["phis"], (seed,), increment=P["increment"],
+                             tol_intermediate=P["tol_intermediate"])
+    p = with_friction(packs[(seed, phi)])
+    targets = {kt: (np.sqrt(kt), 1.3e-2, 1.0) for kt in FIG33_KTS}
+
+    def selected():
+        out = {}
+        for kt, tg in targets.items():
+            mo = md.eigenmodes(mx.jacobian(p, thesis_hertz(kt)), md.mass_vector(p))
+            R, om = mo.unit_right(), mo.omega
+            out[kt] = []
+            for target in tg:
+                n_ = int(np.nanargmin(np.abs(np.log(np.where(mo.included(), om, np.nan)
+                                                    / target))))
+                out[kt].append((float(om[n_]), R[:, n_].reshape(-1, 3)))
+        return out
+
+    modes = cached("ch3_fig33_modes",
+                   {**sample_params(P["n"], phi, 0.0, seed, {}, P["increment"],
+                                    P["tol_intermediate"], P["phis"]),
+                    "targets": {f"{k:g}": v for k, v in targets.items()}}, selected)
+    return {"xy": p.q[:, :2] % p.L, **modes}
+
+
+def step_strain_fields(S: dict, phi, kt, seed) -> dict:
+    """Displacement fields of one sample's step strain (Fig. 3.2) [d per unit strain].
+
+    ``xy`` positions in the box, ``affine`` dq/dgamma (y, 0, 0), ``nonaffine`` the simulated
+    non-affine displacement with its mean removed, each ``(N, 3)``."""
+    r = S[(phi, kt, seed)]
+    un = r["u_sim"].reshape(-1, 3)
+    return {"xy": r["positions"][:, :2] % float(r["L"]), "affine": r["u_aff"].reshape(-1, 3),
+            "nonaffine": un - un.mean(0)}
+
+
+def nonaffine_vs_modes(S: dict, phi, kt, seed) -> dict:
+    """Both sides of Eq. (3.40) for one sample (Fig. 3.9) [d per unit strain].
+
+    ``u_sim``: the simulated non-affine displacement (Eqs. 3.12–3.13) in the centre-of-mass
+    frame (grain masses m_i ~ d_i^2, the frame of the mode sum, whose translational zero modes
+    are excluded); ``u_modes``: the mode sum of Eq. (3.40) with the Jacobian; ``rel``:
+    ||u_sim - u_modes|| / ||u_modes||.
+    """
+    r = S[(phi, kt, seed)]
+    n = len(r["diam"])
+    u_sim = r["u_sim"].copy()
+    m_i = np.repeat(r["diam"] ** 2, 3) * np.tile([1.0, 1.0, 0.5], n)
+    for a in (0, 1):
+        u_sim[a::3] -= np.sum(m_i[a::3] * u_sim[a::3]) / np.sum(m_i[a::3])
+    u_eig = r["u_eigen"]
+    return {"u_sim": u_sim, "u_modes": u_eig,
+            "rel": float(np.linalg.norm(u_sim - u_eig) / np.linalg.norm(u_eig))}
+
+
+def rigidity_table(S: dict, phis, kts, key: str, *, err: bool = False):
+    """Mean over seeds of ``key`` (e.g. ``"G_direct"``, ``"G_sim"``, ``"GNA_direct"``) [G*] per
+    phi, for each k_T/k_N: ``{kt: [mean(phi) ...]}``; with ``err`` also the standard error."""
+    out = {}
+    for kt in kts:
+        v = [per_seed(S, ph, kt, key) for ph in phis]
+        out[kt] = [float(x.mean()) for x in v]
+        if err:
+            out[kt] = (out[kt], [float(x.std(ddof=1) / np.sqrt(len(x))) for x in v])
+    return out

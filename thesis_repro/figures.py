@@ -422,3 +422,58 @@ def read_figure_meta(csv_path) -> dict:
     except ValueError:
         return {}
     return d if isinstance(d, dict) else {}
+
+
+def fold_lees_edwards(q, L: float, gamma: float = 0.0):
+    """Positions folded into the primary box of the Lees–Edwards frame [d].
+
+    ``x - gamma y (mod L)`` and ``y (mod L)`` (SPEC §3: the image of a grain crossing the top
+    boundary is shifted by gamma L in x).  ``q`` is ``(N, >=2)``; returns ``(x, y)``.
+    """
+    q = np.asarray(q, float)
+    return np.mod(q[:, 0] - q[:, 1] * gamma, L), np.mod(q[:, 1], L)
+
+
+def quiver_field(ax, x, y, vec, *, title=None, vlim=None, scale=None, size=8, width=None,
+                 xlabel="x - gamma y (mod L) [d]"):
+    """A field of per-grain vectors ``vec`` ``(N, 3)``: arrows (x, y), colour the rotational
+    component l (one symmetric colour scale ``+-vlim``; without ``vlim`` arrows only).
+
+    ``scale`` is the arrow length per unit of ``vec`` [d] (None: matplotlib's autoscale).
+    Returns the scatter of the colours (for a colour bar) or None.
+    """
+    v = np.asarray(vec, float).reshape(len(x), 3)
+    sc = None
+    if vlim is not None:
+        sc = ax.scatter(x, y, s=size, c=v[:, 2], cmap="coolwarm", vmin=-vlim, vmax=vlim)
+    kw = dict(angles="xy")
+    if scale is not None:
+        kw.update(scale_units="xy", scale=1.0 / scale)
+    if width is not None:
+        kw["width"] = width
+    ax.quiver(x, y, v[:, 0], v[:, 1], **kw)
+    ax.set_aspect("equal")
+    if title is not None:
+        ax.set_title(title, fontsize=8)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("y [d]")
+    return sc
+
+
+def rotation_vlim(*vecs) -> float:
+    """Common colour limit of the rotational components of ``(N, 3)`` fields (> 0)."""
+    return max(max(float(np.abs(np.asarray(v).reshape(-1, 3)[:, 2]).max()) for v in vecs),
+               1e-300)
+
+
+def dos_panel(ax, omega, curves, *, title=None, ylabel="D(omega) [t0]"):
+    """Log–log density of states: ``curves`` is ``[(D, fmt, kwargs)]`` on the bin centres
+    ``omega`` [1/t0]; empty bins (D = 0) are not drawn (log axis)."""
+    omega = np.asarray(omega, float)
+    for D, fmt, kw in curves:
+        D = np.asarray(D, float)
+        ax.loglog(omega[D > 0], D[D > 0], fmt, **kw)
+    if title is not None:
+        ax.set_title(title)
+    ax.set_xlabel("omega [1/t0]")
+    ax.set_ylabel(ylabel)

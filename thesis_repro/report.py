@@ -409,6 +409,16 @@ def describe_claim(summary: dict | None, claim_id: str) -> str:
     return "\n".join(lines)
 
 
+def print_claims(*claim_ids: str, results_dir=None) -> None:
+    """Print the stored verdict and numbers of each claim (:func:`describe_claim`) from the last
+    full validation summary (:func:`load_summary`): a chapter's measured verdicts, never typed
+    by hand."""
+    summary = load_summary(results_dir)
+    for c in claim_ids:
+        print(describe_claim(summary, c))
+        print()
+
+
 def fmt_value(v) -> str:
     """Compact text of a measured value (4 significant digits)."""
     if isinstance(v, bool) or v is None:

@@ -41,117 +41,50 @@
 # (`matrices.fd_error_bound`) is printed alongside.
 
 # %%
-import numpy as np
-
-import thesis_repro as tr
-from thesis_repro import appendix_b as ab
-from thesis_repro import matrices as mx
-from thesis_repro.cached import cached
+from thesis_repro import appendix_studies as aps
 from thesis_repro.figures import scale_from_env
 
 SCALE = scale_from_env()
-PARAMS = {"quick": dict(N=32, phi=0.86, seed=1, increment=1e-2),
-          "paper": dict(N=128, phi=0.86, seed=1, increment=1e-4)}[SCALE]
-H = 1e-7
-print(f"scale {SCALE!r}: {PARAMS}, h = {H}")
-
-# %%
-thesis = tr.ContactModel(normal="hertz", kt=1.0)                 # projection on (Eq. 3.9)
-noproj = thesis.with_(projection=False)                          # App. B's own choice (B.3)
-# the FB packing is one record of the result store (computed once; loaded by later runs)
-p0 = cached("appB_packing", {"scale": SCALE, "params": PARAMS, "model": thesis.with_(kt=1e-2)},
-            lambda: tr.prepare(PARAMS["N"], [PARAMS["phi"]], thesis.with_(kt=1e-2),
-                               seed=PARAMS["seed"], increment=PARAMS["increment"])[PARAMS["phi"]])
-p0.contacts.xi[:] = 0.0
-
-
-def strained(model):
-    q = p0.copy()
-    tr.step_strain(q, 1e-3)
-    tr.relax(q, model, 1e-12, method="fire")
-    return q
-
-
-def stored_strained(model):
-    """:func:`strained` as one record of the result store (loaded by later runs)."""
-    return cached("appB_strained", {"scale": SCALE, "params": PARAMS, "model": model,
-                                    "dgamma": 1e-3, "tol": 1e-12}, strained, model)
-
-
-STATES = {"xi_T = 0": (p0, thesis),
-          "xi_T != 0, projection on": (stored_strained(thesis), thesis),
-          "xi_T != 0, projection off": (stored_strained(noproj), noproj)}
+print(f"scale {SCALE!r}: {aps.APPB_PARAMS[SCALE]}, h = {aps.APPB_H}")
+STATES = aps.appb_states(SCALE)                 # records of the store
 for name, (p, m) in STATES.items():
-    ca = mx.contact_arrays(p, m)
-    e = np.hypot(*ca.e0.T)
-    xin = np.abs(np.sum(ca.xi * ca.n, axis=1))
-    print(f"{name:28s}: {len(ca.r)} contacts, xi_N in [{ca.xn.min():.1e}, {ca.xn.max():.1e}], "
-          f"max|xi_T| = {e.max():.1e}, max|xi_T . n| = {xin.max():.1e}")
+    c = aps.contact_summary(p, m)
+    print(f"{name:28s}: {c['contacts']} contacts, xi_N in [{c['xn_min']:.1e}, {c['xn_max']:.1e}], "
+          f"max|xi_T| = {c['xi_t']:.1e}, max|xi_T . n| = {c['xi_n']:.1e}")
 
 # %% [markdown]
+# The three states: force balance without tangential history (xi_T = 0, friction switched on
+# after the frictionless compression), and the same packing after a step strain 1e-3, relaxed
+# once with the projection of Eq. (3.9) (xi_T stays perpendicular to n) and once without it
+# (App. B's own model, Eq. B.3, where xi_T . n grows).  The history terms of the printed
+# elements are tested only in the last two.
+#
 # ## Error per block type
+#
+# For each state, the normal part J_N and the tangential part J_T, one table: rows are the
+# printed equations with their block (ij off-diagonal, ii diagonal; x, y, l components),
+# columns the three candidates.  The finite-difference error bound is printed in each header.
 
 # %%
-def table(p, model, part):
-    if part == "N":
-        m = model.with_(kt=0.0)
-    else:
-        m = model.with_(kn=1e-10 * model.kt)
-    Jf = mx.jacobian_fd(p, m, h=H)
-    bound = mx.fd_error_bound(p, m, h=H) / np.abs(Jf).max()
-    cands = {"printed (t literal)": ab.printed_jacobian(p, m, "literal"),
-             "printed (t -> +xi)": ab.printed_jacobian(p, m, "plus"),
-             "corrected": mx.jacobian(p, m)}
-    errs = {k: mx.block_errors(J, Jf) for k, J in cands.items()}
-    return errs, bound
-
-
-results = {}
-for name, (p, m) in STATES.items():
-    for part in ("N", "T"):
-        # one record of the result store per (state, part): loaded by later runs and `figures`
-        errs, bound = cached("appB_table", {"scale": SCALE, "params": PARAMS, "state": name,
-                                            "part": part, "h": H, "model": m}, table, p, m, part)
-        results[(name, part)] = errs
-        print(f"\n{name}, J_{part} (FD error bound {bound:.1e} of max|J|)")
-        print(f"{'eq.':>6s} {'block':>6s} " + " ".join(f"{k:>20s}" for k in errs))
-        for kind, eqs in (("ij", ab.OFFDIAG_EQ), ("ii", ab.DIAG_EQ)):
-            for blk, (eN, eT) in eqs.items():
-                ref = errs["corrected"][(kind, blk)][1]
-                if ref == 0 and all(e[(kind, blk)][0] == 0 for e in errs.values()):
-                    cells = ["0 (both)".rjust(20)] * len(errs)
-                else:
-                    scale = ref if ref > 0 else 1.0
-                    cells = [f"{e[(kind, blk)][0] / scale:20.1e}" for e in errs.values()]
-                print(f"{eN if part == 'N' else eT:>6s} {kind + ':' + blk:>6s} " + " ".join(cells))
+results = aps.appb_block_errors(SCALE, STATES)   # one record of the store per (state, part)
+for (name, part), (errs, bound) in results.items():
+    print(f"\n{name}, J_{part} (FD error bound {bound:.1e} of max|J|)")
+    print("\n".join(aps.appb_table_lines(errs, part)))
 
 # %% [markdown]
 # Entries read: relative error of that element type (0 (both) = the element is zero in the FD
-# Jacobian and in the formula).  Elements whose error is at the FD level (≲ 1e-8) are right;
-# anything ≳ 1e-4 is a misprint or a missing term.
+# Jacobian and in the formula).  Elements whose error is at the FD level (<~ 1e-8) are right;
+# anything >~ 1e-4 is a misprint or a missing term.  The classification below uses 1e-6, two
+# decades above the FD level and two below the smallest misprint.
 
 # %%
-THRESH = 1e-6
-wrong = {}
-for (name, part), errs in results.items():
-    for kind, eqs in (("ij", ab.OFFDIAG_EQ), ("ii", ab.DIAG_EQ)):
-        for blk, (eN, eT) in eqs.items():
-            eq = eN if part == "N" else eT
-            d, ref = errs["printed (t literal)"][(kind, blk)]
-            dp, _ = errs["printed (t -> +xi)"][(kind, blk)]
-            dc, _ = errs["corrected"][(kind, blk)]
-            scale = ref if ref > 0 else 1.0
-            if d / scale > THRESH or dp / scale > THRESH:
-                wrong.setdefault(eq, []).append((name, kind + ":" + blk, d / scale, dp / scale,
-                                                 dc / scale))
-worst_corrected = max(e["corrected"][k][0] / max(e["corrected"][k][1], 1e-300)
-                      for e in results.values() for k in e["corrected"]
-                      if e["corrected"][k][1] > 0)
+wrong, worst_corrected = aps.appb_misprints(results)
 print(f"corrected J: worst relative error per block type over all states: {worst_corrected:.1e}")
 print("\nprinted elements that disagree with the kernel (relative error > 1e-6):")
-for eq in sorted(wrong, key=lambda s: int(s.split(".")[1])):
-    for name, blk, d, dp, dc in wrong[eq]:
+for eq, hits in wrong.items():
+    for name, blk, d, dp, dc in hits:
         print(f"  {eq:5s} {blk:6s} [{name}]: literal t {d:.1e}, t -> +xi {dp:.1e}, corrected {dc:.1e}")
+print(f"printed elements that do not reproduce: {', '.join(wrong)}")
 
 # %% [markdown]
 # ## The corrections, in words
@@ -172,13 +105,11 @@ for eq in sorted(wrong, key=lambda s: int(s.split(".")[1])):
 #   drops by assuming f_T·n = 0).
 # * **B.53** — labelled J_N,ii^{yy}; it is J_N,ii^{yℓ} = 0.
 
-# %%
-print("Verdict:")
-print(f"  The corrected analytic J equals the kernel's finite-difference Jacobian for every block "
-      f"type to {worst_corrected:.0e} relative (FD level).")
-print(f"  Printed elements that do not reproduce: {', '.join(sorted(wrong, key=lambda s: int(s.split('.')[1])))}.")
-print("  At xi_T = 0 only B.26's first-term sign is wrong (the SPEC erratum); all other xi_T = 0 "
-      "elements are right.  With xi_T != 0 neither substitution of t_ij makes the printed history "
-      "terms right: '+xi' fixes the sign of the diagonal xx/yy history terms, but the xy/yx "
-      "indices, the misplaced l-column terms, the missing l-row terms and the projection terms "
-      "remain.")
+# %% [markdown]
+# What the two lists say: the corrected analytic J should equal the kernel's finite-difference
+# Jacobian for every block type to the FD level (the worst relative error printed first), and
+# the printed elements listed last are those App. B gets wrong.  The corrections above explain
+# each entry; which of them already show at xi_T = 0 and which only with tangential history is
+# read from the state in brackets.  Neither substitution of t_ij makes the printed history terms
+# right: '+xi' fixes the sign of the diagonal xx/yy history terms, but the xy/yx indices, the
+# misplaced l-column terms, the missing l-row terms and the projection terms remain.

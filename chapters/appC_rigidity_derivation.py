@@ -11,56 +11,20 @@
 #    flips it).
 # 5. Eigen-expansion (3.40/3.46) of M^{-1}J equals the sparse direct solve; the printed J~
 #    expansion does not at large k_T/k_N.
+#
+# Why: Chapter 3's rigidity (Eq. 3.41) rests on App. C, which turns the force balance after a
+# step strain into Eq. (C.14) and then expands the non-affine response in the eigenmodes of a
+# modified Jacobian J~ (Eqs. 3.38–3.39, C.8–C.10).  Each step can be measured on a real packing
+# against the simulated response, so a misprint shows up as a residual far above the
+# relaxation accuracy (F_Th = 1e-14 and the strain step 1e-6 set that accuracy).
 
 # %%
-import numpy as np
-
-from thesis_repro import ch3, rigidity as rg
-from thesis_repro.cached import cached
+from thesis_repro import appendix_studies as aps
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
-from thesis_repro.model import thesis_hertz
+from thesis_repro.report import print_claims
 
 SCALE = scale_from_env()
-P = ch3.parameters(SCALE)
-PHI = max(P["phis"])
-packs = ch3.prepare_packings(P["n"], P["phis"], P["seeds"][:1], increment=P["increment"],
-                             tol_intermediate=P["tol_intermediate"])
-p = ch3.with_friction(packs[(P["seeds"][0], PHI)])
-mass = p.gmass.ravel()
-
-
-def measure_rows():
-    rows = []
-    for kt in P["kts"]:
-        m = thesis_hertz(kt)
-        d = rg.derivatives(p, m)
-        sim = rg.simulated_rigidity(p, m, 1e-6)
-        u_sim = rg._translation_project(sim.u_na, np.ones(3 * p.n, bool), mass)
-        J = d["J"].toarray()
-        Xi = rg.thesis_xi(d["JN"], p)
-        nb = np.linalg.norm(d["b"])
-        res_J = np.linalg.norm(J @ u_sim - d["b"]) / nb
-        res_339 = np.linalg.norm(rg.thesis_jtilde(J, p.n, "3.39") @ u_sim - Xi) / nb
-        res_C = np.linalg.norm(rg.thesis_jtilde(J, p.n, "C") @ u_sim - Xi) / nb
-        xi_b = np.abs(Xi - d["b"]).max() / np.abs(d["b"]).max()
-        th_J = np.abs(-rg.thesis_theta(J, p) / p.L ** 2 - d["s"]).max() / np.abs(d["s"]).max()
-        th_t = np.abs(-rg.thesis_theta(rg.thesis_jtilde(J, p.n, "3.39"), p) / p.L ** 2
-                      - d["s"]).max() / np.abs(d["s"]).max()
-        ga = rg.thesis_affine(d["JN"], p) / d["GA"]
-        dr = rg.nonaffine_direct(d["J"], d["b"], d["s"], mass=mass)
-        er = rg.nonaffine_eigen(d["J"], d["b"], d["s"], mass=mass)
-        t339, _ = rg.thesis_nonaffine(d["J"], d["JN"], p, variant="3.39")
-        tC, _ = rg.thesis_nonaffine(d["J"], d["JN"], p, variant="C")
-        rows.append((kt, res_J, res_339, res_C, xi_b, th_J, th_t, ga, sim.G - d["GA"], dr.G_NA,
-                     er.G_NA, t339.G_NA, tC.G_NA))
-    return np.array(rows)
-
-
-# one record of the result store (computed once; loaded by later runs and `figures`)
-rows = cached("appC_rows", {**ch3.sample_params(P["n"], PHI, 0.0, P["seeds"][0], {},
-                                                 P["increment"], P["tol_intermediate"],
-                                                 P["phis"]),
-                            "kts": list(P["kts"]), "dgamma": 1e-6}, measure_rows)
+meta, rows = aps.rigidity_derivation_checks(SCALE)   # one record of the store
 for (kt, res_J, res_339, res_C, xi_b, th_J, th_t, ga, gna_sim, gna_dr, gna_er, gna_339,
      gna_C) in rows:
     print(f"k_T/k_N={kt:g}: C.14 residual |J u_sim - b|/|b| = {res_J:.1e}, printed J~ (3.39) "
@@ -70,25 +34,34 @@ for (kt, res_J, res_339, res_C, xi_b, th_J, th_t, ga, gna_sim, gna_dr, gna_er, g
           f"{gna_er:.8g} (|diff| {abs(gna_dr - gna_er):.1e}), printed J~ {gna_339:.8g}, "
           f"App. C J~ {gna_C:.8g}")
 
+# %% [markdown]
+# ## Fig. C.14 (ours): the residual of Eq. (C.14) against k_T/k_N
+#
+# The thesis has no figure here; this one shows the first check at a glance.  With K = J the
+# residual is the relaxation accuracy at every k_T/k_N; a printed J~ that were right would lie
+# on the same curve.
+
 # %%
 fig, ax = new_figure()
 ax.loglog(rows[:, 0], rows[:, 1], "ko-", label="J (force balance)")
 ax.loglog(rows[:, 0], rows[:, 2], "rs-", label="J~ (3.38-3.39)")
 ax.loglog(rows[:, 0], rows[:, 3], "b^-", label="J~ (C.8-C.10)")
-ax.set_xlabel("k_T/k_N")
-ax.set_ylabel("|K u_sim - Xi| / |Xi|  (Eq. C.14)")
+ax.set(xlabel="k_T/k_N", ylabel="|K u_sim - Xi| / |Xi|  (Eq. C.14)")
 ax.legend()
 save_figure(fig, "fig_C_14_residual",
             dict(kt=rows[:, 0], res_J=rows[:, 1], res_J339=rows[:, 2], res_JC=rows[:, 3],
                  GNA_sim=rows[:, 8], GNA_direct=rows[:, 9], GNA_eigen=rows[:, 10],
-                 GNA_J339=rows[:, 11], GNA_JC=rows[:, 12]),
-            dict(N=p.n, samples=1, scale=SCALE, phi=PHI))
+                 GNA_J339=rows[:, 11], GNA_JC=rows[:, 12]), meta)
 
 # %% [markdown]
-# **Verdict** (numbers above): Eq. (C.14) holds with J itself to the relaxation accuracy
-# (residual set by F_Th and Delta gamma), i.e. the linear response is J u = b; with the printed
-# J~ the residual is O(k_T/k_N)-large, because flipping the l-x blocks breaks the pairing
-# d f_ij/d l_i = d f_ij/d l_j used in C.5–C.7 (the derivation applies J_ii = -sum J_ji to the
-# l columns, where J_ii^{zeta l} = +sum_j J_ij^{zeta l}).  Xi = b and Theta(J) = -L^2 ds/dq
-# hold to round-off; G_A of Eq. (3.42) holds with the sign of Eq. (3.27).  The eigen-expansion
-# of M^{-1} J and the sparse direct solve agree to round-off, and both match the simulation.
+# **Reading the numbers.** If Eq. (C.14) holds with J itself to the relaxation accuracy, the
+# linear response is J u = b.  A printed J~ whose residual grows like k_T/k_N is wrong in its
+# l–x blocks: flipping them breaks the pairing d f_ij/d l_i = d f_ij/d l_j used in C.5–C.7 (the
+# derivation applies J_ii = -sum J_ji to the l columns, where J_ii^{zeta l} = +sum_j
+# J_ij^{zeta l}).  Xi = b and Theta(J) = -L^2 ds/dq should hold to round-off; G_A of
+# Eq. (3.42) holds with the sign of Eq. (3.27).  The eigen-expansion of M^{-1} J and the sparse
+# direct solve should agree to round-off and both match the simulated G_NA.  The rigidity
+# verdict of Chapter 3 that rests on this (claim C7) as stored by the validation suite:
+
+# %%
+print_claims("C7")

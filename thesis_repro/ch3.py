@@ -663,3 +663,25 @@ def rigidity_table(S: dict, phis, kts, key: str, *, err: bool = False):
         if err:
             out[kt] = (out[kt], [float(x.std(ddof=1) / np.sqrt(len(x))) for x in v])
     return out
+
+
+def rattler_counts(S: dict, phi, kt) -> dict:
+    """Per sample (seed order of ``S``) at ``phi``, ``kt`` (App. D): rattlers (Z_Th = 2),
+    excluded modes (lambda t0^2/m <= 1e-12) and the smallest participation ratio p_n of the
+    included modes in units of 1/N (Eq. D.2)."""
+    recs = [r for (ph, k, s), r in S.items() if ph == phi and k == kt]
+    return {"rattlers": [int(r["rattler"].sum()) for r in recs],
+            "excluded": [int((~r["included"]).sum()) for r in recs],
+            "p_min_N": [float(np.min(r["p"][r["included"]])) * len(r["diam"]) for r in recs]}
+
+
+def hessian_readings(S: dict, phi, kt) -> dict:
+    """How the two readings of the effective Hessian (App. E, Eq. E.2) compare with J at
+    ``phi``, ``kt``: ``contact`` = max over samples of max |lambda_H - lambda| / max |lambda|
+    (sorted eigenvalues, contact stiffnesses), ``literal`` = median omega_H / median omega of
+    the literal-constant reading over the pooled included modes."""
+    dl = max(np.abs(np.sort(r["hc_lam"]) - np.sort(r["lam"])).max() / np.abs(r["lam"]).max()
+             for (ph, k, s), r in S.items() if ph == phi and k == kt)
+    om = np.concatenate(pooled(S, phi, kt, "omega")[0])
+    oh = np.concatenate(pooled(S, phi, kt, "omega", "hl_")[0])
+    return {"contact": float(dl), "literal": float(np.median(oh) / np.median(om))}

@@ -10,20 +10,27 @@
 # which is already force balanced — the contact reading equals J *exactly* (the history terms of
 # App. B are the only non-Hessian part of J).  Claim C11 (Fig. 3.8): D ~ D_H for k_T/k_N <= 1e-4,
 # different for k_T/k_N >= 1.
+#
+# Why the question matters: a Hessian exists only for forces that derive from an energy.  The
+# tangential spring of Chapter 3 stores a history xi_T, so its Jacobian J is not symmetric in
+# general, and the thesis argues that the eigenvalue analysis of J (not of a Hessian) is needed
+# for large k_T/k_N.  Fig. 3.8 is its evidence: D of J against D_H of an "effective Hessian"
+# that keeps the contact stiffnesses but drops the history terms.
 
 # %%
-import numpy as np
-
 from thesis_repro import ch3
-from thesis_repro.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.figures import dos_panel, new_figure, save_figure, scale_from_env
+from thesis_repro.report import print_claims
 
 SCALE = scale_from_env()
-P = ch3.parameters(SCALE)
+P, S = ch3.samples(SCALE)   # the Chapter-3 samples (records of the store)
 N, PHI, SEEDS = P["n"], max(P["phis"]), P["seeds"]
-S = ch3.run(N, P["phis"], (0.0,) + tuple(P["kts"]), SEEDS, increment=P["increment"],
-            tol_intermediate=P["tol_intermediate"], spectra=True, rigidity=True, simulate=True,
-            hessian=True)
 KTS = [k for k in (1e-8, 1e-4, 1.0, 10.0) if k in P["kts"]]
+
+# %% [markdown]
+# Per k_T/k_N: how far the contact reading's eigenvalues are from those of J (relative to the
+# largest), and the ratio of median frequencies of the literal reading to J's — then the DOS of
+# all three, as in Fig. 3.8 (filled: J; open: the two readings of D_H).
 
 # %%
 fig, ax = new_figure(1, len(KTS), figsize=(3 * len(KTS), 3))
@@ -32,18 +39,12 @@ for a, kt in zip(ax, KTS):
     c, D = ch3.dos(S, PHI, kt)
     _, Dc = ch3.dos(S, PHI, kt, "hc_")
     _, Dl = ch3.dos(S, PHI, kt, "hl_")
-    dl = max(np.abs(np.sort(r["hc_lam"]) - np.sort(r["lam"])).max() / np.abs(r["lam"]).max()
-             for (ph, k, s), r in S.items() if ph == PHI and k == kt)
-    om = np.concatenate(ch3.pooled(S, PHI, kt, "omega")[0])
-    oh = np.concatenate(ch3.pooled(S, PHI, kt, "omega", "hl_")[0])
-    print(f"k_T/k_N={kt:g}: contact reading max |lam_H - lam|/max|lam| = {dl:.1e}; literal "
-          f"reading median omega_H/omega = {np.median(oh) / np.median(om):.3f}")
-    a.loglog(c[D > 0], D[D > 0], "ko", label="D (J)")
-    a.loglog(c[Dc > 0], Dc[Dc > 0], "r^", mfc="none", label="D_H contact")
-    a.loglog(c[Dl > 0], Dl[Dl > 0], "bs", mfc="none", label="D_H literal")
-    a.set_title(f"k_T/k_N={kt:g}")
-    a.set_xlabel("omega [1/t0]")
-    a.set_ylabel("D(omega) [t0]")
+    h = ch3.hessian_readings(S, PHI, kt)
+    print(f"k_T/k_N={kt:g}: contact reading max |lam_H - lam|/max|lam| = {h['contact']:.1e}; "
+          f"literal reading median omega_H/omega = {h['literal']:.3f}")
+    dos_panel(a, c, [(D, "ko", dict(label="D (J)")),
+                     (Dc, "r^", dict(mfc="none", label="D_H contact")),
+                     (Dl, "bs", dict(mfc="none", label="D_H literal"))], title=f"k_T/k_N={kt:g}")
     cols[f"D_{kt:g}"], cols[f"DHc_{kt:g}"], cols[f"DHl_{kt:g}"] = D, Dc, Dl
 ax[0].legend()
 cols["omega"] = c
@@ -55,10 +56,15 @@ save_figure(fig, "fig_3_8", cols, dict(N=N, samples=len(SEEDS), scale=SCALE, phi
 # %% [markdown]
 # **What Fig. 3.8 can and cannot mean.**  With the thesis's protocol (friction switched on at
 # xi_T = 0 from the frictionless FB state; no relaxation moves the grains) J is symmetric and
-# equals the contact-stiffness effective Hessian to round-off at *every* k_T (printed above), so
+# equals the contact-stiffness effective Hessian at *every* k_T (to the printed difference), so
 # D = D_H identically: the difference shown in Fig. 3.8(c, d) for k_T >= k_N cannot come from the
 # history terms of J, which vanish there.  The literal-constant reading differs from D at *every*
 # k_T — already in the translational band (k_N versus (3/2) k_N xi_N^{1/2}, printed frequency
 # ratio), contradicting panels (a, b).  Neither reading reproduces C11 as stated.  Fig. 3.8 can
 # only show a genuine Jacobian-vs-Hessian difference for states with xi_T != 0 (e.g. packings
 # compressed with friction, or sheared states), which are not the states of Chapter 3.
+#
+# The stored verdict of C11 (validation/test_ch3_dos.py, on the same samples):
+
+# %%
+print_claims("C11")

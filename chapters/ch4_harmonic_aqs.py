@@ -1,85 +1,113 @@
 # %% [markdown]
 # # Chapter 4 — harmonic frictional grains under athermal quasistatic shear
 #
-# Model: Hooke normal force k_N xi_N n (Eq. 4.8), linear tangential spring -k_T xi_T (Eq. 4.9)
-# with the projection of Eq. (4.10), k_T/k_N = 1, phi = 0.90, drag eta_D = 1, no slip.
+# Chapter 4 of the thesis leaves the linear regime.  It shears a packing step by step to finite
+# strain (athermal quasistatic shear, AQS) and asks whether the eigenvalue analysis still
+# describes the stress and the rigidity between plastic events, and whether the lowest
+# eigenvalue announces the events.  To make the analysis exact it changes the contact model:
+# the normal force is Hookean, k_N xi_N n (Eq. 4.8), and the tangential force a linear spring
+# -k_T xi_T (Eq. 4.9) whose stretch is projected onto the current tangent (Eq. 4.10).  The
+# tangential force is then no longer history dependent, the forces derive from an energy and
+# the Jacobian becomes the symmetric Hessian of Eq. (4.20).  Parameters: k_T/k_N = 1,
+# phi = 0.90, drag eta_D = 1, no slip.
+#
 # AQS (Sec. 4.2): step strain Delta gamma_in = 1e-4, relaxation to F_Th = 1e-14 k_N d at every
-# step (relaxer: FIRE to 1e-9 then Newton with the exact sparse kernel Jacobian — not the
-# thesis's damped dynamics, which stalls above F_Th, see the relaxer benchmark), plastic events
-# by the criterion of Sec. 4.4 and decimal backtracking.
-# Theory: g = g_A + g_NA (Eqs. 4.42–4.48) by a sparse solve with the Hessian of Eq. (4.20) and
-# with the exact kernel Jacobian; sigma_th of Eq. (4.51); lambda_min of the Hessian.
+# step, plastic events found by the criterion of Sec. 4.4 and bracketed by decimal
+# backtracking down to Delta gamma_Th.  Theory: g = g_A + g_NA (Eqs. 4.42–4.48) by a sparse
+# solve with the Hessian of Eq. (4.20) and with the exact kernel Jacobian; sigma_th of
+# Eq. (4.51); lambda_min of the Hessian.
+#
+# Where we differ: the thesis draws Figs. 4.4–4.6 at N = 1024 and averages Fig. 4.9 over 30
+# samples; the quick scale uses one N = 128 sample.  The relaxer is not the thesis's damped
+# dynamics (next cell).
 
 # %%
-import os
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
+
 from thesis_repro import ch4_runs as runs
-from thesis_repro.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.figures import (fold_lees_edwards, new_figure, quiver_field, rotation_vlim,
+                                  save_figure, scale_from_env)
+from thesis_repro.report import print_claims
 
 SCALE = scale_from_env()
-spec = runs.quick_spec(SCALE)
-coarse = runs.coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
-fine, fine_events, _ = runs.branch_run("harmonic", spec.n, spec.seed, spec.gamma_max, 1e-8,
-                                       coarse)
+spec, coarse, fine, fine_events = runs.chapter_runs(SCALE)   # records of the store
 R = coarse.records
+ok = runs.smooth_steps(R)
 meta = dict(N=spec.n, samples=1, scale=SCALE, seed=spec.seed, phi=0.90, kt=1.0,
             relaxer="fire+newton")
-
-# %% [markdown]
-# **Relaxer and criterion of every figure.** Every FB state of this chapter (all figures) comes
-# from FIRE to |F~| < 1e-9 followed by a Newton polish with the exact sparse kernel Jacobian to
-# F_Th = 1e-14 (`relax_to_fb(method="fire+newton")`), not from the thesis's damped dynamics.
-# A uniform translation of all grains changes neither r_ij nor xi_T, so it is an exact zero mode
-# (C21) and FB states are compared modulo it: FIRE's velocity mixing v <- (1 - a) v + a |v| F^ does
-# not conserve momentum with two masses, so FIRE states differ from the damped-dynamics state by a
-# rigid translation (3.4e-7 d after a 1e-4 strain step) and by 2.6e-11 d after removing it (the
-# target 1e-10 d). These two numbers are not computed here: N = 128, seed 1, measured by
-# `tests/benchmarks/test_aqs_speed.py::test_bench_aqs_step` (extra_info; see its docstring and
-# the README's relaxer table). Plastic steps use the thesis's criterion (`AQSConfig` default
-# `plastic_criterion="thesis"`); the opt-in `"rearrangement"` criterion of `thesis_repro.aqs` is
-# not used in this chapter.
-
-# %%
 print(f"relaxer of all states: {coarse.config.relaxer}; plastic criterion: "
       f"{coarse.config.plastic_criterion}")
 
 # %% [markdown]
+# **Relaxer and criterion of every figure.** Every force-balanced state of this chapter comes
+# from FIRE to |F~| < 1e-9 followed by a Newton polish with the exact sparse kernel Jacobian to
+# F_Th = 1e-14 (`relax_to_fb(method="fire+newton")`), not from the thesis's damped dynamics,
+# which stalls above F_Th (see the relaxer benchmark).  A uniform translation of all grains
+# changes neither r_ij nor xi_T, so it is an exact zero mode (C21) and states are compared
+# modulo it: FIRE's velocity mixing v <- (1 - a) v + a |v| F^ does not conserve momentum with
+# two masses, so FIRE states differ from the damped-dynamics state by a rigid translation
+# (3.4e-7 d after a 1e-4 strain step) and by 2.6e-11 d after removing it (target 1e-10 d).
+# These two numbers are not computed here: N = 128, seed 1, measured by
+# `tests/benchmarks/test_aqs_speed.py::test_bench_aqs_step` (see its docstring).  Plastic
+# steps use the thesis's criterion (`AQSConfig` default `plastic_criterion="thesis"`).
+#
 # ## Fig. 4.1 — stress–strain curve, simulation and theory (Delta gamma_Th = Delta gamma_in)
-# Claim C14: sigma_th agrees with sigma except at plastic events.
+#
+# The thesis's first test of the analysis: sigma_th of Eq. (4.51), computed from the Hessian
+# at each state, against the simulated shear stress along the whole AQS path.  They agree
+# except at the stress drops, where the state jumps (claim C14).
 
 # %%
 fig, ax = new_figure()
 ax.plot(R["gamma"], R["sigma"], "o", ms=2, label="simulation")
 ax.plot(R["gamma"], R["sigma_th"], "-", lw=0.8, label="theory (Eq. 4.51, Hessian)")
-ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend()
+ax.set(xlabel="gamma", ylabel="sigma [k_N]")
+ax.legend()
 save_figure(fig, "fig_4_1", dict(gamma=R["gamma"], sigma=R["sigma"], sigma_th=R["sigma_th"]),
             meta, caption="stress-strain curve, simulation and theory, Delta gamma_Th = 1e-4")
-ok = (R["event"] == 0) & (R["created"] == 0) & (R["broken"] == 0) & (R["affine_broken"] == 0)
-ok[0] = False
-err = np.abs(R["sigma_th"] - R["sigma"])
-print(f"smooth steps: {ok.sum()} of {len(ok) - 1}; max|sigma_th - sigma| there {err[ok].max():.2e}"
-      f"; at events {err[R['event'] > 0].min():.2e} .. {err[R['event'] > 0].max():.2e}")
+A = runs.stress_agreement(R)
+print(f"smooth steps: {A['smooth']} of {A['steps']}; max|sigma_th - sigma| there "
+      f"{A['max_smooth']:.2e}; at events {A['min_event']:.2e} .. {A['max_event']:.2e}")
 
 # %% [markdown]
-# ## Fig. 4.2 — dependence on Delta gamma_Th (1e-4 vs 1e-8)
+# ## Fig. 4.2 — dependence on the refinement threshold Delta gamma_Th (1e-4 against 1e-8)
+#
+# The event strain gamma_c is bracketed by backtracking; the thesis shows that refining the
+# bracket from 1e-4 to 1e-8 leaves the stress–strain curve unchanged (claim C15).
 
 # %%
 fig, ax = new_figure()
 ax.plot(R["gamma"], R["sigma"], "o", ms=2, label="Delta gamma_Th = 1e-4")
 ax.plot(fine["gamma"], fine["sigma"], "^", ms=2, label="Delta gamma_Th = 1e-8")
-ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend()
+ax.set(xlabel="gamma", ylabel="sigma [k_N]")
+ax.legend()
 save_figure(fig, "fig_4_2", dict(gamma=fine["gamma"], sigma=fine["sigma"]), meta,
             caption="stress-strain curve for Delta gamma_Th = 1e-4 and 1e-8")
 
+# %%
+print_claims("C14", "C15")
+
 # %% [markdown]
 # ## Figs. 4.3 / 4.7 — lambda_min and g near the events (Delta gamma_Th = 1e-8)
-# Claim C16: no precursor; lambda_min and g jump at gamma_c.
+#
+# Sec. 4.4 calls a step plastic if (i) the stress decreases, sigma(gamma) - sigma(gamma -
+# Delta gamma) < 0, or (ii) the rigidity drops by more than 1e-2 k_N.  Such a step is undone
+# and retried with a ten times smaller strain step (backtracking) until the step is
+# Delta gamma_Th; gamma_c- and gamma_c+ = gamma_c- + Delta gamma_Th bracket the event, and the
+# states at both ends are stored with the event (`runs.Event` names its scalars: strain,
+# stress, g_th and lambda_min at gamma_c- and gamma_c+).
+#
+# The naive expectation is that the lowest eigenvalue lambda_min goes to zero as a plastic
+# event approaches (a saddle-node bifurcation, as for frictionless grains).  The thesis finds
+# none: lambda_min and g stay flat up to gamma_c and jump there, because the event is the
+# release of contacts, not the softening of a mode (claims C16, C22).  Each event resolved to
+# 1e-8 is drawn against gamma - gamma_c.
 
 # %%
 fig, axs = new_figure(1, 2)
 for ev in fine_events:
-    gc = ev["scalars"][1]
+    e = runs.Event.of(ev)
+    gc = e.gamma_plus
     sel = np.abs(fine["gamma"] - gc) < 3e-4
     axs[0].plot(fine["gamma"][sel] - gc, fine["lambda_min"][sel], "o", ms=3,
                 label=f"gamma_c = {gc:.6f}")
@@ -87,25 +115,38 @@ for ev in fine_events:
                 label=f"theory, gamma_c = {gc:.6f}")
     axs[1].plot(fine["gamma"][sel] - gc, fine["g_sim"][sel], ".", ms=3,
                 label=f"simulation, gamma_c = {gc:.6f}")
-    print(f"gamma_c = {gc:.10f}: lambda_min {ev['scalars'][6]:.6e} -> {ev['scalars'][7]:.6e}, "
-          f"g {ev['scalars'][4]:.5f} -> {ev['scalars'][5]:.5f}, contacts created "
-          f"{len(ev['created'])}, broken {len(ev['broken'])}")
-axs[0].set_xlabel("gamma - gamma_c"); axs[0].set_ylabel("lambda_min [k_N]")
-axs[1].set_xlabel("gamma - gamma_c"); axs[1].set_ylabel("g [k_N]")
-axs[0].legend(fontsize=6); axs[1].legend(fontsize=6)
+    print(f"gamma_c = {gc:.10f}: lambda_min {e.lambda_minus:.6e} -> {e.lambda_plus:.6e}, "
+          f"g {e.g_minus:.5f} -> {e.g_plus:.5f}, contacts created {len(ev['created'])}, "
+          f"broken {len(ev['broken'])}")
+axs[0].set(xlabel="gamma - gamma_c", ylabel="lambda_min [k_N]")
+axs[1].set(xlabel="gamma - gamma_c", ylabel="g [k_N]")
+axs[0].legend(fontsize=6)
+axs[1].legend(fontsize=6)
 save_figure(fig, "fig_4_3", dict(gamma=fine["gamma"], lambda_min=fine["lambda_min"],
                                  g_th=fine["g_th"], g_sim=fine["g_sim"]), meta,
             caption="lambda_min and g near each resolved event, Delta gamma_Th = 1e-8")
 
+# %%
+print_claims("C16", "C22")
+
 # %% [markdown]
 # ## Fig. 4.9-like — rigidity along the path (one sample at quick scale)
+#
+# The rigidity g of Eq. (4.49) from the Hessian, and from the exact kernel Jacobian, against
+# the simulated difference quotient of the stress on smooth steps.  The two theories differ by
+# the history term of the projection that App. I drops (the printed max |g_H - g_J|).  The
+# thesis averages 30 samples with error bars; here one sample.  The simulated g is the forward
+# difference [sigma(gamma + Delta gamma) - sigma(gamma)] / Delta gamma of the next accepted
+# step, so it carries an O(Delta gamma dg/dgamma) error and is meaningless across an event;
+# steps where contacts change are left out.
 
 # %%
 fig, ax = new_figure()
 ax.plot(R["gamma"][ok], R["g_sim"][ok], ".", ms=2, label="simulation (forward difference)")
 ax.plot(R["gamma"], R["g_th"], "-", lw=0.8, label="theory, Hessian")
 ax.plot(R["gamma"], R["g_th_jac"], "--", lw=0.8, label="theory, kernel Jacobian")
-ax.set_xlabel("gamma"); ax.set_ylabel("g [k_N]"); ax.legend()
+ax.set(xlabel="gamma", ylabel="g [k_N]")
+ax.legend()
 save_figure(fig, "fig_4_9", dict(gamma=R["gamma"], g_sim=R["g_sim"], g_th=R["g_th"],
                                  g_th_jac=R["g_th_jac"]), meta,
             caption="rigidity g along the AQS path: simulation vs theory")
@@ -114,99 +155,56 @@ print(f"max |g_H - g_J| = {np.nanmax(np.abs(R['g_th'] - R['g_th_jac'])):.2e} k_N
 
 # %% [markdown]
 # ## Figs. 4.4–4.6 — modes and displacements at the first resolved event (Delta gamma_Th = 1e-8)
-# Thesis: N = 1024; here the quick-scale N = 128 sample. Fig. 4.4: eigenvector of lambda_min at
-# gamma_c- and gamma_c+ (arrows: x, y components; colour: rotational component l). Fig. 4.5: the
-# non-affine relaxation rate |dq/dgamma> at gamma_c+ from the theory (sparse solve with the Hessian,
-# Eq. 4.37) and from the simulation, [q(gamma_c+ + 1e-8) - q(gamma_c+)] / 1e-8 minus the affine
-# part (y, 0, 0) and the rigid translation. Fig. 4.6: the non-affine displacement across the event,
-# q(gamma_c+) - q(gamma_c-) minus the affine step.
+#
+# Fig. 4.4: the eigenvector of lambda_min at gamma_c- and gamma_c+ (arrows: x, y components;
+# colour: rotational component l).  The thesis reads a change of the mode's structure across
+# the event.  Fig. 4.5: the non-affine relaxation rate |dq/dgamma> at gamma_c+ from the theory
+# (sparse solve with the Hessian, Eq. 4.37) and from the simulation, [q(gamma_c+ + 1e-8) -
+# q(gamma_c+)] / 1e-8 minus the affine part (y, 0, 0) and the rigid translation.  Fig. 4.6:
+# the non-affine displacement across the event, q(gamma_c+) - q(gamma_c-) minus the affine
+# step.  Positions are drawn in the Lees–Edwards frame folded into the box.
 
 # %%
-import thesis_repro as tr
-from thesis_repro import aqs, ch4
-from thesis_repro.relaxers import relax_to_fb
-from thesis_repro.cached import cached
-
-model = runs.model_for("harmonic")
-ev = fine_events[0]
-pm, pp = aqs.unpack_state(ev, "minus_"), aqs.unpack_state(ev, "plus_")
-
-
-def _quiver(ax, p, vec, scale, title, vlim):
-    """Arrows: x, y components; colour: rotational component (one scale +-vlim per figure)."""
-    v = vec.reshape(p.n, 3)
-    x = np.mod(p.q[:, 0] - p.q[:, 1] * p.gamma, p.L)     # Lees–Edwards frame folded into the box
-    y = np.mod(p.q[:, 1], p.L)
-    sc = ax.scatter(x, y, s=8, c=v[:, 2], cmap="coolwarm", vmin=-vlim, vmax=vlim)
-    ax.quiver(x, y, v[:, 0], v[:, 1], angles="xy", scale_units="xy", scale=1.0 / scale, width=0.004)
-    ax.set_aspect("equal"); ax.set_title(title, fontsize=8)
-    ax.set_xlabel("x - gamma y (mod L) [d]"); ax.set_ylabel("y [d]")
-    return sc
-
-
-def _vlim(*vecs):
-    return max(max(float(np.abs(v.reshape(-1, 3)[:, 2]).max()) for v in vecs), 1e-300)
-
-
-def _rm_translation(p, u):
-    u = u.reshape(p.n, 3).copy()
-    u[:, :2] -= (p.mass @ u[:, :2]) / p.mass.sum()
-    return u.ravel()
-
-
-lm, vm = ch4.lambda_min(pm, model, return_vector=True)
-lp, vp = ch4.lambda_min(pp, model, return_vector=True)
+E = runs.first_event_fields(spec, fine_events)
+pm, pp = E["minus"], E["plus"]
+xm, ym = fold_lees_edwards(pm.q, pm.L, pm.gamma)
+xp, yp = fold_lees_edwards(pp.q, pp.L, pp.gamma)
+vl = rotation_vlim(E["v_minus"], E["v_plus"])
 fig, axs = new_figure(1, 2, figsize=(9, 4))
-_quiver(axs[0], pm, vm, 3 * pm.L / 10, f"gamma_c-: lambda_min = {lm:.4f} [k_N]", _vlim(vm, vp))
-sc = _quiver(axs[1], pp, vp, 3 * pp.L / 10, f"gamma_c+: lambda_min = {lp:.4f} [k_N]",
-             _vlim(vm, vp))
+quiver_field(axs[0], xm, ym, E["v_minus"], vlim=vl, scale=3 * pm.L / 10, width=0.004,
+             title=f"gamma_c-: lambda_min = {E['lambda_minus']:.4f} [k_N]")
+sc = quiver_field(axs[1], xp, yp, E["v_plus"], vlim=vl, scale=3 * pp.L / 10, width=0.004,
+                  title=f"gamma_c+: lambda_min = {E['lambda_plus']:.4f} [k_N]")
 fig.colorbar(sc, ax=list(axs), shrink=0.8, label="rotational component l of the eigenvector")
-save_figure(fig, "fig_4_4", dict(minus_vec=vm, plus_vec=vp), dict(meta, gamma_minus=pm.gamma,
-                                                                   gamma_plus=pp.gamma),
+save_figure(fig, "fig_4_4", dict(minus_vec=E["v_minus"], plus_vec=E["v_plus"]),
+            dict(meta, gamma_minus=pm.gamma, gamma_plus=pp.gamma),
             caption=f"eigenvector of lambda_min at gamma_c- = {pm.gamma:.8f} and gamma_c+ = "
                     f"{pp.gamma:.8f}")
-print(f"Fig. 4.4: overlap |<v(gamma_c-)|v(gamma_c+)>| = {abs(vm @ vp):.3f} (1 = same mode); "
-      f"lambda_min {lm:.5f} -> {lp:.5f}")
+print(f"Fig. 4.4: overlap |<v(gamma_c-)|v(gamma_c+)>| = {abs(E['v_minus'] @ E['v_plus']):.3f} "
+      f"(1 = same mode); lambda_min {E['lambda_minus']:.5f} -> {E['lambda_plus']:.5f}")
 
-g_th, parts = ch4.rigidity(pp, model, matrix="hessian", return_parts=True)
-u_th = _rm_translation(pp, parts["dqdgamma"])
-
-
-def _strained(p, dgamma=1e-8):
-    q = p.copy()
-    tr.step_strain(q, dgamma)
-    assert relax_to_fb(q, model, tr.F_TH).converged
-    return q
-
-
-# the relaxed strained state is one record of the result store (loaded by later runs)
-q2 = cached("ch4_fig45_strained", {"spec": spec, "gamma_plus": float(pp.gamma), "dgamma": 1e-8},
-            _strained, pp)
-du = (q2.q - pp.q) / 1e-8
-du[:, 0] -= pp.q[:, 1]                                  # affine rate (y_i, 0, 0)
-u_sim = _rm_translation(pp, du.ravel())
+# %%
+u_th, u_sim, u_j = E["u_hessian"], E["u_sim"], E["u_jacobian"]
+arrow = 10 * pp.L / 100 / max(np.abs(u_th).max(), 1e-30) * 0.5
+vl = rotation_vlim(u_th, u_sim)
 fig, axs = new_figure(1, 2, figsize=(9, 4))
-_quiver(axs[0], pp, u_th, 10 * pp.L / 100 / max(np.abs(u_th).max(), 1e-30) * 0.5,
-        "theory |dq/dgamma>", _vlim(u_th, u_sim))
-sc = _quiver(axs[1], pp, u_sim, 10 * pp.L / 100 / max(np.abs(u_th).max(), 1e-30) * 0.5,
-             "simulation", _vlim(u_th, u_sim))
+quiver_field(axs[0], xp, yp, u_th, vlim=vl, scale=arrow, width=0.004, title="theory |dq/dgamma>")
+sc = quiver_field(axs[1], xp, yp, u_sim, vlim=vl, scale=arrow, width=0.004, title="simulation")
 fig.colorbar(sc, ax=list(axs), shrink=0.8, label="rotational component dl/dgamma [d]")
 save_figure(fig, "fig_4_5", dict(theory=u_th, simulation=u_sim), dict(meta, gamma=pp.gamma),
             caption=f"non-affine relaxation rate at gamma_c+ = {pp.gamma:.8f}: theory vs "
                     "simulation")
 rel = np.linalg.norm(u_sim - u_th) / np.linalg.norm(u_th)
-_, parts_j = ch4.rigidity(pp, model, matrix="jacobian", return_parts=True)
-u_j = _rm_translation(pp, parts_j["dqdgamma"])
 rel_j = np.linalg.norm(u_sim - u_j) / np.linalg.norm(u_j)
-print(f"Fig. 4.5: |u_sim - u_th| / |u_th| = {rel:.2e} with the Hessian theory, {rel_j:.2e} with the "
-      f"exact kernel Jacobian (they differ by the projection's history term, App. I)")
+print(f"Fig. 4.5: |u_sim - u_th| / |u_th| = {rel:.2e} with the Hessian theory, {rel_j:.2e} with "
+      "the exact kernel Jacobian (they differ by the projection's history term, App. I)")
 
-dq = pp.q - pm.q
-dq[:, 0] -= (pp.gamma - pm.gamma) * pm.q[:, 1]
-dqc = _rm_translation(pm, dq.ravel())
+# %%
+dqc = E["dq"]
 fig, ax = new_figure()
-sc = _quiver(ax, pp, dqc, 0.5 * pp.L / 10 / max(np.abs(dqc).max(), 1e-30),
-             "non-affine displacement at gamma_c", _vlim(dqc))
+sc = quiver_field(ax, xp, yp, dqc, vlim=rotation_vlim(dqc), width=0.004,
+                  scale=0.5 * pp.L / 10 / max(np.abs(dqc).max(), 1e-30),
+                  title="non-affine displacement at gamma_c")
 fig.colorbar(sc, ax=ax, shrink=0.8, label="rotational component Delta l [d]")
 save_figure(fig, "fig_4_6", dict(dq=dqc), dict(meta, gamma_minus=pm.gamma, gamma_plus=pp.gamma),
             caption="non-affine displacement across the first resolved plastic event")
@@ -217,56 +215,70 @@ print(f"Fig. 4.6: max |Delta q_c| = {nrm.max():.2e} d, participation "
 
 # %% [markdown]
 # ## Figs. 4.7 and 4.8 — rigidity, lambda_min and stress through the two plastic events
-# Thesis: 0 <= gamma <= 0.002 (its sample's first two events). Here the window holding the two
-# events of the quick sample (Delta gamma_Th = 1e-4). Rigidity at event steps is not plotted (the
+#
+# The thesis shows 0 <= gamma <= 0.002 (its sample's first two events): g follows the
+# simulation between the events and jumps at them, lambda_min too, and the stress of Eq. (4.51)
+# follows the simulated stress through both drops.  Here the window holding the events of the
+# quick sample (Delta gamma_Th = 1e-4).  The rigidity at event steps is not plotted (the
 # simulated difference quotient spans the jump).
 
 # %%
-gev = [e["scalars"][1] for e in coarse.events]
-win = (R["gamma"] >= min(gev) - 2e-3) & (R["gamma"] <= max(gev) + 1.5e-3)
+win = runs.event_window(R, coarse)
 okw = win & ok
 fig, axs = new_figure(1, 2, figsize=(9, 3.6))
 axs[0].plot(R["gamma"][okw], R["g_sim"][okw], ".", ms=3, label="simulation")
-axs[0].plot(R["gamma"][win & (R["event"] == 0)], R["g_th"][win & (R["event"] == 0)], "o", ms=3,
-            mfc="none", label="theory (H)")
-axs[0].set_xlabel("gamma"); axs[0].set_ylabel("g [k_N]"); axs[0].legend(fontsize=7)
+smooth = win & (R["event"] == 0)
+axs[0].plot(R["gamma"][smooth], R["g_th"][smooth], "o", ms=3, mfc="none", label="theory (H)")
+axs[0].set(xlabel="gamma", ylabel="g [k_N]")
+axs[0].legend(fontsize=7)
 axs[1].plot(R["gamma"][win], R["lambda_min"][win], ".", ms=3)
-axs[1].set_xlabel("gamma"); axs[1].set_ylabel("lambda_min [k_N]")
+axs[1].set(xlabel="gamma", ylabel="lambda_min [k_N]")
 save_figure(fig, "fig_4_7", dict(gamma=R["gamma"][win], g_sim=R["g_sim"][win], g_th=R["g_th"][win],
                                  lambda_min=R["lambda_min"][win], event=R["event"][win]), meta,
             caption="rigidity g and lambda_min through the two plastic events")
+
+# %%
 fig, ax = new_figure()
 ax.plot(R["gamma"][win], R["sigma"][win], "o", ms=2, label="simulation")
 ax.plot(R["gamma"][win], R["sigma_th"][win], "-", lw=0.8, label="theory (Eq. 4.51)")
-ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend(fontsize=7)
+ax.set(xlabel="gamma", ylabel="sigma [k_N]")
+ax.legend(fontsize=7)
 ins = ax.inset_axes([0.58, 0.1, 0.38, 0.38])
-ze = np.abs(R["gamma"] - gev[0]) < 4e-4
+ze = np.abs(R["gamma"] - runs.Event.of(coarse.events[0]).gamma_plus) < 4e-4
 ins.plot(R["gamma"][ze], R["sigma"][ze], "o", ms=2, label="simulation")
 ins.plot(R["gamma"][ze], R["sigma_th"][ze], "-", lw=0.8, label="theory (Eq. 4.51)")
-ins.set_xlabel("gamma", fontsize=6); ins.set_ylabel("sigma [k_N]", fontsize=6)
+ins.set_xlabel("gamma", fontsize=6)
+ins.set_ylabel("sigma [k_N]", fontsize=6)
 ins.tick_params(labelsize=5)
-ins.xaxis.get_offset_text().set_fontsize(5); ins.yaxis.get_offset_text().set_fontsize(5)
+ins.xaxis.get_offset_text().set_fontsize(5)
+ins.yaxis.get_offset_text().set_fontsize(5)
 save_figure(fig, "fig_4_8", dict(gamma=R["gamma"][win], sigma=R["sigma"][win],
                                  sigma_th=R["sigma_th"][win]), meta,
             caption="stress through the two plastic events; inset: around the first")
-for e in coarse.events:
-    print(f"event at gamma_c = {e['scalars'][1]:.4f}: stress drop {e['scalars'][2] - e['scalars'][3]:.2e} k_N, "
-          f"g {e['scalars'][4]:.4f} -> {e['scalars'][5]:.4f}, lambda_min {e['scalars'][6]:.4f} -> "
-          f"{e['scalars'][7]:.4f}, contacts created {len(e['created'])}, broken {len(e['broken'])}")
-d = np.abs(R["g_sim"] - R["g_th"])[okw]
-print(f"Fig. 4.7: max |g_sim - g_th| on smooth steps of the window {d.max():.2e} k_N (O(Delta gamma g') "
-      f"forward-difference error plus |g_H - g_J|)")
+for ev in coarse.events:
+    e = runs.Event.of(ev)
+    print(f"event at gamma_c = {e.gamma_plus:.4f}: stress drop {e.drop:.2e} k_N, "
+          f"g {e.g_minus:.4f} -> {e.g_plus:.4f}, lambda_min {e.lambda_minus:.4f} -> "
+          f"{e.lambda_plus:.4f}, contacts created {len(ev['created'])}, broken {len(ev['broken'])}")
+print(f"Fig. 4.7: max |g_sim - g_th| on smooth steps of the window "
+      f"{np.abs(R['g_sim'] - R['g_th'])[okw].max():.2e} k_N (O(Delta gamma g') forward-difference "
+      "error plus |g_H - g_J|)")
 
 # %% [markdown]
-# ### Verdict for Figs. 4.4–4.8 (numbers printed above)
-# * Fig. 4.4: the lowest mode changes across the event (overlap of the eigenvectors well below 1) and
-#   lambda_min jumps (C22); rotations (colour) take part in the mode. At N = 128 the domain/quadrupole
-#   structure the thesis describes for N = 1024 cannot be judged.
-# * Fig. 4.5: the simulated relaxation rate equals the theory of the exact kernel Jacobian to ~1e-6
-#   relative; the thesis's Hessian theory differs by ~1e-2 relative (invisible in a quiver plot, as the
-#   thesis says, but not round-off: the projection's history term, App. I).
-# * Fig. 4.6: the non-affine displacement at gamma_c is collective (participation printed), with rotations.
-# * Figs. 4.7/4.8: theory and simulated g agree on smooth steps to the forward-difference error; g and
-#   lambda_min jump at the first event (contacts broken); the second event of this sample is a tiny stress
-#   drop without contact change and with continuous lambda_min. Window: around our sample's events, not
-#   the thesis's 0 <= gamma <= 0.002.
+# ## Where this chapter stands
+#
+# The stored verdicts of the claims the figures test are printed above (C14, C15, C16, C22);
+# they come from `validation/test_ch4_aqs.py` on the same stored runs.  What the figures show
+# beyond them, read off the printed numbers of this run:
+#
+# * Fig. 4.4: whether the lowest mode changes across the event is the printed overlap of the
+#   two eigenvectors (1 = same mode), and lambda_min's jump is printed beside it.  At N = 128 the
+#   domain and quadrupole structure the thesis describes for N = 1024 cannot be judged.
+# * Fig. 4.5: the printed relative differences compare the simulated relaxation rate with the
+#   theory of the Hessian and of the exact kernel Jacobian; the Hessian theory drops the
+#   projection's history term (App. I), which is invisible in a quiver plot, as the thesis says,
+#   but not round-off.
+# * Fig. 4.6: the printed participation says how collective the displacement at gamma_c is.
+# * Figs. 4.7/4.8: theory and simulated g agree on smooth steps to the forward-difference
+#   error; the printed event lines say which events break contacts and how lambda_min jumps.
+#   Window: around our sample's events, not the thesis's 0 <= gamma <= 0.002.

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from . import aqs
-from .aqs import config_params
+from .aqs import Event, config_params  # noqa: F401  (Event: the chapters' view of events)
 from .model import ContactModel, thesis_harmonic
 from .protocols import F_TH, prepare
 from .store import NotComputedError, Store, compute_enabled, unit_key
@@ -406,3 +406,100 @@ def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
     # the branch's first record is the gamma_c- state itself (without its previous-state fields)
     rec = {f: np.concatenate([coarse.records[f][:k + 1], r.records[f][1:]]) for f in r.records}
     return rec, r.events, r
+
+
+# ---------------------------------------------------------------------------------------------
+# The chapter's figures as study calls (chapters/ch4_harmonic_aqs.py).
+
+def chapter_runs(scale: str = "quick"):
+    """The AQS runs of Chapter 4 at ``scale``: ``(spec, coarse, fine, fine_events)``.
+
+    ``coarse`` the run with Delta gamma_Th = Delta gamma_in = 1e-4 (Sec. 4.2), ``fine`` the
+    records and ``fine_events`` the events of its branch refined to Delta gamma_Th = 1e-8
+    (:func:`branch_run`); all are records of the store."""
+    spec = quick_spec(scale)
+    coarse = coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
+    fine, fine_events, _ = branch_run("harmonic", spec.n, spec.seed, spec.gamma_max, 1e-8,
+                                      coarse)
+    return spec, coarse, fine, fine_events
+
+
+def smooth_steps(R: dict) -> np.ndarray:
+    """Mask of the accepted steps without an event and without any contact created or broken
+    (also none broken by the affine step): where sigma_th (Eq. 4.51) and g (Eq. 4.49) are meant
+    to follow the simulation.  The start state (no previous state) is excluded."""
+    ok = (R["event"] == 0) & (R["created"] == 0) & (R["broken"] == 0) & (R["affine_broken"] == 0)
+    ok[0] = False
+    return ok
+
+
+def stress_agreement(R: dict) -> dict:
+    """|sigma_th - sigma| [k_N/d] on smooth steps (max) and at events (min, max) of a run."""
+    ok = smooth_steps(R)
+    err = np.abs(R["sigma_th"] - R["sigma"])
+    ev = R["event"] > 0
+    return {"smooth": int(ok.sum()), "steps": len(ok) - 1, "max_smooth": float(err[ok].max()),
+            "min_event": float(err[ev].min()) if ev.any() else float("nan"),
+            "max_event": float(err[ev].max()) if ev.any() else float("nan")}
+
+
+def _without_translation(p, u):
+    """``u`` (3N,) minus the mass-weighted mean translation of the grains [d] (the uniform
+    translation is an exact zero mode, C21; fields are compared modulo it)."""
+    u = u.reshape(p.n, 3).copy()
+    u[:, :2] -= (p.mass @ u[:, :2]) / p.mass.sum()
+    return u.ravel()
+
+
+def first_event_fields(spec, fine_events) -> dict:
+    """Modes and displacements at the first resolved event (Figs. 4.4–4.6).
+
+    Returns the states ``minus`` (gamma_c-) and ``plus`` (gamma_c+); ``lambda_minus``,
+    ``lambda_plus`` [k_N] and unit eigenvectors ``v_minus``, ``v_plus`` (3N,) of the lowest
+    Hessian mode (Eq. 4.20); the non-affine rate |dq/dgamma> at gamma_c+ of the Hessian theory
+    (``u_hessian``, Eq. 4.37), of the exact kernel Jacobian (``u_jacobian``) and of the
+    simulation (``u_sim``: [q(gamma_c+ + 1e-8) - q(gamma_c+)] / 1e-8 minus the affine rate
+    (y, 0, 0)) [d]; and ``dq`` the non-affine displacement across the event [d].  Every field
+    is taken modulo the rigid translation.  The relaxed strained state is one record of the
+    store (unit ``ch4_fig45_strained``).
+    """
+    from . import ch4
+    from .cached import cached
+    from .protocols import step_strain
+    from .relaxers import relax_to_fb
+
+    model = model_for("harmonic")
+    ev = fine_events[0]
+    pm, pp = aqs.unpack_state(ev, "minus_"), aqs.unpack_state(ev, "plus_")
+    lm, vm = ch4.lambda_min(pm, model, return_vector=True)
+    lp, vp = ch4.lambda_min(pp, model, return_vector=True)
+    _, parts = ch4.rigidity(pp, model, matrix="hessian", return_parts=True)
+    _, parts_j = ch4.rigidity(pp, model, matrix="jacobian", return_parts=True)
+
+    def strained(p, dgamma=1e-8):
+        q = p.copy()
+        step_strain(q, dgamma)
+        res = relax_to_fb(q, model, F_TH)
+        if not res.converged:
+            raise RuntimeError(f"relaxation after the 1e-8 strain step did not reach F_Th: {res}")
+        return q
+
+    q2 = cached("ch4_fig45_strained", {"spec": spec, "gamma_plus": float(pp.gamma),
+                                       "dgamma": 1e-8}, strained, pp)
+    du = (q2.q - pp.q) / 1e-8
+    du[:, 0] -= pp.q[:, 1]                                  # affine rate (y_i, 0, 0)
+    dq = pp.q - pm.q
+    dq[:, 0] -= (pp.gamma - pm.gamma) * pm.q[:, 1]          # affine step across the event
+    return {"minus": pm, "plus": pp, "lambda_minus": float(lm), "lambda_plus": float(lp),
+            "v_minus": vm, "v_plus": vp,
+            "u_hessian": _without_translation(pp, parts["dqdgamma"]),
+            "u_jacobian": _without_translation(pp, parts_j["dqdgamma"]),
+            "u_sim": _without_translation(pp, du.ravel()),
+            "dq": _without_translation(pm, dq.ravel())}
+
+
+def event_window(R: dict, coarse, before: float = 2e-3, after: float = 1.5e-3) -> np.ndarray:
+    """Mask of the strain window [first gamma_c+ - before, last gamma_c+ + after] around the
+    events of a run (Figs. 4.7–4.8)."""
+    gev = [aqs.Event.of(e).gamma_plus for e in coarse.events]
+    return (R["gamma"] >= min(gev) - before) & (R["gamma"] <= max(gev) + after)

@@ -56,15 +56,11 @@
 # below 1e-13 (local) or 1e-11 (global) where round-off and the reference's accuracy take over.
 
 # %%
-import math
-import time
-
 import numpy as np
 
-from thesis_repro import ContactModel
 from thesis_repro import verlet_accuracy as va
-from thesis_repro.cached import cached
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.report import print_claims
 
 SCALE = scale_from_env()
 GRIDS = va.scale_grids(SCALE)
@@ -108,13 +104,8 @@ print(f"scale {SCALE!r}: {GRIDS['local_dts'].size} local steps "
 # dissipation.
 
 # %%
-t0 = time.time()
-# one record of the result store (thesis_repro.cached): computed once, loaded by later runs and
-# by `thesis-repro figures`
-grid_params = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in GRIDS.items()}
-results = cached("ch2_verlet", {"scale": SCALE, "grids": grid_params}, va.run_chapter2, SCALE)
-print(f"measured {len(results)} systems (computed or loaded from the store) in "
-      f"{time.time() - t0:.1f} s")
+results = va.chapter2_results(SCALE)   # one record of the store
+print(f"measured {len(results)} systems (computed or loaded from the store)")
 
 # %%
 def fmt(f):
@@ -144,10 +135,7 @@ for name, m in results.items():
 # this: the derivation predicts a local ξ_T error O(dt³) there.
 
 # %%
-control = va.central_impact_system(ContactModel(normal="hertz", kt=1.0))   # = hertz_tangential
-ctrl = cached("ch2_central_impact", {"scale": SCALE, "dts": GRIDS["local_dts"].tolist()},
-              va.local_errors, control, GRIDS["local_dts"])
-ctrl_fit = ctrl.fit("xi", floor=va.LOCAL_FLOOR, dt_max=va.ASYMPTOTIC / control.fastest_rate())
+ctrl, ctrl_fit = va.central_impact_control(SCALE)   # one record of the store
 print(f"central impact (dn/dt(0) = 0): local order of xi_T {fmt(ctrl_fit)} (derived 3); "
       f"oblique impact: {fmt(results['hertz_tangential'].fits[('local', 'xi', 'fresh')])} (derived 2)")
 
@@ -163,7 +151,6 @@ fig, axes = new_figure(2, 3, figsize=(10.0, 6.4), sharex="col")
 markers = {"harmonic": "o", "damped": "o", "hertz_normal": "s", "hertz_tangential": "D",
            "hertz_dashpot": "^", "hooke_drag": "v", "hertz_dashpot_noproj": "<"}
 colors = {name: f"C{k}" for k, name in enumerate(markers)}
-columns = {}
 for r, kind in enumerate(("local", "global")):
     for c, var in enumerate(("q", "qdot", "xi")):
         ax = axes[r, c]
@@ -190,21 +177,11 @@ for r, kind in enumerate(("local", "global")):
         if r == 1:
             ax.set_xlabel("dt [t0]")
 axes[0, 0].legend(fontsize=6, loc="lower right")
-for name, m in results.items():
-    for conv, curve in m.local.items():
-        columns[f"local_dt_{name}_{conv}"] = curve.dt
-        for var in ("q", "qdot", "xi"):
-            columns[f"local_{var}_{name}_{conv}"] = getattr(curve, var)
-    columns[f"global_dt_{name}"] = m.glob.dt
-    for var in ("q", "qdot", "xi"):
-        columns[f"global_{var}_{name}"] = getattr(m.glob, var)
-fits_meta = {f"{kind}_{var}_{conv}_{name}": [round(f.slope, 4), round(f.stderr, 4)]
-             for name, m in results.items() for (kind, var, conv), f in m.fits.items()}
-paths = save_figure(fig, "fig_2_1", columns,
+paths = save_figure(fig, "fig_2_1", va.figure_columns(results),
                     {"N": 2, "samples": 1, "scale": SCALE, "systems": list(results),
                      "t_final": GRIDS["t_final"], "error_norm": "max over components",
                      "reference": "exact (1-dof); solve_ivp DOP853 rtol=atol=1e-13 (two disks)",
-                     "fitted_orders": fits_meta},
+                     "fitted_orders": va.fitted_orders(results)},
                     caption="local (one step) and global (to t_final) error of velocity Verlet "
                             "against dt, per system")
 print("written:", ", ".join(p.name for p in paths.values()))
@@ -218,32 +195,13 @@ print("written:", ", ".join(p.name for p in paths.values()))
 # between the leading local q̇ errors of the two first-step conventions.
 
 # %%
-bad = []
-for name, m in results.items():
-    for (kind, var, conv), f in m.fits.items():
-        exp = m.expected[f"{kind}_{var}"]
-        tol = va.order_tolerance(f)
-        if not abs(f.slope - exp) <= tol:
-            bad.append(f"{name} {kind} {var} ({conv}): {f.slope:.3f} vs derived {exp:g} ± {tol:.3f}")
+bad = va.order_disagreements(results)
 print("orders agreeing with the derivation:", "all" if not bad else f"all but {len(bad)}")
 for b in bad:
     print("  DISAGREES:", b)
-
-vd = [m for m in results.values() if m.velocity_dependent]
-cons = [m for m in results.values() if not m.velocity_dependent and not m.has_history]
-hist = [m for m in results.values() if not m.velocity_dependent and m.has_history]
-
-
-def span(ms, kind, var):
-    s = [m.fits[(kind, var, "fresh")].slope for m in ms if (kind, var, "fresh") in m.fits]
-    return f"{min(s):.3f}…{max(s):.3f}" if s else "—"
-
-
-def agrees(ms, kind, var):
-    """All fits of (kind, var) of these systems agree with their derived order."""
-    return all(abs(m.fits[(kind, var, c)].slope - m.expected[f"{kind}_{var}"])
-               <= va.order_tolerance(m.fits[(kind, var, c)])
-               for m in ms for c in ("fresh", "scheme") if (kind, var, c) in m.fits)
+grp = va.order_groups(results)
+vd, cons, hist = grp["velocity"], grp["conservative"], grp["history"]
+span, agrees = va.order_span, va.orders_agree
 
 
 def word(ok):
@@ -289,3 +247,9 @@ print(f"  local q {span(hist, 'local', 'q')}, q̇ {span(hist, 'local', 'qdot')},
 # * For the thesis's use — relaxation to a force-balanced state, where only the end point
 #   matters and velocities vanish — the first-order global accuracy is harmless; for dynamics
 #   it means halving dt only halves the error.
+#
+# The stored verdict of the validation suite's claim on the integrator (C1, from
+# `validation/test_ch2_verlet.py` on the same measurements):
+
+# %%
+print_claims("C1")

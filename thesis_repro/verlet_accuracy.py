@@ -203,3 +203,85 @@ def run_chapter2(scale: str = "quick") -> dict:
     systems = standard_systems(include_variants=g["variants"])
     return {name: measure(s, local_dts=g["local_dts"], t_final=g["t_final"], nsteps=g["nsteps"])
             for name, s in systems.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Chapter 2 as study calls (chapters/ch2_verlet_accuracy.py)
+
+def chapter2_results(scale: str = "quick") -> dict:
+    """:func:`run_chapter2` at ``scale`` as one record of the store (unit ``ch2_verlet``, keyed by
+    the scale and its grids): ``{system name: measurement}``."""
+    from .cached import cached
+    grids = scale_grids(scale)
+    grid_params = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in grids.items()}
+    return cached("ch2_verlet", {"scale": scale, "grids": grid_params}, run_chapter2, scale)
+
+
+def central_impact_control(scale: str = "quick"):
+    """The history-update control of Chapter 2: local errors of a central impact with spins
+    only (dn/dt(0) = 0, :func:`central_impact_system` with the Hertz model and k_T = k_N), one
+    record of the store (unit ``ch2_central_impact``); returns ``(errors, fit of xi_T)``."""
+    from .cached import cached
+    from .model import ContactModel
+    grids = scale_grids(scale)
+    control = central_impact_system(ContactModel(normal="hertz", kt=1.0))  # = hertz_tangential
+    ctrl = cached("ch2_central_impact", {"scale": scale, "dts": grids["local_dts"].tolist()},
+                  local_errors, control, grids["local_dts"])
+    return ctrl, ctrl.fit("xi", floor=LOCAL_FLOOR, dt_max=ASYMPTOTIC / control.fastest_rate())
+
+
+def figure_columns(results: dict) -> dict:
+    """CSV columns of Fig. 2.1: every local curve (both first-step conventions) and every global
+    curve, dt and the errors of q, q-dot and xi_T per system."""
+    columns = {}
+    for name, m in results.items():
+        for conv, curve in m.local.items():
+            columns[f"local_dt_{name}_{conv}"] = curve.dt
+            for var in ("q", "qdot", "xi"):
+                columns[f"local_{var}_{name}_{conv}"] = getattr(curve, var)
+        columns[f"global_dt_{name}"] = m.glob.dt
+        for var in ("q", "qdot", "xi"):
+            columns[f"global_{var}_{name}"] = getattr(m.glob, var)
+    return columns
+
+
+def fitted_orders(results: dict) -> dict:
+    """``{kind_var_conv_system: [slope, stderr]}`` rounded to 4 digits (Fig. 2.1 metadata)."""
+    return {f"{kind}_{var}_{conv}_{name}": [round(f.slope, 4), round(f.stderr, 4)]
+            for name, m in results.items() for (kind, var, conv), f in m.fits.items()}
+
+
+def order_disagreements(results: dict) -> list[str]:
+    """Every fitted order outside its derived value +- :func:`order_tolerance`, as text."""
+    bad = []
+    for name, m in results.items():
+        for (kind, var, conv), f in m.fits.items():
+            exp = m.expected[f"{kind}_{var}"]
+            tol = order_tolerance(f)
+            if not abs(f.slope - exp) <= tol:
+                bad.append(f"{name} {kind} {var} ({conv}): {f.slope:.3f} vs derived {exp:g} "
+                           f"± {tol:.3f}")
+    return bad
+
+
+def order_groups(results: dict) -> dict:
+    """The systems grouped as Chapter 2 discusses them: ``velocity`` (velocity-dependent
+    forces), ``conservative`` (no history) and ``history`` (elastic tangential spring)."""
+    return {"velocity": [m for m in results.values() if m.velocity_dependent],
+            "conservative": [m for m in results.values()
+                             if not m.velocity_dependent and not m.has_history],
+            "history": [m for m in results.values()
+                        if not m.velocity_dependent and m.has_history]}
+
+
+def order_span(ms, kind: str, var: str) -> str:
+    """'min…max' of the fitted orders of (kind, var) over systems ``ms`` ('—' if none)."""
+    s = [m.fits[(kind, var, "fresh")].slope for m in ms if (kind, var, "fresh") in m.fits]
+    return f"{min(s):.3f}…{max(s):.3f}" if s else "—"
+
+
+def orders_agree(ms, kind: str, var: str) -> bool:
+    """All fits of (kind, var) of these systems agree with their derived order."""
+    return all(abs(m.fits[(kind, var, c)].slope - m.expected[f"{kind}_{var}"])
+               <= order_tolerance(m.fits[(kind, var, c)])
+               for m in ms for c in ("fresh", "scheme") if (kind, var, c) in m.fits)

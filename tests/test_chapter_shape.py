@@ -98,3 +98,16 @@ def test_chapter_imports_only_studies_figures_scales_report(chapter):
     bad = sorted({m for m in _imports(chapter)
                   if m not in ALLOWED and m.split(".")[0] not in STDLIB_OK})
     assert not bad, f"{chapter.name} imports {bad}: move that computation into a study module"
+
+
+def test_chapters_print_claims_from_the_store(tmp_path, capsys):
+    """The verdict helpers the chapters use: without a summary every claim is 'not yet
+    computed'; verdict_counts counts the stored verdicts and nothing else."""
+    from thesis_repro.report import print_claims, verdict_counts
+    print_claims("C7", "C11", results_dir=tmp_path)
+    out = capsys.readouterr().out
+    assert out.count("not yet computed") == 2 and "C7 (" in out and "C11 (" in out
+    summary = {"claims": {"C1": {"verdict": "reproduced"}, "C2": {"verdict": "reproduced"},
+                          "C3": {"verdict": "partly reproduced"}}}
+    assert verdict_counts(summary) == {"partly reproduced": 1, "reproduced": 2}
+    assert verdict_counts(None) == {}

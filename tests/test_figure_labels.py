@@ -151,3 +151,26 @@ def test_log_axis_rule_removes_minor_label_collisions():
     assert not [p for p in check_figure(fig) if "tick label" in p]
     lo, hi = ax.get_xlim()
     assert lo <= 1e-3 and hi >= 1e-2
+
+
+def test_lees_edwards_fold_and_quiver_field_pass_the_check():
+    """fold_lees_edwards maps every image of a grain (x + k gamma L + m L, y + k L) to the same
+    box position (to round-off of L = 10); a quiver field with its colour bar is a clean figure."""
+    from thesis_repro.figures import (check_figure, fold_lees_edwards, new_figure, quiver_field,
+                                      rotation_vlim)
+    L, gamma = 10.0, 0.37
+    rng = np.random.default_rng(0)
+    q = rng.uniform(0, L, (20, 3))
+    x0, y0 = fold_lees_edwards(q, L, gamma)
+    img = q.copy()
+    img[:, 0] += 2 * gamma * L + 3 * L     # the image two boxes up, three across
+    img[:, 1] += 2 * L
+    x1, y1 = fold_lees_edwards(img, L, gamma)
+    dx = np.abs(x1 - x0)
+    assert np.all((dx < 1e-12 * L) | (np.abs(dx - L) < 1e-12 * L)) and np.allclose(y1, y0)
+    assert np.all((x0 >= 0) & (x0 < L) & (y0 >= 0) & (y0 < L))
+    v = rng.normal(size=(20, 3))
+    fig, ax = new_figure()
+    sc = quiver_field(ax, x0, y0, v, vlim=rotation_vlim(v), title="field")
+    fig.colorbar(sc, ax=ax, label="rotational component")
+    assert check_figure(fig) == []

@@ -30,6 +30,7 @@ LAYERS = {
     # the computations behind each chapter and their parameters per scale
     "ch3": "studies", "ch4_runs": "studies", "ch4_linear": "studies", "precursor": "studies",
     "atlas": "studies", "appendix_b": "studies", "scales": "studies", "estimators": "studies",
+    "appendix_studies": "studies",
     "verlet_accuracy": "studies", "verlet_reference": "studies", "verlet_errors": "studies",
     "verlet_orders": "studies",
     # files: records, cached values, the sweep engine, foreign packing formats

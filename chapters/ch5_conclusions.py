@@ -23,17 +23,13 @@
 # "not yet computed".
 
 # %%
-import os
-from pathlib import Path
-
 from thesis_repro.figures import scale_from_env
-from thesis_repro.report import CLAIMS, describe_claim, load_summary
+from thesis_repro.report import CLAIMS, describe_claim, load_summary, verdict_counts
 
 SCALE = scale_from_env()
-RESULTS = Path(os.environ.get("THESIS_REPRO_RESULTS", "results"))
-summary = load_summary(RESULTS)
+summary = load_summary()   # <results>/_validation/summary.json of the configured store
 if summary is None:
-    print(f"No validation summary in {RESULTS / '_validation'}: every claim below is "
+    print("No validation summary in the result store: every claim below is "
           "'not yet computed'. Run `thesis-repro reproduce` (or `thesis-repro validate`).")
 else:
     print(f"Validation summary of {summary.get('time')} at scale {summary.get('scale')!r} "
@@ -153,10 +149,6 @@ rest = [c for c in CLAIMS if c not in SHOWN]
 show(*rest)
 
 # %%
-if summary is not None:
-    counts = {}
-    for c, e in summary["claims"].items():
-        counts[e["verdict"]] = counts.get(e["verdict"], 0) + 1
-    print("Verdicts over C1-C22:", ", ".join(f"{v}: {n}" for v, n in sorted(counts.items())))
-else:
-    print("Verdicts over C1-C22: not yet computed")
+counts = verdict_counts(summary)
+print("Verdicts over C1-C22:", ", ".join(f"{v}: {n}" for v, n in counts.items()) if counts
+      else "not yet computed")

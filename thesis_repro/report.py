@@ -419,6 +419,14 @@ def print_claims(*claim_ids: str, results_dir=None) -> None:
         print()
 
 
+def verdict_counts(summary: dict | None) -> dict:
+    """``{verdict: number of claims}`` over the claims of a validation summary (empty if None)."""
+    counts = {}
+    for e in (summary or {}).get("claims", {}).values():
+        counts[e["verdict"]] = counts.get(e["verdict"], 0) + 1
+    return dict(sorted(counts.items()))
+
+
 def fmt_value(v) -> str:
     """Compact text of a measured value (4 significant digits)."""
     if isinstance(v, bool) or v is None:

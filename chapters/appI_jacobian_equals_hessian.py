@@ -18,96 +18,73 @@
 #   xi_T is perpendicular to n (Err = 0 of Eq. F.1).
 
 # %%
-import os
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
-from thesis_repro import aqs, ch4, ch4_runs as runs, hessian as hs
+
+from thesis_repro import appendix_studies as aps
 from thesis_repro.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.report import print_claims
 
 SCALE = scale_from_env()
-spec = runs.quick_spec(SCALE)
-model = runs.model_for("harmonic")
-m0 = runs.model_for("harmonic_noproj")
-run = runs.coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
-run0 = runs.coarse_run("harmonic_noproj", spec.n, spec.seed, spec.err_gamma_max)
-start = runs.start_packing("harmonic", spec.n, spec.seed)
-R = run.records
-meta = dict(N=spec.n, samples=1, scale=SCALE, seed=spec.seed, phi=0.90, kt=1.0, relaxer="fire+newton")
-
-
-def decompose(p, m):
-    """max|J - H| split into the translational (xy rows/cols), the torque row, and the l column
-    parts, and the predicted size max_c k_T |xi_T| / r (projection) or k_T |xi_T . n| / r (no
-    projection)."""
-    D = (hs.harmonic_jacobian(p, m) - hs.hessian(p, m)).toarray()
-    n = p.n
-    t = np.r_[[a for i in range(n) for a in (3 * i, 3 * i + 1)]]
-    l = np.arange(2, 3 * n, 3)
-    g = hs.pair_geometry(p)
-    xi = g["xi"]
-    xin = xi[:, 0] * g["nx"] + xi[:, 1] * g["ny"]
-    if m.projection:
-        pred = m.kt * np.hypot(xi[:, 0] - xin * g["nx"], xi[:, 1] - xin * g["ny"]) / g["r"]
-    else:
-        pred = m.kt * np.abs(xin) / g["r"]
-    return dict(total=np.abs(D).max(), tt=np.abs(D[np.ix_(t, t)]).max(),
-                lt=np.abs(D[np.ix_(l, t)]).max(), tl=np.abs(D[np.ix_(t, l)]).max(),
-                ll=np.abs(D[np.ix_(l, l)]).max(), pred=pred.max() if pred.size else 0.0,
-                sym_J=np.abs(hs.harmonic_jacobian(p, m).toarray()
-                             - hs.harmonic_jacobian(p, m).toarray().T).max())
-
+A = aps.jacobian_hessian_study(SCALE)   # the runs are records of the store
+spec, R = A["spec"], A["run"].records
+meta = dict(N=spec.n, samples=1, scale=SCALE, seed=spec.seed, phi=0.90, kt=1.0,
+            relaxer="fire+newton")
 
 # %% [markdown]
 # ## At gamma = 0 (xi_T = 0)
+# Right after friction is switched on there is no tangential history, so the dropped terms
+# vanish and J = H should hold to round-off; the finite-difference Jacobian of the kernel is the
+# independent reference (its error at step 1e-5 is ~1e-9 k_N), and the run records the same
+# difference at its first state.
 
 # %%
-d0 = decompose(start, model)
-Jfd = hs.jacobian_fd(start, model, 1e-5)
-print(f"gamma = 0: max|J - H| = {d0['total']:.1e} k_N; max|J_fd - H| = "
-      f"{np.abs(Jfd - hs.hessian(start, model).toarray()).max():.1e} k_N (FD step 1e-5); "
-      f"recorded in the run: {R['jh_diff'][0]:.1e}")
+d0 = A["start_check"]
+print(f"gamma = 0: max|J - H| = {d0['total']:.1e} k_N; max|J_fd - H| = {d0['fd']:.1e} k_N "
+      f"(FD step 1e-5); recorded in the run: {R['jh_diff'][0]:.1e}")
 
 # %% [markdown]
 # ## Along the sheared path: Fig. I.1 (measured, not in the thesis)
-# max|J - H| and |g_H - g_J| (rigidity by a sparse solve with H, Eq. 4.42–4.48, and with J) at every
-# accepted state.
+# max|J - H| and |g_H - g_J| (rigidity by a sparse solve with H, Eqs. 4.42–4.48, and with J)
+# at every accepted state.  Once the contacts have rotated, xi_T is no longer zero and the
+# history term appears.
 
 # %%
 fig, axs = new_figure(1, 2)
 axs[0].semilogy(R["gamma"], np.maximum(R["jh_diff"], 1e-17), ".", ms=2)
-axs[0].set_xlabel("gamma"); axs[0].set_ylabel("max|J - H| [k_N]")
+axs[0].set(xlabel="gamma", ylabel="max|J - H| [k_N]")
 dg = np.abs(R["g_th"] - R["g_th_jac"])
 axs[1].semilogy(R["gamma"], np.maximum(dg, 1e-17), ".", ms=2)
-axs[1].set_xlabel("gamma"); axs[1].set_ylabel("|g_H - g_J| [k_N]")
+axs[1].set(xlabel="gamma", ylabel="|g_H - g_J| [k_N]")
 save_figure(fig, "fig_I_1", dict(gamma=R["gamma"], jh_diff=R["jh_diff"], g_H=R["g_th"],
                                  g_J=R["g_th_jac"]), meta,
             caption="harmonic Jacobian vs Hessian and their rigidities along the AQS path")
-print(f"along the path (gamma <= {R['gamma'][-1]:.3f}): max|J - H| = {np.nanmax(R['jh_diff']):.2e} k_N, "
-      f"median {np.nanmedian(R['jh_diff'][1:]):.2e}; |g_H - g_J| max {np.nanmax(dg):.2e}, relative "
-      f"{np.nanmax(dg / np.abs(R['g_th'])):.1e}")
+print(f"along the path (gamma <= {R['gamma'][-1]:.3f}): max|J - H| = "
+      f"{np.nanmax(R['jh_diff']):.2e} k_N, median {np.nanmedian(R['jh_diff'][1:]):.2e}; "
+      f"|g_H - g_J| max {np.nanmax(dg):.2e}, relative {np.nanmax(dg / np.abs(R['g_th'])):.1e}")
 
 # %% [markdown]
 # ## Which term differs, and why
+# For both final states and the state before every event: the blocks where J - H sits, the
+# history term the derivation predicts, and the asymmetry of J.
 
 # %%
-states = [("final, projection", run.packing, model), ("final, no projection", run0.packing, m0)]
-for k, ev in enumerate(run.events):
-    states.append((f"event {k} gamma_c-", aqs.unpack_state(ev, "minus_"), model))
-for name, p, m in states:
-    d = decompose(p, m)
-    print(f"{name} (gamma = {p.gamma:.4f}): max|J - H| = {d['total']:.3e}: xy-xy blocks {d['tt']:.2e}, "
-          f"l-row {d['lt']:.2e}, l-column {d['tl']:.2e}, l-l {d['ll']:.1e}; predicted history term "
-          f"{d['pred']:.3e} k_N; max|J - J^T| = {d['sym_J']:.2e}")
+for name, p, m in A["states"]:
+    d = aps.jacobian_minus_hessian(p, m)
+    print(f"{name} (gamma = {p.gamma:.4f}): max|J - H| = {d['total']:.3e}: xy-xy blocks "
+          f"{d['tt']:.2e}, l-row {d['lt']:.2e}, l-column {d['tl']:.2e}, l-l {d['ll']:.1e}; "
+          f"predicted history term {d['pred']:.3e} k_N; max|J - J^T| = {d['sym_J']:.2e}")
 
 # %% [markdown]
-# ## Verdict (numbers printed above)
-# **C19 holds at gamma = 0** (J = H to round-off, xi_T = 0) and **does not hold along the sheared
-# path**: there J - H is the history term that App. I.2 drops. With the projection (the model of
-# Chapter 4) it sits in the translational blocks only and has the predicted size: max|J - H| lies
-# between the largest per-contact k_T |xi_T| / r and a few times it (the diagonal blocks sum over the
-# contacts of a grain). The projected spring rotates with the contact, which changes the normal
-# force; J is then non-symmetric by the same amount.
-# Without the projection the difference sits in the torque row and is k_T |xi_T . n| / r, i.e. it
-# would vanish only if Err of Eq. (F.1) were zero — which App. F shows it is not. The consequence for
-# the rigidity is small but above round-off (|g_H - g_J| printed above); the exact-Jacobian theory is
-# the one that matches the simulated stress to the Taylor remainder (validation C14).
+# ## Reading the numbers
+# If C19 holds only at gamma = 0, J - H along the path is the history term that App. I.2 drops.
+# With the projection (the model of Chapter 4) it should sit in the translational blocks only
+# and have the predicted size: max|J - H| between the largest per-contact k_T |xi_T| / r and a
+# few times it (the diagonal blocks sum over the contacts of a grain).  The projected spring
+# rotates with the contact, which changes the normal force; J is then non-symmetric by the same
+# amount.  Without the projection the difference sits in the torque row and is
+# k_T |xi_T . n| / r: it would vanish only if Err of Eq. (F.1) were zero, which App. F measures.
+# The consequence for the rigidity is |g_H - g_J| (printed above); the exact-Jacobian theory is
+# the one that matches the simulated stress to the Taylor remainder (C14).  Stored verdicts:
+
+# %%
+print_claims("C19", "C14")

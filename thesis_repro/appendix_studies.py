@@ -516,3 +516,51 @@ def precursor_fits(d: dict) -> tuple[dict, dict]:
     w2 = (d["s"] >= 0.99e-9) & (d["s"] <= 1.01e-6)
     return (pc.fit_power(d["s"][w1], d["app_lambda_min"][w1]),
             pc.fit_power_corrected(d["s"][w2], d["app_lambda_min"][w2]))
+
+
+# ---------------------------------------------------------------------------------------------
+# App. I: the harmonic Jacobian against the Hessian
+
+def jacobian_minus_hessian(p, m) -> dict:
+    """max |J - H| [k_N] of a harmonic state split into blocks (``tt``: x, y rows and columns;
+    ``lt``: torque row; ``tl``: l column; ``ll``), with the history term App. I.2 drops as
+    predicted per contact (``pred``: max k_T |P xi_T| / r with the projection, k_T |xi_T . n| / r
+    without) and the asymmetry ``sym_J`` = max |J - J^T|.  J is the exact kernel Jacobian, H
+    the Hessian of Eq. (4.20)."""
+    J = hs.harmonic_jacobian(p, m).toarray()
+    D = J - hs.hessian(p, m).toarray()
+    n = p.n
+    t = np.r_[[a for i in range(n) for a in (3 * i, 3 * i + 1)]]
+    l = np.arange(2, 3 * n, 3)
+    g = hs.pair_geometry(p)
+    xi = g["xi"]
+    xin = xi[:, 0] * g["nx"] + xi[:, 1] * g["ny"]
+    if m.projection:
+        pred = m.kt * np.hypot(xi[:, 0] - xin * g["nx"], xi[:, 1] - xin * g["ny"]) / g["r"]
+    else:
+        pred = m.kt * np.abs(xin) / g["r"]
+    return dict(total=np.abs(D).max(), tt=np.abs(D[np.ix_(t, t)]).max(),
+                lt=np.abs(D[np.ix_(l, t)]).max(), tl=np.abs(D[np.ix_(t, l)]).max(),
+                ll=np.abs(D[np.ix_(l, l)]).max(), pred=pred.max() if pred.size else 0.0,
+                sym_J=np.abs(J - J.T).max())
+
+
+def jacobian_hessian_study(scale: str = "quick") -> dict:
+    """App. I's states: the Chapter-4 run (``run``, projection) and the unprojected run
+    (``run0``), the start state with xi_T = 0 (``start``) and its check (``start_check``:
+    :func:`jacobian_minus_hessian`, and ``fd`` = max |J_fd - H| with FD step 1e-5), and the
+    ``states`` [(label, Packing, model)] examined: both final states and gamma_c- of every
+    event."""
+    from .aqs import unpack_state
+    spec = runs.quick_spec(scale)
+    model = runs.model_for("harmonic")
+    m0 = runs.model_for("harmonic_noproj")
+    run = runs.coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
+    run0 = runs.coarse_run("harmonic_noproj", spec.n, spec.seed, spec.err_gamma_max)
+    start = runs.start_packing("harmonic", spec.n, spec.seed)
+    fd = np.abs(hs.jacobian_fd(start, model, 1e-5) - hs.hessian(start, model).toarray()).max()
+    states = [("final, projection", run.packing, model), ("final, no projection", run0.packing, m0)]
+    states += [(f"event {k} gamma_c-", unpack_state(ev, "minus_"), model)
+               for k, ev in enumerate(run.events)]
+    return dict(spec=spec, run=run, run0=run0, start=start, states=states,
+                start_check={**jacobian_minus_hessian(start, model), "fd": fd})

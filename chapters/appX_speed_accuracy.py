@@ -27,52 +27,30 @@
 # switched on with θ = 0, ξ_T = 0 (Sec. 2.3.2); Chapter 4 knobs use the harmonic model
 # (`thesis_harmonic(1)`) on a Hooke packing made the same way.  Wall times are on the machine
 # that ran the notebook (2 shared cores when written) and include no numba compilation.
+#
+# How to read each section: a call measures the knob (one record of the store), a table prints
+# what was measured, the figure draws error against the knob and against its cost, and the
+# paragraph after it says what the curve means for the thesis's setting.  Wall times are only
+# comparable within one figure.
 
 # %%
-import time
-
 import numpy as np
 
 from thesis_repro import atlas
-from thesis_repro.cached import cached
-from thesis_repro.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.figures import mark_settings, new_figure, save_figure, scale_from_env
 
 SCALE = scale_from_env()
-if SCALE == "quick":
-    P = dict(n=32, phi=0.90, seed=1, seeds=(1, 2), kt=1e-4,
-             dts=(0.04, 0.02, 0.01, 0.005, 0.0025),
-             tols=(1e-6, 1e-8, 1e-10, 1e-12, 1e-14),
-             dgammas=(1e-10, 1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3),
-             increments=(1e-2, 3e-3, 1e-3), floors=(1e-3, 1e-4, 1e-5, 1e-6),
-             sizes=(16, 32, 64, 128), solver_sizes=(32, 64, 128), relax_tols=(1e-8, 1e-11, 1e-14))
-else:
-    P = dict(n=128, phi=0.90, seed=1, seeds=(1, 2, 3, 4, 5), kt=1e-4,
-             dts=(0.04, 0.02, 0.01, 0.005, 0.0025, 0.00125),
-             tols=(1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12, 1e-13, 1e-14),
-             dgammas=tuple(10.0 ** k for k in range(-10, -2)) + (3e-3,),
-             increments=(1e-2, 1e-3, 1e-4), floors=(1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8),
-             sizes=(64, 128, 256, 512, 1024, 2048, 4096), solver_sizes=(64, 128, 256, 512, 1024),
-             relax_tols=(1e-8, 1e-10, 1e-12, 1e-14))
-# (thesis setting, quick-scale setting) per knob
-MARK = dict(dt=(0.01, 0.01), fth=(1e-14, 1e-14), dgamma=(1e-6, 1e-6), inc=(1e-4, 1e-2),
-            floor=(1e-10, 1e-4), N=(1024, 128))
-T0 = time.time()
+P = atlas.appx_params(SCALE)
 print(f"scale {SCALE!r}: N = {P['n']}, phi = {P['phi']}, k_T/k_N = {P['kt']}")
 
 
 def measured(name, fn, *args, **kw):
-    """An atlas measurement as one record of the result store (thesis_repro.cached): computed
-    once (with its wall times), loaded by later runs and by `thesis-repro figures`.  Its inputs
-    all follow from the scale's parameters P, which are the record's key."""
-    return cached(f"appX_{name}", {"scale": SCALE, "P": P, "kw": kw}, fn, *args, **kw)
+    """An atlas measurement, one record of the store keyed by the scale's parameters."""
+    return atlas.measured(name, SCALE, P, fn, *args, **kw)
 
 
-
-def mark(ax, key, axis="x"):
-    th, qu = MARK[key]
-    f = ax.axvline if axis == "x" else ax.axhline
-    f(th, color="C3", ls="--", lw=1, label="thesis")
-    f(qu, color="C2", ls=":", lw=1.5, label="quick scale")
+def mark(ax, key):
+    mark_settings(ax, *atlas.APPX_MARK[key])
 
 
 def meta(**kw):
@@ -80,10 +58,12 @@ def meta(**kw):
 
 
 p0 = atlas.fb_packing(P["n"], P["phi"], P["seed"])   # a ch3_packing record
-print(f"packing ready ({time.time() - T0:.1f} s)")
 
 # %% [markdown]
 # ## X.1 Time step dt
+#
+# The thesis integrates with velocity Verlet at dt = 0.01 t0 (Chapter 2) and never varies it;
+# the question here is how much of any result depends on that choice.
 #
 # Chapter 2 measured the velocity-Verlet orders on two-disk contacts.  Here the whole DEM
 # packing (Hertz + Hertz-scaled tangential spring k_T = k_N + contact dashpots, Chapter 3
@@ -111,6 +91,10 @@ save_figure(fig, "fig_X_1", dict(dt=r1["dt"], err_q=r1["err_q"], steps=r1["steps
 # as Chapter 2 derived for two disks); halving dt halves the error and doubles the cost.
 #
 # ## X.2 Force threshold F_Th
+#
+# The thesis stops every relaxation at |F~| < F_Th = 1e-14 k_N d^{3/2} (Sec. 3.2), close to
+# double-precision round-off of the largest contact forces.  A looser threshold would make
+# every relaxation cheaper; the figure says what it would cost in accuracy of G.
 #
 # G by step strain Δγ = 1e-6 relaxed to F_Th, against the F_Th = 1e-14 run and against the
 # linear-response theory (sparse solve); cost = FIRE iterations of the relaxation.
@@ -141,6 +125,11 @@ save_figure(fig, "fig_X_2", {k: r2[k] for k in ("F_th", "G", "err_ref", "err_the
 # (σ along AQS versus F_Th is not measured here; the AQS driver's relaxer knob is X.8.)
 #
 # ## X.3 Strain step Δγ of the finite-difference rigidity
+#
+# The simulated rigidity of Eq. (3.18) is a difference quotient, so it has a truncation error
+# that grows with Δγ and a relaxation error F_Th/Δγ that grows as Δγ shrinks.  The thesis uses
+# Δγ = 1e-6 and states that 1e-6 <= Δγ <= 1e-4 give the same G (Sec. 3.2); the figure shows
+# both error branches against the linear-response theory, which has neither.
 
 # %%
 r3 = measured("dgamma", atlas.knob_dgamma, p0, kt=P["kt"], dgammas=P["dgammas"])
@@ -171,6 +160,11 @@ save_figure(fig, "fig_X_3", {k: r3[k] for k in ("dgamma", "G", "err", "iteration
 # Δγ = 1e-6 sits on the truncation branch, a decade above the optimum printed above.
 #
 # ## X.4 Compression increment Φ
+#
+# Packings are made by compressing in steps Φ of the area fraction with a relaxation after
+# each (Sec. 2.3.2); the thesis uses Φ = 1e-4, the quick scale 1e-2 because preparation
+# dominates the cost.  A coarser Φ may land in a different force-balanced state; what matters
+# is whether the statistics (G, Z, low-frequency modes) change.
 
 # %%
 r4 = measured("compression", atlas.knob_compression, P["n"], P["seeds"],
@@ -196,7 +190,7 @@ axs[0].legend(fontsize=6, ncol=2)
 save_figure(fig, "fig_X_4", {k: r4[k] for k in ("increment", "seed", "wall", "G", "Z",
                                                 "omega_min", "frac_low", "n_rattlers")},
             meta(N=P["n"], samples=len(P["seeds"]), kt=P["kt"],
-                 thesis_increment=MARK["inc"][0], quick_increment=MARK["inc"][1]))
+                 thesis_increment=atlas.APPX_MARK["inc"][0], quick_increment=atlas.APPX_MARK["inc"][1]))
 
 # %% [markdown]
 # The compression increment changes the final FB state only when the path crosses a different
@@ -207,6 +201,10 @@ save_figure(fig, "fig_X_4", {k: r4[k] for k in ("increment", "seed", "wall", "G"
 # increments cost.  (The thesis's 1e-4 is run at paper scale, N = 128.)
 #
 # ## X.5 Backtracking floor Δγ_Th (AQS, App. G)
+#
+# In the AQS protocol of Chapter 4 a plastic step is undone and retried with a ten times
+# smaller step until the step is Δγ_Th; the floor decides how precisely γ_c is known and what
+# that costs.  The thesis goes to 1e-10 in App. G; the quick scale stops at 1e-4.
 
 # %%
 ph = measured("harmonic_packing", atlas.harmonic_packing, P["n"], P["phi"], P["seed"])
@@ -231,6 +229,10 @@ save_figure(fig, "fig_X_5", {k: r5[k] for k in ("floor", "gamma_c", "err", "tria
 # no backtracking (floor = Δγ_in) the coarse steps can flag a different first event.
 #
 # ## X.6 System size N
+#
+# The thesis uses N = 1024 (and N = 128 for Figs. 3.2, 3.9, 3.10 and Chapter 4); the quick
+# scale N = 128 or less.  One sample per N, so the curves show cost and sample scatter more
+# than a finite-size trend.
 
 # %%
 r6 = measured("size", atlas.knob_size, P["sizes"], (P["seed"],), phi=P["phi"], kt=P["kt"])
@@ -261,6 +263,10 @@ save_figure(fig, "fig_X_6", {k: r6[k] for k in ("N", "G", "GA", "GNA", "omega_pe
 # every N.  Preparation dominates the cost and grows faster than N.
 #
 # ## X.7 Solvers: eig vs eigh vs sparse solve vs shift-invert
+#
+# The thesis computes the whole spectrum of J and sums the mode expansion (Eq. 3.40); the
+# same G_NA follows from one sparse linear solve, and λ_min from a shift-invert iteration.
+# The figure compares cost and agreement of the four routes.
 
 # %%
 packs = [atlas.fb_packing(n, P["phi"], P["seed"]) for n in P["solver_sizes"]]
@@ -292,6 +298,11 @@ save_figure(fig, "fig_X_7", {k: r7[k] for k in ("N", "t_solve", "t_eig", "t_eigh
 # fraction of their cost, and shift-invert gives λ_min without the dense spectrum.
 #
 # ## X.8 Relaxer: damped dynamics vs FIRE vs Newton (one AQS step, harmonic model)
+#
+# The thesis relaxes with damped dynamics; this package uses FIRE followed by Newton with the
+# exact kernel Jacobian (Chapter 4's relaxer paragraph).  One AQS step of the harmonic
+# packing is relaxed by each method to each threshold, and the rigidity g it gives is compared
+# with a reference.
 
 # %%
 r8 = measured("relaxer", atlas.knob_relaxer, ph, tols=P["relax_tols"])
@@ -311,7 +322,6 @@ save_figure(fig, "fig_X_8", {k: r8[k] for k in ("method", "tol", "wall", "iterat
                                                 "converged", "residual", "g", "err")},
             meta(N=P["n"], dgamma=r8["dgamma"], model="thesis_harmonic(1)",
                  thesis_relaxer="damped", quick_relaxer="fire+newton"))
-print(f"chapter done in {time.time() - T0:.1f} s")
 
 # %% [markdown]
 # Damped dynamics (the thesis's relaxer) needs orders of magnitude more steps than FIRE and

@@ -406,3 +406,43 @@ def knob_backtracking(p0: Packing, *, dgamma_in: float = 1e-3,
     out = {k: np.array([r[k] for r in rows]) for k in rows[0]}
     out["err"] = np.abs(out["gamma_c"] - out["gamma_c"][np.argmin(out["floor"])])
     return out | dict(dgamma_in=dgamma_in, N=p0.n)
+
+
+# ---------------------------------------------------------------------------------------------
+# The appendix's knobs per scale (chapters/appX_speed_accuracy.py)
+
+def appx_params(scale: str) -> dict:
+    """Settings of every knob scanned by Appendix X at ``scale`` ('quick' or 'paper'):
+    packing (n, phi, seed(s), k_T/k_N), time steps dts [t0], force thresholds tols [k_N d],
+    strain steps dgammas, compression increments, backtracking floors, sizes, solver sizes and
+    relaxer thresholds."""
+    if scale == "quick":
+        return dict(n=32, phi=0.90, seed=1, seeds=(1, 2), kt=1e-4,
+                    dts=(0.04, 0.02, 0.01, 0.005, 0.0025),
+                    tols=(1e-6, 1e-8, 1e-10, 1e-12, 1e-14),
+                    dgammas=(1e-10, 1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3),
+                    increments=(1e-2, 3e-3, 1e-3), floors=(1e-3, 1e-4, 1e-5, 1e-6),
+                    sizes=(16, 32, 64, 128), solver_sizes=(32, 64, 128),
+                    relax_tols=(1e-8, 1e-11, 1e-14))
+    if scale == "paper":
+        return dict(n=128, phi=0.90, seed=1, seeds=(1, 2, 3, 4, 5), kt=1e-4,
+                    dts=(0.04, 0.02, 0.01, 0.005, 0.0025, 0.00125),
+                    tols=(1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12, 1e-13, 1e-14),
+                    dgammas=tuple(10.0 ** k for k in range(-10, -2)) + (3e-3,),
+                    increments=(1e-2, 1e-3, 1e-4), floors=(1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8),
+                    sizes=(64, 128, 256, 512, 1024, 2048, 4096),
+                    solver_sizes=(64, 128, 256, 512, 1024), relax_tols=(1e-8, 1e-10, 1e-12, 1e-14))
+    raise ValueError(f"scale must be 'quick' or 'paper', got {scale!r}")
+
+
+#: (thesis setting, quick-scale setting) per knob of Appendix X
+APPX_MARK = dict(dt=(0.01, 0.01), fth=(1e-14, 1e-14), dgamma=(1e-6, 1e-6), inc=(1e-4, 1e-2),
+                 floor=(1e-10, 1e-4), N=(1024, 128))
+
+
+def measured(name: str, scale: str, P: dict, fn, *args, **kw):
+    """An atlas measurement as one record of the result store (``appX_<name>``): computed once
+    (with its wall times), loaded by later runs and by `thesis-repro figures`.  Its inputs all
+    follow from the scale's parameters ``P`` (:func:`appx_params`), which are the record's key."""
+    from .cached import cached
+    return cached(f"appX_{name}", {"scale": scale, "P": P, "kw": kw}, fn, *args, **kw)

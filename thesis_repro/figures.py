@@ -477,3 +477,10 @@ def dos_panel(ax, omega, curves, *, title=None, ylabel="D(omega) [t0]"):
         ax.set_title(title)
     ax.set_xlabel("omega [1/t0]")
     ax.set_ylabel(ylabel)
+
+
+def mark_settings(ax, thesis: float, quick: float, axis: str = "x"):
+    """Mark a knob's thesis setting (red dashed) and quick-scale setting (green dotted)."""
+    f = ax.axvline if axis == "x" else ax.axhline
+    f(thesis, color="C3", ls="--", lw=1, label="thesis")
+    f(quick, color="C2", ls=":", lw=1.5, label="quick scale")

@@ -87,9 +87,9 @@ print(f"nullity equals the prediction on every state: "
 #
 # What to read off: the translational residuals are the content of App. A (claim C21, whose
 # stored verdict follows).  The nullity line says whether any zero mode exists beyond the
-# translations and the local modes of rattlers and single-contact grains; the spin residual
-# of a uniform rotation of all grains is of order k_T/k_N with friction, and at k_T = 0 the N
-# spins are exact zero modes, which App. A does not mention.
+# translations and the local modes of rattlers and single-contact grains.  By the argument
+# above, the spin residual of a uniform rotation of all grains should be of order k_T/k_N with
+# friction, and at k_T = 0 the N spins are exact zero modes, which App. A does not mention.
 
 # %%
 print_claims("C21")

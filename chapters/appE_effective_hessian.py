@@ -60,7 +60,8 @@ save_figure(fig, "fig_3_8", cols, dict(N=N, samples=len(SEEDS), scale=SCALE, phi
 # D = D_H identically: the difference shown in Fig. 3.8(c, d) for k_T >= k_N cannot come from the
 # history terms of J, which vanish there.  The literal-constant reading differs from D at *every*
 # k_T — already in the translational band (k_N versus (3/2) k_N xi_N^{1/2}, printed frequency
-# ratio), contradicting panels (a, b).  Neither reading reproduces C11 as stated.  Fig. 3.8 can
+# ratio), contradicting panels (a, b).  Where the printed numbers show both, neither reading
+# reproduces C11 as stated.  Fig. 3.8 can
 # only show a genuine Jacobian-vs-Hessian difference for states with xi_T != 0 (e.g. packings
 # compressed with friction, or sheared states), which are not the states of Chapter 3.
 #

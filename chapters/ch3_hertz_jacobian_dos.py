@@ -52,8 +52,9 @@ print(f"scale={SCALE}: N={N}, phi={PHIS}, k_T/k_N={KTS}, seeds={SEEDS}")
 # affinely, dq = (y Delta gamma, 0, 0), then relaxed back to force balance; the relaxation is
 # the non-affine displacement.  Panel (a) is the affine field (shear direction only), panel
 # (b) the non-affine field per unit strain of the simulation, for the first sample at
-# k_T/k_N = 1e-4.  The thesis shows the same at N = 128: the non-affine field is disordered
-# and of the same order as the affine one, which is why G_NA matters.
+# k_T/k_N = 1e-4.  The thesis shows the same at N = 128, with the non-affine arrows magnified
+# 50 times more than the affine ones: the non-affine field is small but disordered, and it
+# is what lowers G below its affine part G_A.
 
 # %%
 F = ch3.step_strain_fields(S, PHI, 1e-4, SEEDS[0])
@@ -73,9 +74,9 @@ save_figure(fig, "fig_3_2", dict(x=x, y=y, ua_x=F["affine"][:, 0], ua_y=F["affin
 # The thesis picks three modes per k_T/k_N: one near omega_R (rotational), one at
 # omega t0 = 1.3e-2 (between the bands) and one at omega t0 = 1 (translational).  Arrows are the
 # translational components (R^x, R^y) of the unit right eigenvector, colour the rotational
-# component R^l.  At k_T/k_N = 1e-8 the lowest mode is almost pure rotation (colour, no
-# arrows); at 1e-4 the middle mode mixes both.  The thesis draws these at N = 1024; here the
-# quick-scale packing of the first seed.
+# component R^l.  The thesis reads the mode near omega_R as rotational (colour, short
+# arrows), the one at omega t0 = 1 as translational, and the one between as mixed.  It draws
+# these at N = 1024; here the packing of the first seed at the run's scale.
 
 # %%
 M3 = ch3.fig33_modes(SCALE)
@@ -221,10 +222,13 @@ print(f"Fig 3.9: ||u_sim - u_modes|| / ||u_modes|| = {U['rel']:.2e}")
 # ## Figs. 3.10–3.12 — theory against simulated G, G against k_T/k_N, G_NA against phi
 #
 # Fig. 3.10 is the chapter's main result: the theory G of Eq. (3.41) against the simulated G of
-# the step strain (Eq. 3.18) over phi and k_T/k_N (claim C7).  Fig. 3.11 shows that G grows
-# with k_T/k_N from the frictionless value (dotted) and saturates (C8); Fig. 3.12 that the
-# non-affine part G_NA is negative for small k_T/k_N and changes sign near k_T/k_N = 2 (C9,
-# C12).  We compute the theory by the direct sparse solve J u = b, which equals the eigen-
+# the step strain (Eq. 3.18) over phi and k_T/k_N (claim C7).  Fig. 3.11 shows G against
+# k_T/k_N: independent of k_T/k_N below 1e-4 and continuous to the frictionless value
+# (dotted) as k_T -> 0 (C8); its thesis footnote 3 adds that G(phi, k_T/k_N) does not factorize
+# as G0(phi) g(k_T/k_N) (C12).  Fig. 3.12: the non-affine part G_NA is negative for small
+# k_T/k_N, about zero near k_T/k_N = 2 and positive above (C9; the sign change is located on a
+# finer k_T/k_N scan in the validation suite, one crossing per compression path).  We compute
+# the theory by the direct sparse solve J u = b, which equals the eigen-
 # expansion of J itself; the thesis's printed closed form for the modified Jacobian J~
 # (Eqs. 3.38–3.39, App. C) agrees only at small k_T (see the C7 record and
 # `appC_rigidity_derivation.py`).
@@ -296,9 +300,6 @@ print_claims("C10")
 #
 # The verdicts above are read from the validation summary (`thesis-repro validate` or
 # `reproduce`), whose tests in `validation/test_ch3_*.py` compute them from the same stored
-# samples; a notebook run before the validation prints "not yet computed".  In short, as the
-# records say: the rigidity of Eq. (3.41) follows the simulation when J is used as it is (C7),
-# the thesis's closed form for J~ does not at larger k_T; the split into a rotational and a
-# translational band and its omega_R scaling reproduce, with the gap closing earlier at our
-# smaller N (C3, C4); the Jacobian–Hessian comparison of Fig. 3.8 depends on a reading the
-# thesis leaves open (C11).
+# samples; a notebook run before the validation prints "not yet computed".  Each record says
+# what was measured, against which tolerance and why; Chapter 5 collects them claim by claim
+# under the thesis's conclusions.

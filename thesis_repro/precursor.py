@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .aqs import Event
 from .contacts import contact_keys
 from .matrices import hessian
 from .rigidity import lambda_min, rigidity as _rigidity
@@ -521,10 +522,10 @@ def _precursor_unit(params: dict):
                     if a in ("gamma", "sigma", "lambda_min")})
     else:                                                   # "harmonic" (precursor_params)
         c = runs.coarse_run("harmonic", params["n"], params["seed"], params["scan_max"])
-        drops = [e["scalars"][2] - e["scalars"][3] for e in c.events]
+        drops = [Event.of(e).drop for e in c.events]
         e = c.events[int(np.argmax(drops))]
         start = aqs.unpack_state(e, "minus_")
-        dgamma = float(e["scalars"][1] - e["scalars"][0])
+        dgamma = Event.of(e).width
         dgamma = 10.0 ** round(math.log10(dgamma))
         drop = float(max(drops))
         R = c.records

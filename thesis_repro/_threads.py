@@ -34,7 +34,19 @@ def _openblas_handles():
 def blas_threads(n: int = 1):
     """Temporarily limit OpenBLAS to ``n`` threads (dense eigh of a 384 x 384 matrix is ~7x
     faster on one thread than on two shared cores here).  Best effort: a no-op where OpenBLAS
-    is not found."""
+    is not found.
+
+    Parameters
+    ----------
+    n : int
+        Number of BLAS threads inside the ``with`` block; the previous count of every loaded
+        OpenBLAS is restored on exit.
+
+    Yields
+    ------
+    None
+        Control to the body of the ``with`` block.
+    """
     import scipy.linalg  # noqa: F401  (make sure scipy's OpenBLAS is loaded too)
     hs = _openblas_handles()
     old = [g() for _, g in hs]

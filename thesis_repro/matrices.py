@@ -160,6 +160,12 @@ def contact_matrices(cg: ContactGeometry, model: ContactModel, kind: str = "jaco
         SPEC §2, which keeps xi_T (no increment, history terms kept) — b and G_A of the
         kernel.  "normal": the normal force alone, -f_N' n n^T + (f_N / r) P (the J_N / H_N of
         Eqs. 3.27, 4.38, whose affine part is the thesis's |Xi>).
+
+    Returns
+    -------
+    ndarray, shape (P, 3, 3)
+        K_p in the variables (dr^x, dr^y, dl) of pair p [force/d]: k_N d^{1/2} for Hertz,
+        k_N for Hooke.
     """
     _check_choice("kind", kind, KINDS)
     n, u, r = cg.n, cg.u, cg.r
@@ -323,14 +329,31 @@ def hessian(packing, model: ContactModel, *, geometry: ContactGeometry | None = 
 
     Returns
     -------
-    scipy.sparse.csr_matrix, shape (3N, 3N), symmetric.
+    scipy.sparse.csr_matrix, shape (3N, 3N)
+        Symmetric; units of force / length [force/d] (k_N d^{1/2} Hertz, k_N Hooke).
     """
     return jacobian(packing, model, history=False, geometry=geometry)
 
 
 def history_terms(packing, model: ContactModel, **kw) -> sp.csr_matrix:
     """J - H at the same geometry: the terms linear in xi_T (App. B last note, App. I.2)
-    [force/d]; ``kw`` as for :func:`jacobian`."""
+    [force/d].
+
+    Parameters
+    ----------
+    packing : Packing
+        State (usually force-balanced); positions in [d], its tangential history xi_T
+        enters the history terms.
+    model : ContactModel
+        Contact law (normal hertz/hooke, tangential hertz/linear, projection on/off).
+    **kw
+        Keyword arguments of :func:`jacobian` (``xn_floor``, ``geometry``).
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (3N, 3N)
+        J - H (Eq. 3.20 minus Eq. 4.20) [force/d]; zero when xi_T = 0.
+    """
     return (jacobian(packing, model, **kw) - jacobian(packing, model, history=False, **kw)).tocsr()
 
 
@@ -344,12 +367,22 @@ def effective_hessian(packing, model: ContactModel, stiffness: str = "contact") 
 
     Parameters
     ----------
+    packing : Packing
+        State (usually force-balanced); positions in [d], its tangential history xi_T
+        enters the history terms.
+    model : ContactModel
+        Contact law (normal hertz/hooke, tangential hertz/linear, projection on/off).
     stiffness : {"contact", "literal"}
         ``"literal"``: k_N' = k_N and k_T' = k_T, the constants as printed in Eq. (E.2).
         ``"contact"``: the contact stiffnesses k_N' = df_N/dxi_N ((3/2) k_N xi_N^{1/2} for
         Hertz, k_N for Hooke) and k_T' = k_e (k_T xi_N^{1/2} Hertz-scaled, k_T linear).  Then
         this is :func:`hessian` (Eq. 4.20) to round-off, and equals :func:`jacobian` at
         xi_T = 0 (SPEC §3).
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (3N, 3N)
+        The Hessian of U_eff (Eq. E.2), symmetric [force/d].
     """
     if stiffness not in ("contact", "literal"):
         raise ValueError(f"stiffness must be 'contact' or 'literal', got {stiffness!r}")
@@ -370,7 +403,25 @@ def effective_hessian(packing, model: ContactModel, stiffness: str = "contact") 
 
 
 def is_symmetric(A, rtol: float = 1e-12) -> bool:
-    """True when max|A - A^T| <= rtol * max|A| (dense or sparse; a zero matrix is symmetric)."""
+    """True when max|A - A^T| <= rtol * max|A| (dense or sparse; a zero matrix is symmetric).
+
+    Parameters
+    ----------
+    A : ndarray or scipy.sparse matrix, square
+        The matrix (any units).
+    rtol : float
+        Tolerance relative to max|A| [dimensionless].
+
+    Returns
+    -------
+    bool
+        Whether A is symmetric to ``rtol``.
+
+    Raises
+    ------
+    ValueError
+        If a dense ``A`` is not square.
+    """
     if sp.issparse(A):
         A = A.tocsr()
         d = abs(A - A.T)
@@ -437,6 +488,11 @@ def affine_force_derivative(packing, model: ContactModel, *, matrix: str = "jaco
 
     Parameters
     ----------
+    packing : Packing
+        State (usually force-balanced); positions in [d], its tangential history xi_T
+        enters the history terms.
+    model : ContactModel
+        Contact law (normal hertz/hooke, tangential hertz/linear, projection on/off).
     matrix : {"jacobian", "hessian"}
         "jacobian": the exact derivative of the kernel (history terms included).  "hessian":
         the thesis's -|Xi> of Eq. (4.38) (normal part H_N only: "H_T does not affect |Xi>"),
@@ -466,12 +522,22 @@ def stress_gradient(packing, model: ContactModel, *, stress: str = "xy",
 
     Parameters
     ----------
+    packing : Packing
+        State (usually force-balanced); positions in [d], its tangential history xi_T
+        enters the history terms.
+    model : ContactModel
+        Contact law (normal hertz/hooke, tangential hertz/linear, projection on/off).
     stress : {"xy", "sym"}
         sigma_xy of Eq. (3.16) or the symmetrised stress of Eq. (4.15).
     matrix : {"jacobian", "hessian"}
         Contact matrices of the kernel Jacobian or of the Hessian of Eq. (4.20) (the thesis's
         <Theta| of Eq. 4.48 up to the factor -L^2).
     geometry : ContactGeometry, optional
+
+    Returns
+    -------
+    ndarray (3N,)
+        d sigma / dq [force/d^2], order [x_0, y_0, l_0, ...].
     """
     _check_model(model)
     _check_choice("stress", stress, STRESSES)
@@ -496,10 +562,21 @@ def affine_rigidity(packing, model: ContactModel, *, stress: str = "xy",
 
     Parameters
     ----------
+    packing : Packing
+        State (usually force-balanced); positions in [d], its tangential history xi_T
+        enters the history terms.
+    model : ContactModel
+        Contact law (normal hertz/hooke, tangential hertz/linear, projection on/off).
     stress : {"xy", "sym"}
+        sigma_xy of Eq. (3.16) or the symmetrised stress of Eq. (4.15).
     matrix : {"jacobian", "hessian"}
         "hessian": the affine force of the normal part only (Eq. 4.38), as in Ch. 4.
     geometry : ContactGeometry, optional
+
+    Returns
+    -------
+    float
+        G_A [force/d] (rigidity unit G* = k_N d^{1/2} for Hertz, k_N for Hooke; SPEC §1).
     """
     _check_model(model)
     _check_choice("stress", stress, STRESSES)
@@ -511,7 +588,23 @@ def affine_rigidity(packing, model: ContactModel, *, stress: str = "xy",
 def shear_stress(packing, model: ContactModel, stress: str = "xy") -> float:
     """Shear stress from the contact geometry [force/d]: sigma_xy = -(1/L^2) sum_{i<j}
     f^x_ij r^y_ij (Eq. 3.16, ``stress="xy"``) or the symmetrised
-    -(1/2L^2) sum (f^x r^y + f^y r^x) (Eq. 4.15, ``stress="sym"``)."""
+    -(1/2L^2) sum (f^x r^y + f^y r^x) (Eq. 4.15, ``stress="sym"``).
+
+    Parameters
+    ----------
+    packing : Packing
+        State (usually force-balanced); positions in [d], its tangential history xi_T
+        enters the history terms.
+    model : ContactModel
+        Contact law (normal hertz/hooke, tangential hertz/linear, projection on/off).
+    stress : {"xy", "sym"}
+        sigma_xy of Eq. (3.16) or the symmetrised stress of Eq. (4.15).
+
+    Returns
+    -------
+    float
+        The shear stress [force/d] (tension positive).
+    """
     _check_choice("stress", stress, STRESSES)
     ca = contact_geometry(packing, model)
     if stress == "xy":
@@ -527,6 +620,19 @@ def stress_tensor(packing, model: ContactModel) -> np.ndarray:
     r_ij = r_i - r_j the minimum-image separation.  The sign is that of Eq. (3.16): tension
     positive, so a compressed packing has sigma_xx, sigma_yy < 0.  Static packings only (no
     kinetic term).
+
+    Parameters
+    ----------
+    packing : Packing
+        State (usually force-balanced); positions in [d], its tangential history xi_T
+        enters the history terms.
+    model : ContactModel
+        Contact law (normal hertz/hooke, tangential hertz/linear, projection on/off).
+
+    Returns
+    -------
+    ndarray, shape (2, 2)
+        sigma_ab [force/d], a the force component, b the separation component.
     """
     ca = contact_geometry(packing, model)
     f = ca.f
@@ -537,7 +643,21 @@ def stress_tensor(packing, model: ContactModel) -> np.ndarray:
 def pressure(packing, model: ContactModel) -> float:
     """Virial pressure P = -(sigma_xx + sigma_yy) / 2 = (1/(2 L^2)) sum_{i<j} f_ij . r_ij
     [force/d], half the trace of :func:`stress_tensor` with the sign that makes P > 0 for a
-    compressed packing (the stress of Eq. 3.16 is tension-positive)."""
+    compressed packing (the stress of Eq. 3.16 is tension-positive).
+
+    Parameters
+    ----------
+    packing : Packing
+        State (usually force-balanced); positions in [d], its tangential history xi_T
+        enters the history terms.
+    model : ContactModel
+        Contact law (normal hertz/hooke, tangential hertz/linear, projection on/off).
+
+    Returns
+    -------
+    float
+        P [force/d], positive under compression.
+    """
     s = stress_tensor(packing, model)
     return float(-0.5 * (s[0, 0] + s[1, 1]))
 
@@ -546,10 +666,22 @@ def pressure(packing, model: ContactModel) -> float:
 class LinearTerms:
     """Everything the linear response needs at one state (:func:`linear_response_terms`).
 
-    M : csr (3N, 3N) — the Jacobian (Eq. 3.20) or the Hessian (Eq. 4.20) [force/d];
-    b : (3N,) — dF~/dgamma of the affine step [force]; s : (3N,) — d sigma / dq [force/d^2];
-    G_A : float — d sigma / dgamma of the affine step [force/d]; geometry : ContactGeometry;
-    matrix, stress : the choices made.
+    Attributes
+    ----------
+    M : scipy.sparse.csr_matrix (3N, 3N) or None
+        The Jacobian (Eq. 3.20) or the Hessian (Eq. 4.20) [force/d]; None when not assembled.
+    b : ndarray (3N,)
+        dF~/dgamma of the affine step (Eq. 3.37 / 4.38) [force] per unit strain.
+    s : ndarray (3N,)
+        d sigma / dq (Eq. 3.41 / 4.48) [force/d^2].
+    G_A : float
+        d sigma / dgamma of the affine step (Eq. 3.42 / 4.43) [force/d].
+    geometry : ContactGeometry
+        The contact geometry of the state.
+    matrix : str
+        "jacobian" or "hessian", the choice made.
+    stress : str
+        "xy" or "sym", the choice made.
     """
 
     M: sp.csr_matrix
@@ -575,13 +707,25 @@ def linear_response_terms(packing, model: ContactModel, *, matrix: str = "jacobi
 
     Parameters
     ----------
+    packing : Packing
+        State (usually force-balanced); positions in [d], its tangential history xi_T
+        enters the history terms.
+    model : ContactModel
+        Contact law (normal hertz/hooke, tangential hertz/linear, projection on/off).
     matrix : {"jacobian", "hessian"}
+        Kernel Jacobian (Eq. 3.20) or Hessian (Eq. 4.20).
     stress : {"xy", "sym"}
+        sigma_xy of Eq. (3.16) or the symmetrised stress of Eq. (4.15).
     geometry : ContactGeometry, optional
     xn_floor : float, optional
         Guard of the xi_N^{-1/2} factor [d].
     assemble_matrix : bool
         False leaves ``M`` None (the caller has it).
+
+    Returns
+    -------
+    LinearTerms
+        M [force/d], b [force], s [force/d^2], G_A [force/d] of this state.
     """
     _check_model(model)
     _check_choice("stress", stress, STRESSES)

@@ -37,7 +37,9 @@ __all__ = ["ContactGeometry", "contact_geometry", "default_xn_floor", "XN_FLOOR_
 class ContactGeometry:
     """Geometry and forces of the touching pairs, with the force kernel's arithmetic.
 
-    Attributes (P = number of touching pairs)
+    P below is the number of touching pairs.
+
+    Attributes
     ----------
     i, j : (P,) int64
         Pair indices, i < j; the force f acts on i, -f on j.
@@ -88,7 +90,18 @@ def _check_model(model):
 
 
 def default_xn_floor(packing) -> float:
-    """Resolution of xi_N: ``XN_FLOOR_ULPS * eps * max(L, 1)`` [d] (guard of xi_N^{-1/2})."""
+    """Resolution of xi_N: ``XN_FLOOR_ULPS * eps * max(L, 1)`` [d] (guard of xi_N^{-1/2}).
+
+    Parameters
+    ----------
+    packing : Packing
+        The state; only its box side L [d] is read.
+
+    Returns
+    -------
+    float
+        The floor of xi_N [d].
+    """
     return XN_FLOOR_ULPS * np.finfo(float).eps * max(float(packing.L), 1.0)
 
 
@@ -202,7 +215,20 @@ def active_dofs(packing, model: ContactModel, geometry: ContactGeometry | None =
 
 
 def contact_keys(packing, geometry: ContactGeometry | None = None) -> np.ndarray:
-    """Sorted keys i N + j of the touching pairs (to count contacts created or broken)."""
+    """Sorted keys i N + j of the touching pairs (to count contacts created or broken).
+
+    Parameters
+    ----------
+    packing : Packing
+        The state (positions [d], diameters [d]).
+    geometry : ContactGeometry, optional
+        :func:`contact_geometry` of this state (computed if omitted).
+
+    Returns
+    -------
+    ndarray of int, sorted
+        One key i N + j per touching pair, i < j.
+    """
     g = contact_geometry(packing) if geometry is None else geometry
     return np.sort(g.i * packing.n + g.j)
 
@@ -217,6 +243,20 @@ def err_f1(packing, model: ContactModel | None = None,
     kernel's (r_ij rounded once, :func:`thesis_repro.geometry.lees_edwards_separation`), so the
     plain separation's ulp(L)/|r| error is not counted as Err.  Contacts with xi_T = 0 are
     skipped.
+
+    Parameters
+    ----------
+    packing : Packing
+        The state with its stored history xi_T [d].
+    model : ContactModel, optional
+        Contact law passed to :func:`contact_geometry` (default: its default).
+    geometry : ContactGeometry, optional
+        :func:`contact_geometry` of this state (computed if omitted).
+
+    Returns
+    -------
+    float
+        Err of Eq. (F.1) [dimensionless]; 0 when no contact carries xi_T.
     """
     g = contact_geometry(packing, model) if geometry is None else geometry
     xi = g.xi

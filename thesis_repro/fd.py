@@ -72,7 +72,22 @@ def _affine_probe(packing, model, h):
 
 def affine_force_derivative_fd(packing, model: ContactModel, h: float = 1e-7) -> np.ndarray:
     """b = dF~/dgamma of the affine step by a central difference with strain step h, (3N,)
-    [force]; reference of :func:`thesis_repro.matrices.affine_force_derivative`."""
+    [force]; reference of :func:`thesis_repro.matrices.affine_force_derivative`.
+
+    Parameters
+    ----------
+    packing : Packing
+        The state (positions [d], history xi_T [d]); copied, never modified.
+    model : ContactModel
+        Contact law of the force kernel.
+    h : float
+        Strain step of the central difference [dimensionless], in (0, 1e-2].
+
+    Returns
+    -------
+    ndarray (3N,)
+        dF~/dgamma [force] per unit strain, order [x_0, y_0, l_0, ...].
+    """
     _check_model(model)
     h = _check_h(h)
     (Fp, _), (Fm, _) = _affine_probe(packing, model, h)
@@ -82,7 +97,24 @@ def affine_force_derivative_fd(packing, model: ContactModel, h: float = 1e-7) ->
 def affine_rigidity_fd(packing, model: ContactModel, h: float = 1e-7, stress: str = "xy"
                        ) -> float:
     """G_A = d sigma / dgamma along the affine step (xi_T kept) by a central difference of the
-    kernel's stress (Eq. 3.16 ``"xy"`` or 4.15 ``"sym"``) [force/d]."""
+    kernel's stress (Eq. 3.16 ``"xy"`` or 4.15 ``"sym"``) [force/d].
+
+    Parameters
+    ----------
+    packing : Packing
+        The state (positions [d], history xi_T [d]); copied, never modified.
+    model : ContactModel
+        Contact law of the force kernel.
+    h : float
+        Strain step of the central difference [dimensionless], in (0, 1e-2].
+    stress : {"xy", "sym"}
+        sigma_xy of Eq. (3.16) or the symmetrised stress of Eq. (4.15).
+
+    Returns
+    -------
+    float
+        G_A [force/d]; reference of :func:`thesis_repro.matrices.affine_rigidity`.
+    """
     _check_model(model)
     key = _check_stress(stress)
     h = _check_h(h)
@@ -93,7 +125,24 @@ def affine_rigidity_fd(packing, model: ContactModel, h: float = 1e-7, stress: st
 def stress_gradient_fd(packing, model: ContactModel, h: float = 1e-7, stress: str = "xy"
                        ) -> np.ndarray:
     """s = d sigma / dq (3N,) by central differences of the kernel's stress, xi_T advanced by
-    the kernel's rule (dense loop over 3N coordinates) [force/d^2]."""
+    the kernel's rule (dense loop over 3N coordinates) [force/d^2].
+
+    Parameters
+    ----------
+    packing : Packing
+        The state (positions [d], history xi_T [d]); copied, never modified.
+    model : ContactModel
+        Contact law of the force kernel.
+    h : float
+        Displacement of each coordinate [d], in (0, 1e-2].
+    stress : {"xy", "sym"}
+        sigma_xy of Eq. (3.16) or the symmetrised stress of Eq. (4.15).
+
+    Returns
+    -------
+    ndarray (3N,)
+        d sigma / dq [force/d^2]; reference of :func:`thesis_repro.matrices.stress_gradient`.
+    """
     _check_model(model)
     key = _check_stress(stress)
     h = _check_h(h)
@@ -128,6 +177,10 @@ def jacobian_fd(packing, model: ContactModel, h: float = 1e-7, dofs=None) -> np.
 
     Parameters
     ----------
+    packing : Packing
+        The state (positions [d], history xi_T [d]); copied, never modified.
+    model : ContactModel
+        Contact law of the force kernel.
     h : float
         Displacement [d], in (0, 1e-2].
     dofs : sequence of int, optional
@@ -192,10 +245,19 @@ def fd_error_bound(packing, model: ContactModel, h: float = 1e-7) -> float:
     by that times the contact stiffness k_p = f_N' + f_N / r + k_e (1 + e/r) + |k_e'| e.  Hence
     R = max_i sum_{p at i} (8 eps |f_p| + eps max(L, |q|) k_p), counted for both evaluations.
 
+    Parameters
+    ----------
+    packing : Packing
+        The state (positions [d], history xi_T [d]).
+    model : ContactModel
+        Contact law of the force kernel.
+    h : float
+        Displacement of :func:`jacobian_fd` [d].
+
     Returns
     -------
     float
-        h^2/6 T + 2 R / h.
+        h^2/6 T + 2 R / h [force/d].
     """
     ca = contact_geometry(packing, model)
     if len(ca.r) == 0:

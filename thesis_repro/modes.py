@@ -637,8 +637,27 @@ OMEGA_C = 1e-2
 
 @dataclass
 class EigenResult:
-    """G_NA and its Region I/II parts [G*]; u (3N,); per-mode contributions c_n with lambda_n;
-    n_excluded : modes dropped by the zero-mode threshold; method, residual of the eigensolver."""
+    """Result of the mode sum of the non-affine rigidity (Eqs. 3.40, 3.46, 3.55-3.56).
+
+    Attributes
+    ----------
+    G_NA : float
+        Non-affine rigidity, the sum' over all included modes [G*].
+    G_I, G_II : float
+        Its Region I (Re lambda < omega_c^2) and Region II parts [G*] (Eqs. 3.55-3.56).
+    u : ndarray (3N,)
+        Non-affine displacement rate u = dq/dgamma of the mode sum (Eq. 3.40) [d].
+    lam : ndarray (3N,)
+        Eigenvalues lambda_n [1/t0^2 with M; k_N d^{1/2} without].
+    contrib : ndarray (3N,)
+        Per-mode contribution c_n to G_NA [G*] (zero on the excluded modes).
+    n_excluded : int
+        Number of modes dropped by the zero-mode threshold.
+    method : str
+        Eigensolver used, ``"eigh"`` or ``"eig"``.
+    eig_residual : float
+        Right-eigen residual of the decomposition [dimensionless] (:class:`Modes`).
+    """
 
     G_NA: float
     G_I: float
@@ -659,6 +678,31 @@ def expansion(modes, b, s, *, mass=None, threshold: float = ZERO_MODE_THRESHOLD,
     ``modes`` comes from :func:`thesis_repro.modes.eigenmodes` (of M^{-1}K with the same
     ``mass``, or of K with ``mass=None``).  Modes with Re lambda <= ``threshold`` are excluded;
     Region I is Re lambda < omega_c^2.
+
+    Parameters
+    ----------
+    modes : Modes
+        Eigen-decomposition with left and right eigenvectors (:func:`eigenmodes`).
+    b : ndarray (3N,)
+        Affine force derivative dF~/dgamma (or the thesis's Xi, Eq. 3.37) [force].
+    s : ndarray (3N,)
+        Stress gradient d sigma / dq (or Theta, Eq. 3.47) [force/d^2].
+    mass : ndarray (3N,), optional
+        Diagonal of M [m], the same as used for ``modes``; None when ``modes`` is of K itself.
+    threshold : float
+        Zero-mode threshold on Re lambda [1/t0^2 with M; k_N d^{1/2} without] (default 1e-12,
+        Sec. 3.3.2); modes at or below it are left out of the sum'.
+    omega_c : float
+        Region I / II boundary omega_c [1/t0] (default 1e-2, Sec. 3.4.2): Region I is
+        Re lambda < omega_c^2.
+    prefactor : float
+        Factor of the sum of G_NA (1, or -1/L^2 for Eq. 3.46 with Theta) [dimensionless or
+        1/d^2].
+
+    Returns
+    -------
+    EigenResult
+        G_NA and its Region I/II parts [G*], u [d] and the per-mode contributions.
     """
     check_finite("b", b)
     check_finite("s", s)
@@ -681,7 +725,32 @@ def expansion(modes, b, s, *, mass=None, threshold: float = ZERO_MODE_THRESHOLD,
 def nonaffine_eigen(J, b, s, *, mass=None, threshold: float = ZERO_MODE_THRESHOLD,
                     omega_c: float = OMEGA_C, modes=None) -> EigenResult:
     """G_NA by the eigen-expansion of M^{-1} J (``mass`` given) or J (``mass=None``)
-    [Eq. 3.40 with J; Eqs. 3.55-3.56 for the Region I/II split at ``omega_c``]."""
+    [Eq. 3.40 with J; Eqs. 3.55-3.56 for the Region I/II split at ``omega_c``].
+
+    Parameters
+    ----------
+    J : (3N, 3N) array or scipy.sparse matrix
+        Jacobian J = -dF~/dq (Eq. 3.20) or Hessian (Eq. 4.20) [k_N d^{1/2}].
+    b : ndarray (3N,)
+        Affine force derivative dF~/dgamma [force].
+    s : ndarray (3N,)
+        Stress gradient d sigma / dq [force/d^2].
+    mass : ndarray (3N,), optional
+        Diagonal of M [m] (:func:`mass_vector`); None decomposes J itself.
+    threshold : float
+        Zero-mode threshold on Re lambda [1/t0^2 with M; k_N d^{1/2} without] (default 1e-12,
+        Sec. 3.3.2); modes at or below it are left out of the sum'.
+    omega_c : float
+        Region I / II boundary omega_c [1/t0] (default 1e-2, Sec. 3.4.2): Region I is
+        Re lambda < omega_c^2.
+    modes : Modes, optional
+        A decomposition of the same J and ``mass`` already at hand (else computed).
+
+    Returns
+    -------
+    EigenResult
+        G_NA and its Region I/II parts [G*], u [d] and the per-mode contributions.
+    """
     if modes is None:
         modes = eigenmodes(J, mass)
     return expansion(modes, np.asarray(b, float).ravel(), np.asarray(s, float).ravel(),

@@ -86,10 +86,22 @@ def printed_jacobian(packing, model: ContactModel, substitution: str = "literal"
     Parameters
     ----------
     packing : Packing
+        The state (positions [d], history xi_T [d]).
     model : ContactModel
         Must have a Hertz normal law and the Hertz-scaled tangential spring (B.1-B.2).
     substitution : {"literal", "plus"}
         How "xi_T t_ij" is read: ``-xi_T`` (t = -xi_T/|xi_T|, literal) or ``+xi_T``.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (3N, 3N)
+        The printed J [k_N d^{1/2}], order [x_0, y_0, l_0, x_1, ...].
+
+    Raises
+    ------
+    ValueError
+        If ``model`` is not the Hertz law with the Hertz-scaled spring, or ``substitution``
+        is not one of the two readings.
     """
     if not isinstance(model, ContactModel):
         raise ValueError(f"model must be a ContactModel, got {type(model).__name__}")
@@ -133,6 +145,20 @@ def thesis_jtilde(J, n: int, variant: str = "3.39"):
     for i != j, J~_ij^{zeta l} = -J_ij^{zeta l} (zeta = x, y).
     ``variant="C"``: Eqs. (C.8)-(C.10) — only the diagonal J~_ii^{l zeta} flipped; C.10 restates
     C.9 through J_ji^{zeta l} = -J_ij^{zeta l}, so the off-diagonal blocks are unchanged.
+
+    Parameters
+    ----------
+    J : (3N, 3N) ndarray or scipy.sparse matrix
+        Jacobian of Eq. (3.20) [k_N d^{1/2}]; not modified.
+    n : int
+        Number of grains N.
+    variant : {"3.39", "C"}
+        Which printed definition of J~.
+
+    Returns
+    -------
+    ndarray, shape (3N, 3N)
+        J~ [k_N d^{1/2}].
     """
     if variant not in ("3.39", "C"):
         raise ValueError(f"variant must be '3.39' or 'C', got {variant!r}")
@@ -167,6 +193,18 @@ def thesis_xi(JN, packing) -> np.ndarray:
     xi_T = 0).  With J_N of Eq. (3.27) (no minus sign) Xi = -b and Eq. (3.46) would give G_NA
     with the opposite sign (> 0 at small k_T/k_N), contradicting the thesis's own Fig. 3.12;
     the consistent sign is therefore the only reading under which the printed formula can hold.
+
+    Parameters
+    ----------
+    JN : (3N, 3N) ndarray or scipy.sparse matrix
+        Normal-force Jacobian in the sign of Eq. (3.20) [k_N d^{1/2}].
+    packing : Packing
+        The state whose touching pairs and separations r_ij^y [d] enter.
+
+    Returns
+    -------
+    ndarray (3N,)
+        Xi [k_N d^{3/2}] (a force per unit strain), order [x_0, y_0, l_0, ...].
     """
     pi, pj, ry = _pair_geometry(packing)
     xi = np.zeros(3 * packing.n)
@@ -178,7 +216,20 @@ def thesis_xi(JN, packing) -> np.ndarray:
 
 
 def thesis_theta(Jt, packing) -> np.ndarray:
-    """<Theta| of Eq. (3.47): Theta_i^alpha = sum_{j != i} r_ij^y J~_ji^{x alpha} (3N,)."""
+    """<Theta| of Eq. (3.47): Theta_i^alpha = sum_{j != i} r_ij^y J~_ji^{x alpha} (3N,).
+
+    Parameters
+    ----------
+    Jt : (3N, 3N) ndarray or scipy.sparse matrix
+        Modified Jacobian J~ (:func:`thesis_jtilde`) [k_N d^{1/2}].
+    packing : Packing
+        The state whose touching pairs and separations r_ij^y [d] enter.
+
+    Returns
+    -------
+    ndarray (3N,)
+        Theta [k_N d^{3/2}]; -Theta / L^2 is the stress gradient of Eq. (3.46).
+    """
     pi, pj, ry = _pair_geometry(packing)
     th = np.zeros(3 * packing.n)
     for a in range(3):
@@ -195,6 +246,20 @@ def thesis_affine(JN, packing, *, sign: str = "3.27") -> float:
     sign (+df_N/dq_j); ``sign="3.27"`` (default) uses that definition and gives the affine
     derivative of the stress (> 0 for a compressed packing); ``sign="3.20"`` inserts J_N with
     the minus sign of Eq. (3.20) and gives exactly -G_A.
+
+    Parameters
+    ----------
+    JN : (3N, 3N) ndarray or scipy.sparse matrix
+        Normal-force Jacobian in the sign of Eq. (3.20) [k_N d^{1/2}].
+    packing : Packing
+        The state whose touching pairs, r_ij^y [d] and box side L [d] enter.
+    sign : {"3.27", "3.20"}
+        Which definition of J_N is inserted into Eq. (3.42).
+
+    Returns
+    -------
+    float
+        G_A as printed [G*].
     """
     if sign not in ("3.27", "3.20"):
         raise ValueError(f"sign must be '3.27' or '3.20', got {sign!r}")
@@ -211,9 +276,29 @@ def thesis_nonaffine(J, JN, packing, *, variant: str = "3.39", mass=None,
 
     The eigen-decomposition is of J~ itself as printed (``mass=None``) or of M^{-1} J~.
 
+    Parameters
+    ----------
+    J : (3N, 3N) ndarray or scipy.sparse matrix
+        Jacobian of Eq. (3.20) [k_N d^{1/2}].
+    JN : (3N, 3N) ndarray or scipy.sparse matrix
+        Normal-force Jacobian in the sign of Eq. (3.20) [k_N d^{1/2}].
+    packing : Packing
+        The state (touching pairs, r_ij^y [d], box side L [d]).
+    variant : {"3.39", "C"}
+        Definition of J~ (:func:`thesis_jtilde`).
+    mass : ndarray (3N,), optional
+        Diagonal of M [m] (:func:`thesis_repro.modes.mass_vector`); None decomposes J~.
+    threshold : float
+        Zero-mode threshold on Re lambda [1/t0^2 with M; k_N d^{1/2} without] (Sec. 3.3.2).
+    omega_c : float
+        Region I / II boundary [1/t0] (Sec. 3.4.2).
+
     Returns
     -------
-    EigenResult (u is the mode sum of Eq. 3.40), and the vectors (Xi, Theta) as a dict.
+    EigenResult
+        G_NA [G*] and its parts (u is the mode sum of Eq. 3.40).
+    dict
+        The vectors ``"Xi"``, ``"Theta"``, the matrix ``"Jtilde"`` and the ``"modes"``.
     """
     n = packing.n
     Jt = thesis_jtilde(J, n, variant)

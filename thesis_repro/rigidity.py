@@ -125,6 +125,16 @@ def splu_symmetric(M):
     column).  The default partial pivoting (threshold 1) destroys the symmetric ordering:
     measured at N = 1024 (3070 active coordinates) 52 ms against 12 ms per factorization, the
     same fill (3.0e5 entries in L + U) and the same residual.
+
+    Parameters
+    ----------
+    M : scipy.sparse matrix, square
+        The matrix to factor (any units; e.g. the active block of H or J [force/d]).
+
+    Returns
+    -------
+    scipy.sparse.linalg.SuperLU
+        The factorization; ``.solve(r)`` solves M x = r.
     """
     return spla.splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
                      options=dict(SymmetricMode=True))
@@ -137,6 +147,17 @@ class PinnedFactor:
     ``solve(r)`` returns u with u[pin] = 0 and M_kk u_k = r_k; for a right-hand side orthogonal
     to the translations (every force-like vector: sum_i F_i = 0) this solves the whole active
     system, since the pinned rows are then implied by the others.
+
+    Parameters
+    ----------
+    Mk : scipy.sparse matrix
+        The active block with the pinned rows and columns removed, M[keep][:, keep] [force/d].
+    dofs : ndarray of int
+        The active coordinates (flat indices 3 i + alpha) of the full system.
+    pin : ndarray of int
+        Local positions (in ``dofs``) of the pinned x, y.
+    keep : ndarray of int
+        Local positions (in ``dofs``) of the other active coordinates.
     """
 
     def __init__(self, Mk, dofs, pin, keep):
@@ -144,6 +165,18 @@ class PinnedFactor:
         self.lu = splu_symmetric(Mk)
 
     def solve(self, r):
+        """Apply the approximate inverse to a right-hand side on the active coordinates.
+
+        Parameters
+        ----------
+        r : ndarray (len(dofs),)
+            Right-hand side on ``dofs`` (a force-like vector) [force].
+
+        Returns
+        -------
+        ndarray (len(dofs),)
+            u with u[pin] = 0 and M_kk u_k = r_k [d] (per unit strain when r = b).
+        """
         u = np.zeros(len(self.dofs))
         u[self.keep] = self.lu.solve(r[self.keep])
         return u
@@ -317,7 +350,7 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "jacobian", stress: 
         ``eigh`` of the active block (needs ``matrix="hessian"``), excluding
         lambda_n <= 1e-12.
     mass : (3N,) ndarray, optional
-        Weights of the translation removed from u (the generalized masses for the
+        Weights of the translation removed from u [m] (the generalized masses for the
         centre-of-mass frame of Ch. 3); None keeps the pinned gauge.
     dofs : ndarray of int, optional
         Coordinates to solve for (default :func:`thesis_repro.contacts.active_dofs`).
@@ -330,12 +363,17 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "jacobian", stress: 
         :func:`thesis_repro.matrices.linear_response_terms` of this state (M, b, s, G_A).
     M : sparse matrix, optional
         The assembled matrix of this state, if the caller has it.
-    singular, rcond :
-        See :func:`solve_pinned`.
+    singular : {"lstsq", "raise"}
+        Fallback when the factorizations leave a residual above ``rcond``
+        (:func:`solve_pinned`).
+    rcond : float
+        Largest accepted relative residual of a factorization [dimensionless]
+        (:func:`solve_pinned`).
 
     Returns
     -------
     Rigidity
+        G, G_A, G_NA [force/d], u [d] and the solve's residual.
     """
     if method not in ("solve", "eig"):
         raise ValueError(f"method must be 'solve' or 'eig', got {method!r}")
@@ -392,7 +430,7 @@ def nonaffine_direct(J, b, s, *, keep=None, mass=None, pin: bool = True,
         nonzero entry (grains without contacts and the rotations of a frictionless packing drop
         out).  The removed dof get u = 0.
     mass : (3N,) array, optional
-        Weights of the translation projection (centre-of-mass frame); None: plain mean.
+        Weights of the translation projection [m] (centre-of-mass frame); None: plain mean.
     pin : bool
         Remove x and y of the first kept grain (the translational zero modes, App. A).
     rcond : float
@@ -480,7 +518,22 @@ def _as_csr(J, n3):
 
 
 def sigma_theory(sigma_prev: float, g_prev: float, dgamma: float) -> float:
-    """sigma_th(gamma + Delta gamma) = sigma(gamma) + g(gamma) Delta gamma (Eq. 4.51) [force/d]."""
+    """sigma_th(gamma + Delta gamma) = sigma(gamma) + g(gamma) Delta gamma (Eq. 4.51) [force/d].
+
+    Parameters
+    ----------
+    sigma_prev : float
+        Stress sigma(gamma) of the previous state [k_N] (force / length).
+    g_prev : float
+        Rigidity g(gamma) of the previous state [k_N].
+    dgamma : float
+        Strain increment Delta gamma [dimensionless].
+
+    Returns
+    -------
+    float
+        The theory stress sigma_th [k_N].
+    """
     return float(sigma_prev + g_prev * dgamma)
 
 
@@ -494,6 +547,10 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
 
     Parameters
     ----------
+    packing : Packing
+        Force-balanced state (positions [d]; not modified).
+    model : ContactModel
+        Contact law of the package.
     method : {"auto", "dense", "shift-invert"}
         "dense": LAPACK ``syevr`` of the active block for its lowest 8 eigenpairs only (the whole
         spectrum if they are all zero modes); "shift-invert": ARPACK ``eigsh`` in shift-invert
@@ -506,6 +563,8 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
         The Hessian of this state (computed if omitted).
     return_vector : bool
         Also return the eigenvector (3N,) (zero on inactive coordinates).
+    dense_max : int
+        Largest number of active coordinates solved densely by ``method="auto"``.
     geometry, dofs : optional
         :func:`thesis_repro.contacts.contact_geometry` and
         :func:`thesis_repro.contacts.active_dofs` of this state, if the caller has them.
@@ -513,6 +572,20 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
         Also return (last) the solve r -> (H_s + sigma I)^{-1} r of the shift-invert LU on the
         active block (None for the dense method), an approximate inverse of the Hessian that
         :func:`rigidity` can refine instead of factoring H again.
+
+    Returns
+    -------
+    float
+        lambda_min [force/d] (k_N for Hooke), alone when neither flag is set.
+    ndarray (3N,)
+        The unit eigenvector [dimensionless], only with ``return_vector``.
+    callable or None
+        The shift-invert solve, only with ``return_solver`` (last).
+
+    Raises
+    ------
+    RuntimeError
+        If every eigenvalue found is a zero mode.
     """
     if method not in ("auto", "dense", "shift-invert"):
         raise ValueError(f"method must be 'auto', 'dense' or 'shift-invert', got {method!r}")
@@ -570,13 +643,33 @@ def lambda_min(packing, model: ContactModel, *, method: str = "auto", H=None,
 class JammingCheck:
     """Outcome of :func:`jamming_check`.
 
-    jammed : bool; message : None when jammed, else what is wrong and what to change.
-    n_backbone : grains left after iterated rattler removal (App. D.1); n_contacts : touching
-    pairs among them; z : 2 n_contacts / n_backbone; z_needed, contacts_needed : the
-    isostatic (Maxwell) count on the backbone; frictional : which count was used;
-    mean_force : mean normal force of the backbone contacts [k_N d^{3/2}]; force_floor : the
-    level below which forces are force-balance noise; extra_zero_modes : zero modes of
-    M^{-1} J on the backbone beyond the two translations (None unless ``spectral``).
+    Attributes
+    ----------
+    jammed : bool
+        Whether every test passed.
+    message : str or None
+        None when jammed, else what is wrong and what to change.
+    n : int
+        Number of grains N.
+    n_backbone : int
+        Grains left after iterated rattler removal (App. D.1).
+    n_contacts : int
+        Touching pairs among them.
+    z : float
+        Backbone coordination 2 n_contacts / n_backbone.
+    z_needed : float
+        Isostatic (Maxwell) coordination on the backbone.
+    contacts_needed : int
+        Isostatic contact count on the backbone.
+    frictional : bool
+        Whether the frictional count was used.
+    mean_force : float
+        Mean normal force of the backbone contacts [k_N d^{3/2} Hertz, k_N d Hooke].
+    force_floor : float
+        Level below which forces are force-balance noise (100 F_Th) [k_N d^{3/2} Hertz, k_N d Hooke].
+    extra_zero_modes : int or None
+        Zero modes of M^{-1} J on the backbone beyond the two translations (None unless
+        ``spectral``).
     """
 
     jammed: bool
@@ -620,7 +713,8 @@ def jamming_check(packing, model=None, *, z_th: int = 2, tol: float | None = Non
     z_th : int
         Rattler threshold Z_Th (thesis 2).
     tol : float, optional
-        Force-balance tolerance F_Th of the preparation (default protocols.F_TH = 1e-14).
+        Force-balance tolerance F_Th of the preparation [k_N d^{3/2} Hertz, k_N d Hooke]
+        (default protocols.F_TH = 1e-14).
     spectral : bool
         Also count zero modes (cost: one dense eigen-decomposition of the backbone block).
     threshold : float
@@ -697,7 +791,22 @@ def jamming_check(packing, model=None, *, z_th: int = 2, tol: float | None = Non
 def unjammed_message(packing, z_th: int = 2, model=None):
     """None for a jammed packing, else a message saying what is wrong and what to change
     (:func:`jamming_check` without the spectral test: no backbone after rattler removal,
-    hypostatic backbone Z < Z_iso, or contact forces at the F_Th noise level)."""
+    hypostatic backbone Z < Z_iso, or contact forces at the F_Th noise level).
+
+    Parameters
+    ----------
+    packing : Packing
+        Force-balanced state.
+    z_th : int
+        Rattler threshold Z_Th (App. D.1; thesis 2).
+    model : ContactModel, optional
+        Selects the frictional isostatic count (:func:`jamming_check`).
+
+    Returns
+    -------
+    str or None
+        The diagnosis, or None when the packing is jammed.
+    """
     return jamming_check(packing, model, z_th=z_th).message
 
 
@@ -705,10 +814,29 @@ def unjammed_message(packing, z_th: int = 2, model=None):
 
 @dataclass
 class SimResult:
-    """G = (sigma(FB at Delta gamma) - sigma(FB at 0)) / Delta gamma [G*] (Eq. 3.18);
-    u_na = non-affine displacement per unit strain (3N,), Eqs. (3.12)-(3.13); u_aff = affine
-    displacement per unit strain (3N,); status of the relaxation; G_A_step = stress change of the
-    affine step alone / Delta gamma."""
+    """Simulated rigidity of one step strain (Eq. 3.18, :func:`simulated_rigidity`).
+
+    Attributes
+    ----------
+    G : float
+        (sigma(FB at Delta gamma) - sigma(FB at 0)) / Delta gamma [G*] (Eq. 3.18).
+    G_A_step : float
+        Stress change of the affine step alone / Delta gamma [G*].
+    sigma0, sigma1 : float
+        sigma_xy (Eq. 3.16) at the FB state before and after the step [G*] (force / length).
+    dgamma : float
+        The strain step Delta gamma [dimensionless].
+    u_na : ndarray (3N,)
+        Non-affine displacement per unit strain [d], Eqs. (3.12)-(3.13).
+    u_aff : ndarray (3N,)
+        Affine displacement per unit strain (y_i in the x entries) [d].
+    iterations : int
+        Iterations of the relaxation.
+    residual : float
+        Force residual the relaxation reached [k_N d^{3/2} Hertz, k_N d Hooke].
+    contacts_changed : int
+        Contacts created or broken by the step.
+    """
 
     G: float
     G_A_step: float
@@ -732,9 +860,9 @@ def simulated_rigidity(packing, model, dgamma: float = 1e-6, *, tol: float | Non
     packing : Packing at force balance (not modified)
     model : ContactModel
     dgamma : float
-        Delta gamma (thesis 1e-6), nonzero and |dgamma| <= 1e-2.
+        Delta gamma [dimensionless] (thesis 1e-6), nonzero and |dgamma| <= 1e-2.
     tol : float
-        F_Th (default :data:`thesis_repro.protocols.F_TH`).
+        F_Th [k_N d^{3/2} Hertz, k_N d Hooke] (default :data:`thesis_repro.protocols.F_TH`).
     method : {"fire", "damped"}
         Relaxation (default FIRE with history; see the module docstring).
     max_iter : int
@@ -742,6 +870,16 @@ def simulated_rigidity(packing, model, dgamma: float = 1e-6, *, tol: float | Non
     fire_params : FireParams, optional
         FIRE constants (default: the thesis's); a smaller ``dt_max`` is needed for stiff
         tangential springs (k_T/k_N >~ 50), where FIRE with dt_max = 0.1 t0 diverges.
+
+    Returns
+    -------
+    SimResult
+        G [G*], the stresses, the displacements [d] and the relaxation's status.
+
+    Raises
+    ------
+    ValueError
+        If ``dgamma`` is zero, not finite or |dgamma| > 1e-2.
 
     Warns
     -----
@@ -789,7 +927,38 @@ def linear_response(packing, model, *, provider=None, mass=None, keep=None,
     the eigen-expansion of M^{-1} J (Eqs. 3.40, 3.55-3.56) and by the thesis's printed formula
     (both J~ variants, Eqs. 3.37-3.47; :mod:`thesis_repro.printed`).
 
-    Returns a dict of floats (and the vectors ``u_direct``, ``u_eigen``) — see the keys.
+    Parameters
+    ----------
+    packing : Packing
+        Force-balanced state (positions [d]; not modified).
+    model : ContactModel
+        Contact law of the package.
+    provider : module or namespace, optional
+        Source of J, b, s, G_A (:func:`derivatives`; e.g. :mod:`thesis_repro.fd`).
+    mass : (3N,) ndarray, optional
+        Diagonal of M [m] (default ``packing.gmass``), for the centre-of-mass gauge and the
+        eigen-expansion of M^{-1} J.
+    keep : (3N,) bool, optional
+        Dof to solve for (default: rows or columns of J with a nonzero entry).
+    threshold : float
+        Zero-mode threshold on lambda [1/t0^2] (Sec. 3.3.2).
+    omega_c : float
+        Region I / II boundary [1/t0] (Sec. 3.4.2).
+    eigen : bool
+        Also compute the eigen-expansion (Eqs. 3.40, 3.55-3.56).
+    thesis : bool
+        Also evaluate the printed formula (Eqs. 3.37-3.47) with both J~ variants.
+    derivs : dict, optional
+        :func:`derivatives` of this state, if the caller has it.
+
+    Returns
+    -------
+    dict
+        ``GA``, ``G_direct``, ``GNA_direct`` [G*], ``residual_direct`` [dimensionless],
+        ``u_direct`` (3N,) [d]; with ``eigen`` ``G_eigen``, ``GNA_eigen``, ``GNA_I``,
+        ``GNA_II`` [G*], ``u_eigen`` [d], ``n_excluded``, ``eig_residual``; with ``thesis``
+        ``GA_thesis``, ``GNA_thesis_339``, ``GNA_thesis_C``, ``G_thesis_339``,
+        ``G_thesis_C`` [G*].
 
     Raises
     ------

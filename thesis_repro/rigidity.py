@@ -666,7 +666,8 @@ class JammingCheck:
     mean_force : float
         Mean normal force of the backbone contacts [k_N d^{3/2} Hertz, k_N d Hooke].
     force_floor : float
-        Level below which forces are force-balance noise (100 F_Th) [k_N d^{3/2} Hertz, k_N d Hooke].
+        Level below which forces are force-balance noise (100 F_Th)
+        [k_N d^{3/2} Hertz, k_N d Hooke].
     extra_zero_modes : int or None
         Zero modes of M^{-1} J on the backbone beyond the two translations (None unless
         ``spectral``).

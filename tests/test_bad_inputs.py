@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from thesis_repro import matrices, modes, rigidity
+from thesis_repro import matrices, modes, rigidity, shear
 from thesis_repro.contacts import contact_geometry
 from thesis_repro.matrices import hessian
 from thesis_repro.integrate import FireParams, evaluate_forces, fire, velocity_verlet
@@ -507,8 +507,8 @@ def test_linear_response_correct_sign(fb):
     (lambda p: rigidity.rigidity(spoil(p, "gamma", None, np.nan), MODEL), r"packing\.gamma "
                                                                            r"must be finite"),
     (lambda p: rigidity.linear_response(p, "hooke"), r"model must be a ContactModel"),
-    (lambda p: rigidity.simulated_rigidity(p, MODEL, dgamma=0.0), r"dgamma"),
-    (lambda p: rigidity.simulated_rigidity(p, MODEL, dgamma=math.nan), r"dgamma"),
+    (lambda p: shear.simulated_rigidity(p, MODEL, dgamma=0.0), r"dgamma"),
+    (lambda p: shear.simulated_rigidity(p, MODEL, dgamma=math.nan), r"dgamma"),
 ])
 def test_rigidity_arguments(fb, call, match):
     with pytest.raises(ValueError, match=match):

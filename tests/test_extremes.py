@@ -37,7 +37,8 @@ from thesis_repro.modes import eigenmodes
 from thesis_repro.protocols import F_TH, compress, random_start, residual, step_strain
 from thesis_repro.rattlers import find_rattlers
 from thesis_repro.rigidity import (UnjammedWarning, linear_response, nonaffine_direct,
-                                   simulated_rigidity, unjammed_message)
+                                   unjammed_message)
+from thesis_repro.shear import simulated_rigidity
 
 EPS = np.finfo(float).eps
 FREE = tr.ContactModel(normal="hertz")

@@ -26,7 +26,7 @@ LAYERS = {
     "contacts": "analysis", "matrices": "analysis", "modes": "analysis", "rattlers": "analysis",
     "rigidity": "analysis", "printed": "analysis", "fd": "analysis", "_threads": "analysis",
     # what is done to a packing
-    "protocols": "protocols", "relaxers": "protocols", "aqs": "protocols",
+    "protocols": "protocols", "relaxers": "protocols", "aqs": "protocols", "shear": "protocols",
     # the computations behind each chapter and their parameters per scale
     "ch3": "studies", "ch4_runs": "studies", "ch4_linear": "studies", "precursor": "studies",
     "atlas": "studies", "scales": "studies", "estimators": "studies",
@@ -42,8 +42,7 @@ LAYERS = {
 
 #: Imports that break the rule today, each with the reason; the list may only shrink.
 KNOWN = {
-    ("rigidity", "protocols"): "simulated_rigidity runs the step strain and relaxation of "
-                               "Eq. 3.18, a protocol; it belongs in the protocols layer",
+    ("rigidity", "protocols"): "jamming_check reads the default F_Th from protocols",
 }
 
 

@@ -7,6 +7,7 @@ import pytest
 import thesis_repro as tr
 from thesis_repro import matrices as mx
 from thesis_repro import printed, rigidity as rg
+from thesis_repro.shear import simulated_rigidity
 
 import fd_reference as fd
 
@@ -97,7 +98,7 @@ def test_jtilde_flips_only_printed_blocks(packs):
 def test_simulated_rigidity_matches_direct(packs):
     m = tr.thesis_hertz(1.0)
     lr = rg.linear_response(packs, m, eigen=False, thesis=False)
-    sim = rg.simulated_rigidity(packs, m, 1e-6)
+    sim = simulated_rigidity(packs, m, 1e-6)
     # linear response: nonlinear corrections O(dgamma) ~ 1e-6 relative; FB threshold
     # F_Th/(lambda_min dgamma) ~ 1e-14/(1e-3 * 1e-6) ~ 1e-5 absolute in u -> 1e-4 relative in G
     assert np.isclose(sim.G, lr["G_direct"], rtol=1e-4), (sim.G, lr["G_direct"])
@@ -111,7 +112,7 @@ def test_simulated_rigidity_matches_direct(packs):
 @pytest.mark.parametrize("dg", [0.0, 0.1, np.nan])
 def test_bad_dgamma(packs, dg):
     with pytest.raises(ValueError):
-        rg.simulated_rigidity(packs, tr.thesis_hertz(1.0), dg)
+        simulated_rigidity(packs, tr.thesis_hertz(1.0), dg)
 
 
 def test_direct_rejects_floppy_block():

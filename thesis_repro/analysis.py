@@ -422,7 +422,7 @@ def _spectrum_and_rigidity(p, mdl, keep, numbers):
 
 def _simulate(p, mdl, dgamma, tol, max_iter, numbers):
     from .integrate import NotConvergedError
-    from .rigidity import simulated_rigidity
+    from .shear import simulated_rigidity
     try:
         sim = simulated_rigidity(p, mdl, dgamma, tol=tol, max_iter=max_iter)
     except NotConvergedError as exc:

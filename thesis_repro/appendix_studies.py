@@ -18,6 +18,7 @@ from . import ch4_runs as runs
 from .matrices import hessian, jacobian
 from .geometry import pair_separation
 from .protocols import step_strain
+from .shear import simulated_rigidity
 
 #: App. H.2: finite-difference step of the force kernel [d] (FD error < 1e-9 k_N,
 #: tests/test_hessian.py)
@@ -398,7 +399,7 @@ def rigidity_derivation_checks(scale: str = "quick"):
         for kt in P["kts"]:
             m = thesis_hertz(kt)
             d = rg.derivatives(p, m)
-            sim = rg.simulated_rigidity(p, m, 1e-6)
+            sim = simulated_rigidity(p, m, 1e-6)
             u_sim = rg._translation_project(sim.u_na, np.ones(3 * p.n, bool), mass)
             J = d["J"].toarray()
             Xi = thesis_xi(d["JN"], p)

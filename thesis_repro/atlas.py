@@ -30,8 +30,8 @@ from .neighbors import Contacts
 from .packing import Packing
 from .protocols import F_TH, compress, random_start, residual, shear_stress, step_strain
 from .rattlers import find_rattlers
-from .rigidity import derivatives, linear_response, nonaffine_direct, nonaffine_eigen, \
-    simulated_rigidity
+from .rigidity import derivatives, linear_response, nonaffine_direct, nonaffine_eigen
+from .shear import simulated_rigidity
 
 FREE = ContactModel(normal="hertz")
 

@@ -272,7 +272,8 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
     """
     from . import matrices as mx
     from .rattlers import find_rattlers
-    from .rigidity import linear_response, simulated_rigidity
+    from .rigidity import linear_response
+    from .shear import simulated_rigidity
     kt = float(kt)
     if not (np.isfinite(kt) and kt >= 0):
         raise ValueError(f"kt must be finite and >= 0, got {kt}")

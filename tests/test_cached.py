@@ -14,6 +14,7 @@ import pytest
 
 import thesis_repro as tr
 from thesis_repro import aqs, ch3, ch4_runs
+from thesis_repro.atomic import save_arrays
 from thesis_repro.cached import cached, decode, encode
 from thesis_repro.store import NotComputedError, Store
 
@@ -170,7 +171,7 @@ def fake_aqs(monkeypatch):
         ev["created"] = np.array([3], np.int64)
         ev["broken"] = np.array([], np.int64)
         if checkpoint is not None:                      # as the real driver: a file exists
-            aqs._atomic_savez(checkpoint, x=np.zeros(1))
+            save_arrays(checkpoint, {"x": np.zeros(1)})
         return aqs.AQSResult(rec, [ev], p, config, True, n - 1)
 
     monkeypatch.setattr(aqs, "run_aqs", run_aqs)

@@ -9,6 +9,7 @@ import pytest
 
 from thesis_repro import ch3
 from thesis_repro.store import Store
+from thesis_repro.sweep import executor_args
 
 # tiny grid: N = 16 Hertz disks, one phi, two k_T (frictionless and 1e-4), two seeds;
 # coarse compression (Phi = 1e-2) as in the quick scale
@@ -43,9 +44,9 @@ def _assert_identical(a: dict, b: dict):
 
 
 def test_parallel_equals_serial_and_resumes(serial, tmp_path, monkeypatch):
-    assert not ch3._parallel_requested()
+    assert executor_args() == dict(workers=1, scheduler=None)     # serial by default
     par = _run(monkeypatch, tmp_path, THESIS_REPRO_WORKERS="2")
-    assert ch3._parallel_requested()
+    assert executor_args() == dict(workers=2, scheduler=None)
     _assert_identical(serial, par)
     # records were written by the client: packings (2 seeds x 1 phi) and 2 x 2 samples
     st = Store(tmp_path)

@@ -85,7 +85,7 @@ def test_missing_sample_without_compute_names_the_seeds(tmp_path, monkeypatch):
     _env(monkeypatch, tmp_path)
     monkeypatch.setenv("THESIS_REPRO_NO_COMPUTE", "1")
     from thesis_repro.store import NotComputedError
-    with pytest.raises(NotComputedError, match="seeds=\\[1, 2\\]"):
+    with pytest.raises(NotComputedError, match=r"seed=1 .*seed=2 "):
         runs.coarse_runs(KIND, N, SEEDS, GMAX)
 
 

@@ -21,13 +21,13 @@ import time
 import numpy as np
 
 from . import matrices as mx
-from .ch3 import prepare_packings, with_friction
+from .ch3 import prep_relaxer, prepare_packings, with_friction
 from .integrate import FireParams, fire, velocity_verlet
 from .model import ContactModel, thesis_hertz
 from .modes import eigenmodes
 from .neighbors import Contacts
 from .packing import Packing
-from .protocols import F_TH, compress, random_start, residual, step_strain
+from .protocols import F_TH, compress, prepare, random_start, residual, step_strain
 from .rattlers import find_rattlers
 from .rigidity import derivatives, linear_response, nonaffine_direct, nonaffine_eigen, \
     simulated_rigidity
@@ -249,8 +249,10 @@ def knob_size(ns, seeds, *, phi: float = 0.90, kt: float = 1e-4, increment: floa
     for n in ns:
         for seed in seeds:
             t0 = time.perf_counter()
-            p0 = prepare_packings(n, (phi,), (seed,), increment=increment,
-                                  tol_intermediate=tol_intermediate, cache=False)[(seed, phi)]
+            # the compression path itself, not its store record: its cost is what is measured
+            p0 = prepare(n, (phi,), ContactModel(normal="hertz"), seed=seed, increment=increment,
+                         tol=F_TH, tol_intermediate=tol_intermediate,
+                         relaxer=prep_relaxer(tol_intermediate))[phi]
             t_prep = time.perf_counter() - t0
             p = with_friction(p0)
             t0 = time.perf_counter()

@@ -2,9 +2,8 @@
 
 Packings are built once per (seed, phi) on one frictionless compression path
 (:func:`thesis_repro.protocols.prepare` with the frictionless Hertz model), stored as records
-``ch3_packing`` (one per seed x phi) of the result store :class:`thesis_repro.store.Store` under
-``THESIS_REPRO_RESULTS`` (default ``./results``), and
-reused for every k_T/k_N: friction is switched on from the same frictionless FB state
+``ch3_packing`` (one per seed x phi) of the result store :class:`thesis_repro.store.Store`
+(default root ``THESIS_REPRO_RESULTS`` or ``./results``), and reused for every k_T/k_N: friction is switched on from the same frictionless FB state
 (theta_i = 0, xi_T = 0, Sec. 2.3.2), which with xi_T = 0 is already force balanced, so no
 relaxation is needed (checked: the residual is the frictionless one, < F_Th).
 
@@ -12,19 +11,24 @@ relaxation is needed (checked: the residual is the frictionless one, < F_Th).
 psi^R, p_n; with and without rattlers), optionally the effective-Hessian spectra (App. E) and the
 rigidities (G_A; G_NA direct / eigen-expansion / thesis formula; simulated G).  Results of
 :func:`analyse` are stored per (N, phi, k_T, seed, options) as one record ``ch3_sample``.
+
+Both kinds of records are computed by :func:`thesis_repro.sweep.run_sweep`: serially in the
+calling process by default, on a local process pool or a Dask cluster with ``workers`` > 1 or
+``scheduler`` (:func:`thesis_repro.settings.workers` / ``scheduler`` when not given, i.e.
+``thesis-repro --workers N`` / ``--scheduler``).  The records are written by the calling
+process, so workers need no access to the store, and they are the same bit for bit whichever
+executor computed them (tests/test_ch3_parallel.py).
 """
 from __future__ import annotations
-
-import os
-from pathlib import Path
 
 import numpy as np
 
 from .model import ContactModel, thesis_hertz
-from .neighbors import Contacts
-from .packing import Packing
+from .packing import Packing, packing_arrays, packing_from_arrays
 from . import scales as _scales
 from .protocols import F_TH, prepare, residual, switch_on_friction
+from .store import Store, UnitResult, unit_key
+from .sweep import executor_args, run_sweep
 
 #: bump when the content of cached analyses changes
 SCHEMA = 3
@@ -43,66 +47,8 @@ def parameters(scale: str, which: str = "main") -> dict:
     return _scales.ch3_grid(scale, which)
 
 
-def results_dir() -> Path:
-    """``THESIS_REPRO_RESULTS`` or ``./results`` (created): the root of the result store."""
-    d = Path(os.environ.get("THESIS_REPRO_RESULTS", "results"))
-    d.mkdir(parents=True, exist_ok=True)
-    return d
-
-
-def _store():
-    from .store import Store
-    return Store(results_dir())
-
-
-def _not_computed(what: str):
-    from .store import NotComputedError
-    return NotComputedError(f"{what} is not in the store {results_dir()} "
-                            "(THESIS_REPRO_NO_COMPUTE is set; run `thesis-repro reproduce`)")
-
-
-# --- former cache layout (before the store): adopted into records when present -----------------
-
-def _legacy_key(obj) -> str:
-    import hashlib
-    import json
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-def _legacy_packings(n, phis, seed, increment, tol_intermediate):
-    """Packings of the former ``ch3_packings/*.npz`` cache, or None."""
-    k = _legacy_key(dict(n=n, phis=sorted(float(p) for p in phis), seed=seed, inc=increment,
-                         tol_mid=tol_intermediate, F=F_TH))
-    path = results_dir() / "ch3_packings" / f"N{n}_seed{seed}_{k}.npz"
-    if not path.exists():
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as a:
-            out = {}
-            for phi in phis:
-                t = f"phi{phi:.6f}"
-                m = a[f"{t}_q"].shape[0]
-                out[phi] = Packing(np.array(a[f"{t}_q"]), np.zeros((m, 3)), np.array(a[f"{t}_diam"]),
-                                   np.array(a[f"{t}_mass"]), np.array(a[f"{t}_inertia"]),
-                                   float(a[f"{t}_L"]), float(a[f"{t}_gamma"]), Contacts())
-            return out
-    except (OSError, KeyError, ValueError):
-        return None
-
-
-def _legacy_sample(n, phi, kt, seed, opts, increment, tol_intermediate, phis):
-    """Analysis of the former ``ch3_samples/*.npz`` cache, or None."""
-    pack_key = _legacy_key(dict(inc=increment, tol=tol_intermediate, phis=tuple(phis)))
-    k = _legacy_key(dict(schema=SCHEMA, n=n, phi=float(phi), kt=float(kt), seed=seed,
-                         opts=sorted(opts.items()), pack=pack_key))
-    path = results_dir() / "ch3_samples" / f"N{n}_phi{phi:.4f}_kt{kt:.3g}_s{seed}_{k}.npz"
-    if not path.exists():
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as a:
-            return {k_: a[k_] for k_ in a.files}
-    except (OSError, ValueError):
-        return None
+def _store(store) -> Store:
+    return store if store is not None else Store()
 
 
 # --- packings -------------------------------------------------------------------------------------
@@ -138,24 +84,27 @@ def packing_params(n, phis, seed, increment, tol_intermediate, phi) -> dict:
     return d
 
 
-def _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps, *, wall=None,
-                    adopted=None, cpu=None):
-    """Write ``snaps`` ({phi: Packing}) as ``ch3_packing`` records with their residual as
-    status; ``wall`` [s] is the path's wall time (shared over the phis); ``adopted`` names a
-    former cache the packings came from (not counted as computed)."""
-    from .store import packing_arrays
-    free = ContactModel(normal="hertz")
-    for phi, p in snaps.items():
-        res = residual(p, free)
-        status = dict(converged=bool(res < F_TH), residual=float(res), tol=F_TH)
-        if adopted is not None:
-            status["adopted"] = adopted
-        st.save(PACKING_UNIT, packing_params(n, phis, seed, increment, tol_intermediate, phi),
-                packing_arrays(p), status=status,
-                wall_time_s=None if wall is None else wall / len(snaps),
-                cpu_time_s=None if cpu is None else cpu / len(snaps))
-        if adopted is None:
-            st.computed += 1
+def _fb_status(p: Packing) -> dict:
+    """Status of a packing record: its residual max |F~| against F_Th (Eq. 2.37)."""
+    res = residual(p, ContactModel(normal="hertz"))
+    return dict(converged=bool(res < F_TH), residual=float(res), tol=F_TH)
+
+
+def packing_path_unit(points: list) -> list:
+    """Batched sweep unit: the compression path of one seed, the packings at the points' phi.
+
+    ``points`` are :func:`packing_params` of one seed and one path (``path_phis``); the path
+    runs through every phi of it (the packings at later phi depend on the earlier ones) and
+    the packings asked for are returned, one :class:`~thesis_repro.store.UnitResult` each
+    (arrays :func:`thesis_repro.packing.packing_arrays`, status :func:`_fb_status`).
+    """
+    p0 = points[0]
+    snaps = prepare(p0["n"], tuple(p0["path_phis"]), ContactModel(normal="hertz"),
+                    seed=p0["seed"], increment=p0["increment"], tol=F_TH,
+                    tol_intermediate=p0["tol_intermediate"],
+                    relaxer=prep_relaxer(p0["tol_intermediate"]))
+    return [UnitResult(packing_arrays(snaps[pt["phi"]]), status=_fb_status(snaps[pt["phi"]]))
+            for pt in points]
 
 
 def _check_force_balanced(snaps, n, seed):
@@ -169,58 +118,38 @@ def _check_force_balanced(snaps, n, seed):
 
 
 def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
-                     tol_intermediate: float | None = 1e-10, cache: bool = True) -> dict:
+                     tol_intermediate: float | None = 1e-10, store=None,
+                     workers: int | None = None, scheduler: str | None = None,
+                     progress: bool = False) -> dict:
     """Frictionless Hertzian FB packings ``{(seed, phi): Packing}`` (Sec. 2.3, SPEC §2).
 
     One compression path per seed through all ``phis`` (increment Phi, intermediate increments
-    relaxed to ``tol_intermediate``, snapshots to F_Th).  With ``cache`` every (seed, phi) is one
-    record ``ch3_packing`` of the result store (:mod:`thesis_repro.store`, root
-    :func:`results_dir`), with its residual as status; a seed whose records are all present is
-    loaded, otherwise its path is computed and stored.
+    relaxed to ``tol_intermediate``, snapshots to F_Th).  Every (seed, phi) is one record
+    ``ch3_packing`` of ``store`` (default :class:`~thesis_repro.store.Store`), with its
+    residual as status; the missing ones are computed by :func:`packing_path_unit`, one path
+    per seed, on the executor of ``workers`` / ``scheduler`` (module docstring).  The packings
+    returned are the stored ones.
 
     Raises
     ------
     NotComputedError
-        If a record is missing and computing is switched off (``THESIS_REPRO_NO_COMPUTE``).
+        If a record is missing and the store may not compute (``THESIS_REPRO_NO_COMPUTE``).
     RuntimeError
-        If a packing is not force balanced (residual >= F_Th).
+        If a packing is not force balanced (residual >= F_Th) or a path failed.
     """
-    import time
-
-    from .store import compute_enabled, packing_from_arrays
     phis = tuple(sorted(float(p) for p in phis))
-    free = ContactModel(normal="hertz")
-    st = _store() if cache else None
-    out = {}
+    seeds = list(seeds)
+    points = [packing_params(n, phis, seed, increment, tol_intermediate, phi)
+              for seed in seeds for phi in phis]
+    res = run_sweep(packing_path_unit, points, name=PACKING_UNIT, store=_store(store),
+                    **executor_args(workers, scheduler), progress=bool(progress),
+                    desc=f"ch3 packings N={n}", batch=lambda p: p["seed"],
+                    label=lambda p: f"{PACKING_UNIT} N={n} seed={p['seed']} phi={p['phi']} "
+                                    f"(increment {increment:g})").raise_on_failure()
+    out = {(pt["seed"], pt["phi"]): packing_from_arrays(rec.arrays)
+           for pt, rec in zip(points, res.records)}
     for seed in seeds:
-        pars = {phi: packing_params(n, phis, seed, increment, tol_intermediate, phi)
-                for phi in phis}
-        snaps = None
-        if st is not None:
-            recs = {phi: st.load(PACKING_UNIT, pars[phi]) for phi in phis}
-            if all(r is not None for r in recs.values()):
-                snaps = {phi: packing_from_arrays(r.arrays) for phi, r in recs.items()}
-                st.loaded += len(phis)
-        if snaps is None and st is not None and prep_relaxer(tol_intermediate) == "fire":
-            snaps = _legacy_packings(n, phis, seed, increment, tol_intermediate)
-            if snaps is not None:
-                _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps,
-                                adopted="ch3_packings (former cache)")
-        if snaps is None:
-            if not compute_enabled():
-                raise _not_computed(f"{PACKING_UNIT} N={n} seed={seed} phis={list(phis)} "
-                                    f"(increment {increment:g})")
-            t0, c0 = time.perf_counter(), time.process_time()
-            snaps = prepare(n, phis, free, seed=seed, increment=increment, tol=F_TH,
-                            tol_intermediate=tol_intermediate,
-                            relaxer=prep_relaxer(tol_intermediate))
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            if st is not None:
-                _store_packings(st, n, phis, seed, increment, tol_intermediate, snaps,
-                                wall=wall, cpu=cpu)
-        _check_force_balanced(snaps, n, seed)
-        for phi in phis:
-            out[(seed, phi)] = snaps[phi]
+        _check_force_balanced({phi: out[(seed, phi)] for phi in phis}, n, seed)
     return out
 
 
@@ -345,177 +274,58 @@ def _sample_status(rec: dict) -> dict:
     return st
 
 
+def sample_unit(params: dict, packing: Packing):
+    """Sweep unit: :func:`analyse` of the frictionless FB ``packing`` at ``params["kt"]`` with
+    the options ``params["opts"]`` (:func:`sample_params`); the arrays and their status."""
+    rec = analyse(packing, params["kt"], **params["opts"])
+    return UnitResult(rec, status=_sample_status(rec))
+
+
 def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
-        tol_intermediate: float | None = 1e-10, cache: bool = True, progress: bool = False,
-        **opts) -> dict:
+        tol_intermediate: float | None = 1e-10, store=None, workers: int | None = None,
+        scheduler: str | None = None, progress: bool = False, **opts) -> dict:
     """:func:`analyse` over a grid; returns ``{(phi, kt, seed): dict of arrays}``.
 
     ``opts`` are passed to :func:`analyse` (spectra, rigidity, simulate, hessian, dgamma).
-    With ``cache`` each grid point is one record ``ch3_sample`` of the result store (root
-    :func:`results_dir`; parameters :func:`sample_params`), loaded when present; packings are
-    prepared (or loaded) only if some point is missing.
+    Each grid point is one record ``ch3_sample`` of ``store`` (default
+    :class:`~thesis_repro.store.Store`; parameters :func:`sample_params`), loaded when present;
+    the missing ones are computed by :func:`sample_unit` on the executor of ``workers`` /
+    ``scheduler`` (module docstring) from the stored packings (:func:`prepare_packings`, only
+    for the samples whose record is absent).
 
     Raises
     ------
     NotComputedError
-        If a record is missing and computing is switched off (``THESIS_REPRO_NO_COMPUTE``).
+        If a record is missing and the store may not compute (``THESIS_REPRO_NO_COMPUTE``).
+    RuntimeError
+        If a grid point failed (the other points are stored first).
     """
-    import time
-
-    from .store import compute_enabled
+    st = _store(store)
     phis = tuple(sorted(float(x) for x in phis))
-    st = _store() if cache else None
-    out = {}
     grid = [(phi, float(kt), seed) for phi in phis for kt in kts for seed in seeds]
-    pars = {g: sample_params(n, g[0], g[1], g[2], opts, increment, tol_intermediate, phis)
-            for g in grid}
-    missing = []
-    for g in grid:
-        rec = st.load(SAMPLE_UNIT, pars[g]) if st is not None else None
-        if rec is None and st is not None and prep_relaxer(tol_intermediate) == "fire":
-            old = _legacy_sample(n, g[0], g[1], g[2], opts, increment, tol_intermediate, phis)
-            if old is not None:
-                rec = st.save(SAMPLE_UNIT, pars[g], old,
-                              status=dict(_sample_status(old), adopted="ch3_samples (former cache)"))
-        if rec is None:
-            missing.append(g)
-        else:
-            st.loaded += 1
-            out[g] = rec.arrays
-    if missing and not compute_enabled():
-        phi, kt, seed = missing[0]
-        raise _not_computed(f"{SAMPLE_UNIT} N={n} phi={phi} kt={kt:g} seed={seed} opts={opts} "
-                            f"({len(missing)} of {len(grid)} grid points missing)")
-    if missing and _parallel_requested():
-        _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, progress,
-                      opts)
-        missing = []
-    if missing:
-        packs = prepare_packings(n, phis, sorted({g[2] for g in missing}), increment=increment,
-                                 tol_intermediate=tol_intermediate, cache=cache)
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
-            bar = tqdm(total=len(missing), desc=f"ch3 N={n}", leave=False)
-        for g in missing:
-            phi, kt, seed = g
-            t0, c0 = time.perf_counter(), time.process_time()
-            rec = analyse(packs[(seed, phi)], kt, **opts)
-            if st is not None:
-                st.save(SAMPLE_UNIT, pars[g], rec, status=_sample_status(rec),
-                        wall_time_s=time.perf_counter() - t0,
-                        cpu_time_s=time.process_time() - c0)
-                st.computed += 1
-            out[g] = rec
-            if bar is not None:
-                bar.update(1)
-        if bar is not None:
-            bar.close()
-    return {g: out[g] for g in grid}
+    points = [sample_params(n, phi, kt, seed, opts, increment, tol_intermediate, phis)
+              for phi, kt, seed in grid]
+    pack_args = dict(increment=increment, tol_intermediate=tol_intermediate, store=st,
+                     workers=workers, scheduler=scheduler, progress=progress)
+    packs = {}
+    if st.computing():
+        # packings of the samples without a record, prepared together (in parallel over seeds)
+        absent = sorted({seed for (_, _, seed), pt in zip(grid, points)
+                         if not st.paths(SAMPLE_UNIT, unit_key(SAMPLE_UNIT, pt))[1].exists()})
+        if absent:
+            packs.update(prepare_packings(n, phis, absent, **pack_args))
 
+    def packing_of(pt):
+        if (pt["seed"], pt["phi"]) not in packs:      # e.g. a corrupt record: its seed's path
+            packs.update(prepare_packings(n, phis, [pt["seed"]], **pack_args))
+        return packs[(pt["seed"], pt["phi"])]
 
-def _parallel_requested() -> bool:
-    """True when the user asked for an executor (``thesis-repro --workers N`` with N > 1 or
-    ``--scheduler``, i.e. env ``THESIS_REPRO_WORKERS`` > 1 or ``THESIS_REPRO_SCHEDULER``).
-    Without them :func:`run` stays serial in the calling process (notebooks, tests)."""
-    if os.environ.get("THESIS_REPRO_SCHEDULER"):
-        return True
-    w = os.environ.get("THESIS_REPRO_WORKERS", "").strip()
-    return bool(w) and w.isdigit() and int(w) > 1
-
-
-def seed_unit(task: dict) -> dict:
-    """One seed's share of :func:`run`, executed on a worker (local process or Dask worker).
-
-    ``task``: ``n, phis, seed, increment, tol_intermediate, opts``, ``points`` (list of
-    ``(phi, kt)`` to analyse) and optionally ``packings`` ({phi: packing arrays}) when the
-    client already holds them.  Returns ``{"packings": {phi: arrays} or None (when given),
-    "samples": [((phi, kt, seed), arrays, (wall_s, cpu_s))], "prep_wall_s": float,
-    "prep_cpu_s": float}`` (CPU: ``time.process_time`` of the worker).  The worker touches no
-    store: the client writes every record, so workers need no shared filesystem.
-    """
-    import time
-
-    from .store import packing_arrays, packing_from_arrays
-    n, phis, seed = task["n"], tuple(task["phis"]), task["seed"]
-    t0, c0 = time.perf_counter(), time.process_time()
-    if task.get("packings") is not None:
-        snaps = {phi: packing_from_arrays(a) for phi, a in task["packings"].items()}
-        made = None
-    else:
-        snaps = prepare(n, phis, ContactModel(normal="hertz"), seed=seed,
-                        increment=task["increment"], tol=F_TH,
-                        tol_intermediate=task["tol_intermediate"],
-                        relaxer=prep_relaxer(task["tol_intermediate"]))
-        made = {phi: packing_arrays(p) for phi, p in snaps.items()}
-    prep, prep_cpu = time.perf_counter() - t0, time.process_time() - c0
-    samples = []
-    for phi, kt in task["points"]:
-        t1, c1 = time.perf_counter(), time.process_time()
-        rec = analyse(snaps[phi], kt, **task["opts"])
-        samples.append(((phi, kt, seed), rec, (time.perf_counter() - t1, time.process_time() - c1)))
-    return {"packings": made, "samples": samples, "prep_wall_s": prep, "prep_cpu_s": prep_cpu}
-
-
-def _run_parallel(n, phis, missing, pars, out, st, increment, tol_intermediate, progress,
-                  opts):
-    """Missing grid points of :func:`run`, one :func:`seed_unit` per seed on the executor of
-    :mod:`thesis_repro.sweep` (local process pool or Dask); records are written here, on the
-    client, as each seed finishes, so an interrupted run keeps every finished seed."""
-    import concurrent.futures as cf
-
-    from .store import packing_from_arrays
-    from .sweep import make_executor
-    by_seed: dict = {}
-    for phi, kt, seed in missing:
-        by_seed.setdefault(seed, []).append((phi, kt))
-    tasks = []
-    for seed, points in by_seed.items():
-        packs = None
-        if st is not None:
-            recs = [st.load(PACKING_UNIT, packing_params(n, phis, seed, increment,
-                                                         tol_intermediate, phi))
-                    for phi in phis]
-            if all(r is not None for r in recs):
-                packs = {phi: dict(r.arrays) for phi, r in zip(phis, recs)}
-                # the same check as prepare_packings applies to loaded packings
-                _check_force_balanced({phi: packing_from_arrays(a) for phi, a in packs.items()},
-                                      n, seed)
-                st.loaded += len(phis)
-        tasks.append(dict(n=n, phis=phis, seed=seed, increment=increment,
-                          tol_intermediate=tol_intermediate, opts=dict(opts), points=points,
-                          packings=packs))
-    fac = make_executor()
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=len(tasks), desc=f"ch3 N={n} ({fac.kind})", unit="seed", leave=False)
-    ex = fac.new()
-    try:
-        futs = {ex.submit(seed_unit, t): t for t in tasks}
-        for fut in cf.as_completed(futs):
-            t = futs[fut]
-            res = fut.result()   # a failing seed raises here, after earlier seeds were stored
-            if res["packings"] is not None:
-                snaps = {phi: packing_from_arrays(a) for phi, a in res["packings"].items()}
-                if st is not None:
-                    _store_packings(st, n, phis, t["seed"], increment, tol_intermediate, snaps,
-                                    wall=res["prep_wall_s"], cpu=res["prep_cpu_s"])
-                _check_force_balanced(snaps, n, t["seed"])
-            for g, rec, (wall, cpu) in res["samples"]:
-                g = (float(g[0]), float(g[1]), g[2])
-                if st is not None:
-                    st.save(SAMPLE_UNIT, pars[g], rec, status=_sample_status(rec),
-                            wall_time_s=wall, cpu_time_s=cpu)
-                    st.computed += 1
-                out[g] = rec
-            if bar is not None:
-                bar.update(1)
-    finally:
-        ex.shutdown(wait=True)
-        fac.close()
-        if bar is not None:
-            bar.close()
+    res = run_sweep(sample_unit, points, name=SAMPLE_UNIT, store=st,
+                    **executor_args(workers, scheduler), progress=bool(progress),
+                    desc=f"ch3 N={n}", inputs=packing_of,
+                    label=lambda p: f"{SAMPLE_UNIT} N={n} phi={p['phi']} kt={p['kt']:g} "
+                                    f"seed={p['seed']} opts={opts}").raise_on_failure()
+    return {g: rec.arrays for g, rec in zip(grid, res.records)}
 
 
 # --- aggregation helpers ---------------------------------------------------------------------

@@ -1,16 +1,18 @@
 """AQS runs shared by the Chapter 4 / Appendix F–J chapters and validation, in the result store.
 
 Every run is an :func:`thesis_repro.aqs.run_aqs` call.  A finished run is one record of the
-result store (:class:`thesis_repro.store.Store`, root ``THESIS_REPRO_RESULTS``, default
+result store (:class:`thesis_repro.store.Store`, default root ``THESIS_REPRO_RESULTS`` or
 ``./results``): unit ``ch4_aqs`` (runs from the start packing) or ``ch4_branch`` (runs branched
 at an event), parameters = kind, N, seed, the whole :class:`~thesis_repro.aqs.AQSConfig` (and
 the branch point), arrays ``rec_<field>`` (records), ``ev<e>_<key>`` (events) and ``final_*``
-(final packing, :func:`thesis_repro.aqs.pack_state`), status ``finished``/``trials``/``events``.
-Start packings are records ``ch4_start``.  While a run is computed its resumable checkpoint is
-the file ``<root>/_checkpoints/<unit>/<key>.npz`` (an interrupted run resumes from it, bit for
-bit); it is removed once the record is written.  A checkpoint of the former layout
-``<root>/ch4/<name>.npz`` is used as the checkpoint when present (so old caches are not
-recomputed).  With ``THESIS_REPRO_NO_COMPUTE=1`` a missing record raises
+(final packing, :func:`thesis_repro.packing.packing_arrays`), status ``finished``/``trials``/
+``events``.  Start packings are records ``ch4_start``.  Every record is computed through the
+store (:meth:`~thesis_repro.store.Store.get_or_compute`, or :func:`thesis_repro.sweep.run_sweep`
+for several samples).  While a run is computed its resumable checkpoint is the file
+:meth:`Store.checkpoint_path <thesis_repro.store.Store.checkpoint_path>`
+(``<root>/_checkpoints/<unit>/<key>.npz``: an interrupted run resumes from it, bit for bit); it
+is removed once the record is written.  When the store may not compute
+(``THESIS_REPRO_NO_COMPUTE=1``) a missing record raises
 :class:`~thesis_repro.store.NotComputedError` naming the run.
 
 Branching: every run with the same start and Delta gamma_in is identical up to its first plastic
@@ -20,9 +22,6 @@ plastic coarse step); the prefix of records is the coarse run's.
 """
 from __future__ import annotations
 
-import json
-import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,34 +30,20 @@ import numpy as np
 from . import aqs
 from .aqs import config_params
 from .model import ContactModel, thesis_harmonic
+from .packing import packing_arrays, packing_from_arrays
 from .protocols import F_TH, prepare
-from .store import NotComputedError, Store, compute_enabled, unit_key
+from .store import Store, UnitResult
+from .sweep import executor_args, run_sweep
 
-__all__ = ["results_dir", "QuickSpec", "quick_spec", "start_packing", "coarse_run",
-           "coarse_runs", "run_params", "sample_unit", "branch_run", "model_for", "result_arrays", "result_from_record"]
+__all__ = ["QuickSpec", "quick_spec", "start_packing", "coarse_run", "coarse_runs",
+           "run_params", "start_unit", "run_unit", "branch_run", "model_for", "result_arrays",
+           "result_from_record"]
 
 START_UNIT, RUN_UNIT, BRANCH_UNIT = "ch4_start", "ch4_aqs", "ch4_branch"
 
 
-def results_dir() -> str:
-    """Folder for file caches of Chapter 4 helpers (``<THESIS_REPRO_RESULTS>/ch4``, created);
-    the runs themselves are store records (module docstring)."""
-    d = os.path.join(os.environ.get("THESIS_REPRO_RESULTS", "results"), "ch4")
-    os.makedirs(d, exist_ok=True)
-    return d
-
-
-def _store() -> Store:
-    return Store()
-
-
-def _legacy(name: str) -> str:
-    return os.path.join(os.environ.get("THESIS_REPRO_RESULTS", "results"), "ch4", name)
-
-
-def _not_computed(what: str, st: Store) -> NotComputedError:
-    return NotComputedError(f"{what} is not in the store {st.root} (THESIS_REPRO_NO_COMPUTE is "
-                            "set; run `thesis-repro reproduce`)")
+def _store(store) -> Store:
+    return store if store is not None else Store()
 
 
 @dataclass(frozen=True)
@@ -114,41 +99,34 @@ def start_params(kind: str, n: int, seed: int) -> dict:
                 tol_intermediate=1e-10, tol=F_TH, relax_method="fire")
 
 
-def _make_start(kind: str, n: int, seed: int):
-    """Compute the start packing of :func:`start_packing` (no store)."""
-    return prepare(n, [0.90], model_for(kind), seed=seed, increment=1e-2, tol_intermediate=1e-10,
-                   relax_method="fire")[0.9]
+def start_unit(params: dict) -> UnitResult:
+    """Store unit ``ch4_start``: the FB packing at phi = 0.90 of :func:`start_params` (prepare
+    with increment 1e-2, intermediate tol 1e-10, FIRE), its residual as status."""
+    from . import protocols
+    kind = params["kind"]
+    p = prepare(params["n"], [0.90], model_for(kind), seed=params["seed"], increment=1e-2,
+                tol_intermediate=1e-10, relax_method="fire")[0.9]
+    res = float(protocols.residual(p, model_for(kind)))
+    return UnitResult(packing_arrays(p), status=dict(converged=bool(res < F_TH), residual=res,
+                                                     tol=F_TH))
 
 
-def _save_start(st: Store, par: dict, kind: str, p, wall: float, cpu: float | None = None):
-    from .protocols import residual
-    res = float(residual(p, model_for(kind)))
-    st.save(START_UNIT, par, aqs.pack_state(p),
-            status=dict(converged=bool(res < F_TH), residual=res, tol=F_TH), wall_time_s=wall,
-            cpu_time_s=cpu)
+def _start_label(p: dict) -> str:
+    return f"{START_UNIT} kind={p['kind']} N={p['n']} seed={p['seed']}"
 
 
-def start_packing(kind: str, n: int, seed: int):
+def start_packing(kind: str, n: int, seed: int, *, store: Store | None = None):
     """FB packing at phi = 0.90 (prepare with increment 1e-2, intermediate tol 1e-10, FIRE);
-    one record ``ch4_start`` of the store."""
-    st = _store()
+    one record ``ch4_start`` of ``store`` (default :class:`~thesis_repro.store.Store`).
+
+    Raises
+    ------
+    NotComputedError
+        If the record is missing and the store may not compute.
+    """
     par = start_params(kind, n, seed)
-    rec = st.load(START_UNIT, par)
-    if rec is not None:
-        return aqs.unpack_state(rec.arrays)
-    old = _legacy(f"start_{kind}_N{n}_s{seed}.npz")
-    t0, c0 = time.perf_counter(), time.process_time()
-    adopted = os.path.exists(old)
-    if adopted:                                   # former cache layout: adopt it
-        with np.load(old, allow_pickle=False) as d:
-            p = aqs.unpack_state(d)
-    elif not compute_enabled():
-        raise _not_computed(f"{START_UNIT} kind={kind} N={n} seed={seed}", st)
-    else:
-        p = _make_start(kind, n, seed)
-    _save_start(st, par, kind, p, time.perf_counter() - t0,
-                None if adopted else time.process_time() - c0)
-    return p
+    rec = _store(store).get_or_compute(START_UNIT, par, start_unit, label=_start_label(par))
+    return packing_from_arrays(rec.arrays)
 
 
 def result_arrays(r: aqs.AQSResult) -> dict:
@@ -157,7 +135,7 @@ def result_arrays(r: aqs.AQSResult) -> dict:
     for e, ev in enumerate(r.events):
         for k, v in ev.items():
             arrays[f"ev{e}_{k}"] = np.asarray(v)
-    arrays.update(aqs.pack_state(r.packing, "final_"))
+    arrays.update(packing_arrays(r.packing, "final_"))
     return arrays
 
 
@@ -170,56 +148,57 @@ def result_from_record(rec) -> aqs.AQSResult:
     for e in range(int(sc["n_events"])):
         pre = f"ev{e}_"
         events.append({k[len(pre):]: np.array(v) for k, v in a.items() if k.startswith(pre)})
-    return aqs.AQSResult(records, events, aqs.unpack_state(a, "final_"),
+    return aqs.AQSResult(records, events, packing_from_arrays(a, "final_"),
                          aqs.AQSConfig(**sc["config"]), bool(sc["finished"]), int(sc["trials"]),
                          {"store_key": rec.key})
 
 
-def _stored_run(unit: str, par: dict, legacy_name: str, start, model, cfg) -> aqs.AQSResult:
-    """Load the record of a run or compute it (resumable checkpoint in the store folder)."""
-    st = _store()
-    rec = st.load(unit, par)
+def run_unit(params: dict, inputs: dict) -> UnitResult:
+    """Store unit ``ch4_aqs`` / ``ch4_branch``: one :func:`thesis_repro.aqs.run_aqs` call.
+
+    ``params`` are the record's parameters (:func:`run_params`); ``inputs`` holds what is not a
+    parameter: ``config`` (the :class:`~thesis_repro.aqs.AQSConfig`), ``start`` (the start
+    Packing, or a function of no argument that gives it: called only when there is no
+    checkpoint to resume) and ``checkpoint`` (path of the resumable checkpoint, or None on a
+    remote worker).
+    """
+    ck = inputs.get("checkpoint")
+    start = None
+    if ck is None or not Path(ck).exists():
+        start = inputs["start"]() if callable(inputs["start"]) else inputs["start"]
+    r = aqs.run_aqs(start, model_for(params["kind"]), inputs["config"], checkpoint=ck)
+    return UnitResult(result_arrays(r),
+                      scalars=dict(config=config_params(r.config), finished=r.finished,
+                                   trials=r.trials, n_events=len(r.events)),
+                      status=dict(converged=bool(r.finished), finished=bool(r.finished),
+                                  trials=r.trials, events=len(r.events)))
+
+
+def _run_label(unit: str, par: dict) -> str:
+    import json
+
+    from .store import canonical
+    return f"{unit} {json.dumps(canonical(par), sort_keys=True)}"
+
+
+def _stored_run(st: Store, unit: str, par: dict, start, cfg) -> aqs.AQSResult:
+    """The record of one run, loaded or computed with :func:`run_unit` (resumable checkpoint
+    in the store folder while it runs); ``start`` as in :func:`run_unit`."""
+    from .store import unit_key
+    rec, _ = st.lookup(unit, par)
     if rec is not None:
         st.loaded += 1
-        return result_from_record(rec)
-    if not compute_enabled():
-        raise _not_computed(f"{unit} {json.dumps(par, sort_keys=True, default=str)}", st)
-    key = unit_key(unit, par)
-    ck = _checkpoint_path(st, unit, par)
-    old = _legacy(legacy_name + ".npz")
-    use = str(ck) if (ck.exists() or not os.path.exists(old)) else old
-    t0, c0 = time.perf_counter(), time.process_time()
-    try:
-        r = aqs.run_aqs(start() if not os.path.exists(use) else None, model, cfg, checkpoint=use)
-    except ValueError:
-        if use == str(ck):
-            raise
-        use = str(ck)          # a former-layout checkpoint of another config: compute afresh
-        r = aqs.run_aqs(start(), model, cfg, checkpoint=use)
-    _save_run(st, unit, par, r, time.perf_counter() - t0, time.process_time() - c0, use)
-    if use == str(ck):
-        ck.unlink(missing_ok=True)
-    r.meta = {"store_key": key}
+    else:
+        ck = st.checkpoint_path(unit, par) if st.computing() else None
+        rec = st.get_or_compute(unit, par, run_unit,
+                                dict(config=cfg, start=start,
+                                     checkpoint=None if ck is None else str(ck)),
+                                label=_run_label(unit, par))
+        if ck is not None:
+            ck.unlink(missing_ok=True)
+    r = result_from_record(rec)
+    r.meta = {"store_key": unit_key(unit, par)}
     return r
-
-
-def _checkpoint_path(st: Store, unit: str, par: dict) -> Path:
-    ck = Path(st.root) / "_checkpoints" / unit / f"{unit_key(unit, par)}.npz"
-    ck.parent.mkdir(parents=True, exist_ok=True)
-    return ck
-
-
-def _save_run(st: Store, unit: str, par: dict, r: aqs.AQSResult, wall: float, cpu: float,
-              checkpoint: str):
-    """Write the record of a finished run (the same record from the serial and the parallel
-    path); ``cpu`` [s] is the CPU time of the process that computed it."""
-    st.save(unit, par, result_arrays(r),
-            scalars=dict(config=config_params(r.config), finished=r.finished, trials=r.trials,
-                         n_events=len(r.events)),
-            status=dict(converged=bool(r.finished), finished=bool(r.finished), trials=r.trials,
-                        events=len(r.events), checkpoint=os.path.relpath(checkpoint, st.root)),
-            wall_time_s=wall, cpu_time_s=cpu)
-    st.computed += 1
 
 
 def _cfg(gamma_max, dgamma_in, th, eig, criterion="thesis"):
@@ -239,144 +218,89 @@ def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
 
 
 def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
-               dgamma_in: float = 1e-4, eig: bool = False,
-               criterion: str = "thesis") -> aqs.AQSResult:
-    """AQS from the start packing (record ``ch4_aqs`` of the store).
+               dgamma_in: float = 1e-4, eig: bool = False, criterion: str = "thesis", *,
+               store: Store | None = None) -> aqs.AQSResult:
+    """AQS from the start packing (record ``ch4_aqs`` of ``store``, default
+    :class:`~thesis_repro.store.Store`).
 
     Raises
     ------
     NotComputedError
-        If the record is missing and ``THESIS_REPRO_NO_COMPUTE`` is set.
+        If the record is missing and the store may not compute.
     """
-    m = model_for(kind)
+    st = _store(store)
     par, cfg = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig, criterion)
-    name = f"aqs_{kind}_N{n}_s{seed}_g{gamma_max:g}_in{dgamma_in:g}_th{dgamma_th:g}_e{int(eig)}"
-    if criterion != "thesis":
-        name += f"_{criterion}"
-    return _stored_run(RUN_UNIT, par, name, lambda: start_packing(kind, n, seed), m, cfg)
-
-
-def sample_unit(task: dict) -> dict:
-    """One sample's AQS run of :func:`coarse_runs`, executed on a worker (local process or Dask).
-
-    ``task``: ``kind, n, seed, config`` (:class:`~thesis_repro.aqs.AQSConfig`), ``start``
-    (packing arrays of the stored start record, or None: prepared here) and ``checkpoint``
-    (path of the run's resumable checkpoint, or None on a remote worker).  The worker touches
-    no store; it returns the start arrays it made (or None), the run's record arrays and its
-    wall / CPU times [s] (CPU: :func:`time.process_time` of the worker process).
-    """
-    t0, c0 = time.perf_counter(), time.process_time()
-    made = None
-    if task["start"] is None:
-        p = _make_start(task["kind"], task["n"], task["seed"])
-        made = aqs.pack_state(p)
-    else:
-        p = aqs.unpack_state(task["start"])
-    t1, c1 = time.perf_counter(), time.process_time()
-    ck = task.get("checkpoint")
-    r = aqs.run_aqs(p if not (ck and os.path.exists(ck)) else None, model_for(task["kind"]),
-                    task["config"], checkpoint=ck)
-    return dict(start=made, start_wall=t1 - t0, start_cpu=c1 - c0, result=r,
-                wall=time.perf_counter() - t1, cpu=time.process_time() - c1)
+    return _stored_run(st, RUN_UNIT, par, lambda: start_packing(kind, n, seed, store=st), cfg)
 
 
 def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1e-4,
                 dgamma_in: float = 1e-4, eig: bool = False, *, criterion: str = "thesis",
-                workers: int | None = None, scheduler: str | None = None,
-                progress: bool = False) -> dict:
+                store: Store | None = None, workers: int | None = None,
+                scheduler: str | None = None, progress: bool = False) -> dict:
     """:func:`coarse_run` for every sample of ``seeds``: ``{seed: AQSResult}``.
 
-    Stored samples are loaded; the missing ones run on the executor of
-    :mod:`thesis_repro.sweep` (one sample per worker: a local process pool, or a Dask cluster
-    with ``scheduler``) when ``workers`` > 1 or ``scheduler`` is given, or the environment asks
-    for one (``thesis-repro --workers N`` / ``--scheduler``, as :func:`thesis_repro.ch3.run`);
-    serially in this process otherwise.  The client writes every record (start packing and run,
-    the same records as the serial path) as each sample finishes, so an interrupted sweep keeps
-    every finished sample; on a local pool each run also checkpoints to the store folder and
-    resumes from it.  The arithmetic is the serial one in another process: the records are bit
-    for bit those of the serial run (tests/test_ch4_parallel.py).  ``criterion`` selects the
-    plastic criterion (default the thesis's; "rearrangement" is the opt-in one of
-    :mod:`thesis_repro.aqs`, a separate record).
+    Stored samples are loaded; the missing ones are computed by
+    :func:`thesis_repro.sweep.run_sweep` (one sample per unit): serially in this process, or on
+    a local process pool / Dask cluster when ``workers`` > 1 or ``scheduler`` is given, or the
+    settings ask for one (:func:`thesis_repro.sweep.executor_args`).  Their start packings are
+    records too, computed first (in parallel over the samples).  The calling process writes
+    every record as each sample finishes, so an interrupted sweep keeps every finished sample;
+    on a local pool each run also checkpoints to the store folder and resumes from it.  The
+    arithmetic is the serial one in another process: the records are bit for bit those of the
+    serial run (tests/test_ch4_parallel.py).  ``criterion`` selects the plastic criterion
+    (default the thesis's; "rearrangement" is the opt-in one of :mod:`thesis_repro.aqs`, a
+    separate record).
 
     Raises
     ------
     NotComputedError
-        If a record is missing and ``THESIS_REPRO_NO_COMPUTE`` is set.
+        If a record is missing and the store may not compute.
+    RuntimeError
+        If a sample failed (the other samples are stored first).
     """
-    import concurrent.futures as cf
-
-    from .ch3 import _parallel_requested
-    from .sweep import make_executor
+    from .store import unit_key
+    st = _store(store)
     seeds = [int(s) for s in seeds]
-    st = _store()
-    out, missing = {}, []
-    for seed in seeds:
-        par, _ = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig, criterion)
-        rec = st.load(RUN_UNIT, par)
-        if rec is not None:
-            st.loaded += 1
-            out[seed] = result_from_record(rec)
-        else:
-            missing.append(seed)
-    if missing and not compute_enabled():
-        raise _not_computed(f"{RUN_UNIT} kind={kind} N={n} seeds={missing} gamma_max="
-                            f"{gamma_max:g} Delta gamma_Th={dgamma_th:g}", st)
-    parallel = (scheduler is not None or (workers is not None and workers > 1)
-                or (workers is None and _parallel_requested()))
-    if missing and not parallel:
-        for seed in missing:
-            out[seed] = coarse_run(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig,
-                                   criterion)
-        missing = []
-    if missing:
-        fac = make_executor(workers, scheduler)
-        local = not fac.scheduler
-        tasks = {}
-        for seed in missing:
-            par, cfg = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig, criterion)
-            srec = st.load(START_UNIT, start_params(kind, n, seed))
-            tasks[seed] = (par, dict(kind=kind, n=int(n), seed=seed, config=cfg,
-                                     start=None if srec is None else dict(srec.arrays),
-                                     checkpoint=str(_checkpoint_path(st, RUN_UNIT, par))
-                                     if local else None))
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
-            bar = tqdm(total=len(tasks), desc=f"ch4 N={n} ({fac.kind})", unit="sample",
-                       leave=False)
-        ex = fac.new()
-        try:
-            futs = {ex.submit(sample_unit, t): seed for seed, (_, t) in tasks.items()}
-            for fut in cf.as_completed(futs):
-                seed = futs[fut]
-                par, t = tasks[seed]
-                res = fut.result()   # a failing sample raises here, after earlier ones were stored
-                if res["start"] is not None:
-                    _save_start(st, start_params(kind, n, seed), kind,
-                                aqs.unpack_state(res["start"]), res["start_wall"],
-                                res["start_cpu"])
-                r = res["result"]
-                ck = t["checkpoint"] or str(_checkpoint_path(st, RUN_UNIT, par))
-                _save_run(st, RUN_UNIT, par, r, res["wall"], res["cpu"], ck)
-                if t["checkpoint"]:
-                    Path(t["checkpoint"]).unlink(missing_ok=True)
-                r.meta = {"store_key": unit_key(RUN_UNIT, par)}
-                out[seed] = r
-                if bar is not None:
-                    bar.update(1)
-        finally:
-            ex.shutdown(wait=True)
-            fac.close()
-            if bar is not None:
-                bar.close()
-    return {seed: out[seed] for seed in seeds}
+    ex = executor_args(workers, scheduler)
+    local = ex["scheduler"] is None
+    runs = {s: run_params(kind, n, s, gamma_max, dgamma_th, dgamma_in, eig, criterion)
+            for s in seeds}
+    starts = {}
+    if st.computing():
+        absent = [s for s in seeds
+                  if not st.paths(RUN_UNIT, unit_key(RUN_UNIT, runs[s][0]))[1].exists()]
+        pts = [start_params(kind, n, s) for s in absent]
+        res = run_sweep(start_unit, pts, name=START_UNIT, store=st, **ex, progress=False,
+                        label=_start_label).raise_on_failure()
+        starts = {p["seed"]: rec for p, rec in zip(pts, res.records)}
+
+    def inputs(par):
+        s = par["seed"]
+        ck = st.checkpoint_path(RUN_UNIT, par) if local else None
+        start = (packing_from_arrays(starts[s].arrays) if s in starts
+                 else start_packing(kind, n, s, store=st))
+        return dict(config=runs[s][1], start=start, checkpoint=None if ck is None else str(ck))
+
+    res = run_sweep(run_unit, [runs[s][0] for s in seeds], name=RUN_UNIT, store=st, **ex,
+                    progress=bool(progress), desc=f"ch4 N={n}", inputs=inputs,
+                    label=lambda p: f"{RUN_UNIT} kind={kind} N={n} seed={p['seed']} "
+                                    f"gamma_max={gamma_max:g} Delta gamma_Th={dgamma_th:g}")
+    for s, rec in zip(seeds, res.records):
+        if rec is not None and local:
+            st.checkpoint_path(RUN_UNIT, runs[s][0]).unlink(missing_ok=True)
+    res.raise_on_failure()
+    out = {}
+    for s, rec in zip(seeds, res.records):
+        out[s] = result_from_record(rec)
+        out[s].meta = {"store_key": rec.key}
+    return out
 
 
 def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
                coarse: aqs.AQSResult, dgamma_in: float = 1e-4, eig: bool = False,
-               criterion: str = "thesis"):
+               criterion: str = "thesis", *, store: Store | None = None):
     """Run with a finer Delta gamma_Th started at the coarse run's first gamma_c- state
-    (record ``ch4_branch`` of the store).
+    (record ``ch4_branch`` of ``store``, default :class:`~thesis_repro.store.Store`).
 
     Returns
     -------
@@ -394,14 +318,11 @@ def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
         raise ValueError("the coarse run has no plastic event to branch from")
     ev = coarse.events[0]
     g0 = float(ev["scalars"][0])
-    m = model_for(kind)
     cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig, criterion)
-    name = (f"branch_{kind}_N{n}_s{seed}_at{g0:.6f}_g{gamma_max:g}_in{dgamma_in:g}"
-            f"_th{dgamma_th:g}_e{int(eig)}" + ("" if criterion == "thesis" else f"_{criterion}"))
     par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
                start=start_params(kind, n, seed), branch_from=config_params(coarse.config),
                at=round(g0, 12))
-    r = _stored_run(BRANCH_UNIT, par, name, lambda: aqs.unpack_state(ev, "minus_"), m, cfg)
+    r = _stored_run(_store(store), BRANCH_UNIT, par, packing_from_arrays(ev, "minus_"), cfg)
     k = int(np.flatnonzero(np.isclose(coarse.records["gamma"], g0, rtol=0, atol=1e-12))[0])
     # the branch's first record is the gamma_c- state itself (without its previous-state fields)
     rec = {f: np.concatenate([coarse.records[f][:k + 1], r.records[f][1:]]) for f in r.records}

@@ -185,3 +185,58 @@ def new_packing(n: int, phi: float, *, seed=None, rng: np.random.Generator | Non
     mass = diam**2
     inertia = mass * diam**2 / 8.0
     return Packing(q, np.zeros((n, 3)), diam, mass, inertia, L, 0.0, Contacts(skin))
+
+
+# --------------------------------------------------------------------------------------------
+# a Packing as a dict of arrays (store records, checkpoints, AQS events, GSD logs)
+# --------------------------------------------------------------------------------------------
+def packing_arrays(p: Packing, prefix: str = "") -> dict:
+    """Arrays that restore a :class:`Packing` exactly, its neighbour list included.
+
+    Keys (each with ``prefix``): ``q`` (N, 3) [d], ``v`` (N, 3) [d/t0], ``diam``, ``mass``,
+    ``inertia``; the neighbour list ``pi, pj`` (pairs), ``xi`` (tangential histories xi_T [d]),
+    ``touch``, ``qref`` (positions at the last rebuild; (0, 2) when none) and ``scal`` =
+    [L, gamma, skin, gamma at the last rebuild, L at the last rebuild (NaN when none), number of
+    rebuilds, skin of the last rebuild].  With the reference state restored, the skin test of
+    the restored packing takes the decisions the original would have taken, so a run continued
+    from these arrays is bit for bit the uninterrupted run.
+    """
+    c = p.contacts
+    return {prefix + "q": p.q, prefix + "v": p.v, prefix + "diam": p.diam,
+            prefix + "mass": p.mass, prefix + "inertia": p.inertia,
+            prefix + "scal": np.array([p.L, p.gamma, c.skin, c.gref,
+                                       np.nan if c.Lref is None else c.Lref, c.nbuild,
+                                       c._skin_used]),
+            prefix + "pi": c.pi, prefix + "pj": c.pj, prefix + "xi": c.xi,
+            prefix + "touch": c.touch,
+            prefix + "qref": np.zeros((0, 2)) if c.qref is None else c.qref}
+
+
+def packing_from_arrays(arrays, prefix: str = "") -> Packing:
+    """Inverse of :func:`packing_arrays`.
+
+    Also reads the shorter layout without the neighbour-list reference (keys ``L``, ``gamma``,
+    ``skin`` instead of ``scal``, no ``qref``), in which Chapter 3's packing records are stored
+    in existing result stores: the pairs and tangential histories are restored and the list is
+    rebuilt at its first use, keeping the histories of the touching pairs.
+    """
+    a = {k[len(prefix):]: arrays[k] for k in arrays if k.startswith(prefix)}
+    full = "scal" in a
+    s = a["scal"] if full else None
+    c = Contacts(float(s[2]) if full else float(a["skin"]))
+    c.pi = np.array(a["pi"], np.int64)
+    c.pj = np.array(a["pj"], np.int64)
+    c.xi = np.array(a["xi"], np.float64).reshape(-1, 2)
+    c.touch = np.array(a["touch"], np.uint8)
+    if full:
+        qref = np.array(a["qref"], np.float64)
+        c.qref = qref if qref.shape[0] else None
+        c.gref = float(s[3])
+        c.Lref = None if np.isnan(s[4]) else float(s[4])
+        c.nbuild = int(s[5])
+        c._skin_used = float(s[6])
+        L, gamma = float(s[0]), float(s[1])
+    else:
+        L, gamma = float(a["L"]), float(a["gamma"])
+    return Packing(np.array(a["q"]), np.array(a["v"]), np.array(a["diam"]), np.array(a["mass"]),
+                   np.array(a["inertia"]), L, gamma, c)

@@ -47,14 +47,13 @@ and the arrays listed are in it with the recorded dtype and shape.  Anything els
 :meth:`Store.get_or_compute` recomputes it, and with computing switched off it is refused
 (:class:`NotComputedError` naming the record and why) — never used.
 
-Records of the previous schema ``thesis_repro.store/1`` (written before the sidecar values were
-hashed) stay readable: they pass every check above except the one they cannot have, and at
-their first read the sidecar is rewritten atomically with schema /2 and its ``meta_sha256``
-(the values as they are then are adopted; an edit made *before* that read cannot be detected,
-only the arrays' checksum was recorded).  On a read-only store they are served unchanged.
+A sidecar of any other schema (e.g. ``thesis_repro.store/1``, written before the sidecar values
+were hashed) is not a valid record: it is recomputed like a corrupt one (docs/store.md says
+which stores stay readable).
 
-Writes are atomic: the ``.npz`` is written to a temporary file in the same folder, flushed,
-fsync'ed and moved into place with ``os.replace``; then the sidecar likewise.  The sidecar is
+Writes are atomic (:mod:`thesis_repro.atomic`): the ``.npz`` is written to a temporary file in
+the same folder, flushed, fsync'ed and moved into place with ``os.replace``; then the sidecar
+likewise.  The sidecar is
 the commit point: a writer killed at any moment leaves either no sidecar (no record), the old
 sidecar whose checksum no longer matches the new ``.npz`` (corrupt -> recomputed), or a complete
 record.  Stray ``.tmp-*`` files are ignored and removed by :meth:`Store.clean`.
@@ -69,11 +68,12 @@ Reading without the package::
     meta = json.load(open("results/ch3_dos/<key>.json"))
     arrays = np.load("results/ch3_dos/<key>.npz", allow_pickle=False)
 
-Environment
------------
-``THESIS_REPRO_RESULTS``  default root (``./results``).
+Settings (:mod:`thesis_repro.settings`)
+---------------------------------------
+``THESIS_REPRO_RESULTS``  default root (``./results``), :func:`default_root`.
 ``THESIS_REPRO_NO_COMPUTE=1``  :meth:`Store.get_or_compute` raises :class:`NotComputedError`
-instead of computing (``thesis-repro figures`` regenerates figures from stored results only).
+instead of computing (``thesis-repro figures`` regenerates figures from stored results only);
+``Store(compute=False)`` does the same for one store.
 """
 from __future__ import annotations
 
@@ -83,11 +83,9 @@ import hashlib
 import io
 import json
 import math
-import os
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -95,8 +93,11 @@ from pathlib import Path
 
 import numpy as np
 
+from . import settings
+from .atomic import write_bytes as _atomic_write_bytes
+from .packing import packing_arrays, packing_from_arrays
+
 SCHEMA = "thesis_repro.store/2"
-LEGACY_SCHEMAS = ("thesis_repro.store/1",)      # read, re-hashed to SCHEMA at the first read
 KEY_LENGTH = 24
 _NAME_OK = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.")
 
@@ -277,22 +278,6 @@ def _sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _atomic_write_bytes(path: Path, data: bytes):
-    fd, tmp = tempfile.mkstemp(prefix=f".tmp-{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def meta_digest(meta: dict) -> str:
     """SHA-256 of the sidecar's values without ``meta_sha256`` (module docstring)."""
     body = {k: v for k, v in meta.items() if k != "meta_sha256"}
@@ -301,13 +286,15 @@ def meta_digest(meta: dict) -> str:
 
 
 def default_root() -> Path:
-    """``THESIS_REPRO_RESULTS`` or ``./results``."""
-    return Path(os.environ.get("THESIS_REPRO_RESULTS", "results"))
+    """The store root when none is given: ``THESIS_REPRO_RESULTS`` or ``./results``
+    (:func:`thesis_repro.settings.results_root`)."""
+    return settings.results_root()
 
 
 def compute_enabled() -> bool:
-    """False when ``THESIS_REPRO_NO_COMPUTE`` is set to a true value (1, yes, true)."""
-    return os.environ.get("THESIS_REPRO_NO_COMPUTE", "").strip().lower() not in ("1", "yes", "true")
+    """False when ``THESIS_REPRO_NO_COMPUTE`` is 1, yes or true
+    (:func:`thesis_repro.settings.compute_enabled`)."""
+    return settings.compute_enabled()
 
 
 class Store:
@@ -318,15 +305,31 @@ class Store:
     root : path, optional
         Folder of the store; default :func:`default_root` (``THESIS_REPRO_RESULTS`` or
         ``./results``).  Created on first write.
+    compute : bool, optional
+        Whether :meth:`get_or_compute` and the sweeps may compute a missing unit; default
+        :func:`compute_enabled` (``THESIS_REPRO_NO_COMPUTE`` unset), asked at each call.
     """
 
-    def __init__(self, root=None):
+    def __init__(self, root=None, *, compute: bool | None = None):
         self.root = Path(root) if root is not None else default_root()
+        self.compute = compute
         self.computed = 0     # units computed by get_or_compute in this process
         self.loaded = 0       # units served from disk
 
     def __repr__(self):
         return f"Store({str(self.root)!r})"
+
+    def computing(self) -> bool:
+        """May a missing unit be computed?  (``compute`` if given, else :func:`compute_enabled`.)"""
+        return compute_enabled() if self.compute is None else bool(self.compute)
+
+    def checkpoint_path(self, name: str, params: dict) -> Path:
+        """Where a long unit keeps its resumable checkpoint while it is computed:
+        ``<root>/_checkpoints/<name>/<key>.npz`` (folder created).  The unit removes it once
+        its record is written; it is not a record."""
+        path = self.root / "_checkpoints" / check_name(name) / f"{unit_key(name, params)}.npz"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return path
 
     # paths ----------------------------------------------------------------------------------
     def paths(self, name: str, key: str) -> tuple[Path, Path]:
@@ -404,17 +407,16 @@ class Store:
             meta = json.loads(js.read_text())
         except (OSError, ValueError) as exc:
             return False, f"sidecar unreadable ({exc.__class__.__name__})", None
-        if not isinstance(meta, dict) or meta.get("schema") not in (SCHEMA, *LEGACY_SCHEMAS):
-            return False, f"schema is not {SCHEMA!r}", None
-        legacy = meta["schema"] != SCHEMA
-        if not legacy:
-            if "meta_sha256" not in meta:
-                return False, "sidecar lacks 'meta_sha256'", None
-            try:
-                if meta_digest(meta) != meta["meta_sha256"]:
-                    return False, "sidecar values checksum mismatch (a value was edited)", None
-            except (TypeError, ValueError):
-                return False, "sidecar values not JSON-canonical", None
+        if not isinstance(meta, dict) or meta.get("schema") != SCHEMA:
+            got = meta.get("schema") if isinstance(meta, dict) else None
+            return False, f"schema {got!r} is not {SCHEMA!r}", None
+        if "meta_sha256" not in meta:
+            return False, "sidecar lacks 'meta_sha256'", None
+        try:
+            if meta_digest(meta) != meta["meta_sha256"]:
+                return False, "sidecar values checksum mismatch (a value was edited)", None
+        except (TypeError, ValueError):
+            return False, "sidecar values not JSON-canonical", None
         for fld in ("name", "key", "params", "arrays", "npz_sha256"):
             if fld not in meta:
                 return False, f"sidecar lacks {fld!r}", None
@@ -431,8 +433,6 @@ class Store:
             return False, f"arrays unreadable ({exc})", None
         if hashlib.sha256(data).hexdigest() != meta["npz_sha256"]:
             return False, "arrays checksum mismatch", None
-        if legacy:
-            meta = self._rehash(js, meta)
         if not load_arrays:
             return True, "ok", None
         try:
@@ -447,19 +447,6 @@ class Store:
             if arrays[k].dtype.str != s.get("dtype") or list(arrays[k].shape) != s.get("shape"):
                 return False, f"array {k!r} dtype/shape differ from the sidecar", None
         return True, "ok", Record(name, key, meta["params"], arrays, meta)
-
-    @staticmethod
-    def _rehash(js: Path, meta: dict) -> dict:
-        """Upgrade a verified legacy sidecar to SCHEMA with its meta_sha256 (module docstring);
-        on a read-only store the legacy sidecar is served as it is."""
-        new = {**meta, "schema": SCHEMA}
-        new["meta_sha256"] = meta_digest(new)
-        try:
-            _atomic_write_bytes(js, json.dumps(new, indent=1, sort_keys=True,
-                                               allow_nan=False).encode())
-        except OSError:
-            return meta
-        return new
 
     def lookup(self, name: str, params: dict) -> tuple[Record | None, str]:
         """``(record, "ok")``, ``(None, "missing")`` or ``(None, reason)`` for a corrupt one."""
@@ -482,28 +469,31 @@ class Store:
         """True if a valid record exists (checksum verified)."""
         return self.verify(name, unit_key(name, params))[0]
 
-    def get_or_compute(self, name: str, params: dict, fn, *args, **kwargs) -> Record:
+    def get_or_compute(self, name: str, params: dict, fn, *args, label: str | None = None,
+                       **kwargs) -> Record:
         """Load the record of ``(name, params)`` or compute it with ``fn(params, *args, **kw)``.
 
         ``fn`` returns a :class:`UnitResult`, a dict of arrays, or ``(arrays, scalars[,
-        status])``; its wall time is recorded.  A corrupt record is recomputed.
+        status])``; its wall and CPU times are recorded.  A corrupt record is recomputed.
+        ``label`` names the unit in the error message (default: name and parameters).
 
         Raises
         ------
         NotComputedError
-            If the record is missing and ``THESIS_REPRO_NO_COMPUTE`` is set.
+            If the record is missing (or corrupt) and computing is off (:meth:`computing`).
         """
         rec, reason = self.lookup(name, params)
         if rec is not None:
             self.loaded += 1
             return rec
-        if not compute_enabled():
+        if not self.computing():
             if reason != "missing":
                 raise NotComputedError(
                     f"record {name}/{unit_key(name, params)} of the store {self.root} is corrupt "
                     f"({reason}) and is not used (THESIS_REPRO_NO_COMPUTE is set; run "
                     "`thesis-repro reproduce` to recompute it)")
-            raise NotComputedError(f"{name} {canonical(params)} is not in the store {self.root} "
+            what = label or f"{name} {json.dumps(canonical(params), sort_keys=True)}"
+            raise NotComputedError(f"{what} is not in the store {self.root} "
                                    "(THESIS_REPRO_NO_COMPUTE is set; run `thesis-repro reproduce`)")
         if reason != "missing":
             warnings.warn(f"store record {name}/{unit_key(name, params)} is corrupt ({reason}): "
@@ -549,38 +539,7 @@ class Store:
         return n
 
 
-# --------------------------------------------------------------------------------------------
-# packings <-> arrays
-# --------------------------------------------------------------------------------------------
-def packing_arrays(packing, prefix: str = "") -> dict:
-    """Arrays that restore a :class:`~thesis_repro.Packing` exactly, including xi_T histories.
-
-    Keys (with ``prefix``): q, v, diam, mass, inertia, L, gamma, pi, pj, xi, touch, skin.
-    """
-    c = packing.contacts
-    return {f"{prefix}q": packing.q, f"{prefix}v": packing.v, f"{prefix}diam": packing.diam,
-            f"{prefix}mass": packing.mass, f"{prefix}inertia": packing.inertia,
-            f"{prefix}L": np.float64(packing.L), f"{prefix}gamma": np.float64(packing.gamma),
-            f"{prefix}pi": c.pi, f"{prefix}pj": c.pj, f"{prefix}xi": c.xi,
-            f"{prefix}touch": c.touch, f"{prefix}skin": np.float64(c.skin)}
-
-
-def packing_from_arrays(arrays, prefix: str = ""):
-    """Inverse of :func:`packing_arrays`; the neighbor list is rebuilt on first use, keeping the
-    stored tangential histories of the touching pairs."""
-    from .neighbors import Contacts
-    from .packing import Packing
-    a = {k[len(prefix):]: arrays[k] for k in arrays if k.startswith(prefix)}
-    c = Contacts(float(a["skin"]))
-    c.pi = np.array(a["pi"], dtype=np.int64)
-    c.pj = np.array(a["pj"], dtype=np.int64)
-    c.xi = np.array(a["xi"], dtype=np.float64).reshape(-1, 2)
-    c.touch = np.array(a["touch"], dtype=np.uint8)
-    return Packing(np.array(a["q"]), np.array(a["v"]), np.array(a["diam"]), np.array(a["mass"]),
-                   np.array(a["inertia"]), float(a["L"]), float(a["gamma"]), c)
-
-
-__all__ = ["SCHEMA", "LEGACY_SCHEMAS", "meta_digest", "Store", "Record", "UnitResult", "NotComputedError", "CorruptRecordWarning",
+__all__ = ["SCHEMA", "meta_digest", "Store", "Record", "UnitResult", "NotComputedError", "CorruptRecordWarning",
            "canonical", "unit_key", "provenance", "default_root", "compute_enabled",
            "packing_arrays", "packing_from_arrays"]
 

@@ -10,13 +10,19 @@ the results folder (a remote Dask cluster works with a local store).
 
 Executors (:func:`make_executor`):
 
-* default: a local ``ProcessPoolExecutor`` with ``workers`` processes (``THESIS_REPRO_WORKERS``
-  or ``os.cpu_count()``); ``workers=1`` runs in the calling process (no pickling, no pool);
+* default: a local ``ProcessPoolExecutor`` with ``workers`` processes (default
+  :func:`default_workers`); ``workers=1`` runs in the calling process (no pickling, no pool);
 * ``scheduler="tcp://host:8786"`` (or a scheduler JSON file, or ``"local"`` for a
   ``dask.distributed.LocalCluster`` of ``workers`` processes): a ``dask.distributed.Client``'s
-  ``concurrent.futures`` executor (``pip install thesis_repro[dask]``); ``THESIS_REPRO_SCHEDULER``
-  sets the default;
+  ``concurrent.futures`` executor (``pip install thesis_repro[dask]``); the default is
+  :func:`thesis_repro.settings.scheduler` (``THESIS_REPRO_SCHEDULER``);
 * any object with ``submit(fn, *args) -> Future`` (``concurrent.futures.Executor``).
+
+Units that share work are computed together with ``batch=``: points with the same batch key go
+to one call ``fn([params, ...])`` that returns one result per point (one compression path
+gives the packings at every phi of a sample); each result is still its own record.  Inputs that
+are not parameters (a stored start packing) travel with ``inputs=``: ``fn(params, inputs(params))``,
+evaluated by the calling process when the unit is submitted (not part of the key).
 
 Failures: an exception in one unit is reported in :attr:`SweepResult.failures` (parameters,
 exception type, message, traceback) and does not stop the others; their results are stored.  If
@@ -39,6 +45,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import itertools
+import json
 import os
 import sys
 import time
@@ -49,8 +56,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .store import (CorruptRecordWarning, Store, UnitResult, as_unit_result, canonical,
-                    compute_enabled, unit_key)
+from . import settings
+from .store import (CorruptRecordWarning, NotComputedError, Store, UnitResult, as_unit_result,
+                    canonical, unit_key)
 
 
 # --------------------------------------------------------------------------------------------
@@ -95,17 +103,8 @@ class _InlineExecutor(cf.Executor):
 
 
 def default_workers() -> int:
-    """``THESIS_REPRO_WORKERS`` or ``os.cpu_count()``."""
-    w = os.environ.get("THESIS_REPRO_WORKERS")
-    if w:
-        try:
-            w = int(w)
-        except ValueError:
-            raise ValueError(f"THESIS_REPRO_WORKERS must be an integer >= 1, got {w!r}") from None
-        if w < 1:
-            raise ValueError(f"THESIS_REPRO_WORKERS must be an integer >= 1, got {w}")
-        return w
-    return os.cpu_count() or 1
+    """:func:`thesis_repro.settings.workers` (``THESIS_REPRO_WORKERS``) or ``os.cpu_count()``."""
+    return settings.workers() or os.cpu_count() or 1
 
 
 class ExecutorFactory:
@@ -124,8 +123,7 @@ class ExecutorFactory:
         if workers is not None and (not isinstance(workers, (int, np.integer)) or workers < 1):
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
         self.workers = int(workers) if workers is not None else default_workers()
-        self.scheduler = scheduler if scheduler is not None else (
-            os.environ.get("THESIS_REPRO_SCHEDULER") or None)
+        self.scheduler = scheduler if scheduler is not None else settings.scheduler()
         self._client = None
         self._cluster = None
 
@@ -181,6 +179,19 @@ class ExecutorFactory:
         if self._cluster is not None:
             self._cluster.close()
             self._cluster = None
+
+
+def executor_args(workers: int | None = None, scheduler: str | None = None) -> dict:
+    """``workers`` / ``scheduler`` for a study's sweep that runs serially in the calling
+    process (``workers=1``: notebooks, tests) unless ``workers`` > 1 or a ``scheduler`` is
+    given, or, when neither is given, :mod:`thesis_repro.settings` asks for one
+    (``thesis-repro --workers N`` / ``--scheduler``).  ``scheduler`` None in the result means
+    a local pool (or inline)."""
+    if workers is None and scheduler is None:
+        workers, scheduler = settings.workers(), settings.scheduler()
+    if scheduler is None and (workers is None or workers <= 1):
+        return dict(workers=1, scheduler=None)
+    return dict(workers=workers, scheduler=scheduler)
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None) -> ExecutorFactory:
@@ -239,10 +250,21 @@ class SweepResult:
         return self
 
 
-def _timed_call(fn, params):
-    """Run in the worker: (UnitResult, wall time)."""
+_NO_INPUT = object()
+
+
+def _timed_call(fn, params, extra=_NO_INPUT, batched=False):
+    """Run in the worker: (list of UnitResult, (wall, CPU) time [s] of the whole call)."""
     t0, c0 = time.perf_counter(), time.process_time()
-    res = as_unit_result(fn(params))
+    out = fn(params) if extra is _NO_INPUT else fn(params, extra)
+    if batched:
+        out = list(out)
+        if len(out) != len(params):
+            raise ValueError(f"a batched unit must return one result per point: got "
+                             f"{len(out)} for {len(params)}")
+        res = [as_unit_result(r) for r in out]
+    else:
+        res = [as_unit_result(out)]
     return res, (time.perf_counter() - t0, time.process_time() - c0)
 
 
@@ -250,25 +272,28 @@ def progress_enabled(progress=None) -> bool:
     """Progress bar on? ``None`` = auto: stderr is a terminal and ``CI`` is not set."""
     if progress is not None:
         return bool(progress)
-    return sys.stderr.isatty() and not os.environ.get("CI")
+    return sys.stderr.isatty() and not settings.in_ci()
 
 
 def run_sweep(fn, points, *, name: str, store: Store | None = None, executor=None,
               workers: int | None = None, scheduler: str | None = None, progress=None,
-              desc: str | None = None) -> SweepResult:
+              desc: str | None = None, batch=None, inputs=None, label=None) -> SweepResult:
     """Compute every point of a sweep not yet in the store, on an executor.
 
     Parameters
     ----------
     fn : callable
         Module-level unit function ``fn(params)``; returns a :class:`UnitResult`, a dict of
-        arrays or ``(arrays, scalars[, status])``.
+        arrays or ``(arrays, scalars[, status])``.  With ``batch``: ``fn([params, ...])``
+        returning a list of such results, one per point; with ``inputs`` the input (or the
+        list of inputs of the batch) is a second argument.
     points : sequence of dict
         Parameter points (:func:`grid`); include the seed.  Duplicates are computed once.
     name : str
         Unit name (store folder).
     store : Store, optional
-        Default ``Store()`` (``THESIS_REPRO_RESULTS`` or ./results).
+        Default ``Store()`` (``THESIS_REPRO_RESULTS`` or ./results).  Whether missing units may
+        be computed is :meth:`Store.computing`.
     executor : ExecutorFactory or concurrent.futures.Executor, optional
         Default ``make_executor(workers, scheduler)``.  A plain executor is used as given (not
         shut down, not rebuilt after a worker death).
@@ -276,15 +301,30 @@ def run_sweep(fn, points, *, name: str, store: Store | None = None, executor=Non
         See :class:`ExecutorFactory` (ignored if ``executor`` is given).
     progress : bool, optional
         Force the progress bar on/off; default auto (:func:`progress_enabled`).
+    batch : callable, optional
+        ``batch(params) -> hashable``: the missing points with one key are computed in one
+        call of ``fn`` (module docstring); the recorded wall / CPU times are the call's,
+        shared equally among its points.
+    inputs : callable, optional
+        ``inputs(params) -> object``: an input that is not a parameter, evaluated here when
+        the unit is submitted and passed to ``fn`` (pickled to the worker).
+    label : callable, optional
+        ``label(params) -> str`` names a unit in messages; default name and parameters.
 
     Returns
     -------
     SweepResult
+
+    Raises
+    ------
+    NotComputedError
+        If a point is missing (or corrupt) and the store may not compute.
     """
     t_start = time.perf_counter()
     store = store if store is not None else Store()
     points = [dict(p) for p in points]
     keys = [unit_key(name, p) for p in points]
+    label = label or (lambda p: f"{name} {json.dumps(canonical(p), sort_keys=True)}")
     records = {}
     cached = 0
     todo = {}
@@ -300,18 +340,24 @@ def run_sweep(fn, points, *, name: str, store: Store | None = None, executor=Non
             todo[k] = p
             if reason != "missing":
                 corrupt[k] = reason
-    if corrupt and compute_enabled():
+    if todo and not store.computing():
+        bad = "".join(f"; corrupt, not used: {name}/{k} ({r})" for k, r in corrupt.items())
+        first = [label(p) for p in list(todo.values())[:4]]
+        more = ", ..." if len(todo) > 4 else ""
+        raise NotComputedError(f"{len(todo)} of {len(set(keys))} units of {name!r} are not in "
+                               f"the store {store.root} (THESIS_REPRO_NO_COMPUTE is set; run "
+                               f"`thesis-repro reproduce`): {', '.join(first)}{more}{bad}")
+    if corrupt:
         warnings.warn(f"{len(corrupt)} corrupt store records of {name!r} are recomputed: "
                       + "; ".join(f"{name}/{k}: {r}" for k, r in corrupt.items()),
                       CorruptRecordWarning, stacklevel=2)
+    # tasks: one per missing point, or one per batch of missing points
+    tasks = {}
+    for k, p in todo.items():
+        tasks.setdefault(batch(p) if batch is not None else k, []).append(k)
+    tasks = {i: ks for i, ks in enumerate(tasks.values())}
     failures = {}
     computed = 0
-    if todo:
-        from .store import NotComputedError
-        if not compute_enabled():
-            bad = "".join(f"; corrupt, not used: {name}/{k} ({r})" for k, r in corrupt.items())
-            raise NotComputedError(f"{len(todo)} units of {name!r} are not in the store "
-                                   f"{store.root} (THESIS_REPRO_NO_COMPUTE is set){bad}")
     own = executor is None or isinstance(executor, ExecutorFactory)
     factory = executor if isinstance(executor, ExecutorFactory) else (
         make_executor(workers, scheduler) if executor is None else None)
@@ -320,87 +366,97 @@ def run_sweep(fn, points, *, name: str, store: Store | None = None, executor=Non
         from tqdm.auto import tqdm
         bar = tqdm(total=len(todo), desc=desc or name, unit="unit", file=sys.stderr)
 
-    def finish(k, fut):
+    def fail(t, error, message, tb=""):
+        for k in tasks[t]:
+            failures[k] = UnitFailure(canonical(todo[k]), k, error, message, tb)
+        if bar is not None:
+            bar.update(len(tasks[t]))
+
+    def submit(ex, t):
+        ps = [todo[k] for k in tasks[t]]
+        if batch is None:
+            args = (ps[0],) if inputs is None else (ps[0], inputs(ps[0]))
+        else:
+            args = (ps,) if inputs is None else (ps, [inputs(p) for p in ps])
+        return ex.submit(_timed_call, fn, *args, batched=batch is not None)
+
+    def finish(t, fut):
         nonlocal computed
         try:
             res, (wall, cpu) = fut.result()
         except BrokenProcessPool:
             raise
         except BaseException as exc:  # noqa: BLE001 - reported per unit
-            failures[k] = UnitFailure(canonical(todo[k]), k, type(exc).__name__, str(exc),
-                                      "".join(traceback.format_exception(exc)))
-        else:
+            fail(t, type(exc).__name__, str(exc), "".join(traceback.format_exception(exc)))
+            return
+        share = len(tasks[t])
+        for k, r in zip(tasks[t], res):
             try:
-                records[k] = store.save(name, todo[k], res.arrays, scalars=res.scalars,
-                                        status=res.status, wall_time_s=wall,
-                                        cpu_time_s=cpu)
+                records[k] = store.save(name, todo[k], r.arrays, scalars=r.scalars,
+                                        status=r.status, wall_time_s=wall / share,
+                                        cpu_time_s=cpu / share)
                 computed += 1
+                store.computed += 1
             except Exception as exc:  # noqa: BLE001 - e.g. non-storable output
                 failures[k] = UnitFailure(canonical(todo[k]), k, type(exc).__name__,
                                           f"result could not be stored: {exc}",
                                           "".join(traceback.format_exception(exc)))
-        if bar is not None:
-            bar.update(1)
+            if bar is not None:
+                bar.update(1)
 
     def run_queue(queue, ex, window):
-        """Run the queue of keys on ``ex``; returns ``(broken, rest)``: the keys in flight when a
-        worker process died and the keys not yet submitted (both empty when all ran)."""
+        """Run the queue of tasks on ``ex``; returns ``(broken, rest)``: the tasks in flight
+        when a worker process died and the tasks not yet submitted (both empty when all ran)."""
         queue = list(queue)
         inflight = {}
         while queue or inflight:
             while queue and len(inflight) < window:
-                k = queue.pop(0)
+                t = queue.pop(0)
                 try:
-                    inflight[ex.submit(_timed_call, fn, todo[k])] = k
+                    inflight[submit(ex, t)] = t
                 except BrokenProcessPool:
-                    queue.insert(0, k)
+                    queue.insert(0, t)
                     break
             if not inflight:
                 return [], queue   # pool broke before anything ran
             done, _ = cf.wait(list(inflight), return_when=cf.FIRST_COMPLETED)
             broken = []
             for fut in done:
-                k = inflight.pop(fut)
+                t = inflight.pop(fut)
                 try:
-                    finish(k, fut)
+                    finish(t, fut)
                 except BrokenProcessPool:
-                    broken.append(k)
+                    broken.append(t)
             if broken:
                 broken += [inflight.pop(f) for f in list(inflight)]
                 return broken, queue
         return [], []
 
-    if todo:
+    if tasks:
         ex = executor if not own else factory.new()
         window = factory.window() if own else (getattr(executor, "_max_workers", None) or 2)
         try:
-            pending = list(todo)
+            pending = list(tasks)
             suspects = []
             while pending:
                 broken, rest = run_queue(pending, ex, window)
                 if not broken and not rest:
                     break
-                # a worker process died: the in-flight units are suspects
+                # a worker process died: the in-flight tasks are suspects
                 if not (own and factory.rebuildable):
-                    for k in broken + rest:
-                        failures[k] = UnitFailure(canonical(todo[k]), k, "BrokenProcessPool",
-                                                  "a worker process died; unit not completed")
-                        if bar is not None:
-                            bar.update(1)
+                    for t in broken + rest:
+                        fail(t, "BrokenProcessPool", "a worker process died; unit not completed")
                     break
                 ex.shutdown(wait=False, cancel_futures=True)
                 ex = factory.new()
                 suspects += broken
                 pending = rest
             # rerun suspects one at a time to find the culprit(s)
-            for k in suspects:
-                broken, rest = run_queue([k], ex, 1)
+            for t in suspects:
+                broken, rest = run_queue([t], ex, 1)
                 if broken or rest:
-                    failures[k] = UnitFailure(canonical(todo[k]), k, "BrokenProcessPool",
-                                              "the worker process died while running this unit "
-                                              "(segfault, os._exit or out of memory)")
-                    if bar is not None:
-                        bar.update(1)
+                    fail(t, "BrokenProcessPool", "the worker process died while running this "
+                         "unit (segfault, os._exit or out of memory)")
                     ex.shutdown(wait=False, cancel_futures=True)
                     ex = factory.new()
         finally:
@@ -410,6 +466,7 @@ def run_sweep(fn, points, *, name: str, store: Store | None = None, executor=Non
                     factory.close()
             if bar is not None:
                 bar.close()
+    store.loaded += cached
     return SweepResult(records=[records.get(k) for k in keys], computed=computed, cached=cached,
                        failures=list(failures.values()),
                        wall_time_s=time.perf_counter() - t_start,
@@ -442,5 +499,5 @@ def demo_unit(params: dict) -> UnitResult:
                       status={"converged": True})
 
 
-__all__ = ["grid", "run_sweep", "make_executor", "ExecutorFactory", "SweepResult",
+__all__ = ["grid", "run_sweep", "executor_args", "make_executor", "ExecutorFactory", "SweepResult",
            "UnitFailure", "default_workers", "progress_enabled", "demo_unit"]

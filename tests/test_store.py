@@ -160,7 +160,7 @@ _WRITER = textwrap.dedent("""
         if calls[0] == stop_at:
             print("WRITING", flush=True)
             time.sleep(60)
-    S.os.fsync = fsync
+    os.fsync = fsync     # thesis_repro.atomic calls os.fsync
     st = S.Store(root)
     st.save("big", {"seed": 0}, {"a": np.full(200_000, value)}, scalars={"value": value})
     print("DONE", flush=True)
@@ -297,8 +297,9 @@ def test_packing_round_trip_restores_forces(tmp_path):
     assert np.array_equal(f1, f2) and o1["sigma_xy"] == o2["sigma_xy"]
 
 
-def _as_legacy(st, name, params):
-    """Rewrite a record's sidecar as the previous schema wrote it: /1, no meta_sha256."""
+def _as_schema_1(st, name, params):
+    """Rewrite a record's sidecar as schema /1 wrote it (before the sidecar values were
+    hashed): schema "thesis_repro.store/1", no meta_sha256."""
     js = st.paths(name, unit_key(name, params))[1]
     meta = json.loads(js.read_text())
     meta.pop("meta_sha256")
@@ -307,43 +308,20 @@ def _as_legacy(st, name, params):
     return js
 
 
-def test_legacy_record_readable_and_rehashed(tmp_path):
-    """A record of schema /1 (only the arrays hashed) is served, and at its first read its
-    sidecar is rewritten as /2 with meta_sha256, after which an edited value is detected."""
+def test_schema_1_record_is_recomputed_not_misread(tmp_path, monkeypatch):
+    """A sidecar of another schema is not served: load reports it, get_or_compute recomputes
+    it (warning naming the schema), and with computing off it is refused, never used."""
     st = Store(tmp_path)
     params = {"seed": 4}
     st.save("old", params, {"w": np.arange(4.0)}, scalars={"G": 0.25})
-    js = _as_legacy(st, "old", params)
-    rec = st.load("old", params)
-    assert rec is not None and rec.scalars["G"] == 0.25 and np.array_equal(rec["w"], np.arange(4.0))
-    meta = json.loads(js.read_text())
-    assert meta["schema"] == SCHEMA and len(meta["meta_sha256"]) == 64
-    meta["scalars"]["G"] = 0.3
-    js.write_text(json.dumps(meta))
+    _as_schema_1(st, "old", params)
     assert st.verify("old", unit_key("old", params)) == (
-        False, "sidecar values checksum mismatch (a value was edited)")
-
-
-def test_legacy_record_arrays_still_checked(tmp_path):
-    """A legacy record whose arrays changed is corrupt as before (its npz checksum)."""
-    st = Store(tmp_path)
-    st.save("old", {"seed": 5}, {"w": np.arange(4.0)})
-    js = _as_legacy(st, "old", {"seed": 5})
-    npz = js.with_suffix(".npz")
-    npz.write_bytes(npz.read_bytes()[:-1] + b"\x01")
-    assert st.verify("old", unit_key("old", {"seed": 5})) == (False, "arrays checksum mismatch")
-    assert json.loads(js.read_text())["schema"] == "thesis_repro.store/1"   # not re-hashed
-
-
-def test_legacy_record_on_read_only_store_served_unchanged(tmp_path, monkeypatch):
-    """Where the sidecar cannot be rewritten the legacy record is still served, unchanged."""
-    import thesis_repro.store as store_mod
-    st = Store(tmp_path)
-    st.save("old", {"seed": 6}, {"w": np.zeros(2)})
-    js = _as_legacy(st, "old", {"seed": 6})
-
-    def refuse(path, data):
-        raise PermissionError(13, "Permission denied")
-    monkeypatch.setattr(store_mod, "_atomic_write_bytes", refuse)
-    assert st.load("old", {"seed": 6}) is not None
-    assert json.loads(js.read_text())["schema"] == "thesis_repro.store/1"
+        False, "schema 'thesis_repro.store/1' is not 'thesis_repro.store/2'")
+    monkeypatch.setenv("THESIS_REPRO_NO_COMPUTE", "1")
+    with pytest.raises(NotComputedError, match="corrupt .*schema 'thesis_repro.store/1'"):
+        st.get_or_compute("old", params, lambda p: {"w": np.ones(4)})
+    monkeypatch.delenv("THESIS_REPRO_NO_COMPUTE")
+    with pytest.warns(CorruptRecordWarning, match="store/1"):
+        rec = st.get_or_compute("old", params, lambda p: {"w": np.ones(4)})
+    assert np.array_equal(rec["w"], np.ones(4)) and rec.meta["schema"] == SCHEMA
+    assert st.load("old", params) is not None

@@ -28,7 +28,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -37,13 +36,13 @@ from . import ch4
 from .hessian import pair_geometry
 from .integrate import evaluate_forces
 from .model import ContactModel
-from .neighbors import Contacts
-from .packing import Packing
+from .atomic import load_arrays, save_arrays
+from .packing import Packing, packing_arrays, packing_from_arrays
 from .protocols import F_TH, step_strain
 from .relaxers import METHODS, relax_to_fb
 
 __all__ = ["AQSConfig", "AQSResult", "run_aqs", "analyze_state", "RECORD_FIELDS",
-           "pack_state", "unpack_state", "is_plastic", "PLASTIC_CRITERIA", "config_params"]
+           "pack_state", "unpack_state", "DriverState", "is_plastic", "PLASTIC_CRITERIA", "config_params"]
 
 #: Allowed values of ``AQSConfig.plastic_criterion`` ("thesis" = Sec. 4.2 / SPEC §2, the default).
 PLASTIC_CRITERIA = ("thesis", "rearrangement")
@@ -191,35 +190,10 @@ def is_plastic(sigma_prev: float, sigma: float, g_prev: float, g: float, g_drop:
 
 
 # ----------------------------------------------------------------------------------------------
-def pack_state(p: Packing, prefix: str = "") -> dict:
-    """Arrays that reconstruct a Packing exactly (including its neighbor list)."""
-    c = p.contacts
-    return {prefix + "q": p.q, prefix + "v": p.v, prefix + "diam": p.diam,
-            prefix + "mass": p.mass, prefix + "inertia": p.inertia,
-            prefix + "scal": np.array([p.L, p.gamma, c.skin, c.gref,
-                                       np.nan if c.Lref is None else c.Lref, c.nbuild,
-                                       c._skin_used]),
-            prefix + "pi": c.pi, prefix + "pj": c.pj, prefix + "xi": c.xi,
-            prefix + "touch": c.touch,
-            prefix + "qref": np.zeros((0, 2)) if c.qref is None else c.qref}
-
-
-def unpack_state(d, prefix: str = "") -> Packing:
-    s = d[prefix + "scal"]
-    c = Contacts(float(s[2]))
-    c.pi = np.array(d[prefix + "pi"], np.int64)
-    c.pj = np.array(d[prefix + "pj"], np.int64)
-    c.xi = np.array(d[prefix + "xi"], float)
-    c.touch = np.array(d[prefix + "touch"], np.uint8)
-    qref = np.array(d[prefix + "qref"], float)
-    c.qref = qref if qref.shape[0] else None
-    c.gref = float(s[3])
-    c.Lref = None if np.isnan(s[4]) else float(s[4])
-    c.nbuild = int(s[5])
-    c._skin_used = float(s[6])
-    return Packing(np.array(d[prefix + "q"]), np.array(d[prefix + "v"]),
-                   np.array(d[prefix + "diam"]), np.array(d[prefix + "mass"]),
-                   np.array(d[prefix + "inertia"]), float(s[0]), float(s[1]), c)
+#: the one Packing serialiser (:func:`thesis_repro.packing.packing_arrays`), under the names
+#: the chapters use for event states (``unpack_state(event, "minus_")``)
+pack_state = packing_arrays
+unpack_state = packing_from_arrays
 
 
 def analyze_state(p: Packing, model: ContactModel, config: AQSConfig, *,
@@ -290,55 +264,139 @@ def history_resets(before: Packing, after: Packing) -> int:
     return int(np.sum((dx > 0.5 * na) & (na > 10 * disp)))
 
 
-def _atomic_savez(path, **arrays):
-    d = os.path.dirname(os.path.abspath(path)) or "."
-    os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp.npz")
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+@dataclass
+class DriverState:
+    """Everything :func:`run_aqs` needs to continue a run (what its checkpoint holds).
 
+    Attributes
+    ----------
+    packing : Packing
+        The last accepted state.
+    prev : dict
+        Its observables (:func:`analyze_state`).
+    levels : list of (float, float)
+        Backtracking stack: (step Delta gamma, strain at which the level ends); the first level
+        is (Delta gamma_in, inf).
+    trials : int
+        Trial steps so far (capped by ``AQSConfig.max_steps``).
+    prev_keys : ndarray of int64
+        Contact keys i N + j of the last accepted state.
+    records : dict of str -> list of float
+        One value per accepted state for each of RECORD_FIELDS.
+    events : list of dict
+        Plastic events (:func:`_event_record`).
+    config : AQSConfig
+    """
 
-def _save(path, st):
-    arrays = dict(pack_state(st["packing"], "cur_"))
-    arrays["prev_obs"] = np.array(json.dumps(st["prev"]))
-    arrays["levels"] = np.array(st["levels"], float).reshape(-1, 2)
-    arrays["counters"] = np.array([st["trials"]], np.int64)
-    arrays["prev_keys"] = st["prev_keys"]
-    for k in RECORD_FIELDS:
-        arrays["rec_" + k] = np.array(st["records"][k], float)
-    arrays["n_events"] = np.array(len(st["events"]))
-    for e, ev in enumerate(st["events"]):
-        for k, v in ev.items():
-            arrays[f"ev{e}_{k}"] = v
-    arrays["config"] = np.array(json.dumps(asdict(st["config"])))
-    _atomic_savez(path, **arrays)
+    packing: Packing
+    prev: dict
+    levels: list
+    trials: int
+    prev_keys: np.ndarray
+    records: dict
+    events: list
+    config: AQSConfig
 
+    @classmethod
+    def start(cls, packing: Packing, model: ContactModel, config: AQSConfig) -> "DriverState":
+        """State at the start packing: its observables are the first record."""
+        p = packing.copy()
+        ob = analyze_state(p, model, config)
+        row = dict(ob, gamma=p.gamma, dgamma=np.nan, g_sim=np.nan, sigma_th=np.nan,
+                   contacts=len(ch4.contact_keys(p)), created=0, broken=0, affine_broken=0,
+                   reset=0, relax_iters=0, event=0)
+        rec = {k: [float(row[k])] for k in RECORD_FIELDS}
+        return cls(p, ob, [(config.dgamma_in, math.inf)], 0, ch4.contact_keys(p), rec, [],
+                   config)
 
-def _load(path):
-    with np.load(path, allow_pickle=False) as d:
-        st = dict(packing=unpack_state(d, "cur_"),
-                  prev=json.loads(str(d["prev_obs"])),
-                  levels=[tuple(x) for x in d["levels"]],
-                  trials=int(d["counters"][0]),
-                  prev_keys=np.array(d["prev_keys"], np.int64),
-                  records={k: list(d["rec_" + k]) for k in RECORD_FIELDS},
-                  config=AQSConfig(**json.loads(str(d["config"]))))
+    def to_arrays(self) -> dict:
+        """The checkpoint's arrays (keys ``cur_*`` packing, ``prev_obs``, ``levels``,
+        ``counters``, ``prev_keys``, ``rec_<field>``, ``n_events``, ``ev<e>_<key>``,
+        ``config``)."""
+        arrays = dict(packing_arrays(self.packing, "cur_"))
+        arrays["prev_obs"] = np.array(json.dumps(self.prev))
+        arrays["levels"] = np.array(self.levels, float).reshape(-1, 2)
+        arrays["counters"] = np.array([self.trials], np.int64)
+        arrays["prev_keys"] = self.prev_keys
+        for k in RECORD_FIELDS:
+            arrays["rec_" + k] = np.array(self.records[k], float)
+        arrays["n_events"] = np.array(len(self.events))
+        for e, ev in enumerate(self.events):
+            for k, v in ev.items():
+                arrays[f"ev{e}_{k}"] = v
+        arrays["config"] = np.array(json.dumps(asdict(self.config)))
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, d: dict) -> "DriverState":
+        """Inverse of :meth:`to_arrays`."""
         events = []
         for e in range(int(d["n_events"])):
             pre = f"ev{e}_"
-            events.append({k[len(pre):]: np.array(d[k]) for k in d.files if k.startswith(pre)})
-        st["events"] = events
-    return st
+            events.append({k[len(pre):]: np.array(v) for k, v in d.items() if k.startswith(pre)})
+        return cls(packing=packing_from_arrays(d, "cur_"), prev=json.loads(str(d["prev_obs"])),
+                   levels=[tuple(x) for x in d["levels"]], trials=int(d["counters"][0]),
+                   prev_keys=np.array(d["prev_keys"], np.int64),
+                   records={k: list(d["rec_" + k]) for k in RECORD_FIELDS}, events=events,
+                   config=AQSConfig(**json.loads(str(d["config"]))))
+
+    def save(self, path) -> None:
+        """Write the checkpoint ``path`` atomically (:func:`thesis_repro.atomic.save_arrays`)."""
+        save_arrays(path, self.to_arrays())
+
+    @classmethod
+    def load(cls, path) -> "DriverState":
+        """Read a checkpoint written by :meth:`save`."""
+        return cls.from_arrays(load_arrays(path))
+
+    def step(self, model: ContactModel) -> float | None:
+        """One trial step of the current level; the accepted Delta gamma, or None when the
+        step was plastic above Delta gamma_Th and a finer level was pushed instead (Sec. 4.2,
+        App. G: the strain then advances with the smaller step until the event is found
+        again, or the end of the coarse step is reached)."""
+        config, p, levels = self.config, self.packing, self.levels
+        step, _ = levels[-1]
+        trial = p.copy()
+        step_strain(trial, step)
+        # contacts opened by the affine step itself: the kernel resets their history at the
+        # first evaluation of the relaxation (a protocol effect, recorded per step)
+        aff_broken = len(np.setdiff1d(self.prev_keys, ch4.contact_keys(trial)))
+        rs = relax_to_fb(trial, model, config.tol, method=config.relaxer)
+        self.trials += 1
+        if not rs.converged:
+            raise RuntimeError(f"relaxation failed at gamma = {trial.gamma:.10g}: {rs}")
+        ob = analyze_state(trial, model, config,
+                           jacobian_factor=getattr(rs, "jacobian_factor", None))
+        prev = self.prev
+        keys = ch4.contact_keys(trial)
+        created = np.setdiff1d(keys, self.prev_keys)
+        broken = np.setdiff1d(self.prev_keys, keys)
+        plastic = is_plastic(prev["sigma"], ob["sigma"], prev["g_th"], ob["g_th"],
+                             config.g_drop, len(created), len(broken), config.plastic_criterion)
+        if plastic and step > config.dgamma_th * (1 + 1e-9):
+            levels.append((step / 10.0, p.gamma + step))
+            return None
+        row = dict(ob, gamma=trial.gamma, dgamma=step,
+                   g_sim=(ob["sigma"] - prev["sigma"]) / step,
+                   sigma_th=ch4.sigma_theory(prev["sigma"], prev["g_th"], step),
+                   contacts=len(keys), created=len(created), broken=len(broken),
+                   affine_broken=aff_broken, reset=history_resets(p, trial),
+                   relax_iters=rs.iterations, event=int(plastic))
+        for k in RECORD_FIELDS:
+            self.records[k].append(float(row[k]))
+        if plastic:
+            self.events.append(_event_record(p, trial, prev, ob, created, broken))
+            del levels[1:]
+        self.packing, self.prev, self.prev_keys = trial, ob, keys
+        if not plastic:
+            while len(levels) > 1 and trial.gamma >= levels[-1][1] - 0.5 * levels[-1][0]:
+                levels.pop()
+        return step
 
 
 def _event_record(before: Packing, after: Packing, ob, oa, created, broken):
-    ev = {f"minus_{k}": v for k, v in pack_state(before).items()}
-    ev.update({f"plus_{k}": v for k, v in pack_state(after).items()})
+    ev = packing_arrays(before, "minus_")
+    ev.update(packing_arrays(after, "plus_"))
     ev["scalars"] = np.array([before.gamma, after.gamma, ob["sigma"], oa["sigma"], ob["g_th"],
                               oa["g_th"], ob["lambda_min"], oa["lambda_min"]])
     ev["created"] = created
@@ -394,99 +452,48 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
     if checkpoint_every < 1:
         raise ValueError("checkpoint_every must be >= 1")
     if checkpoint is not None and os.path.exists(checkpoint):
-        st = _load(checkpoint)
-        if st["config"] != config:
+        st = DriverState.load(checkpoint)
+        if st.config != config:
             raise ValueError(f"checkpoint {checkpoint} was written with a different config: "
-                             f"{st['config']} != {config}")
+                             f"{st.config} != {config}")
     elif extend_from is not None:
-        st = _load(extend_from)
-        old = st["config"]
+        st = DriverState.load(extend_from)
+        old = st.config
         if replace(old, gamma_max=config.gamma_max) != config or old.gamma_max > config.gamma_max:
             raise ValueError(f"extend_from {extend_from} must hold a run whose config differs "
                              f"only by a gamma_max <= {config.gamma_max}: {old} vs {config}")
-        st["config"] = config
+        st.config = config
     else:
-        p = packing.copy()
-        ob = analyze_state(p, model, config)
-        rec = {k: [] for k in RECORD_FIELDS}
-        row = dict(ob, gamma=p.gamma, dgamma=np.nan, g_sim=np.nan, sigma_th=np.nan,
-                   contacts=len(ch4.contact_keys(p)), created=0, broken=0, affine_broken=0,
-                   reset=0, relax_iters=0,
-                   event=0)
-        for k in RECORD_FIELDS:
-            rec[k].append(float(row[k]))
-        st = dict(packing=p, prev=ob, levels=[(config.dgamma_in, math.inf)], trials=0,
-                  prev_keys=ch4.contact_keys(p), records=rec, events=[], config=config)
-    p = st["packing"]
-    levels = st["levels"]
+        st = DriverState.start(packing, model, config)
     accepted_here = 0
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=config.gamma_max, initial=p.gamma, desc="AQS", leave=False)
+        bar = tqdm(total=config.gamma_max, initial=st.packing.gamma, desc="AQS", leave=False)
     finished = False
-    blas = ch4.blas_threads(1)
-    blas.__enter__()
     try:
-        while True:
-            if p.gamma >= config.gamma_max - 0.5 * config.dgamma_th:
-                finished = True
-                break
-            if st["trials"] >= config.max_steps:
-                break
-            if stop_after is not None and accepted_here >= stop_after:
-                break
-            step, end = levels[-1]
-            trial = p.copy()
-            step_strain(trial, step)
-            # contacts opened by the affine step itself: the kernel resets their history at the
-            # first evaluation of the relaxation (a protocol effect, recorded per step)
-            aff_broken = len(np.setdiff1d(st["prev_keys"], ch4.contact_keys(trial)))
-            rs = relax_to_fb(trial, model, config.tol, method=config.relaxer)
-            st["trials"] += 1
-            if not rs.converged:
-                raise RuntimeError(f"relaxation failed at gamma = {trial.gamma:.10g}: {rs}")
-            ob = analyze_state(trial, model, config,
-                               jacobian_factor=getattr(rs, "jacobian_factor", None))
-            prev = st["prev"]
-            keys = ch4.contact_keys(trial)
-            created = np.setdiff1d(keys, st["prev_keys"])
-            broken = np.setdiff1d(st["prev_keys"], keys)
-            plastic = is_plastic(prev["sigma"], ob["sigma"], prev["g_th"], ob["g_th"],
-                                 config.g_drop, len(created), len(broken),
-                                 config.plastic_criterion)
-            if plastic and step > config.dgamma_th * (1 + 1e-9):
-                levels.append((step / 10.0, p.gamma + step))
-                continue
-            row = dict(ob, gamma=trial.gamma, dgamma=step,
-                       g_sim=(ob["sigma"] - prev["sigma"]) / step,
-                       sigma_th=ch4.sigma_theory(prev["sigma"], prev["g_th"], step),
-                       contacts=len(keys), created=len(created), broken=len(broken),
-                       affine_broken=aff_broken, reset=history_resets(p, trial),
-                       relax_iters=rs.iterations, event=int(plastic))
-            for k in RECORD_FIELDS:
-                st["records"][k].append(float(row[k]))
-            if plastic:
-                st["events"].append(_event_record(p, trial, prev, ob, created, broken))
-                del levels[1:]
-            p = trial
-            st["packing"] = p
-            st["prev"] = ob
-            st["prev_keys"] = keys
-            if not plastic:
-                while len(levels) > 1 and p.gamma >= levels[-1][1] - 0.5 * levels[-1][0]:
-                    levels.pop()
-            accepted_here += 1
-            if bar is not None:
-                bar.update(step)
-            if checkpoint is not None and accepted_here % checkpoint_every == 0:
-                _save(checkpoint, st)
+        with ch4.blas_threads(1):
+            while True:
+                if st.packing.gamma >= config.gamma_max - 0.5 * config.dgamma_th:
+                    finished = True
+                    break
+                if st.trials >= config.max_steps:
+                    break
+                if stop_after is not None and accepted_here >= stop_after:
+                    break
+                step = st.step(model)
+                if step is None:
+                    continue
+                accepted_here += 1
+                if bar is not None:
+                    bar.update(step)
+                if checkpoint is not None and accepted_here % checkpoint_every == 0:
+                    st.save(checkpoint)
     finally:
-        blas.__exit__(None, None, None)
         if bar is not None:
             bar.close()
     if checkpoint is not None:
-        _save(checkpoint, st)
-    records = {k: np.array(v, float) for k, v in st["records"].items()}
-    return AQSResult(records, st["events"], p, config, finished, st["trials"],
+        st.save(checkpoint)
+    records = {k: np.array(v, float) for k, v in st.records.items()}
+    return AQSResult(records, st.events, st.packing, config, finished, st.trials,
                      meta=dict(checkpoint=checkpoint))

@@ -22,6 +22,8 @@ LAYERS = {
     # state and dynamics: model, packing, the minimum image, neighbours, forces, integrators
     "model": "kernel", "geometry": "kernel", "forces": "kernel", "neighbors": "kernel",
     "packing": "kernel", "integrate": "kernel", "guards": "kernel",
+    # atomic file writes (every writer of the package, checkpoints of the protocols included)
+    "atomic": "kernel",
     # what is measured on one force-balanced state
     "matrices": "analysis", "hessian": "analysis", "modes": "analysis", "rattlers": "analysis",
     "rigidity": "analysis", "ch4": "analysis",
@@ -34,6 +36,8 @@ LAYERS = {
     "verlet_orders": "studies",
     # files: records, cached values, the sweep engine, foreign packing formats
     "store": "store", "cached": "store", "sweep": "store", "interchange": "store",
+    # the run settings: the one module that reads the environment
+    "settings": "store",
     # the command, runner, report, book, figures, benchmarks summary, analysis of a foreign file
     "cli": "app", "runner": "app", "report": "app", "book": "app", "figures": "app",
     "bench": "app", "paper": "app", "analysis": "app", "__init__": "app",

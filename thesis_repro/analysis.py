@@ -454,13 +454,14 @@ def _png_bytes(fig):
 
 def _write_report(out: Path, res: Analysis, contacts) -> dict:
     from .figures import new_figure
-    from .store import _atomic_write_bytes, provenance
+    from .atomic import write_bytes
+    from .store import provenance
     out.mkdir(parents=True, exist_ok=True)
     files = {}
 
     def put(name, data):
         path = out / name
-        _atomic_write_bytes(path, data)
+        write_bytes(path, data)
         files[name] = path
 
     p, spec, dos = res.packing, res.spectrum, res.dos

@@ -122,9 +122,8 @@ def _exporter():
 
 
 def _write_atomic(path: Path, text: str):
-    tmp = path.with_name(f".tmp-{path.name}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    from .atomic import write_text
+    write_text(path, text)
 
 
 def render_chapter(nb_path, html_path, *, nav_html: str = "", exporter=None) -> Path:

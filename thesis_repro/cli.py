@@ -27,6 +27,8 @@ import sys
 import time
 from pathlib import Path
 
+from . import atomic, settings
+
 PACKAGE_DIR = Path(__file__).resolve().parent
 SCALES = ("quick", "paper")
 
@@ -95,15 +97,15 @@ def build_parser() -> argparse.ArgumentParser:
     def common(sp, *, scale=True, results=True, figures=True, chapters=False, validation=False):
         if scale:
             sp.add_argument("--scale", choices=SCALES,
-                            default=os.environ.get("THESIS_REPRO_SCALE", "quick"),
+                            default=settings.get("THESIS_REPRO_SCALE", "quick"),
                             help="quick (small N, minutes; default) or paper (thesis sizes)")
         if results:
             sp.add_argument("--results", metavar="DIR",
-                            default=os.environ.get("THESIS_REPRO_RESULTS", "results"),
+                            default=settings.get("THESIS_REPRO_RESULTS", "results"),
                             help="result store folder (default ./results)")
         if figures:
             sp.add_argument("--figures", metavar="DIR",
-                            default=os.environ.get("THESIS_REPRO_FIGURES", "figures"),
+                            default=settings.get("THESIS_REPRO_FIGURES", "figures"),
                             help="figure, notebook and report folder (default ./figures)")
         if chapters:
             sp.add_argument("--chapters", metavar="DIR", default=None,
@@ -478,11 +480,9 @@ def _run_chapters(chapters, args, env, label="", *, cache=False) -> list:
         runs.append(run.as_dict())
         if cache:
             cdir.mkdir(parents=True, exist_ok=True)
-            tmp = cdir / f".tmp-{ch.stem}.json"
-            tmp.write_text(json.dumps({"digest": digest, "ok": run.ok, "figures": run.figures,
-                                       "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                                       "run": run.as_dict()}, indent=1))
-            os.replace(tmp, rec_path)
+            atomic.write_text(rec_path, json.dumps(
+                {"digest": digest, "ok": run.ok, "figures": run.figures,
+                 "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "run": run.as_dict()}, indent=1))
     return runs
 
 
@@ -511,7 +511,7 @@ def run_validation(validation_dir: Path, args, *, only_claims=None, keyword=None
     for p in (claims_path, outcomes_path):
         if p.exists():
             p.unlink()
-    env = {**os.environ, **_env(args), "THESIS_REPRO_CLAIMS": str(claims_path),
+    env = {**settings.environ(), **_env(args), "THESIS_REPRO_CLAIMS": str(claims_path),
            "THESIS_REPRO_OUTCOMES": str(outcomes_path)}
     if only_claims:
         env["THESIS_REPRO_ONLY_CLAIMS"] = ",".join(only_claims)
@@ -538,9 +538,7 @@ def run_validation(validation_dir: Path, args, *, only_claims=None, keyword=None
     summary["partial"] = partial
     # a partial run never replaces the full verdicts that `reproduce` and `report` reuse
     name = "partial.json" if partial else "summary.json"
-    tmp = vdir / f".tmp-{name}"
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, vdir / name)
+    atomic.write_text(vdir / name, json.dumps(summary, indent=1))
     return summary
 
 
@@ -627,7 +625,7 @@ def cmd_reproduce(args) -> int:
     book_ok = _write_book(args, summary, runs)
     log = {"scale": args.scale, "chapters": runs, "timings": timings,
            "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
-    (Path(args.results) / "_reproduce.json").write_text(json.dumps(log, indent=1))
+    atomic.write_text(Path(args.results) / "_reproduce.json", json.dumps(log, indent=1))
     failed = [r["name"] for r in runs if not r["ok"]]
     bad_claims = [c for c, e in summary["claims"].items() if e["verdict"].startswith("FAIL")]
     _say("chapter times [s]: " + ", ".join(
@@ -712,7 +710,7 @@ def cmd_bench(args) -> int:
             cmd += ["-k", args.keyword]
         if args.cpu_time:
             cmd += ["--benchmark-timer=time.process_time"]
-        env = dict(os.environ)
+        env = settings.environ()
         env.setdefault("OPENBLAS_NUM_THREADS", "1")
         machine["load_before"] = machine.pop("load")
         t0 = time.perf_counter()
@@ -731,9 +729,7 @@ def cmd_bench(args) -> int:
         raise UsageError(f"{jpath}: not a pytest-benchmark JSON ({exc})") from None
     _say(bench.format_text(summary))
     if args.markdown:
-        md = Path(args.markdown)
-        md.parent.mkdir(parents=True, exist_ok=True)
-        md.write_text(bench.format_markdown(summary, machine) + "\n")
+        md = atomic.write_text(args.markdown, bench.format_markdown(summary, machine) + "\n")
         _say(f"markdown summary: {md}")
     _say(f"{len(summary['records'])} benchmarks in {time.perf_counter() - t0:.1f} s; "
          f"raw data: {jpath}")

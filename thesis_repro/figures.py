@@ -21,8 +21,8 @@ from __future__ import annotations
 import base64
 import csv
 import html
+import io
 import json
-import os
 import sys
 import warnings
 from pathlib import Path
@@ -32,6 +32,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from . import atomic, settings  # noqa: E402
 
 STYLE = {
     "figure.figsize": (5.0, 3.6),
@@ -48,16 +50,16 @@ STYLE = {
 
 
 def scale_from_env(default: str = "quick") -> str:
-    """Scale of a chapter run: ``THESIS_REPRO_SCALE`` ('quick' or 'paper')."""
-    s = os.environ.get("THESIS_REPRO_SCALE", default)
-    if s not in ("quick", "paper"):
-        raise ValueError(f"THESIS_REPRO_SCALE must be 'quick' or 'paper', got {s!r}")
-    return s
+    """Scale of a chapter run, 'quick' or 'paper': :func:`thesis_repro.settings.scale`
+    (``THESIS_REPRO_SCALE``, set by ``thesis-repro --scale``)."""
+    return settings.scale(default)
 
 
 def figure_dir() -> Path:
-    """Output folder for figures: ``THESIS_REPRO_FIGURES`` (default ./figures), created."""
-    d = Path(os.environ.get("THESIS_REPRO_FIGURES", "figures"))
+    """Output folder for figures when ``save_figure`` is given none:
+    :func:`thesis_repro.settings.figures_dir` (``THESIS_REPRO_FIGURES``, default ./figures),
+    created."""
+    d = settings.figures_dir()
     d.mkdir(parents=True, exist_ok=True)
     return d
 
@@ -296,10 +298,7 @@ def tidy_log_axes(fig):
 
 
 def _check_mode() -> str:
-    mode = os.environ.get("THESIS_REPRO_FIGURE_CHECK", "warn")
-    if mode not in ("warn", "error", "off"):
-        raise ValueError(f"THESIS_REPRO_FIGURE_CHECK must be 'warn', 'error' or 'off', got {mode!r}")
-    return mode
+    return settings.figure_check()
 
 
 def _in_kernel() -> bool:
@@ -381,26 +380,24 @@ def save_figure(fig, name: str, columns: dict, meta: dict, outdir=None, *,
     desc = json.dumps(meta, default=str)
     for ext in ("png", "pdf"):
         path = outdir / f"{name}.{ext}"
-        tmp = outdir / f".{name}.tmp.{ext}"
         md = ({"Title": name, "Subject": meta["caption"], "Keywords": desc} if ext == "pdf"
               else {"Title": name, "Description": desc, "Comment": meta["caption"]})
-        fig.savefig(tmp, metadata=md, bbox_inches="tight")
-        os.replace(tmp, path)
+        with atomic.replacing(path) as tmp:
+            fig.savefig(tmp, metadata=md, bbox_inches="tight", format=ext)
         paths[ext] = path
     plt.close(fig)
     path = outdir / f"{name}.csv"
-    tmp = outdir / f".{name}.tmp.csv"
     keys = list(columns)
     cols = [np.atleast_1d(np.asarray(columns[k])) for k in keys]
     nrow = max((c.shape[0] for c in cols), default=0)
-    with open(tmp, "w", newline="") as fh:
-        fh.write(f"# {name} {desc}\n")
-        w = csv.writer(fh)
-        w.writerow(keys)
-        for r in range(nrow):
-            w.writerow([repr(float(c[r])) if r < c.shape[0] and np.isreal(c[r]) else
-                        (str(c[r]) if r < c.shape[0] else "") for c in cols])
-    os.replace(tmp, path)
+    buf = io.StringIO(newline="")
+    buf.write(f"# {name} {desc}\n")
+    w = csv.writer(buf)
+    w.writerow(keys)
+    for r in range(nrow):
+        w.writerow([repr(float(c[r])) if r < c.shape[0] and np.isreal(c[r]) else
+                    (str(c[r]) if r < c.shape[0] else "") for c in cols])
+    atomic.write_text(path, buf.getvalue())
     paths["csv"] = path
     if _in_kernel():
         _show_in_notebook(name, paths["png"], meta["caption"])

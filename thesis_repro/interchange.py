@@ -57,7 +57,6 @@ I = m d^2 / 8 (what ``fix nve/sphere disc`` uses, and the package's convention, 
 from __future__ import annotations
 
 import math
-import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -186,8 +185,8 @@ def _packing(path, xy, diam, mass, L, gamma, v=None, inertia=None):
 
 
 def _atomic_text(path, text):
-    from .store import _atomic_write_bytes
-    _atomic_write_bytes(Path(path), text.encode())
+    from .atomic import write_text
+    write_text(path, text)
 
 
 def _r(x):
@@ -636,14 +635,11 @@ def write_gsd(packing: Packing, path, *, step: int = 0, append: bool = False) ->
         with hoomd.open(str(path), "a") as fh:
             fh.append(f)
     else:
-        tmp = Path(f"{path}.tmp{os.getpid()}")
-        try:
+        from .atomic import replacing
+        with replacing(path) as tmp:
+            tmp.unlink()                      # gsd creates the file itself
             with hoomd.open(str(tmp), "w") as fh:
                 fh.append(f)
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
     return Path(path)
 
 

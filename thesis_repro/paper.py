@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import scales
+from . import atomic, scales
 
 #: analysis options of the Chapter 3 chapter's (and validation's) ch3.run call
 CH3_OPTS = dict(spectra=True, rigidity=True, simulate=True, hessian=True)
@@ -103,18 +103,10 @@ def missing(root, g: dict) -> list[str]:
             for unit, par in required(g, root) if not st.has(unit, par)]
 
 
-@contextlib.contextmanager
 def _env(**kv):
-    old = {k: os.environ.get(k) for k in kv}
-    os.environ.update({k: str(v) for k, v in kv.items()})
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    """The settings ``kv`` for a block (:func:`thesis_repro.settings.overriding`)."""
+    from .settings import overriding
+    return overriding(**kv)
 
 
 def redraw(root, g: dict, out, scale: str) -> dict:
@@ -335,9 +327,7 @@ def write_provenance(root, out) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     for path, text in ((out, json.dumps(prov, indent=1, sort_keys=True)),
                        (out.with_suffix(".md"), provenance_markdown(prov))):
-        tmp = path.with_name(f".tmp-{path.name}")
-        tmp.write_text(text)
-        os.replace(tmp, path)
+        atomic.write_text(path, text)
     return out
 
 

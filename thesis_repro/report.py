@@ -47,6 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import atomic, settings
+
 # Claims of SPEC §5: id -> (thesis section/figure, statement, figures that show it)
 CLAIMS = {
     "C1": ("Sec. 2.4.1", "Velocity Verlet (Eqs. 2.42-2.44): one-step error O(dt^3) for q and O(dt^2) "
@@ -170,7 +172,7 @@ def record_claim(claim_id: str, *, measured, tolerance, verdict: str | None = No
     if isinstance(figures, str):
         figures = [figures]
     if test is None:
-        test = os.environ.get("PYTEST_CURRENT_TEST", "").rsplit(" (", 1)[0] or None
+        test = settings.current_test()
     line = {"claim": claim_id, "measured": _jsonable(measured), "tolerance": _jsonable(tolerance),
             "verdict": verdict, "figures": [str(f) for f in figures], "note": str(note),
             "test": test, "headline": None if headline is None else str(headline),
@@ -178,7 +180,7 @@ def record_claim(claim_id: str, *, measured, tolerance, verdict: str | None = No
             "scale": None if scale is None else str(scale), "N": _jsonable(N),
             "samples": _jsonable(samples),
             "time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
-    path = os.environ.get("THESIS_REPRO_CLAIMS")
+    path = settings.claims_file()
     if path:
         data = (json.dumps(line, allow_nan=False) + "\n").encode()
         Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -227,7 +229,7 @@ def _item_claims(item) -> list[str]:
 
 
 def pytest_collection_modifyitems(session, config, items):
-    only = [c.strip() for c in os.environ.get("THESIS_REPRO_ONLY_CLAIMS", "").split(",") if c.strip()]
+    only = settings.only_claims()
     keep, drop = [], []
     for item in items:
         ids = _item_claims(item)
@@ -267,7 +269,7 @@ def _crash_line(report) -> str:
 
 
 def pytest_sessionfinish(session, exitstatus):
-    path = os.environ.get("THESIS_REPRO_OUTCOMES")
+    path = settings.outcomes_file()
     if not path:
         return
     tests = []
@@ -281,10 +283,7 @@ def pytest_sessionfinish(session, exitstatus):
                           **info})
     out = {"exitstatus": int(exitstatus), "tests": tests,
            "time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
-    tmp = Path(path).with_name(f".tmp-{Path(path).name}")
-    tmp.parent.mkdir(parents=True, exist_ok=True)
-    tmp.write_text(json.dumps(out, indent=1))
-    os.replace(tmp, path)
+    atomic.write_text(path, json.dumps(out, indent=1))
 
 
 # --------------------------------------------------------------------------------------------
@@ -360,8 +359,7 @@ def load_summary(results_dir=None, *, partial: bool = False) -> dict | None:
     full verdicts: it is returned only with ``partial=True`` (then from ``partial.json``, where
     ``thesis-repro validate`` keeps it).
     """
-    root = Path(results_dir if results_dir is not None else
-                os.environ.get("THESIS_REPRO_RESULTS", "results"))
+    root = Path(results_dir) if results_dir is not None else settings.results_root()
     p = root / "_validation" / ("partial.json" if partial else "summary.json")
     if not p.exists():
         return None
@@ -625,11 +623,7 @@ def write_report(summary: dict, out_dir, figures_dir, *, chapters: list | None =
     h.append("</body></html>")
     paths = []
     for name, text in (("report.md", md_text), ("report.html", "\n".join(h) + "\n")):
-        p = out_dir / name
-        tmp = out_dir / f".tmp-{name}"
-        tmp.write_text(text)
-        os.replace(tmp, p)
-        paths.append(p)
+        paths.append(atomic.write_text(out_dir / name, text))
     return paths[0], paths[1]
 
 

@@ -49,6 +49,8 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import atomic, settings
+
 _ORDER = (["ch2", "ch3"] + [f"app{c}" for c in "ABCDE"] + ["ch4"]
           + [f"app{c}" for c in "FGHIJ"])
 _PREFIX = re.compile(r"^(ch\d+|app[A-Z])(?=_|$)")
@@ -81,9 +83,9 @@ def repo_root() -> Path:
 def default_dir(kind: str) -> Path:
     """``chapters``/``validation``/``tests/benchmarks`` folder: env ``THESIS_REPRO_<KIND>``, else
     ``./<kind>`` if it exists, else the one beside the package."""
-    env = os.environ.get(f"THESIS_REPRO_{kind.upper().replace('/', '_')}")
-    if env:
-        return Path(env)
+    env = settings.folder(kind)
+    if env is not None:
+        return env
     here = Path(kind)
     if here.is_dir():
         return here
@@ -193,16 +195,13 @@ _BARS_LOCK = threading.Lock()
 
 
 def _write_progress():
-    path = os.environ.get("THESIS_REPRO_PROGRESS")
+    path = settings.progress_file()
     if not path:
         return
     with _BARS_LOCK:
         bars = [dict(b) for b in _OPEN_BARS.values()]
-    tmp = f"{path}.{os.getpid()}.tmp"
     try:
-        with open(tmp, "w") as fh:
-            json.dump(bars, fh)
-        os.replace(tmp, path)
+        atomic.write_text(path, json.dumps(bars), fsync=False)   # read live, not kept
     except OSError:          # progress is a courtesy: never fail a chapter over it
         pass
 
@@ -252,7 +251,7 @@ def forward_progress() -> bool:
     """In a chapter kernel run by :func:`execute_chapter`: make ``tqdm.auto.tqdm`` (which the
     package's progress bars import when they start) report to the runner's progress file.
     Does nothing (returns False) outside such a kernel."""
-    if not os.environ.get("THESIS_REPRO_PROGRESS"):
+    if not settings.progress_file():
         return False
     import warnings
 
@@ -272,8 +271,7 @@ def forward_progress() -> bool:
 def progress_wanted() -> bool:
     """Should a chapter turn on the package's progress bars (``progress=`` arguments)?  Under
     :func:`execute_chapter` (they are forwarded to the runner) or in a script on a terminal."""
-    return bool(os.environ.get("THESIS_REPRO_PROGRESS")) or (
-        sys.stderr.isatty() and not os.environ.get("CI"))
+    return bool(settings.progress_file()) or (sys.stderr.isatty() and not settings.in_ci())
 
 
 def progress(iterable=None, *, total=None, desc: str = "", unit: str = "it"):
@@ -287,7 +285,7 @@ def progress(iterable=None, *, total=None, desc: str = "", unit: str = "it"):
 
 def terminal_progress_enabled() -> bool:
     """Runner-side bars: only on a terminal and not in CI."""
-    return sys.stderr.isatty() and not os.environ.get("CI")
+    return sys.stderr.isatty() and not settings.in_ci()
 
 
 def cell_seconds(nb, previous) -> list:
@@ -405,8 +403,7 @@ def _publish(staging: Path, dest: Path) -> list:
     for f in sorted(staging.rglob("*")):
         if f.is_file():
             target = dest / f.relative_to(staging)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(f, target)
+            atomic.move(f, target)
             moved.append(str(f.relative_to(staging)))
     return moved
 
@@ -425,7 +422,8 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
         ``<name>.failed.ipynb`` beside it, with the traceback, and leaves the previous notebook
         and figures untouched.
     env : dict, optional
-        Extra environment variables for the kernel (on top of ``os.environ``).
+        Extra environment variables for the kernel (on top of this process's environment,
+        :func:`thesis_repro.settings.environ`).
     timeout : float
         Limit for the whole notebook [s] (each cell gets what is left of it).
     cwd : path, optional
@@ -445,7 +443,7 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
         raise ValueError(f"timeout must be > 0 seconds, got {timeout}")
     path = Path(path)
     cwd = Path(cwd) if cwd is not None else path.resolve().parent.parent
-    full_env = {**os.environ, **(env or {})}
+    full_env = {**settings.environ(), **(env or {})}
     full_env.setdefault("MPLBACKEND", "Agg")
     fig_dir = _figure_dir_of(full_env, cwd)
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -526,11 +524,10 @@ def execute_chapter(path, notebook_out=None, *, env: dict | None = None, timeout
             notebook_out.parent.mkdir(parents=True, exist_ok=True)
             failed_nb = notebook_out.with_name(f"{notebook_out.stem}.failed.ipynb")
             written = notebook_out if ok else failed_nb
-            tmp = written.with_name(f".tmp-{written.name}")
-            nbformat.write(nb, str(tmp))
-            if ok:
-                published = _publish(staging, fig_dir)
-            os.replace(tmp, written)
+            with atomic.replacing(written) as tmp:
+                nbformat.write(nb, str(tmp))
+                if ok:
+                    published = _publish(staging, fig_dir)
             if ok and failed_nb.exists():
                 failed_nb.unlink()        # the failure it recorded is no longer the latest run
         elif ok:

@@ -183,21 +183,16 @@ def _run_label(unit: str, par: dict) -> str:
 
 def _stored_run(st: Store, unit: str, par: dict, start, cfg) -> aqs.AQSResult:
     """The record of one run, loaded or computed with :func:`run_unit` (resumable checkpoint
-    in the store folder while it runs); ``start`` as in :func:`run_unit`."""
-    from .store import unit_key
-    rec, _ = st.lookup(unit, par)
-    if rec is not None:
-        st.loaded += 1
-    else:
-        ck = st.checkpoint_path(unit, par) if st.computing() else None
-        rec = st.get_or_compute(unit, par, run_unit,
-                                dict(config=cfg, start=start,
-                                     checkpoint=None if ck is None else str(ck)),
-                                label=_run_label(unit, par))
-        if ck is not None:
-            ck.unlink(missing_ok=True)
+    in the store folder while it runs, removed once the record is written); ``start`` as in
+    :func:`run_unit`."""
+    ck = st.checkpoint_path(unit, par) if st.computing() else None
+    rec = st.get_or_compute(unit, par, run_unit,
+                            dict(config=cfg, start=start, checkpoint=None if ck is None else str(ck)),
+                            label=_run_label(unit, par))
+    if ck is not None:
+        ck.unlink(missing_ok=True)
     r = result_from_record(rec)
-    r.meta = {"store_key": unit_key(unit, par)}
+    r.meta = {"store_key": rec.key}
     return r
 
 

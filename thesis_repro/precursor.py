@@ -368,16 +368,10 @@ def precursor_study(spec: StudySpec, *, force: bool = False, store=None) -> dict
     RuntimeError
         If the coarse run has no stress drop or a relaxation fails.
     """
-    from .store import NotComputedError, Store, canonical, compute_enabled
-    params = precursor_params(spec)
+    from .store import Store
     st = store if store is not None else Store()
-    if not force:
-        return dict(st.get_or_compute(PRECURSOR_UNIT, params, _precursor_unit).arrays)
-    if not compute_enabled():
-        raise NotComputedError(f"{PRECURSOR_UNIT} {canonical(params)} cannot be recomputed "
-                               "(THESIS_REPRO_NO_COMPUTE is set)")
-    res = _precursor_unit(params)
-    return dict(st.save(PRECURSOR_UNIT, params, res.arrays, status=res.status).arrays)
+    return dict(st.get_or_compute(PRECURSOR_UNIT, precursor_params(spec), _precursor_unit,
+                                  recompute=force).arrays)
 
 
 def _precursor_unit(params: dict):

@@ -325,11 +325,10 @@ class Store:
 
     def checkpoint_path(self, name: str, params: dict) -> Path:
         """Where a long unit keeps its resumable checkpoint while it is computed:
-        ``<root>/_checkpoints/<name>/<key>.npz`` (folder created).  The unit removes it once
-        its record is written; it is not a record."""
-        path = self.root / "_checkpoints" / check_name(name) / f"{unit_key(name, params)}.npz"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        return path
+        ``<root>/_checkpoints/<name>/<key>.npz`` (written with :mod:`thesis_repro.atomic`,
+        which creates the folder).  The unit removes it once its record is written; it is not
+        a record."""
+        return self.root / "_checkpoints" / check_name(name) / f"{unit_key(name, params)}.npz"
 
     # paths ----------------------------------------------------------------------------------
     def paths(self, name: str, key: str) -> tuple[Path, Path]:
@@ -470,32 +469,36 @@ class Store:
         return self.verify(name, unit_key(name, params))[0]
 
     def get_or_compute(self, name: str, params: dict, fn, *args, label: str | None = None,
-                       **kwargs) -> Record:
+                       recompute: bool = False, **kwargs) -> Record:
         """Load the record of ``(name, params)`` or compute it with ``fn(params, *args, **kw)``.
 
         ``fn`` returns a :class:`UnitResult`, a dict of arrays, or ``(arrays, scalars[,
         status])``; its wall and CPU times are recorded.  A corrupt record is recomputed.
-        ``label`` names the unit in the error message (default: name and parameters).
+        ``label`` names the unit in the error message (default: name and parameters);
+        ``recompute=True`` computes and overwrites the record even when a valid one exists.
 
         Raises
         ------
         NotComputedError
             If the record is missing (or corrupt) and computing is off (:meth:`computing`).
         """
-        rec, reason = self.lookup(name, params)
+        rec, reason = (None, "recompute asked") if recompute else self.lookup(name, params)
         if rec is not None:
             self.loaded += 1
             return rec
         if not self.computing():
+            if recompute:
+                raise NotComputedError(f"{label or name} {canonical(params)} cannot be "
+                                       "recomputed (THESIS_REPRO_NO_COMPUTE is set)")
             if reason != "missing":
                 raise NotComputedError(
                     f"record {name}/{unit_key(name, params)} of the store {self.root} is corrupt "
                     f"({reason}) and is not used (THESIS_REPRO_NO_COMPUTE is set; run "
                     "`thesis-repro reproduce` to recompute it)")
-            what = label or f"{name} {json.dumps(canonical(params), sort_keys=True)}"
+            what = label or f"{name} {canonical(params)}"
             raise NotComputedError(f"{what} is not in the store {self.root} "
                                    "(THESIS_REPRO_NO_COMPUTE is set; run `thesis-repro reproduce`)")
-        if reason != "missing":
+        if reason not in ("missing", "recompute asked"):
             warnings.warn(f"store record {name}/{unit_key(name, params)} is corrupt ({reason}): "
                           "recomputed", CorruptRecordWarning, stacklevel=2)
         t0, c0 = time.perf_counter(), time.process_time()

@@ -1,0 +1,79 @@
+"""A result store written before the store became the one record path is still read.
+
+``tests/data/store_cd3ceca`` holds the records that the package at commit cd3ceca wrote for a
+tiny Chapter 3 grid (N = 8, phi = 0.86, k_T/k_N = 0 and 1e-4, seed 1, Phi = 1e-2) and a short
+Chapter 4 run (N = 8 harmonic, seed 1, gamma to 0.003): ``ch3_packing`` in the short packing
+layout (keys L, gamma, skin), ``ch3_sample``, ``ch4_start`` and ``ch4_aqs`` in the full layout
+(``scal``, ``qref``).  Read with computing switched off, every public entry point serves them
+unchanged (compared with the raw ``.npz`` read by numpy alone); recomputed into an empty store
+they come out as the same physics (docs/store.md)."""
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from thesis_repro import ch3, ch4_runs
+from thesis_repro.store import Store
+
+DATA = Path(__file__).resolve().parent / "data" / "store_cd3ceca"
+CH3 = dict(n=8, phis=(0.86,), kts=(0.0, 1e-4), seeds=(1,))
+OPTS = dict(spectra=True, rigidity=True)
+CH3_ARGS = dict(increment=1e-2, tol_intermediate=1e-10, **OPTS)
+CH4 = ("harmonic", 8, 1, 0.003)
+
+
+def _raw(unit: str, key: str) -> dict:
+    with np.load(DATA / unit / f"{key}.npz", allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.fixture
+def old(tmp_path):
+    """A copy of the old store, read-only for the package (computing off)."""
+    shutil.copytree(DATA, tmp_path / "old")
+    return Store(tmp_path / "old", compute=False)
+
+
+def test_old_ch3_records_are_served_unchanged(old):
+    S = ch3.run(*CH3.values(), store=old, **CH3_ARGS)
+    for (phi, kt, seed), arrays in S.items():
+        par = ch3.sample_params(8, phi, kt, seed, OPTS, 1e-2, 1e-10, (0.86,))
+        raw = _raw(ch3.SAMPLE_UNIT, old.load(ch3.SAMPLE_UNIT, par).key)
+        assert arrays.keys() == raw.keys()
+        assert all(np.array_equal(arrays[k], raw[k], equal_nan=True) for k in raw)
+    packs = ch3.prepare_packings(8, (0.86,), (1,), increment=1e-2, tol_intermediate=1e-10,
+                                 store=old)
+    raw = _raw(ch3.PACKING_UNIT, old.keys(ch3.PACKING_UNIT)[0])
+    p = packs[(1, 0.86)]
+    assert "scal" not in raw                                  # the short layout
+    assert np.array_equal(p.q, raw["q"]) and p.L == float(raw["L"])
+    assert np.array_equal(p.contacts.xi, raw["xi"]) and np.array_equal(p.contacts.pi, raw["pi"])
+
+
+def test_old_ch4_records_are_served_unchanged(old):
+    r = ch4_runs.coarse_run(*CH4, store=old)
+    raw = _raw(ch4_runs.RUN_UNIT, old.keys(ch4_runs.RUN_UNIT)[0])
+    for k, v in r.records.items():
+        assert np.array_equal(v, raw["rec_" + k], equal_nan=True), k
+    assert np.array_equal(r.packing.q, raw["final_q"])
+    s = ch4_runs.start_packing("harmonic", 8, 1, store=old)
+    assert np.array_equal(s.q, _raw(ch4_runs.START_UNIT, old.keys(ch4_runs.START_UNIT)[0])["q"])
+
+
+def test_recomputed_records_are_the_same_physics(old, tmp_path):
+    """Recomputed by the present code into an empty store.  Tolerance: on the platform that
+    wrote the data (x86-64, numpy 2.4, OpenBLAS) the records are equal bit for bit; another
+    BLAS changes the last bits of the eigen-solver: rtol 1e-9, and atol 1e-7 [1/t0] for the
+    frequencies of the zero modes, which carry sqrt(eps * lambda_max) ~ 1e-8 of round-off."""
+    new = Store(tmp_path / "new", compute=True)
+    S = ch3.run(*CH3.values(), store=new, **CH3_ARGS)
+    O = ch3.run(*CH3.values(), store=old, **CH3_ARGS)
+    for g in O:
+        for k in ("omega", "nr_omega", "GA", "GNA_direct"):
+            np.testing.assert_allclose(S[g][k], O[g][k], rtol=1e-9, atol=1e-7, err_msg=f"{g} {k}")
+    r = ch4_runs.coarse_run(*CH4, store=new)
+    ro = ch4_runs.coarse_run(*CH4, store=old)
+    for k in ("gamma", "sigma", "g_th", "lambda_min", "contacts"):
+        np.testing.assert_allclose(r.records[k], ro.records[k], rtol=1e-9, atol=1e-12,
+                                   err_msg=k)

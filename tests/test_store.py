@@ -316,9 +316,9 @@ def test_schema_1_record_is_recomputed_not_misread(tmp_path, monkeypatch):
     st.save("old", params, {"w": np.arange(4.0)}, scalars={"G": 0.25})
     _as_schema_1(st, "old", params)
     assert st.verify("old", unit_key("old", params)) == (
-        False, "schema 'thesis_repro.store/1' is not 'thesis_repro.store/2'")
+        False, "schema is not 'thesis_repro.store/2' (got 'thesis_repro.store/1')")
     monkeypatch.setenv("THESIS_REPRO_NO_COMPUTE", "1")
-    with pytest.raises(NotComputedError, match="corrupt .*schema 'thesis_repro.store/1'"):
+    with pytest.raises(NotComputedError, match="corrupt .*got 'thesis_repro.store/1'"):
         st.get_or_compute("old", params, lambda p: {"w": np.ones(4)})
     monkeypatch.delenv("THESIS_REPRO_NO_COMPUTE")
     with pytest.warns(CorruptRecordWarning, match="store/1"):

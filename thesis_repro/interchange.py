@@ -587,8 +587,9 @@ def _gsd():
 def write_gsd(packing: Packing, path, *, step: int = 0, append: bool = False) -> Path:
     """Write the packing as a GSD frame (HOOMD schema, 2D, which OVITO and HOOMD read) plus its
     exact float64 state in log chunks ``log/thesis_repro/packing/*`` (q, v, diam, mass, inertia,
-    L, gamma and the neighbor pairs with their tangential history xi_T; the arrays of
-    :func:`thesis_repro.store.packing_arrays`).
+    ``scal`` = [L, gamma, skin, ...] and the neighbor list with the tangential histories xi_T;
+    the arrays of :func:`thesis_repro.packing.packing_arrays`; files written with the shorter
+    layout, keys L, gamma, skin, are read too).
 
     HOOMD fields: box [L, L, 0, gamma, 0, 0]; positions folded into HOOMD's centred cell with
     image flags; diameter; mass; moment_inertia (0, 0, I); orientation quaternion
@@ -691,9 +692,9 @@ def read_gsd(path, *, frame: int = -1, unwrap: bool = False) -> Imported:
     if GSD_PREFIX + "q" in log:
         arrays = {k[len(GSD_PREFIX):]: np.asarray(v) for k, v in log.items()
                   if k.startswith(GSD_PREFIX)}
-        arrays["L"] = float(np.ravel(arrays["L"])[0])
-        arrays["gamma"] = float(np.ravel(arrays["gamma"])[0])
-        arrays["skin"] = float(np.ravel(arrays["skin"])[0])
+        for k in ("L", "gamma", "skin"):          # scalars of the short layout, if written so
+            if k in arrays:
+                arrays[k] = float(np.ravel(arrays[k])[0])
         p = packing_from_arrays(arrays)
         x, _ = fold_into_cell(p.q, p.L, p.offset)
         ref = np.column_stack([pos[:, 0] + 0.5 * p.L + 0.5 * p.offset, pos[:, 1] + 0.5 * p.L])

@@ -408,7 +408,7 @@ class Store:
             return False, f"sidecar unreadable ({exc.__class__.__name__})", None
         if not isinstance(meta, dict) or meta.get("schema") != SCHEMA:
             got = meta.get("schema") if isinstance(meta, dict) else None
-            return False, f"schema {got!r} is not {SCHEMA!r}", None
+            return False, f"schema is not {SCHEMA!r} (got {got!r})", None
         if "meta_sha256" not in meta:
             return False, "sidecar lacks 'meta_sha256'", None
         try:

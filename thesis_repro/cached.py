@@ -26,7 +26,7 @@ dict                               ``{"__dict__": [[key node, value node], ...]}
 dataclass / namedtuple of the      ``{"__dataclass__": "thesis_repro.mod:Class", "fields": {...}}``
 package                            (restored field by field, ``__post_init__`` not rerun)
 :class:`~thesis_repro.Packing`     ``{"__packing__": "pk0_"}`` (arrays of
-                                   :func:`thesis_repro.store.packing_arrays`, prefix pk0_)
+                                   :func:`thesis_repro.packing.packing_arrays`, prefix pk0_)
 =================================  =========================================================
 
 Anything else (functions, arbitrary objects, classes outside ``thesis_repro``) raises
@@ -40,7 +40,8 @@ import math
 
 import numpy as np
 
-from .store import NotComputedError, Record, Store, UnitResult, packing_arrays, packing_from_arrays
+from .packing import packing_arrays, packing_from_arrays
+from .store import NotComputedError, Record, Store, UnitResult
 
 __all__ = ["cached", "encode", "decode", "NotComputedError"]
 

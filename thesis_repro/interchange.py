@@ -597,7 +597,7 @@ def write_gsd(packing: Packing, path, *, step: int = 0, append: bool = False) ->
     are float32 (the schema's type).  ``append`` adds a frame to an existing file.
     """
     _check_packing(packing)
-    from .store import packing_arrays
+    from .packing import packing_arrays
     hoomd = _gsd()
     p = packing
     L, off = p.L, p.offset
@@ -659,7 +659,7 @@ def read_gsd(path, *, frame: int = -1, unwrap: bool = False) -> Imported:
     InterchangeError
         Not a GSD file, frame out of range, a 3D box or z spread, non-square box, xz/yz tilt.
     """
-    from .store import packing_from_arrays
+    from .packing import packing_from_arrays
     hoomd = _gsd()
     path = Path(path)
     try:

@@ -95,6 +95,7 @@ import numpy as np
 
 from . import settings
 from .atomic import write_bytes as _atomic_write_bytes
+# the one Packing serialiser, re-exported: records of packings are built with it
 from .packing import packing_arrays, packing_from_arrays
 
 SCHEMA = "thesis_repro.store/2"

@@ -57,7 +57,6 @@ I = m d^2 / 8 (what ``fix nve/sphere disc`` uses, and the package's convention, 
 from __future__ import annotations
 
 import math
-import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -199,8 +198,8 @@ def _packing(path, xy, diam, mass, L, gamma, v=None, inertia=None):
 
 
 def _atomic_text(path, text):
-    from .store import _atomic_write_bytes
-    _atomic_write_bytes(Path(path), text.encode())
+    from .atomic import write_text
+    write_text(path, text)
 
 
 def _r(x):
@@ -634,8 +633,9 @@ def _gsd():
 def write_gsd(packing: Packing, path, *, step: int = 0, append: bool = False) -> Path:
     """Write the packing as a GSD frame (HOOMD schema, 2D, which OVITO and HOOMD read) plus its
     exact float64 state in log chunks ``log/thesis_repro/packing/*`` (q, v, diam, mass, inertia,
-    L, gamma and the neighbor pairs with their tangential history xi_T; the arrays of
-    :func:`thesis_repro.store.packing_arrays`).
+    ``scal`` = [L, gamma, skin, ...] and the neighbor list with the tangential histories xi_T;
+    the arrays of :func:`thesis_repro.packing.packing_arrays`; files written with the shorter
+    layout, keys L, gamma, skin, are read too).
 
     HOOMD fields: box [L, L, 0, gamma, 0, 0]; positions folded into HOOMD's centred cell with
     image flags; diameter; mass; moment_inertia (0, 0, I); orientation quaternion
@@ -659,7 +659,7 @@ def write_gsd(packing: Packing, path, *, step: int = 0, append: bool = False) ->
         The file written.
     """
     _check_packing(packing)
-    from .store import packing_arrays
+    from .packing import packing_arrays
     hoomd = _gsd()
     p = packing
     L, off = p.L, p.offset
@@ -698,14 +698,11 @@ def write_gsd(packing: Packing, path, *, step: int = 0, append: bool = False) ->
         with hoomd.open(str(path), "a") as fh:
             fh.append(f)
     else:
-        tmp = Path(f"{path}.tmp{os.getpid()}")
-        try:
+        from .atomic import replacing
+        with replacing(path) as tmp:
+            tmp.unlink()                      # gsd creates the file itself
             with hoomd.open(str(tmp), "w") as fh:
                 fh.append(f)
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
     return Path(path)
 
 
@@ -738,7 +735,7 @@ def read_gsd(path, *, frame: int = -1, unwrap: bool = False) -> Imported:
     InterchangeError
         Not a GSD file, frame out of range, a 3D box or z spread, non-square box, xz/yz tilt.
     """
-    from .store import packing_from_arrays
+    from .packing import packing_from_arrays
     hoomd = _gsd()
     path = Path(path)
     try:
@@ -771,9 +768,9 @@ def read_gsd(path, *, frame: int = -1, unwrap: bool = False) -> Imported:
     if GSD_PREFIX + "q" in log:
         arrays = {k[len(GSD_PREFIX):]: np.asarray(v) for k, v in log.items()
                   if k.startswith(GSD_PREFIX)}
-        arrays["L"] = float(np.ravel(arrays["L"])[0])
-        arrays["gamma"] = float(np.ravel(arrays["gamma"])[0])
-        arrays["skin"] = float(np.ravel(arrays["skin"])[0])
+        for k in ("L", "gamma", "skin"):          # scalars of the short layout, if written so
+            if k in arrays:
+                arrays[k] = float(np.ravel(arrays[k])[0])
         p = packing_from_arrays(arrays)
         x, _ = fold_into_cell(p.q, p.L, p.offset)
         ref = np.column_stack([pos[:, 0] + 0.5 * p.L + 0.5 * p.offset, pos[:, 1] + 0.5 * p.L])

@@ -477,6 +477,11 @@ def _run_chapters(chapters, args, env, label="", *, cache=False) -> list:
     for i, ch in enumerate(chapters, 1):
         nb = fig / f"{ch.stem}.ipynb"
         digest = chapter_digest(ch, args.scale) if cache else None
+        if digest is not None:      # the chapter prints the stored verdicts: they are an input too
+            vs = Path(args.results) / "_validation" / "summary.json"
+            if vs.exists():
+                digest = hashlib.sha256((digest + hashlib.sha256(vs.read_bytes()).hexdigest())
+                                        .encode()).hexdigest()
         rec_path = cdir / f"{ch.stem}.json"
         if cache and not getattr(args, "rerun", False) and rec_path.exists():
             try:
@@ -642,8 +647,8 @@ def _write_report(args, summary, chapters=None, timings=None):
 # verbs
 # --------------------------------------------------------------------------------------------
 def cmd_reproduce(args) -> int:
-    """``thesis-repro reproduce``: every chapter as a notebook, the validation suite, Chapter 5
-    and the report.
+    """``thesis-repro reproduce``: the validation suite, then every chapter as a notebook (they
+    print the stored verdicts), Chapter 5 and the report.
     """
     from .report import build_summary, is_partial, load_summary
     from .runner import LAST, chapter_prefix, discover_chapters, select_chapters
@@ -663,9 +668,7 @@ def cmd_reproduce(args) -> int:
     env = _env(args)
     _say(f"thesis-repro reproduce: scale={args.scale}, {len(chapters)} chapters from {chdir}, "
          f"results in {args.results}, figures in {args.figures}")
-    t0 = time.perf_counter()
-    runs = _run_chapters(main, args, env, cache=True)
-    t_chapters = time.perf_counter() - t0
+    # validation first: the chapters print the verdicts and numbers of the stored claim records
     t0 = time.perf_counter()
     summary = None
     if vdir is not None:
@@ -680,7 +683,10 @@ def cmd_reproduce(args) -> int:
             _say(f"validation: pytest {vdir} ...")
             summary = run_validation(vdir, args)
     t_valid = time.perf_counter() - t0
-    runs += _run_chapters(last, args, env, label="(after validation) ")   # always: reads the verdicts
+    t0 = time.perf_counter()
+    runs = _run_chapters(main, args, env, cache=True)
+    t_chapters = time.perf_counter() - t0
+    runs += _run_chapters(last, args, env, label="(conclusions) ")   # always: reads the verdicts
     if summary is None:
         summary = load_summary(args.results) or build_summary(None, [], args.figures,
                                                               scale=args.scale)

@@ -97,26 +97,39 @@ def check_masses(name: str, mass, n: int | None = None) -> np.ndarray:
     return mass
 
 
-_EXP = np.int64(0x7FF0000000000000)       # exponent bits of a float64 (all set: inf or NaN)
-_ABS = np.int64(0x7FFFFFFFFFFFFFFF)       # every bit but the sign
+_EXP = np.uint64(0x7FF0000000000000)      # exponent bits of a float64 (all set: inf or NaN)
+_E1 = np.uint64(0x0010000000000000)       # lowest exponent bit: _EXP + _E1 = the sign bit
+_C = np.uint64(0x0010000000000001)        # 2^63 - (_EXP - 1)
+_ONE = np.uint64(1)
+_SIGN = np.uint64(63)
 
 
 @njit(cache=True, nogil=True)
 def _nonfinite(a):
-    b = a.reshape(-1).view(np.int64)
-    bad = False
+    """True if the C-contiguous float64 array ``a`` holds a NaN or inf.
+
+    With u the bits of an entry, (u & _EXP) + _E1 sets the sign bit iff all exponent bits are
+    set; the OR of these over the array is one vectorised integer pass without branches."""
+    b = a.reshape(-1).view(np.uint64)
+    acc = np.uint64(0)
     for k in range(b.shape[0]):
-        bad |= (b[k] & _ABS) >= _EXP
-    return bad
+        acc |= (b[k] & _EXP) + _E1
+    return (acc >> _SIGN) != 0
 
 
 @njit(cache=True, nogil=True)
 def _not_positive(a):
-    b = a.view(np.int64)
-    bad = False
+    """True if the float64 array ``a`` has an entry that is not finite and > 0.
+
+    The entry is finite and > 0 iff its bits u lie in [1, _EXP - 1]; with w = u - 1 (wrapping),
+    the sign bit of w or of w + _C is set exactly otherwise (u = 0 wraps w; a sign bit, NaN or
+    inf carries w + _C past 2^63)."""
+    b = a.view(np.uint64)
+    acc = np.uint64(0)
     for k in range(b.shape[0]):
-        bad |= (b[k] <= 0) | (b[k] >= _EXP)      # <= 0: sign bit set or +0.0
-    return bad
+        w = b[k] - _ONE
+        acc |= w | (w + _C)
+    return (acc >> _SIGN) != 0
 
 
 @njit(cache=True, nogil=True)

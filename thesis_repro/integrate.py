@@ -23,9 +23,11 @@ import numpy as np
 from numba import njit
 
 from .forces import contact_distances, force_kernel, max_abs, pair_images, pair_kernel
-from .guards import _nonfinite, check_finite, check_packing, check_real, raise_if_coincident
+from .guards import (_nonfinite, _state_code, check_finite, check_packing, check_real,
+                     raise_if_coincident)
 from .model import ContactModel
 from .neighbors import max_disp2, rebuild_pairs, spatial_order
+from .packing import Packing
 
 
 @dataclass
@@ -349,32 +351,113 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
         ``energy`` (elastic, [force d]), ``sigma_xy`` (Eq. 3.16), ``sigma_sym`` (Eq. 4.15),
         ``contacts`` (number of touching pairs).
     """
-    c = _prepare(packing, model)
-    gamma_dot, doffset = check_real("gamma_dot", gamma_dot), check_real("doffset", doffset)
+    if not isinstance(model, ContactModel):
+        raise ValueError(f"model must be a ContactModel, got {type(model).__name__}")
+    if not isinstance(packing, Packing):
+        check_packing(packing)                          # raises, naming the type
+    if not (type(gamma_dot) is float and -math.inf < gamma_dot < math.inf):
+        gamma_dot = check_real("gamma_dot", gamma_dot)
+    if not (type(doffset) is float and -math.inf < doffset < math.inf):
+        doffset = check_real("doffset", doffset)
     n = packing.n
-    if v is not None:               # packing.v itself was checked by _prepare
+    if v is not None:               # packing.v itself is checked by the guard below
         v = check_finite("v", np.ascontiguousarray(v, dtype=np.float64))
     if dq is not None:
         dq = check_finite("dq", np.ascontiguousarray(dq, dtype=np.float64))
-    v = packing.v if v is None else v
-    dq = np.zeros((n, 3)) if dq is None else dq
-    if v.shape != (n, 3) or dq.shape != (n, 3):
+    if (v is not None and v.shape != (n, 3)) or (dq is not None and dq.shape != (n, 3)):
         raise ValueError(f"v and dq must have shape ({n}, 3)")
+    c = packing.contacts
+    L, g = packing.L, packing.gamma
+    history = model.frictional
+    if type(L) is not float or type(g) is not float or c.qref is None or c.Lref != L:
+        _prepare(packing, model)    # the guard one check at a time, then the first build
+        L, g = float(L), float(g)
     F = np.empty((n, 3))
     obs = np.zeros(4)
-    kernel = force_kernel(model.static_key)
+    run = _evaluate_kernel(model.static_key)
+    args = (packing.q, packing.v if v is None else v, _NO_DQ if dq is None else dq,
+            packing.diam, packing.mass, packing.inertia, L, g, gamma_dot * L, doffset)
     try:
-        kernel(packing.q, v, dq, packing.diam, packing.gmass, packing.L, packing.offset,
-               gamma_dot * packing.L, doffset, c.pi, c.pj, c.xi, c.touch, model.params(),
-               bool(update), F, obs)
+        for _ in range(2):
+            code = run(*args, c.pi, c.pj, c.xi, c.touch, c.qref, c.gref, c.skin_used,
+                       model.params(), bool(update), history, _GUARDS, F, obs)
+            if code != _STALE:
+                break
+            packing.ensure_contacts()   # the state passed the guard; rebuild, then evaluate
     except ZeroDivisionError:       # r_ij = 0: name the pair instead of a bare division error
         raise_if_coincident(packing)
         raise
-    if _nonfinite(F):               # the kernel's numpy error model turns r_ij = 0 into NaN
+    except TypeError:               # an array of another shape than a Packing's: name it
+        check_packing(packing, history=history)
+        raise
+    if code == _NONFINITE_F:        # the kernel's numpy error model turns r_ij = 0 into NaN
         raise_if_coincident(packing)
-    L2 = packing.L**2
+    elif code != 0:                 # the guard failed: say what, one check at a time
+        check_packing(packing, history=history)
+        raise RuntimeError(f"state guard code {code} not explained by check_packing")
+    L2 = L**2
     return F, {"energy": obs[0], "sigma_xy": -obs[1] / L2,
                "sigma_sym": -0.5 * (obs[1] + obs[2]) / L2, "contacts": int(obs[3])}
+
+
+#: Entry guard of :func:`evaluate_forces` on (False only where a benchmark measures its cost).
+_GUARDS = True
+_STALE = 7                  # the neighbour list must be rebuilt before the evaluation
+_NONFINITE_F = 6            # a force came out non-finite (r_ij = 0 through the numpy error model)
+_NO_DQ = np.zeros((0, 3))   # dq not given: zero displacement (allocated inside the kernel)
+
+
+@lru_cache(maxsize=None)
+def _evaluate_kernel(static_key: tuple):
+    """The guard, the skin test and the force kernel of :func:`evaluate_forces` in one compiled
+    call (one dispatch instead of four, the guard's pass over q next to the skin test's):
+    returns 0; a nonzero code of ``guards._state_code``, or 8 for a non-finite L or gamma, when
+    the state fails the guard (nothing evaluated); ``_STALE`` when the neighbour list must be
+    rebuilt first (nothing evaluated); or ``_NONFINITE_F``."""
+    pk = pair_kernel(static_key)
+    drag = static_key[6]
+
+    # one explicit signature, the types a Packing and its Contacts hold: an array of another
+    # dtype, layout or dimension raises TypeError at the call instead of compiling a variant
+    f2, f1, f, i1, b = "float64[:, ::1]", "float64[::1]", "float64", "int64[::1]", "boolean"
+    sig = (f"int64({f2}, {f2}, {f2}, {f1}, {f1}, {f1}, {f}, {f}, {f}, {f}, {i1}, {i1}, {f2}, "
+           f"uint8[::1], {f2}, {f}, {f}, {f1}, {b}, {b}, {b}, {f2}, {f1})")
+
+    @njit(sig, boundscheck=False, nogil=True)
+    def run(q, v, dq, diam, mass, inertia, L, gamma, voffset, doffset, pi, pj, xi, touch,
+            qref, gref, skin, params, update, history, check, F, obs):
+        if check:
+            if not (0.0 < L < np.inf and -np.inf < gamma < np.inf):
+                return 8
+            code = _state_code(q, v, diam, mass, inertia, xi, history)
+            if code != 0:
+                return code
+        n = q.shape[0]
+        if qref.shape[0] != n:
+            return _STALE
+        # the skin test of neighbors.needs_rebuild
+        if 2.0 * np.sqrt(max_disp2(q, qref)) + abs(gamma - gref) * L > skin:
+            return _STALE
+        if dq.shape[0] != n:
+            dq = np.zeros((n, 3))
+        gm = np.empty((n if drag else 0, 3))
+        if drag:
+            for i in range(n):
+                gm[i, 0] = mass[i]
+                gm[i, 1] = mass[i]
+                gm[i, 2] = 4.0 * inertia[i] / (diam[i] * diam[i])    # Packing.gmass
+        offset = gamma * L
+        kimg = np.empty(pi.shape[0], np.int32)
+        mimg = np.empty(pi.shape[0], np.int32)
+        pair_images(q, pi, pj, L, offset, kimg, mimg)
+        dsum = contact_distances(diam, pi, pj)
+        pk(q, v, dq, diam, gm, L, offset, voffset, doffset, pi, pj, kimg, mimg, dsum, xi,
+           touch, params, update, F, obs)
+        if _nonfinite(F):
+            return _NONFINITE_F
+        return 0
+
+    return run
 
 
 def velocity_verlet(packing, model: ContactModel, dt: float, nsteps: int, *,

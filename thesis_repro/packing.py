@@ -59,6 +59,9 @@ def box_side(diam: np.ndarray, phi: float) -> float:
     return math.sqrt(float(np.sum(np.pi * diam**2 / 4.0)) / phi)
 
 
+_STATE_ARRAYS = frozenset(("q", "v", "diam", "mass", "inertia"))
+
+
 @dataclass
 class Packing:
     """State of N disks: coordinates, velocities, box, strain and contact history.
@@ -91,6 +94,13 @@ class Packing:
     L: float
     gamma: float = 0.0
     contacts: Contacts = field(default_factory=Contacts)
+
+    def __setattr__(self, name, value):
+        # the state arrays are always C-contiguous float64 (the layout the compiled guard and
+        # kernels read), also when assigned after construction; values are checked by the guards
+        if name in _STATE_ARRAYS:
+            value = np.ascontiguousarray(value, dtype=np.float64)
+        object.__setattr__(self, name, value)
 
     def __post_init__(self):
         self.q = np.ascontiguousarray(self.q, dtype=np.float64)

@@ -1,13 +1,20 @@
 """Cost of the entry guards (thesis_repro.guards) on the calls that pay them most often.
 
-``what=guarded`` is the package as shipped; ``what=unguarded`` swaps the guard functions for
-no-ops (monkeypatched), so the ratio is the guards' share of the call.  ``interleaved_ratio`` in
-``extra_info`` is the median over rounds that alternate guarded and unguarded batches in one
-process (CPU time), which a loaded machine's drift does not bias; docs/reliability.md lists the
-measured numbers, also against the package before the guards, in alternating processes.
+Pairs side by side: ``what=guarded`` is the package as shipped; ``what=unguarded`` switches the
+guards off (``integrate._GUARDS = False``, which skips the compiled state test fused into
+``evaluate_forces``, and the guard functions monkeypatched to no-ops), so the ratio of a pair is
+the guards' share of the call.  Calls: a bare ``evaluate_forces`` at N = 128, 1024, 4096 (Hooke
+FB packings), one FIRE relaxation (N = 128, after a strain step of 1e-4, to F_Th = 1e-14) and one
+AQS step (N = 128: strain 1e-4, FIRE+Newton to 1e-14, theory g, lambda_min).
+
+``interleaved_ratio`` in ``extra_info`` (on the guarded row) is the median over rounds that
+alternate guarded and unguarded batches in one process (CPU time), which a loaded machine's
+drift does not bias.  ``python tests/benchmarks/test_guard_cost.py`` prints the whole table from
+one interleaved run (docs/reliability.md lists it).
 """
 import os
 import statistics
+import sys
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -15,52 +22,134 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import guards, hessian, integrate, matrices
-from thesis_repro.integrate import evaluate_forces
+from thesis_repro import ch4, guards, hessian, integrate, matrices, modes, rigidity
+from thesis_repro import ch4_runs as runs
+from thesis_repro.integrate import evaluate_forces, fire
+from thesis_repro.relaxers import relax_to_fb
 
-from conftest import jammed_packing
+sys.path.insert(0, os.path.dirname(__file__))
+from conftest import jammed_packing  # noqa: E402
 
-MODEL = tr.thesis_harmonic(1.0)
-PATCHES = [(integrate, "check_packing", lambda p, *a, **k: p),
+HOOKE = tr.thesis_harmonic(1.0)
+_id = lambda x, *a, **k: x                      # noqa: E731
+_none = lambda *a, **k: None                    # noqa: E731
+PATCHES = [(integrate, "_GUARDS", False),
+           (integrate, "check_packing", _id),
            (integrate, "check_real", lambda name, x, *a, **k: float(x)),
-           (hessian, "check_packing", lambda p, *a, **k: p),
-           (hessian, "check_no_coincident", lambda *a, **k: None),
-           (matrices, "check_packing", lambda p, *a, **k: p),
-           (matrices, "check_no_coincident", lambda *a, **k: None),
-           (guards, "check_packing", lambda p, *a, **k: p)]
+           (integrate, "check_finite", lambda name, x, *a, **k: x),
+           (hessian, "check_packing", _id),
+           (hessian, "check_no_coincident", _none),
+           (matrices, "check_packing", _id),
+           (matrices, "check_no_coincident", _none),
+           (rigidity, "check_packing", _id),
+           (rigidity, "check_finite", lambda name, x, *a, **k: x),
+           (rigidity, "check_matrix", lambda name, x, *a, **k: x),
+           (modes, "check_matrix", lambda name, x, *a, **k: x),
+           (modes, "check_finite", lambda name, x, *a, **k: x),
+           (guards, "check_matrix", lambda name, x, *a, **k: x),
+           (guards, "check_packing", _id)]          # relaxers, aqs, ch4 import it at call time
 
 
 def _set(on, originals):
-    for (mod, name, noop), orig in zip(PATCHES, originals):
-        setattr(mod, name, orig if on else noop)
+    for (mod, name, off), orig in zip(PATCHES, originals):
+        setattr(mod, name, orig if on else off)
 
 
-def _interleaved_ratio(fn, reps=200, rounds=20):
+def interleaved(fn, reps, rounds):
+    """(median guarded [s], median unguarded [s], median ratio, interquartile ratio) over
+    ``rounds`` rounds of ``reps`` calls each, guarded and unguarded alternating in order."""
     originals = [getattr(m, n) for m, n, _ in PATCHES]
+    t = {True: [], False: []}
     ratios = []
     try:
         for r in range(rounds):
-            t = {}
+            dt = {}
             for on in ((True, False) if r % 2 == 0 else (False, True)):
                 _set(on, originals)
                 t0 = time.process_time()
                 for _ in range(reps):
                     fn()
-                t[on] = time.process_time() - t0
-            ratios.append(t[True] / t[False])
+                dt[on] = (time.process_time() - t0) / reps
+                t[on].append(dt[on])
+            ratios.append(dt[True] / dt[False])
     finally:
         _set(True, originals)
-    return statistics.median(ratios)
+    qs = statistics.quantiles(ratios, n=4)
+    return statistics.median(t[True]), statistics.median(t[False]), statistics.median(ratios), \
+        (qs[0], qs[2])
+
+
+def _forces_call(n):
+    p = jammed_packing(n, normal="hooke")
+    p.ensure_contacts()
+    return lambda: evaluate_forces(p, HOOKE)
+
+
+_start = {}
+
+
+def _aqs_start():
+    if "p" not in _start:
+        _start["p"] = runs.start_packing("harmonic", 128, 1)
+    return _start["p"]
+
+
+def _fire_call():
+    p = _aqs_start()
+
+    def call():
+        q = p.copy()
+        tr.step_strain(q, 1e-4)
+        st = fire(q, HOOKE, tr.F_TH)
+        assert st.converged
+    return call
+
+
+def _aqs_call():
+    p = _aqs_start()
+
+    def call():
+        q = p.copy()
+        tr.step_strain(q, 1e-4)
+        st = relax_to_fb(q, HOOKE, tr.F_TH, method="fire+newton")
+        assert st.converged
+        ch4.rigidity(q, HOOKE, matrix="hessian")
+        ch4.lambda_min(q, HOOKE)
+    return call
+
+
+CASES = {"forces128": (lambda: _forces_call(128), 400, 30),
+         "forces1024": (lambda: _forces_call(1024), 200, 30),
+         "forces4096": (lambda: _forces_call(4096), 50, 30),
+         "fire128": (_fire_call, 2, 20),
+         "aqs128": (_aqs_call, 2, 20)}
 
 
 @pytest.mark.parametrize("what", ["guarded", "unguarded"])
-def test_bench_guard_forces(benchmark, what, monkeypatch):
-    p = jammed_packing(1024, normal="hooke")
-    p.ensure_contacts()
-    call = lambda: evaluate_forces(p, MODEL)      # noqa: E731
-    ratio = _interleaved_ratio(call) if what == "guarded" else None
-    if what == "unguarded":
-        for mod, name, noop in PATCHES:
-            monkeypatch.setattr(mod, name, noop)
-    benchmark.extra_info.update(N=1024, interleaved_ratio=ratio)
+@pytest.mark.parametrize("case", list(CASES))
+def test_bench_guard_cost(benchmark, case, what, monkeypatch):
+    make, reps, rounds = CASES[case]
+    call = make()
+    call()                                          # compile outside the timing
+    info = {}
+    if what == "guarded":
+        tg, tu, ratio, iqr = interleaved(call, reps, max(rounds // 3, 4))
+        info = dict(interleaved_ratio=ratio, interleaved_iqr=iqr,
+                    guarded_us=tg * 1e6, unguarded_us=tu * 1e6)
+    else:
+        for mod, name, off in PATCHES:
+            monkeypatch.setattr(mod, name, off)
+    benchmark.extra_info.update(case=case, **info)
     benchmark(call)
+
+
+if __name__ == "__main__":
+    print(f"load average {os.getloadavg()}")
+    rows = []
+    for case, (make, reps, rounds) in CASES.items():
+        call = make()
+        call()
+        tg, tu, ratio, iqr = interleaved(call, reps, rounds)
+        print(f"| {case} | {tg * 1e6:.1f} | {tu * 1e6:.1f} | {ratio:.4f} | "
+              f"{iqr[0]:.4f}-{iqr[1]:.4f} | {rounds} x {reps} |", flush=True)
+    print(f"load average {os.getloadavg()}")

@@ -70,12 +70,15 @@ def reference_vv_loop(static_key, frozen=False):
 
 @lru_cache(maxsize=None)
 def reference_fire_loop(static_key, frozen=False):
-    """Unfused FIRE loop (verbatim)."""
+    """Unfused FIRE loop (verbatim) on double positions: the package's loop's arguments for
+    positions finer than a double (``lo``, ``fine``, ``fine_below``) are taken and ignored, and
+    it reports that it did not use them (the comparisons run where the package's loop does not
+    either: F_Th above its FINE_NEEDED_ULPS k ulp(max |q|))."""
     kernel = reference_force_kernel(static_key) if frozen else force_kernel(static_key)
 
     @njit(nogil=True)
     def loop(q, F, diam, gmass, L, gamma, pi, pj, xi, touch, params, qref, gref, skin,
-             tol, maxiter, dt0, dtmax, finc, fdec, fchi, chi0, nmin, obs):
+             tol, maxiter, dt0, dtmax, finc, fdec, fchi, chi0, nmin, obs, lo, fine, fine_below):
         n = q.shape[0]
         v = np.zeros_like(q)
         dq = np.empty_like(q)
@@ -132,7 +135,7 @@ def reference_fire_loop(static_key, frozen=False):
                 chi = chi0
                 dt *= fdec
                 npos = 0
-        return it, fmax, pi, pj, xi, touch, gref
+        return it, fmax, pi, pj, xi, touch, gref, False
 
     return loop
 

@@ -7,7 +7,7 @@ import pytest
 
 import thesis_repro as tr
 from thesis_repro import ContactModel
-from thesis_repro.integrate import NotConvergedError, evaluate_forces
+from thesis_repro.integrate import NotConvergedError, evaluate_forces, fire
 from thesis_repro.protocols import F_TH, compress, random_start, rescale_to, residual
 
 from kernel_helpers import random_state, touching_mask
@@ -327,3 +327,63 @@ def test_fire_matches_former_code_path_to_roundoff(monkeypatch, hertz_packing_st
     d = new[0][:, :2] - ref[0][:, :2]
     d -= (base.mass @ d) / base.mass.sum()
     assert np.abs(d).max() <= 1e-11, np.abs(d).max()
+
+
+# --------------------------------------------------------------------------------------------
+# F_Th below the resolution of double coordinates (large boxes)
+# --------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def fb256():
+    """Frictionless harmonic FB packing, N = 256 at phi = 0.9 (L ~ 13 d), to 1e-14."""
+    from thesis_repro import new_packing
+    p = new_packing(256, 0.9, seed=1)
+    st = fire(p, ContactModel("hooke"), 1e-14, max_iter=200_000)
+    assert st.converged
+    return p
+
+
+def test_fire_reaches_1e14_on_a_16384_tile(fb256):
+    """F_Th = 1e-14 at N = 16384 (L ~ 104 d) after a strain step, harmonic model with friction.
+
+    The 8 x 8 tile of an FB packing is force balanced in exact arithmetic, but its coordinates,
+    shifted by up to 7 L, are rounded to ulp(104) = 1.4e-14 d, which puts max |F| of the double
+    positions near k ulp(L) per contact (measured 4e-14 for the tile, and plain-double FIRE after
+    the strain step stands at ~3e-13 after 5000 iterations).  FIRE resolves the positions below a
+    double (q + lo, Packing's internal low parts) once it nears that floor, and reaches 1e-14; the
+    force evaluated afterwards from the packing agrees, and so does the one of a copy."""
+    from thesis_repro.atlas import tile_packing
+    p = tile_packing(fb256, 8)
+    assert p.n == 16384
+    p.contacts.clear_history()
+    tr.step_strain(p, 1e-4)
+    model = tr.thesis_harmonic(1.0)
+    st = fire(p, model, 1e-14, max_iter=20_000)
+    assert st.converged and st.residual < 1e-14
+    F, _ = evaluate_forces(p, model)
+    assert np.abs(F).max() < 1e-14
+    F2, _ = evaluate_forces(p.copy(), model)
+    assert np.abs(F2).max() < 1e-14
+    # the user's q is each position rounded to a double: the low parts are below ulp(q)/2
+    lo = p._fine_lo()
+    assert lo is not None and np.all(np.abs(lo) <= 0.5 * np.spacing(np.abs(p.q[:, :2])))
+
+
+def test_fine_positions_follow_the_users_q(fb256):
+    """An edit of q (here a strain step) drops the low parts of the grains it moved: the forces
+    are then exactly those of the plain double positions, bit for bit."""
+    p = fb256.copy()
+    p._set_fine_lo(np.full((p.n, 2), 1e-17))
+    model = ContactModel("hooke")
+    F_fine, _ = evaluate_forces(p, model)
+    plain = fb256.copy()
+    plain._set_fine_lo(None)
+    F_plain, _ = evaluate_forces(plain, model)
+    assert np.array_equal(F_fine, F_plain)          # a uniform lo cancels in every r_ij
+    p._set_fine_lo(np.where(np.arange(p.n)[:, None] == 0, 1e-15, 0.0) * np.ones((1, 2)))
+    assert not np.array_equal(evaluate_forces(p, model)[0], F_plain)
+    p.q[0, 0] = p.q[0, 0]                           # no change: kept
+    assert p._fine_lo() is not None
+    tr.step_strain(p, 1e-6)
+    tr.step_strain(plain, 1e-6)
+    assert p._fine_lo() is None
+    assert np.array_equal(evaluate_forces(p, model)[0], evaluate_forces(plain, model)[0])

@@ -83,7 +83,7 @@ def _image_separation(xi, yi, xj, yj, k, m, L, offset):
 
 
 @lru_cache(maxsize=None)
-def pair_kernel(static_key: tuple):
+def pair_kernel(static_key: tuple, fine: bool = False):
     """Compiled force kernel on pairs with stored periodic images (cached per combination).
 
     Signature ``kernel(q, v, dq, diam, gmass, L, offset, voffset, doffset, pi, pj, kimg, mimg,
@@ -94,12 +94,18 @@ def pair_kernel(static_key: tuple):
     order the particle arrays are in.  For a pair without image (k = m = 0) r_ij is the plain
     difference; across the boundary it is summed error-free (:func:`_image_separation`), so
     the force round-off does not grow with the box side.
+
+    With ``fine=True`` the kernel takes one more argument, ``lo`` (N, 2): the positions are the
+    double-double sums q[:, :2] + lo (lo below ulp(q), kept by FIRE where F_Th lies below the
+    force resolution k ulp(L) of double coordinates), and each separation adds
+    lo_i - lo_j to the difference of the q, so r_ij is resolved to ulp(|r_ij|) whatever the
+    box size.  Without ``fine`` the kernel is the same operations with lo left out.
     """
     hertz, fric, tang_hertz, proj, slip, dashpot, drag = static_key
 
     @njit(fastmath=FASTMATH, boundscheck=False, nogil=True, error_model="numpy")
-    def kernel(q, v, dq, diam, gmass, L, offset, voffset, doffset,
-               pi, pj, kimg, mimg, dsum2, xi, touch, params, update, F, obs):
+    def kernel_lo(q, v, dq, diam, gmass, L, offset, voffset, doffset,
+                  pi, pj, kimg, mimg, dsum2, xi, touch, params, update, F, obs, lo):
         kn = params[0]
         kt = params[1]
         mu = params[2]
@@ -125,6 +131,9 @@ def pair_kernel(static_key: tuple):
             else:
                 rx, ry = _image_separation(q[i, 0], q[i, 1], q[j, 0], q[j, 1], k,
                                            float(mimg[p]), L, offset)
+            if fine:
+                rx += lo[i, 0] - lo[j, 0]
+                ry += lo[i, 1] - lo[j, 1]
             r2 = rx * rx + ry * ry
             dsum = dsum2[p]
             if r2 >= dsum * dsum:
@@ -229,7 +238,19 @@ def pair_kernel(static_key: tuple):
         obs[2] = syx
         obs[3] = ncont
 
+    if fine:
+        return kernel_lo
+
+    @njit(boundscheck=False, nogil=True)
+    def kernel(q, v, dq, diam, gmass, L, offset, voffset, doffset,
+               pi, pj, kimg, mimg, dsum2, xi, touch, params, update, F, obs):
+        kernel_lo(q, v, dq, diam, gmass, L, offset, voffset, doffset,
+                  pi, pj, kimg, mimg, dsum2, xi, touch, params, update, F, obs, _NO_LO)
+
     return kernel
+
+
+_NO_LO = np.zeros((0, 2))
 
 
 @njit(cache=True, boundscheck=False, nogil=True)

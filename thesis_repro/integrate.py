@@ -375,8 +375,10 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
     F = np.empty((n, 3))
     obs = np.zeros(4)
     run = _evaluate_kernel(model.static_key)
+    lo = None if packing._fine is None else packing._fine_lo()
     args = (packing.q, packing.v if v is None else v, _NO_DQ if dq is None else dq,
-            packing.diam, packing.mass, packing.inertia, L, g, gamma_dot * L, doffset)
+            packing.diam, packing.mass, packing.inertia, _NO_LO if lo is None else lo, L, g,
+            gamma_dot * L, doffset)
     try:
         for _ in range(2):
             code = run(*args, c.pi, c.pj, c.xi, c.touch, c.qref, c.gref, c.skin_used,
@@ -405,6 +407,7 @@ _GUARDS = True
 _STALE = 7                  # the neighbour list must be rebuilt before the evaluation
 _NONFINITE_F = 6            # a force came out non-finite (r_ij = 0 through the numpy error model)
 _NO_DQ = np.zeros((0, 3))   # dq not given: zero displacement (allocated inside the kernel)
+_NO_LO = np.zeros((0, 2))   # positions are the doubles q (no Packing._fine_lo)
 
 
 @lru_cache(maxsize=None)
@@ -415,16 +418,17 @@ def _evaluate_kernel(static_key: tuple):
     the state fails the guard (nothing evaluated); ``_STALE`` when the neighbour list must be
     rebuilt first (nothing evaluated); or ``_NONFINITE_F``."""
     pk = pair_kernel(static_key)
+    pk_lo = pair_kernel(static_key, True)
     drag = static_key[6]
 
     # one explicit signature, the types a Packing and its Contacts hold: an array of another
     # dtype, layout or dimension raises TypeError at the call instead of compiling a variant
     f2, f1, f, i1, b = "float64[:, ::1]", "float64[::1]", "float64", "int64[::1]", "boolean"
-    sig = (f"int64({f2}, {f2}, {f2}, {f1}, {f1}, {f1}, {f}, {f}, {f}, {f}, {i1}, {i1}, {f2}, "
+    sig = (f"int64({f2}, {f2}, {f2}, {f1}, {f1}, {f1}, {f2}, {f}, {f}, {f}, {f}, {i1}, {i1}, {f2}, "
            f"uint8[::1], {f2}, {f}, {f}, {f1}, {b}, {b}, {b}, {f2}, {f1})")
 
     @njit(sig, boundscheck=False, nogil=True)
-    def run(q, v, dq, diam, mass, inertia, L, gamma, voffset, doffset, pi, pj, xi, touch,
+    def run(q, v, dq, diam, mass, inertia, lo, L, gamma, voffset, doffset, pi, pj, xi, touch,
             qref, gref, skin, params, update, history, check, F, obs):
         if check:
             if not (0.0 < L < np.inf and -np.inf < gamma < np.inf):
@@ -451,8 +455,12 @@ def _evaluate_kernel(static_key: tuple):
         mimg = np.empty(pi.shape[0], np.int32)
         pair_images(q, pi, pj, L, offset, kimg, mimg)
         dsum = contact_distances(diam, pi, pj)
-        pk(q, v, dq, diam, gm, L, offset, voffset, doffset, pi, pj, kimg, mimg, dsum, xi,
-           touch, params, update, F, obs)
+        if lo.shape[0] == n:
+            pk_lo(q, v, dq, diam, gm, L, offset, voffset, doffset, pi, pj, kimg, mimg, dsum,
+                  xi, touch, params, update, F, obs, lo)
+        else:
+            pk(q, v, dq, diam, gm, L, offset, voffset, doffset, pi, pj, kimg, mimg, dsum, xi,
+               touch, params, update, F, obs)
         if _nonfinite(F):
             return _NONFINITE_F
         return 0
@@ -567,6 +575,34 @@ def _fire_first_half(q, v, dq, F, gm, mode, cmix, scale, hdt, dt):
             q[t] += dq[t]
 
 
+@njit(nogil=True, boundscheck=False)
+def _fire_first_half_fine(q, lo, v, dq, F, gm, mode, cmix, scale, hdt, dt):
+    """:func:`_fire_first_half` on double-double positions q[:, :2] + lo: the velocity and dq
+    exactly as there, the drift q + lo + dq summed error-free (TwoSum, then renormalised so
+    that |lo| <= ulp(q)/2).  The rotational coordinate does not enter a separation and is
+    advanced plainly."""
+    for i in range(q.shape[0]):
+        for a in range(3):
+            if mode == 1:
+                v[i, a] = cmix * v[i, a] + scale * F[i, a]
+            elif mode == 2:
+                v[i, a] = 0.0
+            v[i, a] += hdt * F[i, a] / gm[i, a]
+            d = dt * v[i, a]
+            dq[i, a] = d
+            if a == 2:
+                q[i, 2] += d
+            else:
+                x = q[i, a]
+                s = x + d
+                bb = s - x
+                e = (x - (s - bb)) + (d - bb)
+                t = lo[i, a] + e
+                h = s + t
+                lo[i, a] = t - (h - s)
+                q[i, a] = h
+
+
 @lru_cache(maxsize=None)
 def _fire_loop(static_key):
     """FIRE loop with two passes over the grains per iteration.
@@ -580,10 +616,11 @@ def _fire_loop(static_key):
     order, so the iterates equal the caller-order ones to round-off.
     """
     kernel = pair_kernel(static_key)
+    kernel_lo = pair_kernel(static_key, True)
 
     @njit(nogil=True, boundscheck=False)
     def loop(q, F, diam, gmass, L, gamma, pi, pj, xi, touch, params, qref, gref, skin,
-             tol, maxiter, dt0, dtmax, finc, fdec, fchi, chi0, nmin, obs):
+             tol, maxiter, dt0, dtmax, finc, fdec, fchi, chi0, nmin, obs, lo, fine, fine_below):
         n = q.shape[0]
         offset = gamma * L
         perm = spatial_order(q, L, offset, SORT_WIDTH)
@@ -596,6 +633,8 @@ def _fire_loop(static_key):
         _gather(gms, gmass, perm)
         _gather(ds, diam.reshape(n, 1), perm)
         _gather(qrs, qref, perm)
+        los = np.empty((n, 2))
+        _gather(los, lo, perm)
         dsv = ds[:, 0]
         o, flip, si, sj, kimg, mimg, dsum, xs, ts = _memory_pairs(
             inv, pi, pj, xi, touch, qs, dsv, L, offset)
@@ -604,8 +643,12 @@ def _fire_loop(static_key):
         dq = np.empty_like(q)
         zero = np.zeros_like(q)
         # force at the start, history touched with a zero increment (resets opened contacts)
-        kernel(qs, zero, zero, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum, xs,
-               ts, params, True, Fs, obs)
+        if fine:
+            kernel_lo(qs, zero, zero, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum,
+                      xs, ts, params, True, Fs, obs, los)
+        else:
+            kernel(qs, zero, zero, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum, xs,
+                   ts, params, True, Fs, obs)
         dt = dt0
         chi = chi0
         npos = 0
@@ -622,7 +665,10 @@ def _fire_loop(static_key):
         while it < maxiter and not (fmax < tol):
             it += 1
             hdt = 0.5 * dt
-            _fire_first_half(qf, vf, dqf, Ff, gf, mode, cmix, scale, hdt, dt)
+            if fine:
+                _fire_first_half_fine(qs, los, v, dq, Fs, gms, mode, cmix, scale, hdt, dt)
+            else:
+                _fire_first_half(qf, vf, dqf, Ff, gf, mode, cmix, scale, hdt, dt)
             dmax2 = max_disp2(qs, qrs)
             if not (dmax2 <= L * L):
                 # a grain moved by more than the box side since the last build (one skin ago):
@@ -642,8 +688,12 @@ def _fire_loop(static_key):
                 o, flip, si, sj, kimg, mimg, dsum, xs, ts = _memory_pairs(
                     inv, pi, pj, xi, touch, qs, dsv, L, offset)
                 gref = gamma
-            kernel(qs, zero, dq, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum, xs,
-                   ts, params, True, Fs, obs)
+            if fine:
+                kernel_lo(qs, zero, dq, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg,
+                          dsum, xs, ts, params, True, Fs, obs, los)
+            else:
+                kernel(qs, zero, dq, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum,
+                       xs, ts, params, True, Fs, obs)
             P = 0.0
             vv = 0.0
             ff = 0.0
@@ -658,6 +708,8 @@ def _fire_loop(static_key):
                     fmax = x
             if fmax != fmax:
                 break               # NaN force (a step above the stability limit): the caller reports it
+            if fmax < fine_below and not fine:
+                fine = True         # near the coordinates' force resolution: resolve below it
             if P > 0.0:
                 mode = 0
                 if ff > 0.0:
@@ -675,10 +727,28 @@ def _fire_loop(static_key):
                 npos = 0
         _scatter(q, qs, perm)
         _scatter(F, Fs, perm)
+        _scatter(lo, los, perm)
         _user_history(o, flip, xs, ts, xi, touch)
-        return it, fmax, pi, pj, xi, touch, gref
+        return it, fmax, pi, pj, xi, touch, gref, fine
 
     return loop
+
+
+#: Resolution of double coordinates as a force: the residual floor of FIRE on tiled FB packings
+#: (N = 256 to 16384, harmonic, k = 1) was measured at 5.3 / 3.9 / 3.0 / 2.7 k ulp(max |q|)
+#: (docs/kernel-speed.md).  A threshold below FINE_NEEDED_ULPS k ulp(max |q|) is taken as out
+#: of reach of double positions; FIRE then resolves them below a double (Packing._fine_lo)
+#: from the iteration at which max |F| < FINE_BELOW_ULPS k ulp(max |q|) on.  Above it the
+#: loop is the plain double one, operation for operation.
+FINE_NEEDED_ULPS = 2.5
+FINE_BELOW_ULPS = 8.0
+
+
+def _fine_below(packing, model, tol) -> float:
+    """max |F| below which FIRE switches to double-double positions (0: never)."""
+    qmax = float(np.abs(packing.q[:, :2]).max()) if packing.n else 0.0
+    res = max(model.kn, model.kt) * float(np.spacing(max(qmax, 1.0)))
+    return FINE_BELOW_ULPS * res if tol < FINE_NEEDED_ULPS * res else 0.0
 
 
 def _raise_if_coincident_at_entry(packing, q_entry):
@@ -715,6 +785,15 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
     -------
     RelaxStatus
         Velocities are zeroed on exit (the state is meant as a static configuration).
+
+    Notes
+    -----
+    Where ``tol`` is below the force resolution of double coordinates (F_Th <
+    ``FINE_NEEDED_ULPS`` k ulp(max |q|), e.g. 1e-14 for N >~ 2000 grains of the harmonic model),
+    the loop keeps the positions as double-double sums q + lo from the iteration at which
+    max |F| < ``FINE_BELOW_ULPS`` k ulp(max |q|) on, and the packing keeps the low parts with
+    its q (``Packing._fine_lo``): ``packing.q`` is each position rounded to a double, and
+    :func:`evaluate_forces` of the returned packing gives the residual reported here.
     """
     tol = _check_dt(tol, "tol")
     max_iter = _check_count("max_iter", max_iter)
@@ -726,11 +805,15 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
     loop = _fire_loop(model.static_key)
     p = params
     q_entry = packing.q.copy()      # O(N): tells a bad input from a divergence if r_ij = 0 occurs
+    lo = packing._fine_lo()
+    fine = lo is not None
+    lo = np.zeros((packing.n, 2)) if lo is None else lo
     try:
-        it, fmax, c.pi, c.pj, c.xi, c.touch, c.gref = loop(
+        it, fmax, c.pi, c.pj, c.xi, c.touch, c.gref, fine = loop(
             packing.q, F, packing.diam, packing.gmass, packing.L, packing.gamma, c.pi, c.pj,
             c.xi, c.touch, model.params(), c.qref, c.gref, c.skin_used, tol, max_iter, p.dt_ini,
-            p.dt_max, p.f_inc, p.f_dec, p.f_chi, p.chi_start, p.n_min, obs)
+            p.dt_max, p.f_inc, p.f_dec, p.f_chi, p.chi_start, p.n_min, obs, lo, fine,
+            _fine_below(packing, model, tol))
     except ZeroDivisionError:
         _raise_if_coincident_at_entry(packing, q_entry)  # the real cause before blaming dt_max
         it, fmax = -1, math.inf
@@ -744,6 +827,7 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
             f"k_T = {model.kt}); pass params=FireParams(dt_max=...) smaller, e.g. "
             f"dt_max ~ 0.5 (k_N / max(k_N, k_T))^(1/2) t0, and restart from a copy")
     packing.v[:] = 0.0
+    packing._set_fine_lo(lo if fine else None)
     st = RelaxStatus(bool(fmax < tol), int(it), float(fmax), tol, "FIRE")
     if raise_on_failure and not st.converged:
         raise NotConvergedError(st)

@@ -125,6 +125,27 @@ class Packing:
             raise ValueError(f"L must be finite and > 0, got {L}")
         self.L = L
         self.gamma = check_real("gamma", self.gamma)
+        self._fine = None
+
+    # --- positions finer than a double (internal) -------------------------------------------
+    # A relaxation to a force threshold below the resolution k ulp(L) of double coordinates
+    # (FIRE, integrate.fire) keeps each position as the double-double q[i, :2] + lo[i].  The
+    # part lo (|lo| <= ulp(q)/2) is stored here with the q it belongs to; the force evaluations
+    # use it for every grain whose q is still that q, so an edit of q (a strain step, a move)
+    # drops it for the grains edited.  q itself is the position rounded to a double, as always.
+    def _fine_lo(self):
+        """(N, 2) low parts of the positions (zero where q changed since they were set), or
+        None when there are none."""
+        f = self._fine
+        if f is None or f[0].shape != (self.n, 2):
+            return None
+        keep = np.all(f[0] == self.q[:, :2], axis=1)
+        if not keep.any():
+            return None
+        return np.where(keep[:, None], f[1], 0.0)
+
+    def _set_fine_lo(self, lo):
+        self._fine = None if lo is None else (self.q[:, :2].copy(), np.array(lo, dtype=np.float64))
 
     # --- derived quantities --------------------------------------------------------------
     @property
@@ -156,8 +177,11 @@ class Packing:
         return 2.0 * self.q[:, 2] / self.diam
 
     def copy(self) -> "Packing":
-        return Packing(self.q.copy(), self.v.copy(), self.diam.copy(), self.mass.copy(),
-                       self.inertia.copy(), self.L, self.gamma, self.contacts.copy())
+        c = Packing(self.q.copy(), self.v.copy(), self.diam.copy(), self.mass.copy(),
+                    self.inertia.copy(), self.L, self.gamma, self.contacts.copy())
+        if self._fine is not None:
+            c._fine = (self._fine[0].copy(), self._fine[1].copy())
+        return c
 
     def ensure_contacts(self):
         """Make the neighbor list valid for the current coordinates (rebuilding if stale)."""

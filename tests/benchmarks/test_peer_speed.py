@@ -52,7 +52,8 @@ DT = 0.01
 NSTEPS = 2000
 #: FIRE iteration cap, the same for both codes: at N = 16384 (L ~ 104 d) F_Th = 1e-14 lies below
 #: the force resolution of double-precision coordinates (k_N ulp(L) ~ 1.4e-14 per contact,
-#: docs/kernel-speed.md), so neither code may reach it; the residual each reached is reported.
+#: docs/kernel-speed.md), which LAMMPS's FIRE may not reach; ours then resolves the positions
+#: below a double (integrate.FINE_NEEDED_ULPS).  The residual each reached is reported.
 FIRE_MAX_ITER = int(os.environ.get("PEER_FIRE_MAX_ITER", "200000"))
 CACHE = Path(os.environ.get("THESIS_REPRO_BENCH_CACHE",
                             Path(os.environ.get("TMPDIR", "/tmp")) / "thesis_repro_bench"))

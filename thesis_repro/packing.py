@@ -94,6 +94,7 @@ class Packing:
     L: float
     gamma: float = 0.0
     contacts: Contacts = field(default_factory=Contacts)
+    _fine = None        # low parts of the positions (not a field: see _fine_lo)
 
     def __setattr__(self, name, value):
         # the state arrays are always C-contiguous float64 (the layout the compiled guard and

@@ -138,7 +138,7 @@ class Packing:
         """(N, 2) low parts of the positions (zero where q changed since they were set), or
         None when there are none."""
         f = self._fine
-        if f is None or f[0].shape != (self.n, 2):
+        if f is None or self.q.ndim != 2 or f[0].shape != (self.n, 2):
             return None
         keep = np.all(f[0] == self.q[:, :2], axis=1)
         if not keep.any():

@@ -11,7 +11,7 @@
 # kernel Jacobian, to F_Th = 1e-14): the model *without* the projection (`harmonic_noproj`: the kernel
 # advances xi_T by the tangential relative displacement of each step, Eq. 4.10's first term, and never
 # removes its normal part) and the Chapter 4 model *with* it. Err is evaluated on the stored xi_T of
-# every touching contact at every accepted state (`thesis_repro.ch4.err_f1`).
+# every touching contact at every accepted state (`thesis_repro.contacts.err_f1`).
 
 # %%
 import numpy as np

@@ -23,9 +23,11 @@ import numpy as np
 from numba import njit
 
 from .forces import contact_distances, force_kernel, max_abs, pair_images, pair_kernel
-from .guards import _nonfinite, check_finite, check_packing, check_real, raise_if_coincident
+from .guards import (_nonfinite, _state_code, check_finite, check_packing, check_real,
+                     raise_if_coincident)
 from .model import ContactModel
 from .neighbors import max_disp2, rebuild_pairs, spatial_order
+from .packing import Packing
 
 
 @dataclass
@@ -367,32 +369,121 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
         ``energy`` (elastic, [force d]), ``sigma_xy`` (Eq. 3.16), ``sigma_sym`` (Eq. 4.15),
         ``contacts`` (number of touching pairs).
     """
-    c = _prepare(packing, model)
-    gamma_dot, doffset = check_real("gamma_dot", gamma_dot), check_real("doffset", doffset)
+    if not isinstance(model, ContactModel):
+        raise ValueError(f"model must be a ContactModel, got {type(model).__name__}")
+    if not isinstance(packing, Packing):
+        check_packing(packing)                          # raises, naming the type
+    if not (type(gamma_dot) is float and -math.inf < gamma_dot < math.inf):
+        gamma_dot = check_real("gamma_dot", gamma_dot)
+    if not (type(doffset) is float and -math.inf < doffset < math.inf):
+        doffset = check_real("doffset", doffset)
     n = packing.n
-    if v is not None:               # packing.v itself was checked by _prepare
+    if v is not None:               # packing.v itself is checked by the guard below
         v = check_finite("v", np.ascontiguousarray(v, dtype=np.float64))
     if dq is not None:
         dq = check_finite("dq", np.ascontiguousarray(dq, dtype=np.float64))
-    v = packing.v if v is None else v
-    dq = np.zeros((n, 3)) if dq is None else dq
-    if v.shape != (n, 3) or dq.shape != (n, 3):
+    if (v is not None and v.shape != (n, 3)) or (dq is not None and dq.shape != (n, 3)):
         raise ValueError(f"v and dq must have shape ({n}, 3)")
+    c = packing.contacts
+    L, g = packing.L, packing.gamma
+    history = model.frictional
+    if type(L) is not float or type(g) is not float or c.qref is None or c.Lref != L:
+        _prepare(packing, model)    # the guard one check at a time, then the first build
+        L, g = float(L), float(g)
     F = np.empty((n, 3))
     obs = np.zeros(4)
-    kernel = force_kernel(model.static_key)
+    run = _evaluate_kernel(model.static_key)
+    lo = None if packing._fine is None else packing._fine_lo()
+    args = (packing.q, packing.v if v is None else v, _NO_DQ if dq is None else dq,
+            packing.diam, packing.mass, packing.inertia, _NO_LO if lo is None else lo, L, g,
+            gamma_dot * L, doffset)
     try:
-        kernel(packing.q, v, dq, packing.diam, packing.gmass, packing.L, packing.offset,
-               gamma_dot * packing.L, doffset, c.pi, c.pj, c.xi, c.touch, model.params(),
-               bool(update), F, obs)
+        for _ in range(2):
+            code = run(*args, c.pi, c.pj, c.xi, c.touch, c.qref, c.gref, c.skin_used,
+                       model.params(), bool(update), history, _GUARDS, F, obs)
+            if code != _STALE:
+                break
+            packing.ensure_contacts()   # the state passed the guard; rebuild, then evaluate
     except ZeroDivisionError:       # r_ij = 0: name the pair instead of a bare division error
         raise_if_coincident(packing)
         raise
-    if _nonfinite(F):               # the kernel's numpy error model turns r_ij = 0 into NaN
+    except TypeError:               # an array of another shape than a Packing's: name it
+        check_packing(packing, history=history)
+        raise
+    if code == _NONFINITE_F:        # the kernel's numpy error model turns r_ij = 0 into NaN
         raise_if_coincident(packing)
-    L2 = packing.L**2
+    elif code != 0:                 # the guard failed: say what, one check at a time
+        check_packing(packing, history=history)
+        raise RuntimeError(f"state guard code {code} not explained by check_packing")
+    L2 = L**2
     return F, {"energy": obs[0], "sigma_xy": -obs[1] / L2,
                "sigma_sym": -0.5 * (obs[1] + obs[2]) / L2, "contacts": int(obs[3])}
+
+
+#: Entry guard of :func:`evaluate_forces` on (False only where a benchmark measures its cost).
+_GUARDS = True
+_STALE = 7                  # the neighbour list must be rebuilt before the evaluation
+_NONFINITE_F = 6            # a force came out non-finite (r_ij = 0 through the numpy error model)
+_NO_DQ = np.zeros((0, 3))   # dq not given: zero displacement (allocated inside the kernel)
+_NO_LO = np.zeros((0, 2))   # positions are the doubles q (no Packing._fine_lo)
+
+
+@lru_cache(maxsize=None)
+def _evaluate_kernel(static_key: tuple):
+    """The guard, the skin test and the force kernel of :func:`evaluate_forces` in one compiled
+    call (one dispatch instead of four, the guard's pass over q next to the skin test's):
+    returns 0; a nonzero code of ``guards._state_code``, or 8 for a non-finite L or gamma, when
+    the state fails the guard (nothing evaluated); ``_STALE`` when the neighbour list must be
+    rebuilt first (nothing evaluated); or ``_NONFINITE_F``."""
+    pk = pair_kernel(static_key)
+    pk_lo = pair_kernel(static_key, True)
+    drag = static_key[6]
+
+    # one explicit signature, the types a Packing and its Contacts hold: an array of another
+    # dtype, layout or dimension raises TypeError at the call instead of compiling a variant
+    f2, f1, f, i1, b = "float64[:, ::1]", "float64[::1]", "float64", "int64[::1]", "boolean"
+    sig = (f"int64({f2}, {f2}, {f2}, {f1}, {f1}, {f1}, {f2}, {f}, {f}, {f}, {f}, {i1}, {i1}, {f2}, "
+           f"uint8[::1], {f2}, {f}, {f}, {f1}, {b}, {b}, {b}, {f2}, {f1})")
+
+    @njit(sig, boundscheck=False, nogil=True)
+    def run(q, v, dq, diam, mass, inertia, lo, L, gamma, voffset, doffset, pi, pj, xi, touch,
+            qref, gref, skin, params, update, history, check, F, obs):
+        if check:
+            if not (0.0 < L < np.inf and -np.inf < gamma < np.inf):
+                return 8
+            code = _state_code(q, v, diam, mass, inertia, xi, history)
+            if code != 0:
+                return code
+        n = q.shape[0]
+        if qref.shape[0] != n:
+            return _STALE
+        # the skin test of neighbors.needs_rebuild
+        if 2.0 * np.sqrt(max_disp2(q, qref)) + abs(gamma - gref) * L > skin:
+            return _STALE
+        if dq.shape[0] != n:
+            dq = np.zeros((n, 3))
+        gm = np.empty((n if drag else 0, 3))
+        if drag:
+            for i in range(n):
+                gm[i, 0] = mass[i]
+                gm[i, 1] = mass[i]
+                gm[i, 2] = 4.0 * inertia[i] / (diam[i] * diam[i])    # Packing.gmass
+        offset = gamma * L
+        kimg = np.empty(pi.shape[0], np.int32)
+        mimg = np.empty(pi.shape[0], np.int32)
+        pair_images(q, pi, pj, L, offset, kimg, mimg)
+        dsum = contact_distances(diam, pi, pj)
+        if lo.shape[0] == n:
+            pk_lo(q, v, dq, diam, gm, L, offset, voffset, doffset, pi, pj, kimg, mimg, dsum,
+                  xi, touch, params, update, F, obs, lo)
+        else:
+            pk(q, v, dq, diam, gm, L, offset, voffset, doffset, pi, pj, kimg, mimg, dsum, xi,
+               touch, params, update, F, obs)
+        if _nonfinite(F):
+            return _NONFINITE_F
+        return 0
+
+    return run
 
 
 def velocity_verlet(packing, model: ContactModel, dt: float, nsteps: int, *,
@@ -518,6 +609,34 @@ def _fire_first_half(q, v, dq, F, gm, mode, cmix, scale, hdt, dt):
             q[t] += dq[t]
 
 
+@njit(nogil=True, boundscheck=False)
+def _fire_first_half_fine(q, lo, v, dq, F, gm, mode, cmix, scale, hdt, dt):
+    """:func:`_fire_first_half` on double-double positions q[:, :2] + lo: the velocity and dq
+    exactly as there, the drift q + lo + dq summed error-free (TwoSum, then renormalised so
+    that |lo| <= ulp(q)/2).  The rotational coordinate does not enter a separation and is
+    advanced plainly."""
+    for i in range(q.shape[0]):
+        for a in range(3):
+            if mode == 1:
+                v[i, a] = cmix * v[i, a] + scale * F[i, a]
+            elif mode == 2:
+                v[i, a] = 0.0
+            v[i, a] += hdt * F[i, a] / gm[i, a]
+            d = dt * v[i, a]
+            dq[i, a] = d
+            if a == 2:
+                q[i, 2] += d
+            else:
+                x = q[i, a]
+                s = x + d
+                bb = s - x
+                e = (x - (s - bb)) + (d - bb)
+                t = lo[i, a] + e
+                h = s + t
+                lo[i, a] = t - (h - s)
+                q[i, a] = h
+
+
 @lru_cache(maxsize=None)
 def _fire_loop(static_key):
     """FIRE loop with two passes over the grains per iteration.
@@ -531,10 +650,11 @@ def _fire_loop(static_key):
     order, so the iterates equal the caller-order ones to round-off.
     """
     kernel = pair_kernel(static_key)
+    kernel_lo = pair_kernel(static_key, True)
 
     @njit(nogil=True, boundscheck=False)
     def loop(q, F, diam, gmass, L, gamma, pi, pj, xi, touch, params, qref, gref, skin,
-             tol, maxiter, dt0, dtmax, finc, fdec, fchi, chi0, nmin, obs):
+             tol, maxiter, dt0, dtmax, finc, fdec, fchi, chi0, nmin, obs, lo, fine, fine_below):
         n = q.shape[0]
         offset = gamma * L
         perm = spatial_order(q, L, offset, SORT_WIDTH)
@@ -547,6 +667,8 @@ def _fire_loop(static_key):
         _gather(gms, gmass, perm)
         _gather(ds, diam.reshape(n, 1), perm)
         _gather(qrs, qref, perm)
+        los = np.empty((n, 2))
+        _gather(los, lo, perm)
         dsv = ds[:, 0]
         o, flip, si, sj, kimg, mimg, dsum, xs, ts = _memory_pairs(
             inv, pi, pj, xi, touch, qs, dsv, L, offset)
@@ -555,8 +677,12 @@ def _fire_loop(static_key):
         dq = np.empty_like(q)
         zero = np.zeros_like(q)
         # force at the start, history touched with a zero increment (resets opened contacts)
-        kernel(qs, zero, zero, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum, xs,
-               ts, params, True, Fs, obs)
+        if fine:
+            kernel_lo(qs, zero, zero, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum,
+                      xs, ts, params, True, Fs, obs, los)
+        else:
+            kernel(qs, zero, zero, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum, xs,
+                   ts, params, True, Fs, obs)
         dt = dt0
         chi = chi0
         npos = 0
@@ -573,7 +699,10 @@ def _fire_loop(static_key):
         while it < maxiter and not (fmax < tol):
             it += 1
             hdt = 0.5 * dt
-            _fire_first_half(qf, vf, dqf, Ff, gf, mode, cmix, scale, hdt, dt)
+            if fine:
+                _fire_first_half_fine(qs, los, v, dq, Fs, gms, mode, cmix, scale, hdt, dt)
+            else:
+                _fire_first_half(qf, vf, dqf, Ff, gf, mode, cmix, scale, hdt, dt)
             dmax2 = max_disp2(qs, qrs)
             if not (dmax2 <= L * L):
                 # a grain moved by more than the box side since the last build (one skin ago):
@@ -593,8 +722,12 @@ def _fire_loop(static_key):
                 o, flip, si, sj, kimg, mimg, dsum, xs, ts = _memory_pairs(
                     inv, pi, pj, xi, touch, qs, dsv, L, offset)
                 gref = gamma
-            kernel(qs, zero, dq, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum, xs,
-                   ts, params, True, Fs, obs)
+            if fine:
+                kernel_lo(qs, zero, dq, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg,
+                          dsum, xs, ts, params, True, Fs, obs, los)
+            else:
+                kernel(qs, zero, dq, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum,
+                       xs, ts, params, True, Fs, obs)
             P = 0.0
             vv = 0.0
             ff = 0.0
@@ -609,6 +742,8 @@ def _fire_loop(static_key):
                     fmax = x
             if fmax != fmax:
                 break               # NaN force (a step above the stability limit): the caller reports it
+            if fmax < fine_below and not fine:
+                fine = True         # near the coordinates' force resolution: resolve below it
             if P > 0.0:
                 mode = 0
                 if ff > 0.0:
@@ -626,10 +761,28 @@ def _fire_loop(static_key):
                 npos = 0
         _scatter(q, qs, perm)
         _scatter(F, Fs, perm)
+        _scatter(lo, los, perm)
         _user_history(o, flip, xs, ts, xi, touch)
-        return it, fmax, pi, pj, xi, touch, gref
+        return it, fmax, pi, pj, xi, touch, gref, fine
 
     return loop
+
+
+#: Resolution of double coordinates as a force: the residual floor of FIRE on tiled FB packings
+#: (N = 256 to 16384, harmonic, k = 1) was measured at 5.3 / 3.9 / 3.0 / 2.7 k ulp(max |q|)
+#: (docs/kernel-speed.md).  A threshold below FINE_NEEDED_ULPS k ulp(max |q|) is taken as out
+#: of reach of double positions; FIRE then resolves them below a double (Packing._fine_lo)
+#: from the iteration at which max |F| < FINE_BELOW_ULPS k ulp(max |q|) on.  Above it the
+#: loop is the plain double one, operation for operation.
+FINE_NEEDED_ULPS = 2.5
+FINE_BELOW_ULPS = 8.0
+
+
+def _fine_below(packing, model, tol) -> float:
+    """max |F| below which FIRE switches to double-double positions (0: never)."""
+    qmax = float(np.abs(packing.q[:, :2]).max()) if packing.n else 0.0
+    res = max(model.kn, model.kt) * float(np.spacing(max(qmax, 1.0)))
+    return FINE_BELOW_ULPS * res if tol < FINE_NEEDED_ULPS * res else 0.0
 
 
 def _raise_if_coincident_at_entry(packing, q_entry):
@@ -670,6 +823,15 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
     -------
     RelaxStatus
         Velocities are zeroed on exit (the state is meant as a static configuration).
+
+    Notes
+    -----
+    Where ``tol`` is below the force resolution of double coordinates (F_Th <
+    ``FINE_NEEDED_ULPS`` k ulp(max |q|), e.g. 1e-14 for N >~ 2000 grains of the harmonic model),
+    the loop keeps the positions as double-double sums q + lo from the iteration at which
+    max |F| < ``FINE_BELOW_ULPS`` k ulp(max |q|) on, and the packing keeps the low parts with
+    its q (``Packing._fine_lo``): ``packing.q`` is each position rounded to a double, and
+    :func:`evaluate_forces` of the returned packing gives the residual reported here.
     """
     tol = _check_dt(tol, "tol")
     max_iter = _check_count("max_iter", max_iter)
@@ -681,11 +843,15 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
     loop = _fire_loop(model.static_key)
     p = params
     q_entry = packing.q.copy()      # O(N): tells a bad input from a divergence if r_ij = 0 occurs
+    lo = packing._fine_lo()
+    fine = lo is not None
+    lo = np.zeros((packing.n, 2)) if lo is None else lo
     try:
-        it, fmax, c.pi, c.pj, c.xi, c.touch, c.gref = loop(
+        it, fmax, c.pi, c.pj, c.xi, c.touch, c.gref, fine = loop(
             packing.q, F, packing.diam, packing.gmass, packing.L, packing.gamma, c.pi, c.pj,
             c.xi, c.touch, model.params(), c.qref, c.gref, c.skin_used, tol, max_iter, p.dt_ini,
-            p.dt_max, p.f_inc, p.f_dec, p.f_chi, p.chi_start, p.n_min, obs)
+            p.dt_max, p.f_inc, p.f_dec, p.f_chi, p.chi_start, p.n_min, obs, lo, fine,
+            _fine_below(packing, model, tol))
     except ZeroDivisionError:
         _raise_if_coincident_at_entry(packing, q_entry)  # the real cause before blaming dt_max
         it, fmax = -1, math.inf
@@ -699,6 +865,7 @@ def fire(packing, model: ContactModel, tol: float, *, max_iter: int = 10_000_000
             f"k_T = {model.kt}); pass params=FireParams(dt_max=...) smaller, e.g. "
             f"dt_max ~ 0.5 (k_N / max(k_N, k_T))^(1/2) t0, and restart from a copy")
     packing.v[:] = 0.0
+    packing._set_fine_lo(lo if fine else None)
     st = RelaxStatus(bool(fmax < tol), int(it), float(fmax), tol, "FIRE")
     if raise_on_failure and not st.converged:
         raise NotConvergedError(st)

@@ -45,9 +45,7 @@ LAYERS = {
 }
 
 #: Imports that break the rule today, each with the reason; the list may only shrink.
-KNOWN = {
-    ("rigidity", "protocols"): "jamming_check reads the default F_Th from protocols",
-}
+KNOWN: dict = {}
 
 
 def modules():

@@ -29,6 +29,10 @@ from .model import ContactModel
 from .neighbors import max_disp2, rebuild_pairs, spatial_order
 from .packing import Packing
 
+#: F_Th of the thesis in internal units: 1e-14 k_N d^{3/2} (Hertz) and 1e-14 k_N d (Hooke)
+#: (Secs. 3.3 and 4.5): a state is force-balanced when max |F~_i^alpha| < F_TH.
+F_TH = 1e-14
+
 
 @dataclass
 class RelaxStatus:

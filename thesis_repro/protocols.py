@@ -17,13 +17,11 @@ import sys
 
 import numpy as np
 
-from .integrate import (FireParams, NotConvergedError, RelaxStatus, _check_count, _check_dt,
+from .integrate import (F_TH, FireParams, NotConvergedError, RelaxStatus, _check_count, _check_dt,
                         evaluate_forces, fire, velocity_verlet)
 from .model import ContactModel
 from .packing import Packing, check_phi, new_packing
 
-#: F_Th of the thesis in internal units: 1e-14 k_N d^{3/2} (Hertz) and 1e-14 k_N d (Hooke).
-F_TH = 1e-14
 
 
 def _progress(total, desc, enabled):

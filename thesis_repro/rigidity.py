@@ -725,7 +725,7 @@ def jamming_check(packing, model=None, *, z_th: int = 2, tol: float | None = Non
     -------
     JammingCheck
     """
-    from .protocols import F_TH
+    from .integrate import F_TH
     from .rattlers import find_rattlers
     tol = F_TH if tol is None else float(tol)
     if not (math.isfinite(tol) and tol > 0):

@@ -30,7 +30,7 @@ from __future__ import annotations
 SCALES = ("quick", "paper")
 
 #: force-balance threshold F_Th [k_N d^{3/2} (Hertz) / k_N d (harmonic)] (Sec. 3.3, Sec. 4.5)
-F_TH = 1e-14
+from .integrate import F_TH  # noqa: E402
 
 #: Chapter 3 grids.  ``main``: the N = 1024 x 10 samples grid of Figs 3.3-3.8, 3.11-3.13, D.1,
 #: D.2 (quick: N = 128 x 3); ``small``: the N = 128 x 5 samples grid of Figs 3.2, 3.9, 3.10

@@ -28,13 +28,13 @@
 #   1 per grain with a single contact (rolling on it, δr = a u, δℓ = −a).
 #
 # The nullity is counted from the singular values of J (J is not symmetric when ξ_T ≠ 0):
-# σ_k < 1e-10 σ_max.  The analytic J of `thesis_repro.matrices` is itself checked against finite
+# σ_k < 1e-10 σ_max.  The analytic J of `thesis_repro.analysis.matrices` is itself checked against finite
 # differences of the force kernel in `tests/test_matrices.py` and in Appendix B's chapter.
 
 # %%
-from thesis_repro import appendix_studies as aps
-from thesis_repro.figures import scale_from_env
-from thesis_repro.report import print_claims
+from thesis_repro.studies import appendices as aps
+from thesis_repro.app.figures import scale_from_env
+from thesis_repro.app.report import print_claims
 
 SCALE = scale_from_env()
 PARAMS, prep_model, states = aps.zero_mode_states(SCALE)   # one record of the store

@@ -31,7 +31,7 @@
 #   Eq. 3.9), assembled by `thesis_repro.appendix_b.printed_jacobian`;
 # * `printed (t -> +xi)` — the same with ξ_T t_ij = +ξ_T (the reading that makes B.23 follow
 #   from B.12);
-# * `corrected` — the analytic J of `thesis_repro.matrices.jacobian`, derived from the kernel's
+# * `corrected` — the analytic J of `thesis_repro.analysis.matrices.jacobian`, derived from the kernel's
 #   force law (its module docstring lists the derivation and every correction).
 #
 # The normal elements (J_N, B.25, B.27, …) are tested with the frictionless model, the
@@ -41,8 +41,8 @@
 # (`matrices.fd_error_bound`) is printed alongside.
 
 # %%
-from thesis_repro import appendix_studies as aps
-from thesis_repro.figures import scale_from_env
+from thesis_repro.studies import appendices as aps
+from thesis_repro.app.figures import scale_from_env
 
 SCALE = scale_from_env()
 print(f"scale {SCALE!r}: {aps.APPB_PARAMS[SCALE]}, h = {aps.APPB_H}")
@@ -88,7 +88,7 @@ print(f"printed elements that do not reproduce: {', '.join(wrong)}")
 
 # %% [markdown]
 # ## The corrections, in words
-# (derived in `thesis_repro/matrices.py`; each is confirmed by the table above and by the
+# (derived in `thesis_repro/analysis/matrices.py`; each is confirmed by the table above and by the
 # two-disk closed-form test `tests/test_matrices.py::test_two_disk_blocks_closed_form`)
 #
 # * **B.26** — first term: −k_T ξ_N^{1/2} (n^y)² (printed +).  Visible already at ξ_T = 0.

@@ -19,9 +19,9 @@
 # relaxation accuracy (F_Th = 1e-14 and the strain step 1e-6 set that accuracy).
 
 # %%
-from thesis_repro import appendix_studies as aps
-from thesis_repro.figures import new_figure, save_figure, scale_from_env
-from thesis_repro.report import print_claims
+from thesis_repro.studies import appendices as aps
+from thesis_repro.app.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.app.report import print_claims
 
 SCALE = scale_from_env()
 meta, rows = aps.rigidity_derivation_checks(SCALE)   # one record of the store

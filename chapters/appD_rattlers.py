@@ -4,7 +4,7 @@
 # A rattler is a grain that is not held by the contact network: it carries no stress and its
 # modes are localised on it.  App. D asks whether the low-frequency end of the Chapter-3 DOS,
 # Region I in particular, is made of such grains.  Rattlers are found by iterated removal with
-# Z_Th = 2 (App. D.1, `thesis_repro.rattlers`): every grain with at most Z_Th contacts is
+# Z_Th = 2 (App. D.1, `thesis_repro.analysis.rattlers`): every grain with at most Z_Th contacts is
 # removed, the coordination numbers are recounted without it, and this repeats until no new
 # rattler appears.
 #
@@ -16,9 +16,9 @@
 # "doubling pair" between Regions I and II.
 
 # %%
-from thesis_repro import ch3
-from thesis_repro.figures import dos_panel, new_figure, save_figure, scale_from_env
-from thesis_repro.report import print_claims
+from thesis_repro.studies import ch3_spectra as ch3
+from thesis_repro.app.figures import dos_panel, new_figure, save_figure, scale_from_env
+from thesis_repro.app.report import print_claims
 
 SCALE = scale_from_env()
 P, S = ch3.samples(SCALE)   # the Chapter-3 samples (records of the store)

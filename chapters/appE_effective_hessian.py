@@ -18,9 +18,9 @@
 # that keeps the contact stiffnesses but drops the history terms.
 
 # %%
-from thesis_repro import ch3
-from thesis_repro.figures import dos_panel, new_figure, save_figure, scale_from_env
-from thesis_repro.report import print_claims
+from thesis_repro.studies import ch3_spectra as ch3
+from thesis_repro.app.figures import dos_panel, new_figure, save_figure, scale_from_env
+from thesis_repro.app.report import print_claims
 
 SCALE = scale_from_env()
 P, S = ch3.samples(SCALE)   # the Chapter-3 samples (records of the store)

@@ -6,19 +6,19 @@
 # harmonic model: Err of Eq. (F.1), the ratio |(xi_T . n) n| / |xi_T|, maximised over contacts, is
 # < 3e-16 at every strain (Fig. F.1), so dropping the projection is harmless.
 #
-# **Computation.** Two cached AQS runs of `thesis_repro.ch4_runs` (N = 128, seed 1, phi = 0.90,
+# **Computation.** Two cached AQS runs of `thesis_repro.studies.ch4_aqs` (N = 128, seed 1, phi = 0.90,
 # k_T/k_N = 1, Delta gamma_in = Delta gamma_Th = 1e-4, relaxer FIRE to 1e-9 then Newton with the exact
 # kernel Jacobian, to F_Th = 1e-14): the model *without* the projection (`harmonic_noproj`: the kernel
 # advances xi_T by the tangential relative displacement of each step, Eq. 4.10's first term, and never
 # removes its normal part) and the Chapter 4 model *with* it. Err is evaluated on the stored xi_T of
-# every touching contact at every accepted state (`thesis_repro.contacts.err_f1`).
+# every touching contact at every accepted state (`thesis_repro.analysis.contacts.err_f1`).
 
 # %%
 import numpy as np
 
-from thesis_repro import appendix_studies as aps
-from thesis_repro.figures import new_figure, save_figure, scale_from_env
-from thesis_repro.report import print_claims
+from thesis_repro.studies import appendices as aps
+from thesis_repro.app.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.app.report import print_claims
 
 SCALE = scale_from_env()
 spec, noproj, proj = aps.err_runs(SCALE)   # records of the store

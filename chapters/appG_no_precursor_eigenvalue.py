@@ -9,9 +9,9 @@
 # non-harmonic (Hertzian, Lennard-Jones) systems.
 #
 # **Computation.** Harmonic model of Chapter 4 (k_T/k_N = 1, projection of Eq. 4.10, phi = 0.90),
-# the quick-scale sample of `thesis_repro.ch4_runs` (N = 128, seed 1). Its largest stress drop of the
+# the quick-scale sample of `thesis_repro.studies.ch4_aqs` (N = 128, seed 1). Its largest stress drop of the
 # Delta gamma_in = 1e-4 run is refined with the AQS driver to Delta gamma_Th = 1e-5 … 1e-8 (cached
-# branches) and with `thesis_repro.precursor.refine_event` to 1e-10 (stress-drop criterion with a
+# branches) and with `thesis_repro.studies.appG_precursor.refine_event` to 1e-10 (stress-drop criterion with a
 # threshold of 1/10 of the coarse drop). States are then relaxed at s = gamma_c - gamma =
 # 10^{-k/4} (1e-9 <= s) from the refinement path, and lambda_min = A s^beta is fitted.
 # **Control:** the same detector on a frictionless Hertz packing (N = 64, seed 2, phi = 0.90), whose
@@ -22,9 +22,9 @@
 # %%
 import numpy as np
 
-from thesis_repro import appendix_studies as aps
-from thesis_repro.figures import new_figure, save_figure, scale_from_env
-from thesis_repro.report import print_claims
+from thesis_repro.studies import appendices as aps
+from thesis_repro.app.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.app.report import print_claims
 
 SCALE = scale_from_env()
 G = aps.event_refinement(SCALE)   # every run and study is a record of the store
@@ -38,7 +38,7 @@ meta = dict(N=spec.n, samples=1, scale=SCALE, seed=spec.seed, phi=0.90, kt=1.0,
 # depends on Delta gamma_Th: the states themselves are the same force-balanced states, reached
 # with smaller steps.  The thesis uses this figure to show that backtracking does not change
 # the physics of the event, only how precisely its strain is known; the 1e-10 curve (black)
-# comes from the finer stress-drop detector of `thesis_repro.precursor`, which stops at
+# comes from the finer stress-drop detector of `thesis_repro.studies.appG_precursor`, which stops at
 # gamma_c+ and does not follow the branch after the drop.  The window is 2e-4 before and
 # 2.5e-4 after the coarse gamma_c-, wide enough to show both branches at every threshold.
 

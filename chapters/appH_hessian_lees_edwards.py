@@ -23,8 +23,8 @@
 # leaves H unchanged; 5. H(gamma) = H(gamma + 1) (the offset gamma L is defined modulo L).
 
 # %%
-from thesis_repro import appendix_studies as aps
-from thesis_repro.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.studies import appendices as aps
+from thesis_repro.app.figures import new_figure, save_figure, scale_from_env
 
 SCALE = scale_from_env()
 meta, rows = aps.lees_edwards_hessian(SCALE)

@@ -20,9 +20,9 @@
 # %%
 import numpy as np
 
-from thesis_repro import appendix_studies as aps
-from thesis_repro.figures import new_figure, save_figure, scale_from_env
-from thesis_repro.report import print_claims
+from thesis_repro.studies import appendices as aps
+from thesis_repro.app.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.app.report import print_claims
 
 SCALE = scale_from_env()
 A = aps.jacobian_hessian_study(SCALE)   # the runs are records of the store

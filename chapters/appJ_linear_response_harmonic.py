@@ -4,7 +4,7 @@
 # **Thesis claim.** For the harmonic model, G0 from the eigenvalue analysis (g_A + g_NA at gamma = 0,
 # Eqs. 4.42–4.48) agrees perfectly with the simulated G0 for all k_T/k_N and phi (5 samples each).
 #
-# **Computation** (`thesis_repro.ch4_linear.g0_table`, cached): one N = 64 sample (seed 7) compressed
+# **Computation** (`thesis_repro.studies.appJ_g0.g0_table`, cached): one N = 64 sample (seed 7) compressed
 # through phi = 0.86, 0.88, 0.90; for each k_T/k_N in {1e-4, 1e-2, 1e-1, 1, 10}: friction switched on,
 # FIRE to F_Th = 1e-14 k_N d; theory by a sparse solve with the Hessian of Eq. (4.20) and with the exact
 # kernel Jacobian; simulation from a step strain Delta gamma = 1e-7 relaxed by FIRE + Newton to F_Th.
@@ -18,9 +18,9 @@
 # %%
 import numpy as np
 
-from thesis_repro.ch4_linear import g0_table
-from thesis_repro.figures import new_figure, save_figure, scale_from_env
-from thesis_repro.report import print_claims
+from thesis_repro.studies.appJ_g0 import g0_table
+from thesis_repro.app.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.app.report import print_claims
 
 SCALE = scale_from_env()
 N, SEED = (64, 7) if SCALE == "quick" else (128, 7)

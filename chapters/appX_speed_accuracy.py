@@ -20,7 +20,7 @@
 # quantity it controls against what it costs (steps, FIRE iterations or wall time).  Every
 # figure marks the thesis's setting (red dashed) and the quick scale's (green dotted).  All
 # numbers quoted below are printed by the code cells; the measurements live in
-# `thesis_repro/atlas.py`.
+# `thesis_repro/studies/appX_atlas.py`.
 #
 # Packings: Chapter 3 frictionless Hertzian FB snapshots (random start at φ = 0.6, compression
 # in increments Φ, intermediate increments relaxed to 1e-10, snapshots to F_Th = 1e-14), friction
@@ -36,8 +36,8 @@
 # %%
 import numpy as np
 
-from thesis_repro import atlas
-from thesis_repro.figures import mark_settings, new_figure, save_figure, scale_from_env
+from thesis_repro.studies import appX_atlas as atlas
+from thesis_repro.app.figures import mark_settings, new_figure, save_figure, scale_from_env
 
 SCALE = scale_from_env()
 P = atlas.appx_params(SCALE)
@@ -327,4 +327,4 @@ save_figure(fig, "fig_X_8", {k: r8[k] for k in ("method", "tol", "wall", "iterat
 # Damped dynamics (the thesis's relaxer) needs orders of magnitude more steps than FIRE and
 # does not reach 1e-14 within its 2e5-step cap here; Newton converges quadratically once close.
 # Newton alone reaches a slightly different FB state (path dependence of the tangential
-# history, `thesis_repro/relaxers.py`), visible as its g difference above.
+# history, `thesis_repro/protocols/relax.py`), visible as its g difference above.

@@ -58,9 +58,9 @@
 # %%
 import numpy as np
 
-from thesis_repro import verlet_accuracy as va
-from thesis_repro.figures import new_figure, save_figure, scale_from_env
-from thesis_repro.report import print_claims
+from thesis_repro.studies import verlet_accuracy as va
+from thesis_repro.app.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.app.report import print_claims
 
 SCALE = scale_from_env()
 GRIDS = va.scale_grids(SCALE)

@@ -31,11 +31,11 @@
 # larger k_T/k_N here than in the thesis (C4).
 
 # %%
-from thesis_repro import ch3
-from thesis_repro.figures import (dos_panel, new_figure, quiver_field, rotation_vlim,
-                                  save_figure, scale_from_env)
-from thesis_repro.report import print_claims
-from thesis_repro.runner import progress_wanted   # ETA per sample on the runner's terminal
+from thesis_repro.studies import ch3_spectra as ch3
+from thesis_repro.app.figures import (
+    dos_panel, new_figure, quiver_field, rotation_vlim, save_figure, scale_from_env)
+from thesis_repro.app.report import print_claims
+from thesis_repro.app.runner import progress_wanted   # ETA per sample on the runner's terminal
 
 SCALE = scale_from_env()
 P, S = ch3.samples(SCALE, progress=progress_wanted())   # every sample: a record of the store

@@ -24,10 +24,10 @@
 # %%
 import numpy as np
 
-from thesis_repro import ch4_runs as runs
-from thesis_repro.figures import (fold_lees_edwards, new_figure, quiver_field, rotation_vlim,
-                                  save_figure, scale_from_env)
-from thesis_repro.report import print_claims
+from thesis_repro.studies import ch4_aqs as runs
+from thesis_repro.app.figures import (
+    fold_lees_edwards, new_figure, quiver_field, rotation_vlim, save_figure, scale_from_env)
+from thesis_repro.app.report import print_claims
 
 SCALE = scale_from_env()
 spec, coarse, fine, fine_events = runs.chapter_runs(SCALE)   # records of the store

@@ -18,13 +18,13 @@
 # and followed by the verdict of the claims of the validation suite that test it (SPEC §5,
 # C1–C22).  **Every verdict and number printed here is read from the validation summary**
 # (`<results>/_validation/summary.json`, written by `thesis-repro validate` / `reproduce` from the
-# tests' outcomes and the numbers they record with `thesis_repro.report.record_claim`); nothing
+# tests' outcomes and the numbers they record with `thesis_repro.app.report.record_claim`); nothing
 # is typed by hand.  Where the suite has not run, or has no test for a claim yet, the claim says
 # "not yet computed".
 
 # %%
-from thesis_repro.figures import scale_from_env
-from thesis_repro.report import CLAIMS, describe_claim, load_summary, verdict_counts
+from thesis_repro.app.figures import scale_from_env
+from thesis_repro.app.report import CLAIMS, describe_claim, load_summary, verdict_counts
 
 SCALE = scale_from_env()
 summary = load_summary()   # <results>/_validation/summary.json of the configured store

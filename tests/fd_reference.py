@@ -1,6 +1,6 @@
 """Finite-difference reference derivatives of the force kernel itself (tests only).
 
-Independent of ``thesis_repro.matrices``: every derivative is a central difference of
+Independent of ``thesis_repro.analysis.matrices``: every derivative is a central difference of
 ``evaluate_forces`` with the kernel's own tangential increment rule (``dq`` = the displacement,
 ``update=False``), so the tests of modes/rigidity do not depend on the analytic Jacobian.
 """
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from thesis_repro.integrate import evaluate_forces
+from thesis_repro.kernel.integrate import evaluate_forces
 
 
 def _probe(p, model, dq=None, dgamma=0.0):

@@ -16,9 +16,9 @@ import math
 import numpy as np
 
 from thesis_repro import ContactModel, Packing, new_packing
-from thesis_repro.forces import force_kernel
-from thesis_repro.geometry import pair_separation
-from thesis_repro.neighbors import Contacts
+from thesis_repro.kernel.forces import force_kernel
+from thesis_repro.kernel.geometry import pair_separation
+from thesis_repro.kernel.neighbors import Contacts
 
 EPS = np.finfo(float).eps
 

@@ -1,7 +1,7 @@
 """The unfused velocity-Verlet and FIRE loops of commit b795f2a, verbatim.
 
-Kept as the reference of the fused loops in ``thesis_repro.integrate`` (by default both call
-the package's force kernel, ``thesis_repro.forces``): ``tests/test_integrate.py`` asserts that
+Kept as the reference of the fused loops in ``thesis_repro.kernel.integrate`` (by default both call
+the package's force kernel, ``thesis_repro.kernel.forces``): ``tests/test_integrate.py`` asserts that
 the package's loops reproduce these bit for bit (same floating-point operations in the same
 order, whatever order the loops keep the particle data in),
 and ``tests/benchmarks/test_kernel_speed.py`` times both in one run.  Tests and benchmarks only.
@@ -19,8 +19,8 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from thesis_repro.forces import force_kernel, max_abs
-from thesis_repro.neighbors import needs_rebuild, rebuild_pairs
+from thesis_repro.kernel.forces import force_kernel, max_abs
+from thesis_repro.kernel.neighbors import needs_rebuild, rebuild_pairs
 
 
 @lru_cache(maxsize=None)

@@ -1,4 +1,4 @@
-"""thesis_repro.analysis (``analyze``) and the virial pressure, on N <= 32 packings.
+"""thesis_repro.app.analyze (``analyze``) and the virial pressure, on N <= 32 packings.
 
 The jammed packing is the one of tests/test_rigidity.py: N = 32 Hertz disks compressed to
 phi = 0.90 (F_Th = 1e-14 at the snapshot), friction switched on (xi_T = 0).
@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import interchange as ic
-from thesis_repro import matrices as mx
-from thesis_repro.analysis import AnalysisError, analyze
-from thesis_repro.neighbors import Contacts
-from thesis_repro.packing import Packing
+from thesis_repro.store import interchange as ic
+from thesis_repro.analysis import matrices as mx
+from thesis_repro.app.analyze import AnalysisError, analyze
+from thesis_repro.kernel.neighbors import Contacts
+from thesis_repro.kernel.packing import Packing
 
 
 @pytest.fixture(scope="module")
@@ -179,7 +179,7 @@ def test_unjammed_is_refused():
 
 
 def test_cli_analyze(jammed, tmp_path, capsys):
-    from thesis_repro.cli import main
+    from thesis_repro.app.cli import main
     path = ic.write_lammps_data(jammed, tmp_path / "p.data")
     out = tmp_path / "rep"
     assert main(["analyze", str(path), "--out", str(out)]) == 0

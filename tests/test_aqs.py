@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import aqs
+from thesis_repro.protocols import aqs
 
 
 @pytest.fixture(scope="module")
@@ -265,8 +265,8 @@ def test_analysis_with_shared_factorizations_equals_direct(start):
     as approximate inverses gives the records of fresh direct solves to round-off: g to 1e-12
     k_N (condition number ~1e3 times eps), lambda_min to 1e-10 relative (ARPACK's convergence
     to machine precision of the shift-inverted spectrum)."""
-    from thesis_repro import rigidity as rg
-    from thesis_repro.relaxers import relax_to_fb
+    from thesis_repro.analysis import rigidity as rg
+    from thesis_repro.protocols.relax import relax_to_fb
     m, p0 = start
     p = p0.copy()
     tr.step_strain(p, 1e-4)

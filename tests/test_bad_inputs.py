@@ -18,17 +18,18 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from thesis_repro import matrices, modes, rigidity, shear
-from thesis_repro.contacts import contact_geometry
-from thesis_repro.matrices import hessian
-from thesis_repro.integrate import FireParams, evaluate_forces, fire, velocity_verlet
-from thesis_repro.model import ContactModel, thesis_harmonic, thesis_hertz
-from thesis_repro.packing import Packing, bidisperse_diameters, box_side, new_packing
-from thesis_repro.protocols import relax_damped, rescale_to, step_strain
-from thesis_repro.relaxers import newton_polish, relax_to_fb
-from thesis_repro.store import (CorruptRecordWarning, NotComputedError, Store, canonical,
-                                unit_key)
-from thesis_repro.sweep import grid, make_executor, run_sweep
+from thesis_repro.analysis import matrices, modes, rigidity
+from thesis_repro.protocols import shear
+from thesis_repro.analysis.contacts import contact_geometry
+from thesis_repro.analysis.matrices import hessian
+from thesis_repro.kernel.integrate import FireParams, evaluate_forces, fire, velocity_verlet
+from thesis_repro.kernel.model import ContactModel, thesis_harmonic, thesis_hertz
+from thesis_repro.kernel.packing import Packing, bidisperse_diameters, box_side, new_packing
+from thesis_repro.protocols.prepare import relax_damped, rescale_to, step_strain
+from thesis_repro.protocols.relax import newton_polish, relax_to_fb
+from thesis_repro.store.records import (
+    CorruptRecordWarning, NotComputedError, Store, canonical, unit_key)
+from thesis_repro.store.sweep import grid, make_executor, run_sweep
 
 MODEL = thesis_harmonic(1.0)            # Hooke normal, linear tangential spring, drag
 
@@ -672,7 +673,7 @@ def test_sweep_empty_points(tmp_path):
 # --------------------------------------------------------------------------------------------
 # CLI (in-process through cli.main; nothing long may start before the error)
 # --------------------------------------------------------------------------------------------
-from thesis_repro import cli  # noqa: E402
+from thesis_repro.app import cli  # noqa: E402
 
 CHAPTER = '''
 # %%
@@ -815,7 +816,7 @@ def test_cli_validate_keyword_selecting_nothing(proj, capsys):
 def test_cached_edited_value_recomputed(tmp_path):
     """The example of a number edited in a cached chapter result (it reached a figure title):
     the sidecar checksum catches it and the value is recomputed, not used."""
-    from thesis_repro.cached import cached
+    from thesis_repro.store.cached import cached
     st = Store(tmp_path)
     calls = []
 

@@ -1,4 +1,4 @@
-"""thesis_repro.bench (`thesis-repro bench`): the summariser on a small synthetic
+"""thesis_repro.app.bench (`thesis-repro bench`): the summariser on a small synthetic
 pytest-benchmark JSON (no real benchmarking): stage table, time per operation, cost-exponent fit,
 alternatives as ratios with their accuracy, Markdown, the CLI's --json/--markdown path and its
 one-line errors, and the memory probe."""
@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from thesis_repro import bench
-from thesis_repro.cli import main
+from thesis_repro.app import bench
+from thesis_repro.app.cli import main
 
 SIZES = [256, 1024, 4096, 16384]
 

@@ -1,4 +1,4 @@
-"""The HTML book (thesis_repro.book) in a real browser: headless Chromium opens the index and a
+"""The HTML book (thesis_repro.app.book) in a real browser: headless Chromium opens the index and a
 chapter page built from a tiny executed notebook (made here, no chapter is run), and the test
 asserts what a reader would notice: no broken image, no broken link, no horizontal overflow at
 1280 px, and a claims table of 22 rows that fits in a few screens.
@@ -20,9 +20,9 @@ import nbformat
 import numpy as np
 import pytest
 
-from thesis_repro.book import write_book
-from thesis_repro.figures import figure_output, new_figure, read_figure_meta, save_figure
-from thesis_repro.report import CLAIMS, build_summary
+from thesis_repro.app.book import write_book
+from thesis_repro.app.figures import figure_output, new_figure, read_figure_meta, save_figure
+from thesis_repro.app.report import CLAIMS, build_summary
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser") or (
     "/usr/bin/chromium" if os.path.exists("/usr/bin/chromium") else None)

@@ -1,4 +1,4 @@
-"""Chapter computations through the result store: thesis_repro.cached,
+"""Chapter computations through the result store: thesis_repro.store.cached,
 ch3.prepare_packings / ch3.run and ch4_runs.coarse_run / branch_run.
 
 A unit computed once is loaded the second time (the computation is counted and must not run
@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import aqs, ch3, ch4_runs
-from thesis_repro.atomic import save_arrays
-from thesis_repro.cached import cached, decode, encode
-from thesis_repro.store import NotComputedError, Store
+from thesis_repro.protocols import aqs
+from thesis_repro.studies import ch3_spectra as ch3, ch4_aqs as ch4_runs
+from thesis_repro.kernel.atomic import save_arrays
+from thesis_repro.store.cached import cached, decode, encode
+from thesis_repro.store.records import NotComputedError, Store
 
 
 @pytest.fixture
@@ -27,7 +28,7 @@ def results(tmp_path, monkeypatch):
 
 
 def _value():
-    from thesis_repro.verlet_accuracy import OrderFit
+    from thesis_repro.studies.verlet_accuracy import OrderFit
     import dataclasses
     fit_fields = {f.name: 1.0 for f in dataclasses.fields(OrderFit)}
     return {"arr": np.arange(6.0).reshape(2, 3), "ints": np.arange(3, dtype=np.int64),
@@ -177,7 +178,7 @@ def fake_aqs(monkeypatch):
     monkeypatch.setattr(aqs, "run_aqs", run_aqs)
     monkeypatch.setattr(ch4_runs, "prepare",
                         lambda n, phis, m, seed, **kw: {0.9: tr.new_packing(n, 0.9, seed=seed)})
-    import thesis_repro.protocols as protocols
+    import thesis_repro.protocols.prepare as protocols
     monkeypatch.setattr(protocols, "residual", lambda p, m: 0.0)
     return calls
 

@@ -7,9 +7,9 @@ to the serial ones; a second call must load everything (no unit computed)."""
 import numpy as np
 import pytest
 
-from thesis_repro import ch3
-from thesis_repro.store import Store
-from thesis_repro.sweep import executor_args
+from thesis_repro.studies import ch3_spectra as ch3
+from thesis_repro.store.records import Store
+from thesis_repro.store.sweep import executor_args
 
 # tiny grid: N = 16 Hertz disks, one phi, two k_T (frictionless and 1e-4), two seeds;
 # coarse compression (Phi = 1e-2) as in the quick scale

@@ -1,4 +1,4 @@
-"""thesis_repro.ch4_linear.g0_table through the result store: one record per table (parameters,
+"""thesis_repro.studies.appJ_g0.g0_table through the result store: one record per table (parameters,
 status and provenance in its sidecar), computed once and loaded to the bit afterwards, and a
 NotComputedError naming the unit under THESIS_REPRO_NO_COMPUTE=1."""
 import json
@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from thesis_repro import ch4_linear
-from thesis_repro.store import NotComputedError, Store
+from thesis_repro.studies import appJ_g0 as ch4_linear
+from thesis_repro.store.records import NotComputedError, Store
 
 #: a tiny table: one N = 16 packing at phi = 0.90, two k_T/k_N (~6 s on 2 shared cores)
 TINY = dict(n=16, seed=3, phis=(0.90,), kts=(0.1, 1.0))

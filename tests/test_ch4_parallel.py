@@ -7,8 +7,8 @@ load everything (nothing computed)."""
 import numpy as np
 import pytest
 
-from thesis_repro import ch4_runs as runs
-from thesis_repro.store import Store
+from thesis_repro.studies import ch4_aqs as runs
+from thesis_repro.store.records import Store
 
 # tiny and short: N = 16 harmonic disks, two samples, 30 strain steps of 1e-4
 KIND, N, SEEDS, GMAX = "harmonic", 16, (1, 2), 0.003
@@ -84,7 +84,7 @@ def test_pool_uses_stored_start(serial, tmp_path, monkeypatch):
 def test_missing_sample_without_compute_names_the_seeds(tmp_path, monkeypatch):
     _env(monkeypatch, tmp_path)
     monkeypatch.setenv("THESIS_REPRO_NO_COMPUTE", "1")
-    from thesis_repro.store import NotComputedError
+    from thesis_repro.store.records import NotComputedError
     with pytest.raises(NotComputedError, match=r"seed=1 .*seed=2 "):
         runs.coarse_runs(KIND, N, SEEDS, GMAX)
 

@@ -5,15 +5,15 @@ kernel go to the runner, not into the notebook."""
 import json
 from pathlib import Path
 
-from thesis_repro.runner import execute_chapter
+from thesis_repro.app.runner import execute_chapter
 
 CHAPTER = '''# %% [markdown]
 # # Demo chapter
 
 # %%
 import os
-from thesis_repro.figures import new_figure, save_figure
-from thesis_repro.runner import progress
+from thesis_repro.app.figures import new_figure, save_figure
+from thesis_repro.app.runner import progress
 for _ in progress(range(3), desc="demo", unit="sample"):
     pass
 fig, ax = new_figure()

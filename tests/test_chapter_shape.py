@@ -23,12 +23,12 @@ MIN_PROSE = 0.40   # the standard the project sets for every chapter
 # what a chapter may import from the package: the study modules (parameters and the units a
 # sweep runs), the figure helpers, the scales and the claim records
 ALLOWED = {
-    "thesis_repro.ch3", "thesis_repro.ch4_runs", "thesis_repro.ch4_linear",
-    "thesis_repro.precursor", "thesis_repro.atlas", "thesis_repro.verlet_accuracy",
-    "thesis_repro.verlet_errors", "thesis_repro.verlet_orders", "thesis_repro.verlet_reference",
-    "thesis_repro.appendix_studies", "thesis_repro.appendix_b", "thesis_repro.figures",
-    "thesis_repro.scales", "thesis_repro.report",
-    "thesis_repro.runner",   # progress bars forwarded to the runner's terminal, nothing else
+    "thesis_repro.studies.ch3_spectra", "thesis_repro.studies.ch4_aqs", "thesis_repro.studies.appJ_g0",
+    "thesis_repro.studies.appG_precursor", "thesis_repro.studies.appX_atlas", "thesis_repro.studies.verlet_accuracy",
+    "thesis_repro.studies.verlet_errors", "thesis_repro.studies.verlet_orders", "thesis_repro.studies.verlet_reference",
+    "thesis_repro.studies.appendices", "thesis_repro.app.figures",
+    "thesis_repro.studies.scales", "thesis_repro.app.report",
+    "thesis_repro.app.runner",   # progress bars forwarded to the runner's terminal, nothing else
 }
 STDLIB_OK = {"numpy", "os", "pathlib", "math"}
 
@@ -86,9 +86,9 @@ def _imports(path: Path):
             for a in node.names:
                 yield a.name
         elif isinstance(node, ast.ImportFrom):
-            if node.module == "thesis_repro":
-                for a in node.names:
-                    yield f"thesis_repro.{a.name}"
+            if node.module in ("thesis_repro", "thesis_repro.studies", "thesis_repro.app"):
+                for a in node.names:       # "from thesis_repro.studies import ch3_spectra"
+                    yield f"{node.module}.{a.name}"
             else:
                 yield node.module
 
@@ -103,7 +103,7 @@ def test_chapter_imports_only_studies_figures_scales_report(chapter):
 def test_chapters_print_claims_from_the_store(tmp_path, capsys):
     """The verdict helpers the chapters use: without a summary every claim is 'not yet
     computed'; verdict_counts counts the stored verdicts and nothing else."""
-    from thesis_repro.report import print_claims, verdict_counts
+    from thesis_repro.app.report import print_claims, verdict_counts
     print_claims("C7", "C11", results_dir=tmp_path)
     out = capsys.readouterr().out
     assert out.count("not yet computed") == 2 and "C7 (" in out and "C11 (" in out

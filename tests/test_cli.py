@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from thesis_repro.cli import main
+from thesis_repro.app.cli import main
 
 CH2 = '''
 # %% [markdown]
@@ -18,10 +18,10 @@ CH2 = '''
 # %%
 import os
 import numpy as np
-from thesis_repro.figures import new_figure, save_figure, scale_from_env
-from thesis_repro.store import Store
-from thesis_repro.sweep import grid, run_sweep
-from thesis_repro.sweep import demo_unit
+from thesis_repro.app.figures import new_figure, save_figure, scale_from_env
+from thesis_repro.store.records import Store
+from thesis_repro.store.sweep import grid, run_sweep
+from thesis_repro.store.sweep import demo_unit
 SCALE = scale_from_env()
 res = run_sweep(demo_unit, grid(seed=range(3), n=4), name="dummy", store=Store())
 res.raise_on_failure()
@@ -37,12 +37,12 @@ save_figure(fig, "fig_2_1", {"w": w}, {"N": 4, "samples": 3, "scale": SCALE})
 
 CH5 = '''
 # %%
-from thesis_repro.report import describe_claim, load_summary
+from thesis_repro.app.report import describe_claim, load_summary
 print(describe_claim(load_summary(), "C1"))
 '''
 
 VALIDATION = '''
-from thesis_repro.report import record_claim
+from thesis_repro.app.report import record_claim
 
 def test_C1_dummy_order():
     order = 3.0
@@ -84,7 +84,7 @@ def frozen_package(tmp_path_factory):
     """Other work may edit thesis_repro/*.py while these tests run; the validation digest of the
     dummy project then hashes a fixed (empty) package folder so the reuse test is deterministic
     (test_source_digest checks the real digest's sensitivity)."""
-    import thesis_repro.cli as cli
+    import thesis_repro.app.cli as cli
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(cli, "PACKAGE_DIR", tmp_path_factory.mktemp("frozen_pkg"))
         yield
@@ -98,7 +98,7 @@ def reproduced(project):
 
 
 def test_source_digest(project, tmp_path):
-    from thesis_repro.cli import source_digest
+    from thesis_repro.app.cli import source_digest
     v = tmp_path / "validation"
     v.mkdir()
     (v / "test_a.py").write_text("def test_C1(): pass\n")
@@ -268,7 +268,7 @@ def test_bad_input_exit_2_one_line(project, argv, capsys):
 def test_console_script_bad_input_no_traceback(project):
     """The installed entry point: exit code 2, one line, no traceback."""
     exe = Path(sys.executable).with_name("thesis-repro")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "thesis_repro.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "thesis_repro.app.cli"]
     p = subprocess.run(cmd + ["reproduce", "--only", "nope", "--chapters",
                               str(project / "chapters")], capture_output=True, text=True,
                        timeout=120)
@@ -290,7 +290,7 @@ def test_sigterm_stops_cleanly(tmp_path):
         time.sleep(300)
     '''))
     exe = Path(sys.executable).with_name("thesis-repro")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "thesis_repro.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "thesis_repro.app.cli"]
     p = subprocess.Popen(cmd + ["notebook", "ch2", "--chapters", str(ch), "--results",
                                 str(tmp_path / "r"), "--figures", str(tmp_path / "f")],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -1,8 +1,8 @@
-"""thesis_repro.estimators against distributions whose answer is known in closed form."""
+"""thesis_repro.studies.estimators against distributions whose answer is known in closed form."""
 import numpy as np
 import pytest
 
-from thesis_repro import estimators as es
+from thesis_repro.studies import estimators as es
 
 
 def test_dos_peak_of_lognormal():

@@ -14,7 +14,7 @@ Packings (all made here, cheaply): N = 32, seed 1, one compression path from phi
 increments Phi = 2.5e-3 (intermediate increments relaxed to 1e-10, snapshots to F_Th = 1e-14) with
 a snapshot at every 2.5e-3 from 0.80 to 0.86 and at 0.90; N = 16, seed 3, compressed to 0.90 in
 increments 1e-2.  The N = 16384 case is the N = 16 packing tiled 32 x 32
-(:func:`thesis_repro.atlas.tile_packing`): an exact FB state whose rigidity must equal the N = 16
+(:func:`thesis_repro.studies.appX_atlas.tile_packing`): an exact FB state whose rigidity must equal the N = 16
 one, so the sparse path is checked against the N = 16 eigen-expansion at no preparation cost.
 """
 from __future__ import annotations
@@ -29,16 +29,16 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import fd, matrices as mx
-from thesis_repro.atlas import tile_packing
-from thesis_repro.ch3 import with_friction
-from thesis_repro.integrate import FireParams
-from thesis_repro.modes import eigenmodes
-from thesis_repro.protocols import F_TH, compress, random_start, residual, step_strain
-from thesis_repro.rattlers import find_rattlers
-from thesis_repro.rigidity import (UnjammedWarning, linear_response, nonaffine_direct,
-                                   unjammed_message)
-from thesis_repro.shear import simulated_rigidity
+from thesis_repro.analysis import fd, matrices as mx
+from thesis_repro.studies.appX_atlas import tile_packing
+from thesis_repro.studies.ch3_spectra import with_friction
+from thesis_repro.kernel.integrate import FireParams
+from thesis_repro.analysis.modes import eigenmodes
+from thesis_repro.protocols.prepare import F_TH, compress, random_start, residual, step_strain
+from thesis_repro.analysis.rattlers import find_rattlers
+from thesis_repro.analysis.rigidity import (
+    UnjammedWarning, linear_response, nonaffine_direct, unjammed_message)
+from thesis_repro.protocols.shear import simulated_rigidity
 
 EPS = np.finfo(float).eps
 FREE = tr.ContactModel(normal="hertz")
@@ -119,8 +119,8 @@ def check_invariants(p, model, *, simulate=True, dgamma=1e-6, fire_params=None, 
     if eigen:
         md = eigenmodes(J.toarray(), p.gmass.ravel())
         assert md.residual < 1e-9, f"eigen residual {md.residual:.3e}"
-        from thesis_repro.rigidity import nonaffine_eigen
-        d = tr.rigidity.derivatives(p, model, normal_part=False)
+        from thesis_repro.analysis.rigidity import nonaffine_eigen
+        d = tr.analysis.rigidity.derivatives(p, model, normal_part=False)
         er = nonaffine_eigen(d["J"], d["b"], d["s"], mass=p.gmass.ravel(), modes=md)
         out["G_eigen"] = Ge = d["GA"] + er.G_NA
         out["eig_residual"] = md.residual
@@ -130,7 +130,7 @@ def check_invariants(p, model, *, simulate=True, dgamma=1e-6, fire_params=None, 
         # k_T), negligible for the k_T/k_N <= 1e-10 where such modes exist.  rtol 1e-8.
         assert abs(Ge - G) <= 1e-8 * abs(G), f"G eigen {Ge!r} != G direct {G!r}"
     if simulate:
-        d = tr.rigidity.derivatives(p, model, normal_part=False)
+        d = tr.analysis.rigidity.derivatives(p, model, normal_part=False)
         sim = simulated_rigidity(p, model, dgamma, fire_params=fire_params)
         bound = sim_bound(p, model, d["J"], keep, d["b"], d["s"], G, dgamma)
         out.update(G_sim=sim.G, sim_bound=bound, sim_iterations=sim.iterations)
@@ -306,7 +306,7 @@ def two_disks(xn, angle=0.7, L=6.0, xi=(2e-3, 1e-3)):
     q[1, :2] = q[0, :2] - r * nvec
     mass = diam ** 2
     p = tr.Packing(q, np.zeros((2, 3)), diam, mass, mass * diam ** 2 / 8, L, 0.0,
-                   tr.neighbors.Contacts(0.3))
+                   tr.kernel.neighbors.Contacts(0.3))
     p.ensure_contacts()
     u = np.array([nvec[1], -nvec[0]])
     p.contacts.xi[0] = np.dot(xi, u) * u      # tangent history (the projection keeps it)
@@ -387,7 +387,7 @@ def test_below_jamming_is_reported_with_counts_and_fix(below_above):
     n, p80, _ = below_above
     for model in (FREE, tr.thesis_hertz(1.0)):
         p = state_for(p80, model.kt)
-        chk = tr.rigidity.jamming_check(p, model)
+        chk = tr.analysis.rigidity.jamming_check(p, model)
         assert not chk.jammed
         assert re.search(r"not jammed.*Z = .* vs Z_iso = .* needed.*Compress to a higher phi",
                          chk.message), chk.message
@@ -395,8 +395,8 @@ def test_below_jamming_is_reported_with_counts_and_fix(below_above):
             linear_response(p, model)
     J = mx.jacobian(p80, FREE)
     npairs = len(mx.contact_geometry(p80, FREE).i)
-    with pytest.warns(tr.modes.UnjammedWarning, match=r"not jammed: M\^-1 J has (\d+) zero") as w:
-        tr.modes.spectrum(J, p80.gmass.ravel(), keep=xy_dof(n), expected_zero_modes=2)
+    with pytest.warns(tr.analysis.modes.UnjammedWarning, match=r"not jammed: M\^-1 J has (\d+) zero") as w:
+        tr.analysis.modes.spectrum(J, p80.gmass.ravel(), keep=xy_dof(n), expected_zero_modes=2)
     extra = int(re.search(r"has (\d+) zero", str(w[0].message)).group(1))
     # each frictionless contact adds a 2x2 block (k n n^T + (f/r) P) to J: rank J <= 2 P, so
     # at least 2N - 2P modes vanish, 2 of which are the translations
@@ -411,7 +411,7 @@ def test_jammed_packing_passes_every_check(below_above):
     n, _, p90 = below_above
     for model in (FREE, tr.thesis_hertz(1.0)):
         p = state_for(p90, model.kt)
-        chk = tr.rigidity.jamming_check(p, model, spectral=True)
+        chk = tr.analysis.rigidity.jamming_check(p, model, spectral=True)
         assert chk.jammed and chk.message is None, chk.message
         assert chk.extra_zero_modes == 0
         assert chk.n_contacts >= chk.contacts_needed and chk.mean_force > chk.force_floor
@@ -419,8 +419,8 @@ def test_jammed_packing_passes_every_check(below_above):
         if not model.frictional:
             keep &= xy_dof(n)
         with warnings.catch_warnings():
-            warnings.simplefilter("error", tr.modes.UnjammedWarning)
-            s, _ = tr.modes.spectrum(mx.jacobian(p, model), p.gmass.ravel(), keep=keep,
+            warnings.simplefilter("error", tr.analysis.modes.UnjammedWarning)
+            s, _ = tr.analysis.modes.spectrum(mx.jacobian(p, model), p.gmass.ravel(), keep=keep,
                                      expected_zero_modes=2)
         assert int(np.sum(~s.included)) == 2
 
@@ -441,7 +441,7 @@ def honeycomb(nx=7, ny=4, overlap=2e-3):
     q[:, :2] = xy + 0.25
     d = np.ones(n)
     return tr.Packing(q, np.zeros((n, 3)), d, d.copy(), d / 8, L, 0.0,
-                      tr.neighbors.Contacts(0.3))
+                      tr.kernel.neighbors.Contacts(0.3))
 
 
 def test_hypostatic_backbone_is_reported():
@@ -450,14 +450,14 @@ def test_hypostatic_backbone_is_reported():
     per contact, 3 dof per grain) is satisfied, as for a frictional isostatic packing."""
     p = honeycomb()
     n = p.n
-    chk = tr.rigidity.jamming_check(p, FREE)
+    chk = tr.analysis.rigidity.jamming_check(p, FREE)
     assert chk.n_backbone == n and chk.n_contacts == 3 * n // 2
     assert not chk.jammed
     need = 2 * n - 2
     assert chk.contacts_needed == need
     assert re.search(rf"hypostatic, Z = 3\.000 .*\({3 * n // 2} contacts found, {need} needed.*"
                      rf"at least {need - 3 * n // 2} floppy", chk.message), chk.message
-    chk_f = tr.rigidity.jamming_check(p, tr.thesis_hertz(1.0))
+    chk_f = tr.analysis.rigidity.jamming_check(p, tr.thesis_hertz(1.0))
     assert chk_f.frictional and chk_f.contacts_needed == math.ceil((3 * n - 2) / 2)
     assert chk_f.n_contacts >= chk_f.contacts_needed and chk_f.message is None
 
@@ -474,7 +474,7 @@ def square_lattice(k=4, overlap=1e-3):
     q[:, 1] = (b.ravel() + 0.5) * L / k
     d = np.ones(n)
     return tr.Packing(q, np.zeros((n, 3)), d, d.copy(), d / 8, L, 0.0,
-                      tr.neighbors.Contacts(0.3))
+                      tr.kernel.neighbors.Contacts(0.3))
 
 
 def test_floppy_rows_found_by_zero_mode_count():
@@ -485,11 +485,11 @@ def test_floppy_rows_found_by_zero_mode_count():
     k = 4
     p = square_lattice(k)
     assert residual(p, FREE) < 1e-15          # FB by symmetry, to round-off
-    assert tr.rigidity.jamming_check(p, FREE).jammed          # the counting tests pass ...
-    chk = tr.rigidity.jamming_check(p, FREE, spectral=True)   # ... the zero-mode count does not
+    assert tr.analysis.rigidity.jamming_check(p, FREE).jammed          # the counting tests pass ...
+    chk = tr.analysis.rigidity.jamming_check(p, FREE, spectral=True)   # ... the zero-mode count does not
     assert not chk.jammed and chk.extra_zero_modes >= 2 * k - 2, chk
     assert re.search(r"not jammed: M\^-1 J has \d+ zero mode.*Compress to a higher phi",
                      chk.message)
-    with pytest.warns(tr.modes.UnjammedWarning, match="beyond the 2 expected"):
-        tr.modes.spectrum(mx.jacobian(p, FREE), p.gmass.ravel(), keep=xy_dof(p.n),
+    with pytest.warns(tr.analysis.modes.UnjammedWarning, match="beyond the 2 expected"):
+        tr.analysis.modes.spectrum(mx.jacobian(p, FREE), p.gmass.ravel(), keep=xy_dof(p.n),
                           expected_zero_modes=2)

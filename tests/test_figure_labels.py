@@ -1,6 +1,6 @@
 """Figures a reader can read: the checker that every chapter figure passes at save time.
 
-`thesis_repro.figures.save_figure` draws each figure once and runs `check_figure` on it;
+`thesis_repro.app.figures.save_figure` draws each figure once and runs `check_figure` on it;
 tests/test_notebooks.py executes every chapter with THESIS_REPRO_FIGURE_CHECK=error, so every
 figure of every chapter is checked there without extra chapter runs.  The tests here show that
 the checker catches each defect it is meant to catch (a checker that passes everything would
@@ -11,8 +11,8 @@ import json
 import numpy as np
 import pytest
 
-from thesis_repro.figures import (FigureCheckError, caption_line, check_figure, new_figure,
-                                  read_figure_meta, save_figure)
+from thesis_repro.app.figures import (
+    FigureCheckError, caption_line, check_figure, new_figure, read_figure_meta, save_figure)
 
 META = dict(N=16, samples=2, scale="quick")
 
@@ -141,7 +141,7 @@ def test_caption_line_names_n_samples_scale():
 def test_log_axis_rule_removes_minor_label_collisions():
     """save_figure applies tidy_log_axes: the colliding minor labels of the figure above are
     gone, and the axis still shows two labelled decades."""
-    from thesis_repro.figures import tidy_log_axes
+    from thesis_repro.app.figures import tidy_log_axes
     fig, ax = new_figure(figsize=(2.0, 2.0))
     ax.loglog([2e-3, 8e-3], [1, 2])
     ax.set_xlabel("t [s]")
@@ -156,8 +156,8 @@ def test_log_axis_rule_removes_minor_label_collisions():
 def test_lees_edwards_fold_and_quiver_field_pass_the_check():
     """fold_lees_edwards maps every image of a grain (x + k gamma L + m L, y + k L) to the same
     box position (to round-off of L = 10); a quiver field with its colour bar is a clean figure."""
-    from thesis_repro.figures import (check_figure, fold_lees_edwards, new_figure, quiver_field,
-                                      rotation_vlim)
+    from thesis_repro.app.figures import (
+        check_figure, fold_lees_edwards, new_figure, quiver_field, rotation_vlim)
     L, gamma = 10.0, 0.37
     rng = np.random.default_rng(0)
     q = rng.uniform(0, L, (20, 3))

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from thesis_repro import ContactModel
-from thesis_repro.integrate import evaluate_forces
+from thesis_repro.kernel.integrate import evaluate_forces
 
 from kernel_helpers import (EPS, all_models, make_packing, model_id, pair_forces, random_state,
                             touching_mask)
@@ -250,7 +250,7 @@ def test_kernel_matches_former_kernel_to_roundoff(model, periodic_state, cluster
     xi_N, k_T |xi_T|, eta |v|), so per grain |dF_i| <= 64 eps sum_pairs |pair force on i| (the
     same allowance as the pair-additivity check above), plus eps eta m |v| for the drag."""
     from reference_loops import reference_force_kernel
-    from thesis_repro.forces import force_kernel
+    from thesis_repro.kernel.forces import force_kernel
     for p in (periodic_state, cluster_state):
         c = p.contacts
         out = []
@@ -318,7 +318,7 @@ def test_force_roundoff_does_not_grow_with_the_box():
     error-free (forces._image_separation); the plain sequence q_i - q_j - k offset - m L
     rounds intermediate values of size L and misses this bound by a factor ~7 at L ~ 104 d."""
     from thesis_repro import new_packing
-    from thesis_repro.atlas import tile_packing
+    from thesis_repro.studies.appX_atlas import tile_packing
     base = new_packing(256, 0.9, seed=1)
     for reps in (1, 8):
         p = tile_packing(base, reps)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import contacts as ct, fd, matrices as mx, rigidity as rg
+from thesis_repro.analysis import contacts as ct, fd, matrices as mx, rigidity as rg
 
 H_FD = 1e-5
 TOL_FD = 1e-8       # see module docstring

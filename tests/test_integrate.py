@@ -7,12 +7,12 @@ import pytest
 
 import thesis_repro as tr
 from thesis_repro import ContactModel
-from thesis_repro.integrate import NotConvergedError, evaluate_forces, fire
-from thesis_repro.protocols import F_TH, compress, random_start, rescale_to, residual
+from thesis_repro.kernel.integrate import NotConvergedError, evaluate_forces, fire
+from thesis_repro.protocols.prepare import F_TH, compress, random_start, rescale_to, residual
 
 from kernel_helpers import random_state, touching_mask
-from thesis_repro.integrate import SORT_WIDTH
-from thesis_repro.neighbors import spatial_order
+from thesis_repro.kernel.integrate import SORT_WIDTH
+from thesis_repro.kernel.neighbors import spatial_order
 
 HOOKE = ContactModel(normal="hooke", kt=0.0)
 HERTZ = ContactModel(normal="hertz", kt=0.0)
@@ -197,7 +197,7 @@ FUSED_CASES = {
 
 
 def _with_loop(monkeypatch, name, factory, fn):
-    import thesis_repro.integrate as integ
+    import thesis_repro.kernel.integrate as integ
     monkeypatch.setattr(integ, name, factory)
     try:
         return fn()
@@ -351,7 +351,7 @@ def test_fire_reaches_1e14_on_a_16384_tile(fb256):
     the strain step stands at ~3e-13 after 5000 iterations).  FIRE resolves the positions below a
     double (q + lo, Packing's internal low parts) once it nears that floor, and reaches 1e-14; the
     force evaluated afterwards from the packing agrees, and so does the one of a copy."""
-    from thesis_repro.atlas import tile_packing
+    from thesis_repro.studies.appX_atlas import tile_packing
     p = tile_packing(fb256, 8)
     assert p.n == 16384
     p.contacts.clear_history()

@@ -1,4 +1,4 @@
-"""Round trips and failure modes of thesis_repro.interchange (LAMMPS data/dump, GSD).
+"""Round trips and failure modes of thesis_repro.store.interchange (LAMMPS data/dump, GSD).
 
 The packing used is small (N = 32) and not force-balanced on purpose: overlaps, a sheared box
 (gamma = 0.37), angular coordinates, velocities and live tangential histories after 30 steps of
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import interchange as ic
+from thesis_repro.store import interchange as ic
 
 EPS = np.finfo(float).eps
 HOOKE_FRIC = tr.ContactModel(normal="hooke", kt=1.0)

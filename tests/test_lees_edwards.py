@@ -15,8 +15,8 @@ import pytest
 
 import thesis_repro as tr
 from thesis_repro import ContactModel
-from thesis_repro.geometry import pair_separation
-from thesis_repro.integrate import evaluate_forces
+from thesis_repro.kernel.geometry import pair_separation
+from thesis_repro.kernel.integrate import evaluate_forces
 
 from kernel_helpers import EPS, make_packing, random_state
 
@@ -191,7 +191,7 @@ def test_image_separation_exact_is_rounded_once():
     within 1 ulp of |r| of the exact rational value, while the plain sequence errs by up to
     ulp(L)/2 (the bound the Err diagnostic of App. F relies on)."""
     from fractions import Fraction
-    from thesis_repro.geometry import image_separation_exact
+    from thesis_repro.kernel.geometry import image_separation_exact
     rng = np.random.default_rng(5)
     L, gamma = 120.0, 0.37
     off = gamma * L

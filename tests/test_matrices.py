@@ -1,4 +1,4 @@
-"""Tests of thesis_repro.matrices: analytic Jacobian, affine derivatives, effective Hessian.
+"""Tests of thesis_repro.analysis.matrices: analytic Jacobian, affine derivatives, effective Hessian.
 
 Every analytic derivative is compared with central differences of the force kernel itself
 (``evaluate_forces`` with ``dq`` = the displacement and ``update=False``).
@@ -24,10 +24,10 @@ import pytest
 import scipy.sparse as sp
 
 import thesis_repro as tr
-from thesis_repro import contacts as ct, fd, matrices as mx, printed
-from thesis_repro.model import ContactModel
-from thesis_repro.neighbors import Contacts
-from thesis_repro.packing import Packing
+from thesis_repro.analysis import contacts as ct, fd, matrices as mx, printed
+from thesis_repro.kernel.model import ContactModel
+from thesis_repro.kernel.neighbors import Contacts
+from thesis_repro.kernel.packing import Packing
 
 EPS = np.finfo(float).eps
 H = 1e-7

@@ -1,11 +1,11 @@
-"""Unit tests of thesis_repro.modes: eigen-decomposition conventions, DOS bins, psi, p_n."""
+"""Unit tests of thesis_repro.analysis.modes: eigen-decomposition conventions, DOS bins, psi, p_n."""
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
 import thesis_repro as tr
-from thesis_repro import matrices as mx
-from thesis_repro import modes as md
+from thesis_repro.analysis import matrices as mx
+from thesis_repro.analysis import modes as md
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from thesis_repro.runner import discover_chapters, execute_chapter, repo_root
+from thesis_repro.app.runner import discover_chapters, execute_chapter, repo_root
 
 CHAPTERS = discover_chapters(repo_root() / "chapters")
 TIMEOUT = float(os.environ.get("THESIS_REPRO_NOTEBOOK_TIMEOUT", "900"))

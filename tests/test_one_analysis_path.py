@@ -7,7 +7,7 @@ Hooke/linear (projection on and off), Hertz/linear and Hertz/Hertz-scaled laws.
 
 * The harmonic stack built its per-contact blocks (A, b, c, s) with its own formulas; they are
   frozen below (:func:`_frozen_blocks`, the App. H.1 / I.2 elements plus the history terms) and
-  compared with :func:`thesis_repro.matrices.contact_matrices` of every kind.
+  compared with :func:`thesis_repro.analysis.matrices.contact_matrices` of every kind.
 * The Hertz stack's effective Hessian (App. E, Eq. E.2, an independent formula) equals the
   Hessian of Eq. (4.20), for the Hertz-scaled spring as well.
 * The two stresses: s_xy - s_sym against finite differences of the kernel's
@@ -27,8 +27,8 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import contacts as ct, fd, matrices as mx, rigidity as rg
-from thesis_repro.geometry import image_separation_exact
+from thesis_repro.analysis import contacts as ct, fd, matrices as mx, rigidity as rg
+from thesis_repro.kernel.geometry import image_separation_exact
 
 EPS = np.finfo(float).eps
 RT = 64 * EPS       # see module docstring

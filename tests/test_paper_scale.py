@@ -1,7 +1,7 @@
-"""The paper run's records redraw figures without computing (thesis_repro.paper).
+"""The paper run's records redraw figures without computing (thesis_repro.app.paper).
 
 Store under test: ``paper/results`` of the checkout when it exists (the committed paper-scale
-records, checked against the paper grids of thesis_repro.scales), else a tiny fixture store
+records, checked against the paper grids of thesis_repro.studies.scales), else a tiny fixture store
 computed here (N = 16, two samples; the same units and parameters structure as the paper
 grids).  ``THESIS_REPRO_PAPER_RESULTS`` names another store (checked at the paper scale).
 
@@ -17,10 +17,11 @@ from pathlib import Path
 
 import pytest
 
-from thesis_repro import ch3, ch4_runs, paper
-from thesis_repro.aqs import Event
-from thesis_repro.runner import repo_root
-from thesis_repro.store import NotComputedError, Store
+from thesis_repro.studies import ch3_spectra as ch3, ch4_aqs as ch4_runs
+from thesis_repro.app import paper
+from thesis_repro.protocols.aqs import Event
+from thesis_repro.app.runner import repo_root
+from thesis_repro.store.records import NotComputedError, Store
 
 FIXTURE = {"ch3": dict(n=16, phis=(0.9,), kts=(1e-4,), seeds=(1, 2), increment=1e-2,
                        tol_intermediate=1e-10),
@@ -103,7 +104,7 @@ def test_missing_record_is_named(store, tmp_path):
     par, _ = ch4_runs.run_params("harmonic", g["ch4"]["n"], g["ch4"]["seeds"][-1],
                                  g["ch4"]["gamma_max"], g["ch4"]["dgamma_th"],
                                  g["ch4"]["dgamma_in"])
-    from thesis_repro.store import unit_key
+    from thesis_repro.store.records import unit_key
     key = unit_key(ch4_runs.RUN_UNIT, par)
     for ext in ("json", "npz"):
         (cp / ch4_runs.RUN_UNIT / f"{key}.{ext}").unlink()
@@ -126,10 +127,10 @@ def test_provenance_sums_cpu_times(store, tmp_path):
 
 
 def test_docs_table_is_the_code_table():
-    """docs/paper-scale.md carries the table of thesis_repro.scales verbatim (one source)."""
-    from thesis_repro import scales
+    """docs/paper-scale.md carries the table of thesis_repro.studies.scales verbatim (one source)."""
+    from thesis_repro.studies import scales
     doc = (repo_root() / "docs" / "paper-scale.md").read_text()
-    assert scales.markdown() in doc, "regenerate with: python -m thesis_repro.scales"
+    assert scales.markdown() in doc, "regenerate with: python -m thesis_repro.studies.scales"
     for fig in ("fig_3_2", "fig_3_5", "fig_4_9", "fig_G_2", "fig_J_1"):
         assert f"| {fig} |" in doc
 
@@ -137,7 +138,7 @@ def test_docs_table_is_the_code_table():
 def test_report_shows_headline_thesis_and_scale(tmp_path):
     """A recorded headline, thesis number, scale, N and samples reach the report row and the
     'Beside the thesis' line."""
-    from thesis_repro import report
+    from thesis_repro.app import report
     line = report.record_claim("C9", measured={"k*": 2.1}, tolerance="3 s.e.",
                                verdict="reproduced", headline="k* = 2.11 +- 0.11",
                                thesis="G_NA ~ 0 at k_T/k_N = 2.0", scale="quick", N=128,

@@ -1,9 +1,9 @@
-"""Unit tests of thesis_repro.precursor: the fits recover known exponents from synthetic data, and
+"""Unit tests of thesis_repro.studies.appG_precursor: the fits recover known exponents from synthetic data, and
 bad input raises ValueError naming the argument."""
 import numpy as np
 import pytest
 
-from thesis_repro import precursor as pc
+from thesis_repro.studies import appG_precursor as pc
 
 
 def test_fit_power_exact():
@@ -55,7 +55,7 @@ def results(tmp_path, monkeypatch):
 
 def test_one_record_computed_once_then_loaded(results, monkeypatch):
     import json
-    from thesis_repro.store import Store
+    from thesis_repro.store.records import Store
     st = Store(results)
     new = pc.precursor_study(TINY, store=st)
     monkeypatch.setenv("THESIS_REPRO_NO_COMPUTE", "1")       # the second call must not compute
@@ -80,7 +80,7 @@ def test_one_record_computed_once_then_loaded(results, monkeypatch):
 
 
 def test_force_recomputes_and_no_compute_refuses(results, monkeypatch):
-    from thesis_repro.store import NotComputedError, Store
+    from thesis_repro.store.records import NotComputedError, Store
     st = Store(results)
     first = pc.precursor_study(TINY, store=st)
     forced = pc.precursor_study(TINY, store=st, force=True)    # deterministic: same bits

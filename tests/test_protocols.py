@@ -7,7 +7,7 @@ import pytest
 
 import thesis_repro as tr
 from thesis_repro import ContactModel
-from thesis_repro.protocols import F_TH, compress, random_start, residual
+from thesis_repro.protocols.prepare import F_TH, compress, random_start, residual
 
 HERTZ = ContactModel(normal="hertz", kt=0.0)
 
@@ -62,7 +62,7 @@ def test_random_start_has_no_overlap():
     assert p.phi == pytest.approx(0.6, abs=1e-12)
     _, obs = tr.evaluate_forces(p, HERTZ)
     i, j = np.triu_indices(p.n, 1)
-    rx, ry, _ = tr.geometry.pair_separation(p.q, i, j, p.L, p.gamma)
+    rx, ry, _ = tr.kernel.geometry.pair_separation(p.q, i, j, p.L, p.gamma)
     xn = 0.5 * (p.diam[i] + p.diam[j]) - np.hypot(rx, ry)
     assert xn.max() < 1e-9
 
@@ -100,8 +100,8 @@ def test_ch3_store_keys_name_the_relaxer(monkeypatch):
     """The relaxer of the thesis's path (F_Th after every increment) is part of the record keys
     when it is not FIRE; FIRE paths keep the key they had before the option existed, so a
     record is never reused across relaxers."""
-    from thesis_repro import ch3
-    from thesis_repro.store import unit_key
+    from thesis_repro.studies import ch3_spectra as ch3
+    from thesis_repro.store.records import unit_key
     quick = ch3.packing_params(128, (0.86, 0.90), 1, 1e-2, 1e-10, 0.86)
     assert "relaxer" not in quick and ch3.prep_relaxer(1e-10) == "fire"
     keys = {}

@@ -1,10 +1,10 @@
-"""Unit tests of thesis_repro.rattlers (iterated removal, App. D.1)."""
+"""Unit tests of thesis_repro.analysis.rattlers (iterated removal, App. D.1)."""
 import numpy as np
 import pytest
 
-from thesis_repro.neighbors import Contacts
-from thesis_repro.packing import Packing
-from thesis_repro.rattlers import coordination, find_rattlers
+from thesis_repro.kernel.neighbors import Contacts
+from thesis_repro.kernel.packing import Packing
+from thesis_repro.analysis.rattlers import coordination, find_rattlers
 
 
 def _packing(xy, L=20.0, d=1.0):

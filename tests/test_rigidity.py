@@ -1,13 +1,13 @@
-"""Unit tests of thesis_repro.rigidity: direct solve, eigen-expansion, thesis formula pieces,
+"""Unit tests of thesis_repro.analysis.rigidity: direct solve, eigen-expansion, thesis formula pieces,
 simulated G.  Derivatives are cross-checked against central differences of the force kernel
-(tests/fd_reference.py), independent of thesis_repro.matrices."""
+(tests/fd_reference.py), independent of thesis_repro.analysis.matrices."""
 import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import matrices as mx
-from thesis_repro import printed, rigidity as rg
-from thesis_repro.shear import simulated_rigidity
+from thesis_repro.analysis import matrices as mx
+from thesis_repro.analysis import printed, rigidity as rg
+from thesis_repro.protocols.shear import simulated_rigidity
 
 import fd_reference as fd
 

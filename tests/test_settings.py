@@ -1,14 +1,14 @@
 """Run settings: one module reads the environment, and it rejects bad values in one line.
 
 The package's functions take their choices (store, workers, scheduler, figure folder, scale) as
-arguments; where one is not given they ask :mod:`thesis_repro.settings`, the only module that
+arguments; where one is not given they ask :mod:`thesis_repro.store.settings`, the only module that
 touches ``os.environ``.  Checked mechanically on the source, like the layer rules."""
 import ast
 from pathlib import Path
 
 import pytest
 
-from thesis_repro import settings
+from thesis_repro.store import settings
 
 PKG = Path(__file__).resolve().parents[1] / "thesis_repro"
 
@@ -28,10 +28,11 @@ def _environment_reads(path: Path) -> list[int]:
 
 
 def test_only_settings_reads_the_environment():
-    found = {p.name: _environment_reads(p) for p in sorted(PKG.glob("*.py"))}
-    others = {name: ln for name, ln in found.items() if ln and name != "settings.py"}
-    assert not others, f"modules reading os.environ besides settings.py: {others}"
-    assert found["settings.py"]                       # the detector does see a reader
+    found = {p.relative_to(PKG).as_posix(): _environment_reads(p)
+             for p in sorted(PKG.rglob("*.py"))}
+    others = {name: ln for name, ln in found.items() if ln and name != "store/settings.py"}
+    assert not others, f"modules reading os.environ besides store/settings.py: {others}"
+    assert found["store/settings.py"]                 # the detector does see a reader
 
 
 @pytest.mark.parametrize("var, value, fn", [
@@ -62,7 +63,7 @@ def test_values_and_defaults(monkeypatch, tmp_path):
     monkeypatch.setenv("THESIS_REPRO_RESULTS", str(tmp_path))
     assert settings.scale() == "paper" and settings.workers() == 3
     assert not settings.compute_enabled() and settings.results_root() == tmp_path
-    from thesis_repro.store import Store
+    from thesis_repro.store.records import Store
     assert Store().root == tmp_path and not Store().computing()
     assert Store(compute=True).computing()          # an explicit argument wins
 

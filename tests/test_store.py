@@ -13,9 +13,10 @@ import warnings
 import numpy as np
 import pytest
 
-from thesis_repro.store import (SCHEMA, CorruptRecordWarning, NotComputedError, Store, UnitResult,
-                                canonical, packing_arrays, packing_from_arrays, unit_key)
-from thesis_repro.sweep import grid, run_sweep
+from thesis_repro.store.records import (
+    SCHEMA, CorruptRecordWarning, NotComputedError, Store, UnitResult, canonical, packing_arrays,
+    packing_from_arrays, unit_key)
+from thesis_repro.store.sweep import grid, run_sweep
 
 
 def _arrays():
@@ -149,7 +150,7 @@ def test_no_compute_mode(tmp_path, monkeypatch):
 _WRITER = textwrap.dedent("""
     import os, sys, time
     import numpy as np
-    from thesis_repro import store as S
+    from thesis_repro.store import records as S
     root, stop_at, value = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
     calls = [0]
     real_fsync = os.fsync
@@ -160,7 +161,7 @@ _WRITER = textwrap.dedent("""
         if calls[0] == stop_at:
             print("WRITING", flush=True)
             time.sleep(60)
-    os.fsync = fsync     # thesis_repro.atomic calls os.fsync
+    os.fsync = fsync     # thesis_repro.kernel.atomic calls os.fsync
     st = S.Store(root)
     st.save("big", {"seed": 0}, {"a": np.full(200_000, value)}, scalars={"value": value})
     print("DONE", flush=True)
@@ -209,7 +210,7 @@ def test_random_kills_never_leave_inconsistent_record(tmp_path):
     a record whose arrays match its sidecar (value == a[:])."""
     code = textwrap.dedent("""
         import sys, numpy as np
-        from thesis_repro.store import Store
+        from thesis_repro.store.records import Store
         st = Store(sys.argv[1])
         print("GO", flush=True)
         for i in range(1, 10**6):
@@ -254,8 +255,8 @@ def test_interrupted_sweep_resumes_where_it_stopped(tmp_path):
         import sys
         sys.path.insert(0, {str(os.path.dirname(__file__))!r})
         from test_store import _counting_unit
-        from thesis_repro.store import Store
-        from thesis_repro.sweep import grid, run_sweep
+        from thesis_repro.store.records import Store
+        from thesis_repro.store.sweep import grid, run_sweep
         run_sweep(_counting_unit, grid(seed=range(8), log={str(log)!r}, sleep=0.3), name="cnt",
                   store=Store({str(root)!r}), workers=1, progress=False)
     """)

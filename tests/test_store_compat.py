@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from thesis_repro import ch3, ch4_runs
-from thesis_repro.store import Store
+from thesis_repro.studies import ch3_spectra as ch3, ch4_aqs as ch4_runs
+from thesis_repro.store.records import Store
 
 DATA = Path(__file__).resolve().parent / "data" / "store_cd3ceca"
 CH3 = dict(n=8, phis=(0.86,), kts=(0.0, 1e-4), seeds=(1,))

@@ -5,9 +5,9 @@ import concurrent.futures as cf
 import numpy as np
 import pytest
 
-from thesis_repro.store import Store
-from thesis_repro.sweep import (ExecutorFactory, demo_unit, grid, make_executor, progress_enabled,
-                                run_sweep)
+from thesis_repro.store.records import Store
+from thesis_repro.store.sweep import (
+    ExecutorFactory, demo_unit, grid, make_executor, progress_enabled, run_sweep)
 
 POINTS = grid(seed=range(4), n=[3, 6])
 

@@ -16,8 +16,8 @@ import time
 import numpy as np
 import pytest
 
-from thesis_repro.store import Store
-from thesis_repro.sweep import demo_unit, grid, make_executor, run_sweep
+from thesis_repro.store.records import Store
+from thesis_repro.store.sweep import demo_unit, grid, make_executor, run_sweep
 
 distributed = pytest.importorskip("dask.distributed", reason="needs the [dask] extra")
 

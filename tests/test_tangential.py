@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from thesis_repro import ContactModel
-from thesis_repro.integrate import evaluate_forces
+from thesis_repro.kernel.integrate import evaluate_forces
 
 from kernel_helpers import EPS, make_packing
 

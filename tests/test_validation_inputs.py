@@ -8,8 +8,8 @@ import pytest
 
 import thesis_repro as tr
 from thesis_repro import ContactModel
-from thesis_repro.neighbors import Contacts
-from thesis_repro.protocols import compress, relax, relax_damped, rescale_to, step_strain
+from thesis_repro.kernel.neighbors import Contacts
+from thesis_repro.protocols.prepare import compress, relax, relax_damped, rescale_to, step_strain
 
 HERTZ = ContactModel(normal="hertz", kt=0.0)
 

@@ -1,4 +1,4 @@
-"""Unit tests of thesis_repro.verlet_accuracy (and of verlet_reference, verlet_errors,
+"""Unit tests of thesis_repro.studies.verlet_accuracy (and of verlet_reference, verlet_errors,
 verlet_orders, whose names it re-exports): the measuring instruments of Chapter 2.
 
 They check that the references and the kernel-side step are what they claim to be, so that the
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import verlet_accuracy as va
+from thesis_repro.studies import verlet_accuracy as va
 
 
 @pytest.fixture(scope="module")
@@ -172,16 +172,16 @@ def test_bad_inputs_raise():
 
 def test_parts_are_reexported_and_old_records_decode():
     """Every public name of the three parts is the same object under verlet_accuracy, and a
-    stored value that names a class by its former home (thesis_repro.verlet_accuracy:OrderFit,
+    stored value that names a class by its former home (thesis_repro.studies.verlet_accuracy:OrderFit,
     as records of the Chapter 2 study written before the split do) still decodes."""
-    from thesis_repro import verlet_errors, verlet_orders, verlet_reference
-    from thesis_repro.cached import decode, encode
+    from thesis_repro.studies import verlet_errors, verlet_orders, verlet_reference
+    from thesis_repro.store.cached import decode, encode
     for mod in (verlet_reference, verlet_errors, verlet_orders):
         for name in mod.__all__:
             assert getattr(va, name) is getattr(mod, name), (mod.__name__, name)
     dt = np.geomspace(1e-1, 1e-3, 6)
     fit = va.fit_order(dt, dt ** 3 * (1 + dt))        # 6 points: finite half slopes
     arrays, tree = encode(fit)
-    assert tree["__dataclass__"] == "thesis_repro.verlet_orders:OrderFit"
-    tree["__dataclass__"] = "thesis_repro.verlet_accuracy:OrderFit"
+    assert tree["__dataclass__"] == "thesis_repro.studies.verlet_orders:OrderFit"
+    tree["__dataclass__"] = "thesis_repro.studies.verlet_accuracy:OrderFit"
     assert decode(tree, arrays) == fit

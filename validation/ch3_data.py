@@ -1,19 +1,19 @@
 """Shared Chapter-3 data for validation/test_ch3_*.py: computed once per session (lru_cache) and
 stored as records of the result store under THESIS_REPRO_RESULTS (units ch3_packing and
-ch3_sample of thesis_repro.ch3), so the chapter scripts and the tests reuse it.
+ch3_sample of thesis_repro.studies.ch3_spectra), so the chapter scripts and the tests reuse it.
 
 Quick scale: N = 128, phi = 0.86, 0.90, seeds 1-3, k_T/k_N = 0 (frictionless), 1e-8, 1e-4, 1e-2,
 1, 2, 10, packings compressed with Phi = 1e-2 (intermediate increments to 1e-10, snapshots to
-F_Th = 1e-14).  Paper scale: the thesis's N = 1024 grid (thesis_repro.scales.CH3).
+F_Th = 1e-14).  Paper scale: the thesis's N = 1024 grid (thesis_repro.studies.scales.CH3).
 """
 from functools import lru_cache
 
-from thesis_repro import ch3
+from thesis_repro.studies import ch3_spectra as ch3
 
-from thesis_repro.paper import CH3_OPTS
-from thesis_repro.scales import CH3_SCAN_KTS
+from thesis_repro.app.paper import CH3_OPTS
+from thesis_repro.studies.scales import CH3_SCAN_KTS
 
-#: the chapter's analysis options (the same records as chapters/ch3 and thesis_repro.paper)
+#: the chapter's analysis options (the same records as chapters/ch3 and thesis_repro.app.paper)
 FULL = dict(CH3_OPTS)
 SCAN_KTS = CH3_SCAN_KTS
 

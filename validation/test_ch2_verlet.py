@@ -19,8 +19,8 @@ import math
 
 import pytest
 
-from thesis_repro import verlet_accuracy as va
-from thesis_repro.report import record_claim
+from thesis_repro.studies import verlet_accuracy as va
+from thesis_repro.app.report import record_claim
 
 VELOCITY_DEPENDENT = ("damped", "hertz_dashpot", "hooke_drag")
 CONSERVATIVE = ("harmonic", "hertz_normal")

@@ -7,11 +7,12 @@ location is resolved to a factor 2; distribution comparisons use the seed-to-see
 """
 import numpy as np
 
-from thesis_repro.report import record_claim
+from thesis_repro.app.report import record_claim
 import pytest
 
 import ch3_data
-from thesis_repro import ch3, modes as md
+from thesis_repro.studies import ch3_spectra as ch3
+from thesis_repro.analysis import modes as md
 
 PHI = 0.90
 
@@ -42,7 +43,7 @@ def _per_sample_modes(S, phi, kt, prefix=""):
 @pytest.mark.parametrize("kt", [1e-8, 1e-4])
 def test_C2_rotational_peak_at_omega_R(S, kt, N, scale):
     """C2: the low-frequency peak of D(omega) lies at omega ~ omega_R and sits in the rotational
-    band.  Estimator (thesis_repro.estimators.dos_peak), per sample: the maximum of D(omega) =
+    band.  Estimator (thesis_repro.studies.estimators.dos_peak), per sample: the maximum of D(omega) =
     f(ln omega)/omega with f a Gaussian kernel density of ln omega, bandwidth h = 0.1, over the
     modes below 10 omega_R (below the translational band at these k_T); its mean and standard
     deviation over samples are the headline; the band median (psi^R > 1/2 modes below
@@ -50,7 +51,7 @@ def test_C2_rotational_peak_at_omega_R(S, kt, N, scale):
     dependence).  The thesis's binned D(omega) stays for the figures.  Tolerance: 'omega ~
     omega_R' is asserted as 0.5 <= peak/omega_R <= 2 for the mean (the thesis gives no number)
     and the modes within one kernel width of the peak have mean psi^R > 0.9."""
-    from thesis_repro import estimators as es
+    from thesis_repro.studies import estimators as es
     wR = np.sqrt(kt)
     peaks, meds, alt, psi = [], [], {0.05: [], 0.2: []}, []
     for om, pr in _per_sample_modes(S, PHI, kt):
@@ -285,9 +286,9 @@ def test_C13_rattler_modes_localised(scale, N):
     p_n <= 3/N (localised on at most a few grains) and to lie at or below the bottom of the
     backbone spectrum.  At quick scale the rattlers of a frictionless-prepared packing are
     mostly grains without any contact, whose modes are exact zero modes."""
-    from thesis_repro import matrices as mx
-    from thesis_repro.model import thesis_hertz
-    from thesis_repro.rattlers import find_rattlers
+    from thesis_repro.analysis import matrices as mx
+    from thesis_repro.kernel.model import thesis_hertz
+    from thesis_repro.analysis.rattlers import find_rattlers
     checked, worst_p = 0, 0.0
     for (seed, phi), p0 in ch3_data.packings(scale).items():
         p = ch3.with_friction(p0)

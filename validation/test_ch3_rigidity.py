@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 import ch3_data
-from thesis_repro import ch3, estimators as es, matrices as mx
-from thesis_repro.model import thesis_hertz
-from thesis_repro.report import record_claim
+from thesis_repro.studies import ch3_spectra as ch3, estimators as es
+from thesis_repro.analysis import matrices as mx
+from thesis_repro.kernel.model import thesis_hertz
+from thesis_repro.app.report import record_claim
 
 
 @pytest.fixture(scope="module")
@@ -99,8 +100,8 @@ def test_C8_G_independent_of_kt_and_continuous(S, P, scale):
 def test_C9_sign_change_of_GNA(scale, P, S):
     """C9 (Fig. 3.12): G_NA < 0 for k_T/k_N < 2, ~0 at 2, > 0 above.  Per phi and per sample
     path, the sign change k* is located by linear interpolation of G_NA in ln k_T on the scan
-    1 ... 5 (thesis_repro.estimators.zero_crossing).  The samples at different phi of one seed
-    lie on one compression path (packings are snapshots of it, thesis_repro.ch3), so they are
+    1 ... 5 (thesis_repro.studies.estimators.zero_crossing).  The samples at different phi of one seed
+    lie on one compression path (packings are snapshots of it, thesis_repro.studies.ch3_spectra), so they are
     not independent: the error is the standard error over seeds at each phi (independent
     paths), never over the pooled (phi, seed) values.  Asserted per phi: every sample changes
     sign inside the scan, and 2 lies within k* +- 3 s.e.  Also the phi at

@@ -1,6 +1,6 @@
 """Chapter 4 / Appendices F, G, I, J claims at quick scale (SPEC §5: C14–C20, C22).
 
-Shared AQS runs come from thesis_repro.ch4_runs (cached under $THESIS_REPRO_RESULTS/ch4).
+Shared AQS runs come from thesis_repro.studies.ch4_aqs (cached under $THESIS_REPRO_RESULTS/ch4).
 Quick scale: one N = 128 harmonic sample (seed 1, phi = 0.90, k_T/k_N = 1) sheared to
 gamma = 0.046 with Delta gamma_in = 1e-4 (two plastic events), refined branches down to
 Delta gamma_Th = 1e-8, the no-projection model to gamma = 0.01 (App. F) and a frictionless
@@ -12,12 +12,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
-from thesis_repro.report import record_claim
+from thesis_repro.app.report import record_claim
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import ch4_runs as runs, rigidity as rg
-from thesis_repro.aqs import Event
+from thesis_repro.studies import ch4_aqs as runs
+from thesis_repro.analysis import rigidity as rg
+from thesis_repro.protocols.aqs import Event
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 
@@ -313,7 +314,7 @@ def test_C20_linear_response_G0(phi):
     Simulation: step 1e-7 and FIRE+Newton to F_Th; theory: exact-Jacobian and Hessian solves.
     Tolerance: O(dgamma) curvature |g'| dgamma with |g'| < 10 k_N (Fig. 4.7 scale) -> 1e-6 k_N,
     plus F_Th / (lambda_min dgamma) ~ 1e-14 / (1e-2 * 1e-7) = 1e-5 k_N."""
-    from thesis_repro import relaxers as rx
+    from thesis_repro.protocols import relax as rx
     worst = 0.0
     base = tr.prepare(64, [phi], tr.thesis_harmonic(1.0), seed=7, increment=1e-2,
                       tol_intermediate=1e-10, relax_method="fire")[phi]

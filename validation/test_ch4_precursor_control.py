@@ -1,7 +1,7 @@
 """C16 (Fig. 4.3, App. G): no precursor of plastic events in the harmonic frictional model, with a
 control showing that the same detector sees the saddle-node precursor where one exists.
 
-Both studies come from :func:`thesis_repro.precursor.precursor_study` (cached under
+Both studies come from :func:`thesis_repro.studies.appG_precursor.precursor_study` (cached under
 $THESIS_REPRO_RESULTS/ch4; cold ~45 s each on 2 shared cores):
 
 * control: frictionless Hertz (``ContactModel("hertz", kt=0)``), N = 64, seed 2, phi = 0.90,
@@ -21,11 +21,11 @@ import math
 
 import numpy as np
 
-from thesis_repro.report import record_claim
+from thesis_repro.app.report import record_claim
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import precursor as pc
+from thesis_repro.studies import appG_precursor as pc
 
 
 @pytest.fixture(scope="module")

@@ -28,7 +28,8 @@ import time
 
 import numpy as np
 
-from thesis_repro import aqs, ch4_runs
+from thesis_repro.protocols import aqs
+from thesis_repro.studies import ch4_aqs as ch4_runs
 
 
 def _log_cpu_at(log, gamma):

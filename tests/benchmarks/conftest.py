@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro.packing import Packing
-from thesis_repro.neighbors import Contacts
+from thesis_repro.kernel.packing import Packing
+from thesis_repro.kernel.neighbors import Contacts
 
 CACHE = Path(os.environ.get("THESIS_REPRO_BENCH_CACHE", Path(tempfile.gettempdir()) / "thesis_repro_bench"))
 

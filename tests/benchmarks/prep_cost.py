@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 import thesis_repro as tr
-from thesis_repro.integrate import FireParams
+from thesis_repro.kernel.integrate import FireParams
 
 RANGES = [(0.0, 0.80), (0.80, 0.83), (0.83, 0.845), (0.845, 0.87), (0.87, 0.901)]
 
@@ -37,14 +37,14 @@ def snapshot_summary(p, model, rigidity=False):
     of the frictionless snapshot and of the same snapshot with friction k_T/k_N = 1 switched on
     (theta = 0, xi_T = 0, thesis_hertz)."""
     F, obs = tr.evaluate_forces(p, model, v=np.zeros_like(p.v), update=False)
-    from thesis_repro.contacts import contact_geometry
+    from thesis_repro.analysis.contacts import contact_geometry
     g = contact_geometry(p, model)
     fn = model.kn * (g.xn ** 1.5 if model.normal == "hertz" else g.xn)
     out = dict(phi=p.phi, Z=2.0 * obs["contacts"] / p.n, energy=obs["energy"],
                sigma_xy=obs["sigma_xy"], residual=float(np.abs(F).max()),
                pressure=float(np.sum(fn * g.r) / (2 * p.L**2)))
     if rigidity:
-        from thesis_repro.rigidity import linear_response
+        from thesis_repro.analysis.rigidity import linear_response
         out["G_frictionless"] = float(linear_response(p, model, eigen=False,
                                                       thesis=False)["G_direct"])
         pf = p.copy()

@@ -19,9 +19,9 @@ import time
 import numpy as np
 
 import thesis_repro as tr
-from thesis_repro.contacts import contact_geometry
-from thesis_repro.rattlers import find_rattlers
-from thesis_repro.rigidity import linear_response
+from thesis_repro.analysis.contacts import contact_geometry
+from thesis_repro.analysis.rattlers import find_rattlers
+from thesis_repro.analysis.rigidity import linear_response
 
 PHIS = [0.84, 0.85, 0.86, 0.87, 0.88, 0.89, 0.90]
 
@@ -45,7 +45,7 @@ def summary(p, model):
     except ValueError:          # not jammed: no backbone
         G0 = G1 = float("nan")
     return dict(phi=p.phi, Z=z, rattlers=int(rat.count), P=pressure(p, model), G0=G0, G_kt1=G1,
-                residual=tr.protocols.residual(p, model))
+                residual=tr.protocols.prepare.residual(p, model))
 
 
 def main(argv):

@@ -2,7 +2,7 @@
 
 One AQS strain step from an FB state of the harmonic model (k_T/k_N = 1, phi = 0.90, Delta gamma =
 1e-4): relaxation to F_Th = 1e-14 + theory g (Hessian sparse solve) + lambda_min, for each relaxer
-of thesis_repro.relaxers; theory g by eigen-expansion vs sparse solve; lambda_min by dense eigh vs
+of thesis_repro.protocols.relax; theory g by eigen-expansion vs sparse solve; lambda_min by dense eigh vs
 shift-invert ARPACK; the analysis of one state with and without shared factorizations.  N = 128
 always, N = 1024 with THESIS_REPRO_BENCH_LARGE=1 (its start packing, ch4_runs.start_packing, is
 prepared once).  CPU time: run with ``--benchmark-timer time.process_time`` (the machine is
@@ -45,8 +45,9 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import ch4_runs as runs, rigidity as rg
-from thesis_repro.relaxers import relax_to_fb
+from thesis_repro.studies import ch4_aqs as runs
+from thesis_repro.analysis import rigidity as rg
+from thesis_repro.protocols.relax import relax_to_fb
 
 SIZES = [128] + ([1024] if os.environ.get("THESIS_REPRO_BENCH_LARGE") else [])
 DAMPED_CAP = 200_000
@@ -160,7 +161,7 @@ def test_bench_lambda_min(benchmark, n, method):
 def _analysis(q, st, shared):
     """analyze_state with the shared factorizations (the driver's path) or with a fresh LU for
     every solve (jacobian_factor withheld; lambda_min's LU not reused)."""
-    from thesis_repro import aqs
+    from thesis_repro.protocols import aqs
     cfg = aqs.AQSConfig()
     if shared:
         return aqs.analyze_state(q, MODEL, cfg, jacobian_factor=getattr(st, "jacobian_factor",
@@ -217,7 +218,7 @@ def test_bench_prep_through_jamming(benchmark, n, relaxer):
     increment), where the cost of the preparation concentrates (docs/relaxer-speed.md), with
     each relaxer from the same state.  extra_info: FIRE + Newton iterations, the largest
     residual reached, and Z and pressure of the phi = 0.86 snapshot."""
-    from thesis_repro.contacts import contact_geometry
+    from thesis_repro.analysis.contacts import contact_geometry
     m = tr.ContactModel("hertz")
     p0 = _prep_start(n)
     log = []

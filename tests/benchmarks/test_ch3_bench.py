@@ -9,7 +9,7 @@ Packings (stated again in every ``extra_info["packing"]``):
 * N = 128, 512, 1024: ``tests/benchmarks/conftest.jammed_packing(n)`` — a genuine frictionless
   Hertz FB packing at phi = 0.90 (seed 0; increments 1e-2 relaxed to 1e-8, snapshot to 1e-12),
   prepared in ~1 min at N = 1024 and cached on disk.
-* N = 4096, 16384: :func:`thesis_repro.atlas.tile_packing` of the N = 1024 packing, 2 x 2 and
+* N = 4096, 16384: :func:`thesis_repro.studies.appX_atlas.tile_packing` of the N = 1024 packing, 2 x 2 and
   4 x 4.  A genuine N >= 4096 Hertz preparation takes many minutes.  The
   tile is an exact FB state whose G equals the N = 1024 one (checked below); its spectrum is the
   N = 1024 one with 4- / 16-fold degenerate copies plus Bloch modes, so it is a valid *solver*
@@ -32,10 +32,10 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from thesis_repro import modes as md, rigidity as rg
-from thesis_repro.atlas import tile_packing
-from thesis_repro.ch3 import with_friction
-from thesis_repro.model import thesis_hertz
+from thesis_repro.analysis import modes as md, rigidity as rg
+from thesis_repro.studies.appX_atlas import tile_packing
+from thesis_repro.studies.ch3_spectra import with_friction
+from thesis_repro.kernel.model import thesis_hertz
 
 LARGE = bool(os.environ.get("THESIS_REPRO_BENCH_LARGE"))
 MODEL = thesis_hertz(1.0)

@@ -1,4 +1,4 @@
-"""Cost of the entry guards (thesis_repro.guards) on the calls that pay them most often.
+"""Cost of the entry guards (thesis_repro.kernel.guards) on the calls that pay them most often.
 
 Pairs side by side: ``what=guarded`` is the package as shipped; ``what=unguarded`` switches the
 guards off (``integrate._GUARDS = False``, which skips the compiled state test fused into
@@ -22,10 +22,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import ch4_runs as runs
-from thesis_repro import contacts, guards, integrate, modes, rigidity
-from thesis_repro.integrate import evaluate_forces, fire
-from thesis_repro.relaxers import relax_to_fb
+from thesis_repro.studies import ch4_aqs as runs
+from thesis_repro.analysis import contacts, modes, rigidity
+from thesis_repro.kernel import guards, integrate
+from thesis_repro.kernel.integrate import evaluate_forces, fire
+from thesis_repro.protocols.relax import relax_to_fb
 
 sys.path.insert(0, os.path.dirname(__file__))
 from conftest import jammed_packing  # noqa: E402

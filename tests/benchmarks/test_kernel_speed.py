@@ -21,7 +21,7 @@ import pytest
 from numba import njit
 
 import thesis_repro as tr
-from thesis_repro.forces import force_kernel
+from thesis_repro.kernel.forces import force_kernel
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # tests/ (reference_loops)
 
@@ -82,7 +82,7 @@ def test_verlet_step(benchmark, packing_factory, n):
     force kernel alone (caller's particle order) are timed in CPU seconds, so the before/after ratio and the share of the
     force kernel are measured under the same load (``extra_info``).
     """
-    import thesis_repro.integrate as integ
+    import thesis_repro.kernel.integrate as integ
     from reference_loops import reference_vv_loop
 
     model = tr.thesis_hertz(1.0)

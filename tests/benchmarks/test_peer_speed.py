@@ -41,8 +41,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "peer"))
 from lammps_bridge import LAMMPS_AVAILABLE, LAMMPS_REASON, LammpsGranular, new_lammps  # noqa: E402
 
 import thesis_repro as tr  # noqa: E402
-from thesis_repro.neighbors import Contacts  # noqa: E402
-from thesis_repro.packing import Packing  # noqa: E402
+from thesis_repro.kernel.neighbors import Contacts  # noqa: E402
+from thesis_repro.kernel.packing import Packing  # noqa: E402
 
 pytestmark = pytest.mark.skipif(not LAMMPS_AVAILABLE, reason=LAMMPS_REASON)
 

@@ -1,11 +1,11 @@
 """Every stage of the pipeline at several N: time, peak memory, cost exponent.
 
-Summarised by ``thesis-repro bench -k stages`` (thesis_repro/bench.py): stage x N table of the
+Summarised by ``thesis-repro bench -k stages`` (thesis_repro/app/bench.py): stage x N table of the
 median time per operation and the peak memory, and the least-squares exponent a of t ~ N^a.
 
 Packings.  Preparing a genuine FB packing of N >= 1024 costs many minutes (README: N = 1024 at
 Phi = 1e-3 did not finish in 20 CPU-min), so every size here is a periodic tile
-(:func:`thesis_repro.atlas.tile_packing`) of ONE N = 256 frictionless FB packing at phi = 0.90
+(:func:`thesis_repro.studies.appX_atlas.tile_packing`) of ONE N = 256 frictionless FB packing at phi = 0.90
 (conftest.jammed_packing: increment 1e-2, intermediate tolerance 1e-8, then FIRE to
 F_Th = 1e-14 here): N = 256, 1024, 4096, 16384 = 256 x 1, 4, 16, 64.  A tile has the contact
 network of a real packing (same contacts per particle, same sparsity, same force balance), so
@@ -35,7 +35,7 @@ at the FB state so xi_T = 0):
   coordinates in a box of side ~60 d is ~1e-14 (docs/kernel-speed.md) - so relax_to_fb falls back to FIRE, which takes
   ~2000 more iterations to reach 1e-14; this, not the linear algebra, steepens the AQS exponent.
 
-Memory: thesis_repro.bench.measure_peak_memory on one extra call outside the timed rounds
+Memory: thesis_repro.app.bench.measure_peak_memory on one extra call outside the timed rounds
 (tracemalloc peak and resident-set high-water rise); extra_info["peak_MiB"].  For the FIRE
 stages that call is capped at 300 iterations (same arrays every iteration, same peak).  Targets:
 no quick-scale stage above 2 GiB, the N = 1024 dense eigen unit within 4 GiB, the sparse paths
@@ -57,10 +57,10 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import matrices as mx, modes as md, rigidity as rg
-from thesis_repro.atlas import theory_G, tile_packing
-from thesis_repro.bench import measure_peak_memory
-from thesis_repro.relaxers import relax_to_fb
+from thesis_repro.analysis import matrices as mx, modes as md, rigidity as rg
+from thesis_repro.studies.appX_atlas import theory_G, tile_packing
+from thesis_repro.app.bench import measure_peak_memory
+from thesis_repro.protocols.relax import relax_to_fb
 
 BASE_N = 256
 SIZES = [256, 1024, 4096, 16384]

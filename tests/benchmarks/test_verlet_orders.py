@@ -2,7 +2,7 @@
 
 For the conservative (Hertz normal only) and the dissipative (Chapter 3 model: Hertz +
 Hertz-scaled tangential spring + contact dashpots) two-disk contacts of
-:mod:`thesis_repro.verlet_accuracy`, each benchmark times the package's integrator
+:mod:`thesis_repro.studies.verlet_accuracy`, each benchmark times the package's integrator
 (:func:`thesis_repro.velocity_verlet`) from t = 0 to T = 1 t0 at one dt, side by side for the two
 systems (benchmark group per dt), and attaches to the record:
 
@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro import verlet_accuracy as va
+from thesis_repro.studies import verlet_accuracy as va
 
 SYSTEMS = ("hertz_normal", "hertz_dashpot")
 DTS = (1e-2, 1e-3, 1e-4)

@@ -452,7 +452,7 @@ def our_contact_forces(packing, model, gamma_dot=0.0):
     """Per-contact tangential force on i from j (i < j), the same expression LAMMPS's single()
     evaluates: -(k_T xi_T + eta v_T) with the packing's current velocities, capped at
     mu |k_N xi_N - eta v_N| (Eq. 2.13), for the pairs our kernel holds as touching."""
-    from thesis_repro.geometry import pair_separation
+    from thesis_repro.kernel.geometry import pair_separation
     i, j, xi = packing.contacts.touching()
     q, v, d = packing.q, packing.v, packing.diam
     rx, ry, k = pair_separation(q, i, j, packing.L, packing.gamma)
@@ -502,8 +502,8 @@ def perturbed_packing(base, *, dx, dv, seed=5, equal_mass=False):
     """Copy of ``base`` with Gaussian position kicks (std ``dx``) and generalized velocities
     (std ``dv``; rotations included).  ``equal_mass`` sets m_i = 1, I_i = d_i^2/8 (discs), the
     case where our absolute dashpot eta maps onto LAMMPS's meff-weighted one exactly."""
-    from thesis_repro.neighbors import Contacts
-    from thesis_repro.packing import Packing
+    from thesis_repro.kernel.neighbors import Contacts
+    from thesis_repro.kernel.packing import Packing
     rng = np.random.default_rng(seed)
     q = base.q.copy()
     q[:, :2] += dx * rng.standard_normal((base.n, 2))

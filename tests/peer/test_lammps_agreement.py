@@ -126,8 +126,8 @@ def test_static_tilted_box(peer_base, gamma):
 
 def _pair_across_boundary():
     """Two unit discs overlapping by 0.5 d across the y boundary of a 10 d box, at rest."""
-    from thesis_repro.neighbors import Contacts
-    from thesis_repro.packing import Packing
+    from thesis_repro.kernel.neighbors import Contacts
+    from thesis_repro.kernel.packing import Packing
     q = np.array([[5.0, 0.3, 0.0], [5.0, 9.8, 0.0]])
     d = np.ones(2)
     return Packing(q, np.zeros((2, 3)), d, np.ones(2), d**2 / 8, 10.0, 0.0, Contacts())

@@ -1,4 +1,4 @@
-"""Packings written by LAMMPS itself (write_data, write_dump) read by thesis_repro.interchange.
+"""Packings written by LAMMPS itself (write_data, write_dump) read by thesis_repro.store.interchange.
 
 A 2D granular system is made natively in LAMMPS (random insertion of a 50:50 mixture of
 diameters 1 and 1/1.4 at phi = 0.85 in a sheared triclinic box, tilt xy = 0.2 L, 100 steps of
@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro.interchange import InterchangeError, read_lammps_data, read_lammps_dump
+from thesis_repro.store.interchange import InterchangeError, read_lammps_data, read_lammps_dump
 from lammps_bridge import final_force, new_lammps, pair_style_args
 
 TOL = 1e-12
@@ -220,8 +220,8 @@ def test_analyze_packing_jammed_by_lammps(lammps_jammed, tmp_path):
     without relax), with --relax it is analysed into numbers and figures; the direct solve
     and the eigen-expansion agree (same linear system: cond(J) eps ~ 1e-10), and the simulated
     G agrees with them to 1e-4 (tests/test_rigidity.py's bound)."""
-    from thesis_repro.analysis import AnalysisError, analyze
-    from thesis_repro.cli import main
+    from thesis_repro.app.analyze import AnalysisError, analyze
+    from thesis_repro.app.cli import main
     with pytest.raises(AnalysisError, match="not force-balanced"):
         analyze(lammps_jammed, "harmonic", kt=1.0)
     res = analyze(lammps_jammed, "harmonic", kt=1.0, relax=True, simulate=True,
@@ -244,8 +244,8 @@ def test_analyze_hoomd_style_gsd(lammps_jammed, tmp_path):
     one): analysed after --relax, G agrees with the data file's to 1e-3 — float32 moves each
     coordinate by <= 2^-24 L ~ 4e-7 d, i.e. ~1e-4 of the overlaps (~1e-2 d) that set G."""
     import gsd.hoomd
-    from thesis_repro.analysis import analyze
-    from thesis_repro.interchange import fold_into_cell
+    from thesis_repro.app.analyze import analyze
+    from thesis_repro.store.interchange import fold_into_cell
     p = read_lammps_data(lammps_jammed).packing
     L = p.L
     x, _ = fold_into_cell(p.q, L, p.offset)

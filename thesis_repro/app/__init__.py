@@ -1,0 +1,1 @@
+"""The command line, the notebook runner, figures, the validation report, the book and the benchmarks summary."""

@@ -1,0 +1,450 @@
+"""The paper run's records: which ones the figures need, a redraw from them without computing,
+and the provenance of a store (commit, machine, date, CPU time per unit and in total).
+
+``thesis-repro figures --scale paper --results paper/results`` executes every chapter with
+``THESIS_REPRO_NO_COMPUTE=1``.  This module gives the cheaper, chapter-independent checks that
+CI runs against the committed records (``tests/test_paper_scale.py``):
+
+* :func:`required` — the store records (unit, parameters) the Chapter 3 and Chapter 4 figures
+  load, for the grids of :mod:`thesis_repro.studies.scales`;
+* :func:`missing` — those of them absent from a store;
+* :func:`redraw` — Figs 3.5 (D(omega)), 3.11 (G against k_T/k_N), D.1 (with and without
+  rattlers), 4.1 (stress-strain of one sample), 4.9 (g averaged over the samples) and G.2
+  (gamma_c against Delta gamma_Th, when the first sample has an event) drawn from the store
+  alone (``THESIS_REPRO_NO_COMPUTE`` is set while it runs);
+* :func:`store_provenance` / :func:`write_provenance` — commit, machine, date and per-unit CPU
+  time of every record (``cpu_time_s`` of the sidecar; wall time where a record has no CPU time,
+  flagged as such).
+
+Command line::
+
+    python -m thesis_repro.app.paper provenance --results paper/results --out paper/provenance.json
+    python -m thesis_repro.app.paper check --results paper/results        # lists missing records
+    python -m thesis_repro.app.paper redraw --results paper/results --out paper/figures_check
+"""
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import os
+import platform
+from pathlib import Path
+
+import numpy as np
+
+from thesis_repro.kernel import atomic
+from thesis_repro.studies import scales
+
+#: analysis options of the Chapter 3 chapter's (and validation's) ch3.run call
+CH3_OPTS = dict(spectra=True, rigidity=True, simulate=True, hessian=True)
+
+
+def grids(scale: str) -> dict:
+    """The grids :func:`required` and :func:`redraw` use at ``scale``: ``ch3`` (main grid) and
+    ``ch4`` (n, seeds, gamma_max, dgamma_in, dgamma_th).
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Scale of the grids (:mod:`thesis_repro.studies.scales`).
+
+    Returns
+    -------
+    dict
+        ``{"ch3": {...}, "ch4": {...}}``; strains [dimensionless].
+    """
+    c4 = scales.ch4_params(scale)
+    return {"ch3": scales.ch3_grid(scale, "main"),
+            "ch4": dict(n=c4["n"], seeds=tuple(c4["seeds"]), gamma_max=c4["gamma_max"],
+                        dgamma_in=c4["dgamma_in"], dgamma_th=c4["dgamma_th"],
+                        criterion=c4["criterion"], th_list=tuple(c4["th_list"]))}
+
+
+def _branch_params(g: dict, coarse) -> list[tuple[str, dict]]:
+    """(unit, params) of the App. G branch runs (Fig. G.2): every Delta gamma_Th of ``th_list``
+    finer than the coarse run's, branched at its first event to gamma_c + 2e-4 (as
+    ``chapters/appG`` and ``validation/test_ch4_aqs.py``)."""
+    from thesis_repro.studies import ch4_aqs as ch4_runs
+    from thesis_repro.protocols.aqs import Event, config_params
+    c4 = g["ch4"]
+    if not coarse.events:
+        return []
+    g0 = Event.of(coarse.events[0]).gamma_minus
+    out = []
+    for th in c4.get("th_list", ()):
+        if th >= c4["dgamma_th"]:
+            continue
+        cfg = ch4_runs._cfg(g0 + 2e-4, c4["dgamma_in"], th, False)
+        out.append((ch4_runs.BRANCH_UNIT, dict(
+            kind="harmonic", n=int(c4["n"]), seed=int(c4["seeds"][0]), config=config_params(cfg),
+            start=ch4_runs.start_params("harmonic", c4["n"], c4["seeds"][0]),
+            branch_from=config_params(coarse.config), at=round(g0, 12))))
+    return out
+
+
+def required(g: dict, root=None) -> list[tuple[str, dict]]:
+    """(unit, params) of every record the redrawn figures read, for grids ``g`` (:func:`grids`).
+
+    The App. G branch runs are keyed by the first event of the first sample's run, so they are
+    listed only when ``root`` (a store) holds that run.
+
+    Parameters
+    ----------
+    g : dict
+        Grids of :func:`grids`.
+    root : str or Path, optional
+        Folder of the store.
+
+    Returns
+    -------
+    list of (str, dict)
+    """
+    from thesis_repro.studies import ch3_spectra as ch3, ch4_aqs as ch4_runs
+    c3, c4 = g["ch3"], g["ch4"]
+    phis = tuple(sorted(float(p) for p in c3["phis"]))
+    out = [(ch3.SAMPLE_UNIT, ch3.sample_params(c3["n"], phi, float(kt), seed, CH3_OPTS,
+                                               c3["increment"], c3["tol_intermediate"], phis))
+           for phi in phis for kt in (0.0,) + tuple(c3["kts"]) for seed in c3["seeds"]]
+    for seed in c4["seeds"]:
+        par, _ = ch4_runs.run_params("harmonic", c4["n"], seed, c4["gamma_max"],
+                                     c4["dgamma_th"], c4["dgamma_in"],
+                                     criterion=c4.get("criterion", "thesis"))
+        out.append((ch4_runs.RUN_UNIT, par))
+    if root is not None:
+        from thesis_repro.store.records import Store
+        rec = Store(root).load(*out[len(out) - len(c4["seeds"])])
+        if rec is not None:
+            out += _branch_params(g, ch4_runs.result_from_record(rec))
+    return out
+
+
+def missing(root, g: dict) -> list[str]:
+    """Records of :func:`required` not (validly) in the store at ``root``, one line each.
+
+    Parameters
+    ----------
+    root : str or Path
+        Folder of the store.
+    g : dict
+        Grids of :func:`grids`.
+
+    Returns
+    -------
+    list of str
+    """
+    from thesis_repro.store.records import Store
+    st = Store(root)
+    return [f"{unit} {json.dumps(par, sort_keys=True, default=str)}"
+            for unit, par in required(g, root) if not st.has(unit, par)]
+
+
+def _env(**kv):
+    """The settings ``kv`` for a block (:func:`thesis_repro.store.settings.overriding`)."""
+    from thesis_repro.store.settings import overriding
+    return overriding(**kv)
+
+
+def redraw(root, g: dict, out, scale: str) -> dict:
+    """Draw Figs 3.5, 3.11, D.1, 4.1, 4.9 and G.2 from the store at ``root`` without computing.
+
+    Parameters
+    ----------
+    root : str or Path
+        Folder of the store.
+    g : dict
+        Grids of :func:`grids`.
+    out : str or Path
+        Figure folder.
+    scale : {"quick", "paper"}
+        Scale recorded in the figure metadata.
+
+    Returns
+    -------
+    dict
+        ``{figure: {png, pdf, csv paths}}``.
+
+    Raises
+    ------
+    NotComputedError
+        If a record is missing (computing is switched off while this runs).
+    """
+    from thesis_repro.studies import ch3_spectra as ch3, ch4_aqs as ch4_runs
+    from thesis_repro.protocols.aqs import Event
+    from thesis_repro.app.figures import new_figure, save_figure
+    c3, c4 = g["ch3"], g["ch4"]
+    done = {}
+    with _env(THESIS_REPRO_RESULTS=root, THESIS_REPRO_NO_COMPUTE="1"):
+        S = ch3.run(c3["n"], c3["phis"], (0.0,) + tuple(c3["kts"]), c3["seeds"],
+                    increment=c3["increment"], tol_intermediate=c3["tol_intermediate"], **CH3_OPTS)
+        phi = max(float(p) for p in c3["phis"])
+        meta3 = dict(N=c3["n"], samples=len(c3["seeds"]), scale=scale, phi=phi,
+                     source="thesis_repro.app.paper.redraw (store records only)")
+        fig, ax = new_figure()
+        cols = {}
+        for kt in c3["kts"]:
+            c, D = ch3.dos(S, phi, kt)
+            ax.loglog(c[D > 0], D[D > 0], "o-", ms=3, label=f"k_T/k_N = {kt:g}")
+            cols["omega"], cols[f"D_{kt:g}"] = c, D
+        ax.set_xlabel("omega t0"); ax.set_ylabel("D(omega) / t0"); ax.legend()
+        done["fig_3_5"] = save_figure(fig, "fig_3_5", cols, meta3, outdir=out)
+        fig, ax = new_figure()
+        cols = {"kt": np.array((0.0,) + tuple(c3["kts"]))}
+        for ph in c3["phis"]:
+            G = np.array([ch3.per_seed(S, ph, float(kt), "G_direct").mean()
+                          for kt in cols["kt"]])
+            ax.semilogx(np.where(cols["kt"] > 0, cols["kt"], min(c3["kts"]) / 10), G, "o-",
+                        ms=3, label=f"phi = {ph}")
+            cols[f"G_phi{ph}"] = G
+        ax.set_xlabel("k_T/k_N (k_T = 0 drawn at the left)"); ax.set_ylabel("G [G*]")
+        ax.legend()
+        done["fig_3_11"] = save_figure(fig, "fig_3_11", cols, dict(meta3, phi=list(c3["phis"])),
+                                       outdir=out)
+        fig, ax = new_figure()
+        kt = min(c3["kts"])
+        c, D = ch3.dos(S, phi, kt)
+        _, Dn = ch3.dos(S, phi, kt, prefix="nr_")
+        ax.loglog(c[D > 0], D[D > 0], "o", label="all modes")
+        ax.loglog(c[Dn > 0], Dn[Dn > 0], "^", label="rattlers removed (Z_Th = 2)")
+        ax.set_xlabel("omega t0"); ax.set_ylabel("D(omega) / t0"); ax.legend()
+        done["fig_D_1"] = save_figure(fig, "fig_D_1", dict(omega=c, D=D, D_no_rattlers=Dn),
+                                      dict(meta3, kt=kt), outdir=out)
+        crit = c4.get("criterion", "thesis")
+        R = ch4_runs.coarse_runs("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
+                                 c4["dgamma_th"], c4["dgamma_in"], criterion=crit, workers=1)
+        meta4 = dict(N=c4["n"], scale=scale, phi=0.90, kt=1.0, plastic_criterion=crit,
+                     source="thesis_repro.app.paper.redraw (store records only)")
+        r0 = R[c4["seeds"][0]].records
+        fig, ax = new_figure()
+        ax.plot(r0["gamma"], r0["sigma"], "o", ms=2, label="simulation")
+        ax.plot(r0["gamma"], r0["sigma_th"], "-", lw=0.8, label="theory (Eq. 4.51)")
+        ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend()
+        done["fig_4_1"] = save_figure(fig, "fig_4_1", dict(gamma=r0["gamma"], sigma=r0["sigma"],
+                                                           sigma_th=r0["sigma_th"]),
+                                      dict(meta4, samples=1, seed=c4["seeds"][0]), outdir=out)
+        grid = np.round(np.arange(0.0, c4["gamma_max"] + 1e-12, c4["dgamma_in"]), 12)
+        gs, gt = [], []
+        for r in R.values():
+            rr = r.records
+            smooth = (rr["event"] == 0) & np.isfinite(rr["g_sim"])
+            k = np.round(rr["gamma"], 12)
+            a = np.full(grid.size, np.nan)
+            b = np.full(grid.size, np.nan)
+            idx = np.searchsorted(grid, k)
+            on = (idx < grid.size) & (np.abs(grid[np.minimum(idx, grid.size - 1)] - k) < 1e-12)
+            a[idx[on & smooth]] = rr["g_sim"][on & smooth]
+            b[idx[on]] = rr["g_th"][on]
+            gs.append(a)
+            gt.append(b)
+        gs, gt = np.array(gs), np.array(gt)
+        with np.errstate(all="ignore"), contextlib.suppress(RuntimeWarning):
+            import warnings
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                ms, ss, mt = np.nanmean(gs, 0), np.nanstd(gs, 0), np.nanmean(gt, 0)
+        fig, ax = new_figure()
+        ax.errorbar(grid, ms, yerr=ss, fmt=".", ms=2, lw=0.3, label="simulation (mean +- sd)")
+        ax.plot(grid, mt, "-", lw=0.8, label="theory (Hessian)")
+        ax.set_xlabel("gamma"); ax.set_ylabel("G [k_N]"); ax.legend()
+        done["fig_4_9"] = save_figure(fig, "fig_4_9", dict(gamma=grid, g_sim_mean=ms,
+                                                           g_sim_sd=ss, g_th_mean=mt),
+                                      dict(meta4, samples=len(R)), outdir=out)
+        # Fig. G.2: gamma_c of the first sample's first event against Delta gamma_Th
+        s0 = c4["seeds"][0]
+        c = R[s0]
+        if c.events:
+            ths, gcs = [c4["dgamma_th"]], [Event.of(c.events[0]).gamma_plus]
+            g0 = Event.of(c.events[0]).gamma_minus
+            for th in c4.get("th_list", ()):
+                if th < c4["dgamma_th"]:
+                    _, evs, _ = ch4_runs.branch_run("harmonic", c4["n"], s0, g0 + 2e-4, th, c,
+                                                    c4["dgamma_in"])
+                    ths.append(th)
+                    gcs.append(Event.of(evs[0]).gamma_plus if evs else np.nan)
+            fig, ax = new_figure()
+            ax.semilogx(ths, gcs, "o-")
+            ax.set_xlabel("Delta gamma_Th"); ax.set_ylabel("gamma_c")
+            done["fig_G_2"] = save_figure(fig, "fig_G_2", dict(dgamma_th=np.array(ths),
+                                                               gamma_c=np.array(gcs)),
+                                          dict(meta4, samples=1, seed=s0), outdir=out)
+    return done
+
+
+# --- provenance ----------------------------------------------------------------------------------
+
+def _machine() -> dict:
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for ln in fh:
+                if ln.startswith("model name"):
+                    cpu = ln.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    mem = None
+    try:
+        with open("/proc/meminfo") as fh:
+            for ln in fh:
+                if ln.startswith("MemTotal"):
+                    mem = round(int(ln.split()[1]) / 2 ** 20, 1)
+                    break
+    except OSError:
+        pass
+    try:
+        load = list(os.getloadavg())
+    except OSError:
+        load = None
+    return {"host": platform.node(), "cpu": cpu, "cpus": os.cpu_count(), "memory_GiB": mem,
+            "system": platform.platform(), "load_average": load}
+
+
+def store_provenance(root) -> dict:
+    """Provenance of every record of the store at ``root``.
+
+    Parameters
+    ----------
+    root : str or Path
+        Folder of the store.
+
+    Returns
+    -------
+    dict
+        ``commit`` (of this checkout), ``machine``, ``date`` (UTC), ``units``: per unit name the
+        record count, ``cpu_s`` (sum of recorded CPU times), ``wall_s`` (sum of wall times),
+        ``without_cpu`` (records with only a wall time, e.g. written before CPU times were
+        recorded, or adopted), ``commits`` and ``hosts`` that wrote them, first / last creation
+        date; ``records``: one line per record (unit, key, seed, cpu_s, wall_s, created,
+        git_commit, host); ``total``: the same sums over all units.
+    """
+    from thesis_repro.store.records import Store, _git_commit
+    st = Store(root)
+    units, rows = {}, []
+    for name in st.names():
+        u = dict(records=0, cpu_s=0.0, wall_s=0.0, without_cpu=0, commits=[], hosts=[],
+                 first=None, last=None)
+        for key in st.keys(name):
+            p = Path(st.root) / name / f"{key}.json"
+            try:
+                meta = json.loads(p.read_text())
+            except (OSError, ValueError):
+                continue
+            cpu = meta.get("cpu_time_s")
+            if cpu is None:
+                cpu = (meta.get("status") or {}).get("cpu_time_s")
+            wall = meta.get("wall_time_s")
+            u["records"] += 1
+            if cpu is not None:
+                u["cpu_s"] += float(cpu)
+            else:
+                u["without_cpu"] += 1
+            if wall is not None:
+                u["wall_s"] += float(wall)
+            for k, lst in (("git_commit", "commits"), ("host", "hosts")):
+                if meta.get(k) and meta[k] not in u[lst]:
+                    u[lst].append(meta[k])
+            c = meta.get("created")
+            if c:
+                u["first"] = c if u["first"] is None else min(u["first"], c)
+                u["last"] = c if u["last"] is None else max(u["last"], c)
+            rows.append(dict(unit=name, key=key, seed=meta.get("seed"), cpu_s=cpu, wall_s=wall,
+                             created=c, git_commit=meta.get("git_commit"), host=meta.get("host")))
+        units[name] = u
+    total = dict(records=sum(u["records"] for u in units.values()),
+                 cpu_s=sum(u["cpu_s"] for u in units.values()),
+                 wall_s=sum(u["wall_s"] for u in units.values()),
+                 without_cpu=sum(u["without_cpu"] for u in units.values()))
+    return {"commit": _git_commit(), "machine": _machine(),
+            "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "store": str(Path(root)), "units": units, "total": total, "records": rows}
+
+
+def provenance_markdown(prov: dict) -> str:
+    """A short Markdown table of :func:`store_provenance` (per unit and total).
+
+    Parameters
+    ----------
+    prov : dict
+        From :func:`store_provenance`.
+
+    Returns
+    -------
+    str
+    """
+    m = prov["machine"]
+    lines = [f"Commit `{prov['commit']}` · {m['host']} ({m['cpu']}, {m['cpus']} CPUs, "
+             f"{m['memory_GiB']} GiB) · {prov['date']}", "",
+             "| Unit | Records | CPU [s] | Wall [s] | Records without CPU time |",
+             "|---|---|---|---|---|"]
+    for name, u in prov["units"].items():
+        lines.append(f"| {name} | {u['records']} | {u['cpu_s']:.1f} | {u['wall_s']:.1f} | "
+                     f"{u['without_cpu']} |")
+    t = prov["total"]
+    lines.append(f"| **total** | {t['records']} | {t['cpu_s']:.1f} ({t['cpu_s'] / 3600:.2f} h) | "
+                 f"{t['wall_s']:.1f} | {t['without_cpu']} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_provenance(root, out) -> Path:
+    """Write :func:`store_provenance` of ``root`` as JSON to ``out`` (atomic) and the Markdown
+    table beside it (``.md``).
+
+    Parameters
+    ----------
+    root : str or Path
+        Folder of the store.
+    out : str or Path
+        JSON file to write.
+
+    Returns
+    -------
+    Path
+        The JSON file.
+    """
+    prov = store_provenance(root)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for path, text in ((out, json.dumps(prov, indent=1, sort_keys=True)),
+                       (out.with_suffix(".md"), provenance_markdown(prov))):
+        atomic.write_text(path, text)
+    return out
+
+
+def main(argv=None) -> int:
+    """``python -m thesis_repro.app.paper provenance|check|redraw`` (module docstring).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0, or 1 when ``check`` finds missing records.
+    """
+    import argparse
+    ap = argparse.ArgumentParser(prog="python -m thesis_repro.app.paper")
+    ap.add_argument("verb", choices=("provenance", "check", "redraw"))
+    ap.add_argument("--results", default="paper/results")
+    ap.add_argument("--scale", choices=scales.SCALES, default="paper")
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args(argv)
+    if a.verb == "provenance":
+        print(write_provenance(a.results, a.out or "paper/provenance.json"))
+        return 0
+    if a.verb == "check":
+        miss = missing(a.results, grids(a.scale))
+        print("\n".join(miss) if miss else "all records present")
+        return 1 if miss else 0
+    for f, p in redraw(a.results, grids(a.scale), a.out or "paper/figures_check", a.scale).items():
+        print(f, p["png"])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
+
+__all__ = ["CH3_OPTS", "grids", "required", "missing", "redraw", "store_provenance",
+           "provenance_markdown", "write_provenance"]

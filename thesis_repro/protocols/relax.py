@@ -1,0 +1,472 @@
+"""Fast relaxers to the force-balanced state |F~_i^alpha| < F_Th (Sec. 2.3.2, SPEC §2).
+
+* ``"damped"`` — the thesis's damped dynamics (velocity Verlet with drag, dt = 0.01 t0;
+  :func:`thesis_repro.protocols.prepare.relax_damped`).  Converges at a rate ~ lambda_min / eta_D.
+* ``"fire"`` — FIRE with tangential history (:func:`thesis_repro.kernel.integrate.fire`).
+* ``"newton"`` — :func:`newton_polish`: Newton iterations with the exact sparse kernel
+  Jacobian J = -dF~/dq of :func:`thesis_repro.analysis.matrices.jacobian` (which equals the Hessian of
+  Eq. 4.20 plus the history terms); each Newton displacement is applied through
+  ``evaluate_forces(..., dq=step, update=True)``, i.e. with the kernel's own tangential-history
+  increment rule, exactly as a relaxation step of FIRE or of the dynamics would be.
+* ``"fire+newton"`` — FIRE down to ``switch_tol`` and Newton from there (the default of the AQS
+  driver).  If Newton fails (residual not decreasing, a step larger than ``max_step`` or the
+  iteration cap) the state is restored and FIRE finishes the job, so the result is always an FB
+  state of the FIRE basin.
+
+Frictionless preparation path (Sec. 2.3.1): :func:`relax_frictionless` relaxes one compression
+increment, either with the thesis's FIRE (``"fire"``) or with ``"fire+newton"`` (harmonic FIRE
+below jamming for Hertz, FIRE to 1e-6 and :func:`newton_frictionless` above, FIRE fallback);
+measured costs and the ensemble comparison with the thesis's FIRE in docs/relaxer-speed.md.
+
+Rigid translation: F~ depends on the relative positions r_ij and on xi_T only, and a uniform
+translation of all grains changes neither (dr_ij = 0, so the kernel adds nothing to xi_T), so the
+FB state is defined up to a global translation (an exact zero mode, C21).  Damped dynamics and
+Newton keep sum_i m_i q_i fixed; FIRE's mixing v <- (1 - a) v + a |v| F^ changes sum_i m_i v_i
+(sum_i m_i F_i != 0 for bidisperse masses), so FIRE states differ from them by a translation
+(measured ~3e-7 d after one 1e-4 strain step at N = 128), which carries no physics; comparisons of
+FB states remove it (the mass-weighted mean displacement).
+
+Path dependence: the tangential history is the integral of the tangential relative displacement
+along the relaxation path (Eq. 4.10); it is not a state function.  Different relaxers therefore
+reach FB states that differ at second order in the relaxation displacement (and contacts closing
+during a long Newton step receive the whole step's tangential displacement).  The benchmark
+tests/benchmarks/test_aqs_speed.py measures max |Delta q| and |Delta sigma| between them.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from thesis_repro.analysis.contacts import _check_model, active_dofs, contact_geometry
+from thesis_repro.analysis.matrices import assemble, contact_matrices
+from thesis_repro.analysis.rigidity import PinnedFactor, _pinned
+from thesis_repro.kernel.integrate import (
+    FireParams, RelaxStatus, evaluate_forces, fire, _check_count, _check_dt)
+from thesis_repro.kernel.model import ContactModel
+from thesis_repro.protocols.prepare import relax_damped
+
+METHODS = ("damped", "fire", "newton", "fire+newton")
+
+__all__ = ["METHODS", "PREP_METHODS", "newton_polish", "relax_to_fb", "newton_frictionless",
+           "relax_frictionless"]
+
+
+def _residual(packing, model):
+    F, _ = evaluate_forces(packing, model, v=np.zeros_like(packing.v), update=False)
+    return F, float(np.max(np.abs(F))) if F.size else 0.0
+
+
+def _active(packing, model, geom=None):
+    return active_dofs(packing, model, geometry=geom)
+
+
+def newton_polish(packing, model: ContactModel, tol: float, *, max_iter: int = 20,
+                  max_step: float = 1e-2) -> RelaxStatus:
+    """Newton iterations J delta = F~ with the exact sparse kernel Jacobian, in place.
+
+    Parameters
+    ----------
+    tol : float
+        F_Th [k_N d], > 0.
+    max_iter : int
+        Cap on Newton iterations.
+    max_step : float
+        Largest allowed |delta q| component [d]; a larger step means the linearization is not
+        trustworthy (e.g. an instability) and the polish gives up.
+
+    Returns
+    -------
+    RelaxStatus
+        ``converged`` False when the residual did not drop below ``tol``; on failure the state is
+        restored to the input (so the caller can fall back to FIRE).
+    """
+    tol = _check_dt(tol, "tol")
+    max_iter = _check_count("max_iter", max_iter, 1)
+    _check_model(model)
+    from thesis_repro.kernel.guards import check_packing
+    check_packing(packing)
+    backup = packing.copy()
+    F, res = _residual(packing, model)
+    it = 0
+    n = packing.n
+    ok = True
+    factor = None
+    while res >= tol and it < max_iter:
+        it += 1
+        g = contact_geometry(packing, model)
+        K = contact_matrices(g, model, "jacobian")
+        dofs = _active(packing, model, geom=g)
+        b = F.ravel()
+        if np.abs(np.delete(b, dofs)).max(initial=0.0) >= tol:
+            ok = False          # a force on a grain without contacts cannot be Newton-solved
+            break
+        # translations: pin x, y of the first active grain (Sum F = 0 makes the system
+        # consistent); the pinned active block is assembled directly (no 3N matrix)
+        pin, keep = _pinned(dofs)
+        index = np.full(3 * n, -1, np.int64)
+        index[dofs[keep]] = np.arange(keep.size)
+        Jk = assemble(g, K, n, index=index, size=keep.size, fmt="csc")
+        try:
+            factor = PinnedFactor(Jk, dofs, pin, keep)
+            dk = factor.solve(b[dofs])[keep]
+        except RuntimeError:        # exactly singular
+            factor = None
+            ok = False
+            break
+        if not np.all(np.isfinite(dk)) or np.abs(dk).max(initial=0.0) > max_step:
+            ok = False
+            break
+        step = np.zeros(3 * n)
+        step[dofs[keep]] = dk
+        step = step.reshape(n, 3)
+        # remove the rigid translation picked by the pin: keep sum_i m_i q_i fixed, as the damped
+        # dynamics does (sum_i F_i = 0 conserves sum_i m_i v_i = 0; FIRE's velocity mixing does
+        # not, see the module docstring)
+        step[:, :2] -= (packing.mass @ step[:, :2]) / packing.mass.sum()
+        packing.q += step
+        evaluate_forces(packing, model, v=np.zeros_like(packing.v), dq=step, update=True)
+        F, new = _residual(packing, model)
+        if not (new < res or new < tol):
+            ok = False
+            break
+        res = new
+    packing.v[:] = 0.0
+    st = RelaxStatus(bool(ok and res < tol), it, res, tol, "Newton")
+    if not st.converged:
+        _restore(packing, backup)
+        factor = None
+    # the LU of the last Newton iteration: the Jacobian of a state within one Newton step of
+    # the result, an approximate inverse for the theory-g solve there (aqs.analyze_state)
+    st.jacobian_factor = factor
+    return st
+
+
+def _restore(packing, backup):
+    packing.q[:] = backup.q
+    packing.v[:] = backup.v
+    packing.gamma = backup.gamma
+    packing.L = backup.L
+    packing.contacts = backup.contacts
+
+
+def relax_to_fb(packing, model: ContactModel, tol: float, *, method: str = "fire+newton",
+                switch_tol: float = 1e-9, fire_max_iter: int = 10_000_000,
+                damped_max_steps: int = 50_000_000) -> RelaxStatus:
+    """Relax ``packing`` in place to |F~_i^alpha| < tol with the chosen relaxer (module doc).
+
+    Returns
+    -------
+    RelaxStatus
+        ``method`` names the relaxer(s) that produced the final state, e.g. "FIRE+Newton" or
+        "FIRE (Newton failed)".
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    tol, switch_tol = _check_dt(tol, "tol"), _check_dt(switch_tol, "switch_tol")
+    if method == "damped":
+        return relax_damped(packing, model, tol, max_steps=damped_max_steps)
+    if method == "fire":
+        return fire(packing, model, tol, max_iter=fire_max_iter)
+    if method == "newton":
+        st = newton_polish(packing, model, tol)
+        if st.converged:
+            return st
+        st2 = fire(packing, model, tol, max_iter=fire_max_iter)
+        return RelaxStatus(st2.converged, st.iterations + st2.iterations, st2.residual, tol,
+                           "FIRE (Newton failed)")
+    # fire+newton
+    st1 = fire(packing, model, max(tol, switch_tol), max_iter=fire_max_iter)
+    if not st1.converged or st1.residual < tol:
+        return st1
+    st2 = newton_polish(packing, model, tol)
+    if st2.converged:
+        out = RelaxStatus(True, st1.iterations + st2.iterations, st2.residual, tol,
+                          "FIRE+Newton")
+        out.jacobian_factor = st2.jacobian_factor
+        return out
+    st3 = fire(packing, model, tol, max_iter=fire_max_iter)
+    return RelaxStatus(st3.converged, st1.iterations + st3.iterations, st3.residual, tol,
+                       "FIRE (Newton failed)")
+
+
+# --- frictionless relaxation of the preparation path (Sec. 2.3.1) ---------------------------------
+
+#: Relaxers of the frictionless compression path: "fire" is the thesis's FIRE (Sec. 2.3.1) to
+#: F_Th after every increment; "fire+newton" is :func:`relax_frictionless`.
+PREP_METHODS = ("fire", "fire+newton")
+
+
+def _frictionless_system(packing, model, z_th=2, eps=1e-10):
+    """Modified Newton matrix K (2M x 2M CSC) on the translations of the grains with contacts.
+
+    Backbone contacts (both grains non-rattlers after iterated removal with Z_Th, App. D.1) carry
+    the exact Hessian block -dF/dr = k' n n^T - (f_N / r) P of the frictionless potential
+    (Eq. 4.20 with k_T = 0; k' = d f_N / d xi_N).  A contact with a rattler gets the *secant*
+    stiffness f_N / xi_N along n and no prestress term: at force balance such a contact is open
+    (a grain with Z <= 2 cannot balance non-zero contact forces in general position), so the
+    secant step closes its overlap in one step for Hertz as for Hooke (the tangent stiffness of
+    Hertz would reduce xi_N only by a factor 3 per step), and the negative tangential stiffness
+    -f_N / r of a compressed contact on a free grain is left out.  ``eps`` I on the rattler
+    coordinates makes their zero-force directions (sliding along a contact) solvable with a zero
+    step.  K differs from the true Hessian only on rattler contacts, so the fixed point of
+    q <- q + K^{-1} F is F = 0 all the same.
+
+    Returns
+    -------
+    K, grains (indices of the grains in the system), pin (two local indices to pin) or None when
+    there is no backbone.
+    """
+    from thesis_repro.analysis.rattlers import find_rattlers
+    g = contact_geometry(packing, model)
+    n = packing.n
+    i, j = g.i, g.j
+    if i.size == 0:
+        return None, np.zeros(0, np.int64), None
+    rat = find_rattlers(packing, z_th).rattler
+    z = np.bincount(np.concatenate([i, j]), minlength=n)
+    grains = np.flatnonzero(z > 0)
+    loc = np.full(n, -1, np.int64)
+    loc[grains] = np.arange(grains.size)
+    nx, ny, r, xn = g.n[:, 0], g.n[:, 1], g.r, g.xn
+    kn = model.kn
+    if model.normal == "hertz":
+        sq = np.sqrt(xn)
+        fn, kp, ks = kn * xn * sq, 1.5 * kn * sq, kn * sq
+    else:
+        fn, kp, ks = kn * xn, np.full_like(xn, kn), np.full_like(xn, kn)
+    soft = rat[i] | rat[j]
+    k_n = np.where(soft, ks, kp)
+    pre = np.where(soft, 0.0, fn / r)
+    # block B = k_n n n^T - pre (1 - n n^T): K_ii += B, K_jj += B, K_ij = K_ji = -B
+    bxx = k_n * nx * nx - pre * (1 - nx * nx)
+    byy = k_n * ny * ny - pre * (1 - ny * ny)
+    bxy = (k_n + pre) * nx * ny
+    li, lj = 2 * loc[i], 2 * loc[j]
+    rows = [li, li + 1, li, li + 1, lj, lj + 1, lj, lj + 1,
+            li, li + 1, li, li + 1, lj, lj + 1, lj, lj + 1]
+    cols = [li, li + 1, li + 1, li, lj, lj + 1, lj + 1, lj,
+            lj, lj + 1, lj + 1, lj, li, li + 1, li + 1, li]
+    vals = [bxx, byy, bxy, bxy, bxx, byy, bxy, bxy,
+            -bxx, -byy, -bxy, -bxy, -bxx, -byy, -bxy, -bxy]
+    m = 2 * grains.size
+    rd = np.flatnonzero(np.repeat(rat[grains], 2))
+    K = sp.coo_matrix((np.concatenate(vals + [np.full(rd.size, eps)]),
+                       (np.concatenate(rows + [rd]), np.concatenate(cols + [rd]))),
+                      shape=(m, m)).tocsc()
+    bb = np.flatnonzero(~rat[grains])
+    pin = None if bb.size == 0 else np.array([2 * bb[0], 2 * bb[0] + 1])
+    return K, grains, pin
+
+
+def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: int = 30,
+                        max_step: float = 1e-2, z_th: int = 2,
+                        max_halvings: int = 8, max_lm: int = 4,
+                        mu0: float = 1e-8) -> RelaxStatus:
+    """Modified Newton iterations K delta = F on the frictionless potential, in place.
+
+    K is :func:`_frictionless_system` (exact Hessian on backbone contacts, secant stiffness on
+    rattler contacts).  The global translation (a zero mode) is fixed by pinning one backbone
+    grain and then removed from the step (sum_i m_i q_i unchanged).  A step is accepted if it
+    lowers max |F| or the elastic energy; otherwise, or when the linear solve is singular, a
+    step exceeds ``max_step`` [d], or the cap is hit, ``converged`` is False and the state is
+    the last accepted one if its residual is below the initial one, else the input state (the
+    caller then continues with FIRE).  A step that lowers neither is halved, at most
+    ``max_halvings`` times (backtracking line search).  Near marginal jamming the backbone can
+    be nearly floppy (huge or non-descent Newton steps): a failed step is retried with
+    K + mu <K_ii> I (Levenberg-Marquardt), mu = ``mu0`` and then 100 times larger, at most
+    ``max_lm`` times; mu is lowered tenfold after each accepted step.
+
+    Parameters
+    ----------
+    tol : float
+        F_Th [model force units], > 0.
+    max_iter : int
+        Cap on Newton iterations (>= 1).
+    max_step : float
+        Largest allowed |delta| component [d].
+    z_th : int
+        Rattler threshold Z_Th of the iterated removal (frictionless disks: 2).
+    """
+    tol = _check_dt(tol, "tol")
+    max_iter = _check_count("max_iter", max_iter, 1)
+    if model.frictional:
+        raise ValueError("newton_frictionless needs a frictionless model (kt = 0)")
+    backup = packing.copy()
+    v0 = np.zeros_like(packing.v)
+    F, obs = evaluate_forces(packing, model, v=v0, update=False)
+    res, en = float(np.abs(F).max()), obs["energy"]
+    res0 = res
+    it = 0
+    ok = True
+    why = ""
+    mu = 0.0
+    while res >= tol and it < max_iter:
+        it += 1
+        K, grains, pin = _frictionless_system(packing, model, z_th)
+        if pin is None or np.abs(np.delete(F[:, :2], grains, axis=0)).max(initial=0.0) >= tol:
+            ok, why = False, "no backbone"     # or a force on a grain without contacts
+            break
+        b = F[grains, :2].ravel()
+        keep = np.setdiff1d(np.arange(b.size), pin)
+        Kk = K[keep][:, keep].tocsc()
+        scale = float(np.abs(Kk.diagonal()).mean()) if Kk.shape[0] else 1.0
+        accepted = False
+        for _lm in range(max_lm + 1):
+            # Levenberg-Marquardt: (K + mu I) delta = F; mu = 0 is Newton, a large mu a short
+            # step along F.  Raised by 100 after a failed step, lowered by 10 after a good one.
+            A = Kk if mu == 0.0 else (Kk + (mu * scale) * sp.identity(Kk.shape[0], format="csc"))
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error", spla.MatrixRankWarning)
+                    dk = spla.spsolve(A.tocsc(), b[keep], permc_spec="MMD_AT_PLUS_A")
+            except (RuntimeError, spla.MatrixRankWarning):
+                why = "singular"
+                mu = max(100.0 * mu, mu0)
+                continue
+            if not np.all(np.isfinite(dk)) or np.abs(dk).max(initial=0.0) > max_step:
+                why = f"step {np.abs(dk).max(initial=0.0):.1e} > max_step"
+                mu = max(100.0 * mu, mu0)
+                continue
+            step = np.zeros((packing.n, 2))
+            d2 = np.zeros(b.size)
+            d2[keep] = dk
+            step[grains] = d2.reshape(-1, 2)
+            step -= (packing.mass @ step) / packing.mass.sum()
+            # backtracking: contacts that open or close within the step (the force law is not
+            # smooth at xi_N = 0) can make the full step overshoot
+            q0 = packing.q[:, :2].copy()
+            for _ in range(max_halvings + 1):
+                packing.q[:, :2] = q0 + step
+                F, obs = evaluate_forces(packing, model, v=v0, update=False)
+                new, enew = float(np.abs(F).max()), obs["energy"]
+                if new < res or enew < en or new < tol:
+                    accepted = True
+                    break
+                step *= 0.5
+            if accepted:
+                mu = 0.0 if mu <= mu0 else mu / 10.0
+                break
+            packing.q[:, :2] = q0
+            F, obs = evaluate_forces(packing, model, v=v0, update=False)
+            why = f"no decrease from {res:.1e} in {max_halvings} halvings"
+            mu = max(100.0 * mu, mu0)
+        if not accepted:
+            ok = False
+            break
+        res, en = new, enew
+    packing.v[:] = 0.0
+    if ok and res >= tol:
+        why = "iteration cap"
+    st = RelaxStatus(bool(ok and res < tol), it, res, tol,
+                     "Newton (frictionless)" + ("" if ok and res < tol else f": {why}"))
+    if not st.converged and not res < res0:
+        _restore(packing, backup)
+    return st
+
+
+def _surrogate_stage(packing, model, tol, max_iter, chunk, params):
+    """Harmonic FIRE for a Hertz packing (see :func:`relax_frictionless`); returns the
+    iterations and the Hertz residual reached."""
+    sur = ContactModel(normal="hooke", kn=model.kn)
+    # harmonic force ~ k_N xi_N, Hertz force k_N xi_N^{3/2}: a harmonic residual a tenth of
+    # k_N (tol / k_N)^{2/3} usually leaves Hertz forces below tol.  Near jamming the harmonic
+    # residual creeps down slowly while the Hertz one is long below tol, so the Hertz residual
+    # is checked every ``chunk`` iterations (FIRE restarts there)
+    t_h = max(tol, 0.1 * model.kn * (tol / model.kn) ** (2.0 / 3.0))
+    done = 0
+    res = _residual(packing, model)[1]
+    while done < max_iter and not res < tol:
+        st0 = fire(packing, sur, t_h, params=params, max_iter=min(chunk, max_iter - done))
+        done += st0.iterations
+        res = _residual(packing, model)[1]
+        if st0.converged and not res < tol:
+            if t_h > tol:
+                t_h = tol
+            else:
+                break               # a harmonic minimum with overlaps: jammed
+    return done, res
+
+
+def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str = "fire+newton",
+                       switch_tol=(1e-6, 1e-9), params: FireParams = FireParams(),
+                       max_iter: int = 10_000_000, surrogate_max_iter: int = 20_000,
+                       surrogate_params: FireParams = FireParams(dt_max=0.2),
+                       surrogate_chunk: int = 2_000,
+                       jammed: bool | None = None) -> RelaxStatus:
+    """Relax a frictionless packing in place to max |F_i^alpha| < tol (one preparation increment).
+
+    ``method="fire"`` is the thesis's FIRE (Sec. 2.3.1) to ``tol``.  ``method="fire+newton"``:
+
+    1. Hertz only, while the packing is not jammed (``jammed`` False or None): FIRE on the
+       *harmonic* potential U = (1/2) k_N sum xi_N^2 to ``tol`` (at most ``surrogate_max_iter``
+       iterations).  Both potentials vanish on the same set (no overlap), so a harmonic state with
+       |F| < tol has xi_N < tol / k_N everywhere and Hertz forces below tol^{3/2}: an FB state of
+       the Hertz model.  The harmonic contact stiffness does not vanish with the overlap, which
+       removes the slow approach of Hertz FIRE to zero overlap (measured at N = 1024, phi = 0.70:
+       ~160-250 harmonic iterations against 2,000-20,000 Hertz iterations per 1e-4 increment).
+       This stage first stops at a harmonic residual 0.1 k_N (tol / k_N)^{2/3} (Hertz forces
+       then mostly below tol) and uses ``surrogate_params`` (FIRE constants of Sec. 2.3.1 with
+       dt_max = 0.2 t0, below the stability limit 2 / omega_max ~ 0.4 t0 of Hooke contacts of
+       stiffness k_N on grains of mass >= m / 1.96): measured at N = 1024 near jamming
+       (phi = 0.834), 4,000-8,000 iterations per increment against 12,000-25,000 to tol with
+       dt_max = 0.1 t0.  The Hertz residual is checked every ``surrogate_chunk`` iterations
+       (FIRE restarted there): near jamming the harmonic residual creeps down for 1e4 iterations
+       while the Hertz one is already below tol.  Once Newton has been needed (jammed), this
+       stage is skipped.
+    2. FIRE with ``model`` down to the first threshold of ``switch_tol`` (thesis constants
+       ``params``), then :func:`newton_frictionless` to ``tol``; if Newton fails (it restores
+       the state), FIRE continues to the next threshold and Newton is tried again; after the
+       last one FIRE finishes the job, so the result is always an FB state.  Measured at
+       N = 1024, phi = 0.86 (Hertz): FIRE to 1e-6 takes ~90 iterations and Newton 4-6, against
+       ~15,000 FIRE iterations to 1e-14.
+
+    Returns
+    -------
+    RelaxStatus
+        ``method`` names the stages that produced the final state, e.g. "harmonic FIRE",
+        "FIRE+Newton", "FIRE (Newton failed)"; ``iterations`` counts FIRE iterations plus Newton
+        iterations.
+    """
+    if method not in PREP_METHODS:
+        raise ValueError(f"method must be one of {PREP_METHODS}, got {method!r}")
+    tol = _check_dt(tol, "tol")
+    if model.frictional:
+        raise ValueError("relax_frictionless needs a frictionless model (kt = 0)")
+    switch_tol = tuple(float(x) for x in np.atleast_1d(switch_tol))
+    if not switch_tol or not all(np.isfinite(x) and x > 0 for x in switch_tol):
+        raise ValueError(f"switch_tol must be one or more thresholds > 0, got {switch_tol}")
+    if method == "fire":
+        return fire(packing, model, tol, max_iter=max_iter, params=params)
+    its = 0
+    if model.normal == "hertz" and not jammed:
+        done, res = _surrogate_stage(packing, model, tol, surrogate_max_iter, surrogate_chunk,
+                                     surrogate_params)
+        its += done
+        if res < tol:
+            return RelaxStatus(True, its, res, tol, "harmonic FIRE")
+    for k, sw in enumerate(switch_tol):
+        st1 = fire(packing, model, max(tol, sw), max_iter=max_iter, params=params)
+        its += st1.iterations
+        if not st1.converged or st1.residual < tol:
+            return RelaxStatus(st1.converged, its, st1.residual, tol, "FIRE")
+        st2 = newton_frictionless(packing, model, tol)
+        its += st2.iterations
+        if st2.converged:
+            return RelaxStatus(True, its, st2.residual, tol,
+                               "FIRE+Newton" + (f" (switch {sw:.0e})" if k else ""))
+        if "no backbone" in st2.method:
+            # unjammed again (marginal jamming): the harmonic stage for Hertz, then FIRE
+            if model.normal == "hertz":
+                done, res = _surrogate_stage(packing, model, tol, surrogate_max_iter,
+                                             surrogate_chunk, surrogate_params)
+                its += done
+                if res < tol:
+                    return RelaxStatus(True, its, res, tol, "harmonic FIRE")
+            st3 = fire(packing, model, tol, max_iter=max_iter, params=params)
+            return RelaxStatus(st3.converged, its + st3.iterations, st3.residual, tol, "FIRE")
+    st3 = fire(packing, model, tol, max_iter=max_iter, params=params)
+    return RelaxStatus(st3.converged, its + st3.iterations, st3.residual, tol,
+                       "FIRE (Newton failed)")

@@ -1,0 +1,1 @@
+"""Results on disk: records with provenance, cached values, the sweep engine, foreign packing formats."""

@@ -1,0 +1,421 @@
+"""AQS runs shared by the Chapter 4 / Appendix F–J chapters and validation, in the result store.
+
+Every run is an :func:`thesis_repro.protocols.aqs.run_aqs` call.  A finished run is one record of the
+result store (:class:`thesis_repro.store.records.Store`, default root ``THESIS_REPRO_RESULTS`` or
+``./results``): unit ``ch4_aqs`` (runs from the start packing) or ``ch4_branch`` (runs branched
+at an event), parameters = kind, N, seed, the whole :class:`~thesis_repro.protocols.aqs.AQSConfig` (and
+the branch point), arrays ``rec_<field>`` (records), ``ev<e>_<key>`` (events) and ``final_*``
+(final packing, :func:`thesis_repro.kernel.packing.packing_arrays`), status ``finished``/``trials``/
+``events``.  Start packings are records ``ch4_start``.  Every record is computed through the
+store (:meth:`~thesis_repro.store.records.Store.get_or_compute`, or :func:`thesis_repro.store.sweep.run_sweep`
+for several samples).  While a run is computed its resumable checkpoint is the file
+:meth:`Store.checkpoint_path <thesis_repro.store.records.Store.checkpoint_path>`
+(``<root>/_checkpoints/<unit>/<key>.npz``: an interrupted run resumes from it, bit for bit); it
+is removed once the record is written.  When the store may not compute
+(``THESIS_REPRO_NO_COMPUTE=1``) a missing record raises
+:class:`~thesis_repro.store.records.NotComputedError` naming the run.
+
+Branching: every run with the same start and Delta gamma_in is identical up to its first plastic
+step at Delta gamma_in (the refinement only starts there).  Runs with a finer Delta gamma_Th are
+therefore started from the gamma_c- state of the coarse run's first event (the state before the
+plastic coarse step); the prefix of records is the coarse run's.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from thesis_repro.protocols import aqs
+from thesis_repro.protocols.aqs import Event, config_params  # noqa: F401  (Event: the chapters' view of events)
+from thesis_repro.kernel.model import ContactModel, thesis_harmonic
+from thesis_repro.kernel.packing import packing_arrays, packing_from_arrays
+from thesis_repro.protocols.prepare import F_TH, prepare
+from thesis_repro.store.records import Store, UnitResult
+from thesis_repro.store.sweep import executor_args, run_sweep
+
+__all__ = ["QuickSpec", "quick_spec", "start_packing", "coarse_run", "coarse_runs",
+           "run_params", "start_unit", "run_unit", "branch_run", "model_for", "result_arrays",
+           "result_from_record"]
+
+START_UNIT, RUN_UNIT, BRANCH_UNIT = "ch4_start", "ch4_aqs", "ch4_branch"
+
+
+def _store(store) -> Store:
+    return store if store is not None else Store()
+
+
+@dataclass(frozen=True)
+class QuickSpec:
+    """Sizes of the Chapter 4 study at one scale (a row of :data:`thesis_repro.studies.scales.CH4`).
+
+    ``seed``: the one sample of Figs 4.1-4.8, F.1, G.1-G.3; ``seeds``: the samples averaged in
+    Fig. 4.9 (the thesis: 30); ``maps_n``: N of Figs 4.4-4.6 (the thesis: 1024)."""
+
+    n: int
+    seed: int
+    gamma_max: float
+    dgamma_in: float
+    th_list: tuple
+    hertz_n: int
+    hertz_seed: int
+    hertz_gamma_max: float
+    err_gamma_max: float
+    scale: str
+    seeds: tuple = (1,)
+    maps_n: int = 128
+    fine_th: float = 1e-8
+
+
+def quick_spec(scale: str = "quick") -> QuickSpec:
+    """The Chapter 4 study at ``scale`` (:data:`thesis_repro.studies.scales.CH4`).
+
+    quick: N = 128, one sample, gamma to 0.046 (two plastic events of seed 1); paper: N = 128,
+    30 samples to gamma = 0.5 with Delta gamma_in = Delta gamma_Th = 1e-4 (Sec. 4.5, Figs 4.1,
+    4.9), Delta gamma_Th down to 1e-10 (App. G), maps at N = 1024 (Figs 4.4-4.6)."""
+    from thesis_repro.studies.scales import ch4_params
+    c = ch4_params(scale)
+    return QuickSpec(c["n"], c["seed"], c["gamma_max"], c["dgamma_in"], tuple(c["th_list"]),
+                     c["hertz_n"], c["hertz_seed"], c["hertz_gamma_max"], c["err_gamma_max"],
+                     scale, tuple(c["seeds"]), c["maps_n"], c["fine_th"])
+
+
+def model_for(kind: str) -> ContactModel:
+    """"harmonic" (projection, the default kernel), "harmonic_noproj" (App. F's model),
+    "hertz0" (frictionless Hertz control of App. G)."""
+    if kind == "harmonic":
+        return thesis_harmonic(1.0)
+    if kind == "harmonic_noproj":
+        return thesis_harmonic(1.0, projection=False)
+    if kind == "hertz0":
+        return ContactModel("hertz", kt=0.0)
+    raise ValueError(f"kind must be 'harmonic', 'harmonic_noproj' or 'hertz0', got {kind!r}")
+
+
+def start_params(kind: str, n: int, seed: int) -> dict:
+    """Store parameters of the start packing (record ``ch4_start``)."""
+    return dict(kind=kind, n=int(n), seed=int(seed), phi=0.90, increment=1e-2,
+                tol_intermediate=1e-10, tol=F_TH, relax_method="fire")
+
+
+def start_unit(params: dict) -> UnitResult:
+    """Store unit ``ch4_start``: the FB packing at phi = 0.90 of :func:`start_params` (prepare
+    with increment 1e-2, intermediate tol 1e-10, FIRE), its residual as status."""
+    from thesis_repro.protocols import prepare as protocols
+    kind = params["kind"]
+    p = prepare(params["n"], [0.90], model_for(kind), seed=params["seed"], increment=1e-2,
+                tol_intermediate=1e-10, relax_method="fire")[0.9]
+    res = float(protocols.residual(p, model_for(kind)))
+    return UnitResult(packing_arrays(p), status=dict(converged=bool(res < F_TH), residual=res,
+                                                     tol=F_TH))
+
+
+def _start_label(p: dict) -> str:
+    return f"{START_UNIT} kind={p['kind']} N={p['n']} seed={p['seed']}"
+
+
+def start_packing(kind: str, n: int, seed: int, *, store: Store | None = None):
+    """FB packing at phi = 0.90 (prepare with increment 1e-2, intermediate tol 1e-10, FIRE);
+    one record ``ch4_start`` of ``store`` (default :class:`~thesis_repro.store.records.Store`).
+
+    Raises
+    ------
+    NotComputedError
+        If the record is missing and the store may not compute.
+    """
+    par = start_params(kind, n, seed)
+    rec = _store(store).get_or_compute(START_UNIT, par, start_unit, label=_start_label(par))
+    return packing_from_arrays(rec.arrays)
+
+
+def result_arrays(r: aqs.AQSResult) -> dict:
+    """Arrays of an :class:`~thesis_repro.protocols.aqs.AQSResult` for its store record (module docstring)."""
+    arrays = {f"rec_{k}": np.asarray(v, float) for k, v in r.records.items()}
+    for e, ev in enumerate(r.events):
+        for k, v in ev.items():
+            arrays[f"ev{e}_{k}"] = np.asarray(v)
+    arrays.update(packing_arrays(r.packing, "final_"))
+    return arrays
+
+
+def result_from_record(rec) -> aqs.AQSResult:
+    """Inverse of :func:`result_arrays` for a store record."""
+    a = rec.arrays
+    sc = rec.scalars
+    records = {k[4:]: np.array(v) for k, v in a.items() if k.startswith("rec_")}
+    events = []
+    for e in range(int(sc["n_events"])):
+        pre = f"ev{e}_"
+        events.append({k[len(pre):]: np.array(v) for k, v in a.items() if k.startswith(pre)})
+    return aqs.AQSResult(records, events, packing_from_arrays(a, "final_"),
+                         aqs.AQSConfig(**sc["config"]), bool(sc["finished"]), int(sc["trials"]),
+                         {"store_key": rec.key})
+
+
+def run_unit(params: dict, inputs: dict) -> UnitResult:
+    """Store unit ``ch4_aqs`` / ``ch4_branch``: one :func:`thesis_repro.protocols.aqs.run_aqs` call.
+
+    ``params`` are the record's parameters (:func:`run_params`); ``inputs`` holds what is not a
+    parameter: ``config`` (the :class:`~thesis_repro.protocols.aqs.AQSConfig`), ``start`` (the start
+    Packing, or a function of no argument that gives it: called only when there is no
+    checkpoint to resume) and ``checkpoint`` (path of the resumable checkpoint, or None on a
+    remote worker).
+    """
+    ck = inputs.get("checkpoint")
+    start = None
+    if ck is None or not Path(ck).exists():
+        start = inputs["start"]() if callable(inputs["start"]) else inputs["start"]
+    r = aqs.run_aqs(start, model_for(params["kind"]), inputs["config"], checkpoint=ck)
+    return UnitResult(result_arrays(r),
+                      scalars=dict(config=config_params(r.config), finished=r.finished,
+                                   trials=r.trials, n_events=len(r.events)),
+                      status=dict(converged=bool(r.finished), finished=bool(r.finished),
+                                  trials=r.trials, events=len(r.events)))
+
+
+def _run_label(unit: str, par: dict) -> str:
+    import json
+
+    from thesis_repro.store.records import canonical
+    return f"{unit} {json.dumps(canonical(par), sort_keys=True)}"
+
+
+def _stored_run(st: Store, unit: str, par: dict, start, cfg) -> aqs.AQSResult:
+    """The record of one run, loaded or computed with :func:`run_unit` (resumable checkpoint
+    in the store folder while it runs, removed once the record is written); ``start`` as in
+    :func:`run_unit`."""
+    ck = st.checkpoint_path(unit, par) if st.computing() else None
+    rec = st.get_or_compute(unit, par, run_unit,
+                            dict(config=cfg, start=start, checkpoint=None if ck is None else str(ck)),
+                            label=_run_label(unit, par))
+    if ck is not None:
+        ck.unlink(missing_ok=True)
+    r = result_from_record(rec)
+    r.meta = {"store_key": rec.key}
+    return r
+
+
+def _cfg(gamma_max, dgamma_in, th, eig, criterion="thesis"):
+    return aqs.AQSConfig(dgamma_in=dgamma_in, dgamma_th=th, gamma_max=gamma_max,
+                         eig_expansion=eig, jacobian_g=True, plastic_criterion=criterion)
+
+
+def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
+               dgamma_in: float = 1e-4, eig: bool = False, criterion: str = "thesis"):
+    """(store parameters, AQSConfig) of the :func:`coarse_run` record of one sample
+    (``criterion``: :attr:`~thesis_repro.protocols.aqs.AQSConfig.plastic_criterion`; the default
+    "thesis" keeps the store keys of runs made before the option existed)."""
+    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig, criterion)
+    par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
+               start=start_params(kind, n, seed))
+    return par, cfg
+
+
+def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
+               dgamma_in: float = 1e-4, eig: bool = False, criterion: str = "thesis", *,
+               store: Store | None = None) -> aqs.AQSResult:
+    """AQS from the start packing (record ``ch4_aqs`` of ``store``, default
+    :class:`~thesis_repro.store.records.Store`).
+
+    Raises
+    ------
+    NotComputedError
+        If the record is missing and the store may not compute.
+    """
+    st = _store(store)
+    par, cfg = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig, criterion)
+    return _stored_run(st, RUN_UNIT, par, lambda: start_packing(kind, n, seed, store=st), cfg)
+
+
+def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1e-4,
+                dgamma_in: float = 1e-4, eig: bool = False, *, criterion: str = "thesis",
+                store: Store | None = None, workers: int | None = None,
+                scheduler: str | None = None, progress: bool = False) -> dict:
+    """:func:`coarse_run` for every sample of ``seeds``: ``{seed: AQSResult}``.
+
+    Stored samples are loaded; the missing ones are computed by
+    :func:`thesis_repro.store.sweep.run_sweep` (one sample per unit): serially in this process, or on
+    a local process pool / Dask cluster when ``workers`` > 1 or ``scheduler`` is given, or the
+    settings ask for one (:func:`thesis_repro.store.sweep.executor_args`).  Their start packings are
+    records too, computed first (in parallel over the samples).  The calling process writes
+    every record as each sample finishes, so an interrupted sweep keeps every finished sample;
+    on a local pool each run also checkpoints to the store folder and resumes from it.  The
+    arithmetic is the serial one in another process: the records are bit for bit those of the
+    serial run (tests/test_ch4_parallel.py).  ``criterion`` selects the plastic criterion
+    (default the thesis's; "rearrangement" is the opt-in one of :mod:`thesis_repro.protocols.aqs`, a
+    separate record).
+
+    Raises
+    ------
+    NotComputedError
+        If a record is missing and the store may not compute.
+    RuntimeError
+        If a sample failed (the other samples are stored first).
+    """
+    from thesis_repro.store.records import unit_key
+    st = _store(store)
+    seeds = [int(s) for s in seeds]
+    ex = executor_args(workers, scheduler)
+    local = ex["scheduler"] is None
+    runs = {s: run_params(kind, n, s, gamma_max, dgamma_th, dgamma_in, eig, criterion)
+            for s in seeds}
+    starts = {}
+    if st.computing():
+        absent = [s for s in seeds
+                  if not st.paths(RUN_UNIT, unit_key(RUN_UNIT, runs[s][0]))[1].exists()]
+        pts = [start_params(kind, n, s) for s in absent]
+        res = run_sweep(start_unit, pts, name=START_UNIT, store=st, **ex, progress=False,
+                        label=_start_label).raise_on_failure()
+        starts = {p["seed"]: rec for p, rec in zip(pts, res.records)}
+
+    def inputs(par):
+        s = par["seed"]
+        ck = st.checkpoint_path(RUN_UNIT, par) if local else None
+        start = (packing_from_arrays(starts[s].arrays) if s in starts
+                 else start_packing(kind, n, s, store=st))
+        return dict(config=runs[s][1], start=start, checkpoint=None if ck is None else str(ck))
+
+    res = run_sweep(run_unit, [runs[s][0] for s in seeds], name=RUN_UNIT, store=st, **ex,
+                    progress=bool(progress), desc=f"ch4 N={n}", inputs=inputs,
+                    label=lambda p: f"{RUN_UNIT} kind={kind} N={n} seed={p['seed']} "
+                                    f"gamma_max={gamma_max:g} Delta gamma_Th={dgamma_th:g}")
+    for s, rec in zip(seeds, res.records):
+        if rec is not None and local:
+            st.checkpoint_path(RUN_UNIT, runs[s][0]).unlink(missing_ok=True)
+    res.raise_on_failure()
+    out = {}
+    for s, rec in zip(seeds, res.records):
+        out[s] = result_from_record(rec)
+        out[s].meta = {"store_key": rec.key}
+    return out
+
+
+def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
+               coarse: aqs.AQSResult, dgamma_in: float = 1e-4, eig: bool = False,
+               criterion: str = "thesis", *, store: Store | None = None):
+    """Run with a finer Delta gamma_Th started at the coarse run's first gamma_c- state
+    (record ``ch4_branch`` of ``store``, default :class:`~thesis_repro.store.records.Store`).
+
+    Returns
+    -------
+    (records, events, result): records concatenated with the coarse prefix (identical by
+    construction), the branch's events and its :class:`~thesis_repro.protocols.aqs.AQSResult`.
+
+    Raises
+    ------
+    ValueError
+        If the coarse run has no plastic event.
+    NotComputedError
+        If the record is missing and ``THESIS_REPRO_NO_COMPUTE`` is set.
+    """
+    if not coarse.events:
+        raise ValueError("the coarse run has no plastic event to branch from")
+    ev = coarse.events[0]
+    g0 = float(ev["scalars"][0])
+    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig, criterion)
+    par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
+               start=start_params(kind, n, seed), branch_from=config_params(coarse.config),
+               at=round(g0, 12))
+    r = _stored_run(_store(store), BRANCH_UNIT, par, packing_from_arrays(ev, "minus_"), cfg)
+    k = int(np.flatnonzero(np.isclose(coarse.records["gamma"], g0, rtol=0, atol=1e-12))[0])
+    # the branch's first record is the gamma_c- state itself (without its previous-state fields)
+    rec = {f: np.concatenate([coarse.records[f][:k + 1], r.records[f][1:]]) for f in r.records}
+    return rec, r.events, r
+
+
+# ---------------------------------------------------------------------------------------------
+# The chapter's figures as study calls (chapters/ch4_harmonic_aqs.py).
+
+def chapter_runs(scale: str = "quick"):
+    """The AQS runs of Chapter 4 at ``scale``: ``(spec, coarse, fine, fine_events)``.
+
+    ``coarse`` the run with Delta gamma_Th = Delta gamma_in = 1e-4 (Sec. 4.2), ``fine`` the
+    records and ``fine_events`` the events of its branch refined to Delta gamma_Th = 1e-8
+    (:func:`branch_run`); all are records of the store."""
+    spec = quick_spec(scale)
+    coarse = coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
+    fine, fine_events, _ = branch_run("harmonic", spec.n, spec.seed, spec.gamma_max, 1e-8,
+                                      coarse)
+    return spec, coarse, fine, fine_events
+
+
+def smooth_steps(R: dict) -> np.ndarray:
+    """Mask of the accepted steps without an event and without any contact created or broken
+    (also none broken by the affine step): where sigma_th (Eq. 4.51) and g (Eq. 4.49) are meant
+    to follow the simulation.  The start state (no previous state) is excluded."""
+    ok = (R["event"] == 0) & (R["created"] == 0) & (R["broken"] == 0) & (R["affine_broken"] == 0)
+    ok[0] = False
+    return ok
+
+
+def stress_agreement(R: dict) -> dict:
+    """|sigma_th - sigma| [k_N/d] on smooth steps (max) and at events (min, max) of a run."""
+    ok = smooth_steps(R)
+    err = np.abs(R["sigma_th"] - R["sigma"])
+    ev = R["event"] > 0
+    return {"smooth": int(ok.sum()), "steps": len(ok) - 1, "max_smooth": float(err[ok].max()),
+            "min_event": float(err[ev].min()) if ev.any() else float("nan"),
+            "max_event": float(err[ev].max()) if ev.any() else float("nan")}
+
+
+def _without_translation(p, u):
+    """``u`` (3N,) minus the mass-weighted mean translation of the grains [d] (the uniform
+    translation is an exact zero mode, C21; fields are compared modulo it)."""
+    u = u.reshape(p.n, 3).copy()
+    u[:, :2] -= (p.mass @ u[:, :2]) / p.mass.sum()
+    return u.ravel()
+
+
+def first_event_fields(spec, fine_events) -> dict:
+    """Modes and displacements at the first resolved event (Figs. 4.4–4.6).
+
+    Returns the states ``minus`` (gamma_c-) and ``plus`` (gamma_c+); ``lambda_minus``,
+    ``lambda_plus`` [k_N] and unit eigenvectors ``v_minus``, ``v_plus`` (3N,) of the lowest
+    Hessian mode (Eq. 4.20); the non-affine rate |dq/dgamma> at gamma_c+ of the Hessian theory
+    (``u_hessian``, Eq. 4.37), of the exact kernel Jacobian (``u_jacobian``) and of the
+    simulation (``u_sim``: [q(gamma_c+ + 1e-8) - q(gamma_c+)] / 1e-8 minus the affine rate
+    (y, 0, 0)) [d]; and ``dq`` the non-affine displacement across the event [d].  Every field
+    is taken modulo the rigid translation.  The relaxed strained state is one record of the
+    store (unit ``ch4_fig45_strained``).
+    """
+    from thesis_repro.store.cached import cached
+    from thesis_repro.analysis.rigidity import lambda_min, rigidity
+    from thesis_repro.protocols.prepare import step_strain
+    from thesis_repro.protocols.relax import relax_to_fb
+
+    model = model_for("harmonic")
+    ev = fine_events[0]
+    pm, pp = aqs.unpack_state(ev, "minus_"), aqs.unpack_state(ev, "plus_")
+    lm, vm = lambda_min(pm, model, return_vector=True)
+    lp, vp = lambda_min(pp, model, return_vector=True)
+    r_h = rigidity(pp, model, matrix="hessian", stress="sym")
+    r_j = rigidity(pp, model, matrix="jacobian", stress="sym")
+
+    def strained(p, dgamma=1e-8):
+        q = p.copy()
+        step_strain(q, dgamma)
+        res = relax_to_fb(q, model, F_TH)
+        if not res.converged:
+            raise RuntimeError(f"relaxation after the 1e-8 strain step did not reach F_Th: {res}")
+        return q
+
+    q2 = cached("ch4_fig45_strained", {"spec": spec, "gamma_plus": float(pp.gamma),
+                                       "dgamma": 1e-8}, strained, pp)
+    du = (q2.q - pp.q) / 1e-8
+    du[:, 0] -= pp.q[:, 1]                                  # affine rate (y_i, 0, 0)
+    dq = pp.q - pm.q
+    dq[:, 0] -= (pp.gamma - pm.gamma) * pm.q[:, 1]          # affine step across the event
+    return {"minus": pm, "plus": pp, "lambda_minus": float(lm), "lambda_plus": float(lp),
+            "v_minus": vm, "v_plus": vp,
+            "u_hessian": _without_translation(pp, r_h.u),
+            "u_jacobian": _without_translation(pp, r_j.u),
+            "u_sim": _without_translation(pp, du.ravel()),
+            "dq": _without_translation(pm, dq.ravel())}
+
+
+def event_window(R: dict, coarse, before: float = 2e-3, after: float = 1.5e-3) -> np.ndarray:
+    """Mask of the strain window [first gamma_c+ - before, last gamma_c+ + after] around the
+    events of a run (Figs. 4.7–4.8)."""
+    gev = [aqs.Event.of(e).gamma_plus for e in coarse.events]
+    return (R["gamma"] >= min(gev) - before) & (R["gamma"] <= max(gev) + after)

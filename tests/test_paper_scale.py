@@ -110,7 +110,7 @@ def test_missing_record_is_named(store, tmp_path):
         (cp / ch4_runs.RUN_UNIT / f"{key}.{ext}").unlink()
     miss = paper.missing(cp, g)
     assert len(miss) == 1 and miss[0].startswith(ch4_runs.RUN_UNIT)
-    with pytest.raises(NotComputedError, match=f"seeds=\\[{g['ch4']['seeds'][-1]}\\]"):
+    with pytest.raises(NotComputedError, match=f"seed={g['ch4']['seeds'][-1]} "):
         paper.redraw(cp, g, tmp_path / "figs", scale)
 
 

@@ -65,13 +65,18 @@ def test_recomputed_records_are_the_same_physics(old, tmp_path):
     """Recomputed by the present code into an empty store.  Tolerance: on the platform that
     wrote the data (x86-64, numpy 2.4, OpenBLAS) the records are equal bit for bit; another
     BLAS changes the last bits of the eigen-solver: rtol 1e-9, and atol 1e-7 [1/t0] for the
-    frequencies of the zero modes, which carry sqrt(eps * lambda_max) ~ 1e-8 of round-off."""
+    frequencies of the zero modes, which carry sqrt(eps * lambda_max) ~ 1e-8 of round-off.  A
+    zero mode whose eigenvalue rounds below 0 has omega = NaN; it is compared as omega = 0 (its
+    value within that round-off), since which side of 0 it falls on is round-off too."""
     new = Store(tmp_path / "new", compute=True)
     S = ch3.run(*CH3.values(), store=new, **CH3_ARGS)
     O = ch3.run(*CH3.values(), store=old, **CH3_ARGS)
     for g in O:
         for k in ("omega", "nr_omega", "GA", "GNA_direct"):
-            np.testing.assert_allclose(S[g][k], O[g][k], rtol=1e-9, atol=1e-7, err_msg=f"{g} {k}")
+            s_, o_ = np.asarray(S[g][k], float), np.asarray(O[g][k], float)
+            if k in ("omega", "nr_omega"):
+                s_, o_ = np.nan_to_num(s_, nan=0.0), np.nan_to_num(o_, nan=0.0)
+            np.testing.assert_allclose(s_, o_, rtol=1e-9, atol=1e-7, err_msg=f"{g} {k}")
     r = ch4_runs.coarse_run(*CH4, store=new)
     ro = ch4_runs.coarse_run(*CH4, store=old)
     for k in ("gamma", "sigma", "g_th", "lambda_min", "contacts"):

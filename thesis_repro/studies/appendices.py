@@ -26,8 +26,21 @@ H_FD = 1e-5
 
 
 def image_types(p):
-    """Contact geometry of ``p`` and, per touching pair, its image type: 0 inside the box,
-    1 through an x image only (Eq. H.22), 2 through the sheared y image (Eq. H.26)."""
+    """Contact geometry of ``p`` and, per touching pair, its image type.
+
+    Parameters
+    ----------
+    p : Packing
+        The state.
+
+    Returns
+    -------
+    g : ContactGeometry
+        :func:`thesis_repro.analysis.contacts.contact_geometry` of ``p``.
+    ty : ndarray of int, shape (pairs,)
+        0 inside the box, 1 through an x image only (Eq. H.22), 2 through the sheared y image
+        (Eq. H.26).
+    """
     g = contact_geometry(p)
     raw = p.q[g.i, 0] - p.q[g.j, 0]
     ty = np.where(g.k != 0, 2, np.where(np.abs(raw - g.rx) > 1e-9, 1, 0))
@@ -35,9 +48,17 @@ def image_types(p):
 
 
 def project_history(p) -> None:
-    """xi_T <- xi_T - (xi_T . n) n on every listed pair (one evaluation of the projecting kernel
+    """Project the tangential history onto the contact tangent, in place.
+
+    xi_T <- xi_T - (xi_T . n) n on every listed pair (one evaluation of the projecting kernel
     does the same, Eq. 4.10), so that the no-projection kernel Jacobian equals the Hessian
-    (App. I).  Modifies ``p`` in place."""
+    (App. I).  Modifies ``p`` in place.
+
+    Parameters
+    ----------
+    p : Packing
+        The state whose contact list's ``xi`` is projected.
+    """
     c = p.contacts
     rx, ry, _ = pair_separation(p.q, c.pi, c.pj, p.L, p.gamma)
     r = np.hypot(rx, ry)
@@ -60,12 +81,24 @@ def _relabelled(p, j, k):
 def hessian_image_checks(p, model, label: str) -> dict:
     """App. H.2 measured on one state: symmetry, FD agreement, relabelling and periodicity.
 
-    Returns ``label``, ``gamma``, the number of ``pairs`` (``x_image``, ``y_image``),
-    ``asym_all`` = max |H - H^T| and ``asym_image`` (blocks of image pairs only) [k_N],
-    ``fd_err`` = max |H - J_fd| on the columns of grains in image pairs [k_N] (kernel without
-    the projection, step :data:`H_FD`), ``err_f1`` (Eq. F.1 of that kernel), ``fd_columns``,
-    ``relabel`` = max |H(relabelled) - H| after moving a grain of an image pair onto its image,
-    and ``period`` = max |H(gamma + 1) - H(gamma)| [k_N].
+    Parameters
+    ----------
+    p : Packing
+        The state.
+    model : ContactModel
+        The contact model of the Hessian (Eq. 4.20); FD uses it without the projection.
+    label : str
+        Name of the state, copied into the result.
+
+    Returns
+    -------
+    dict
+        ``label``, ``gamma``, the number of ``pairs`` (``x_image``, ``y_image``),
+        ``asym_all`` = max |H - H^T| and ``asym_image`` (blocks of image pairs only) [k_N],
+        ``fd_err`` = max |H - J_fd| on the columns of grains in image pairs [k_N] (kernel without
+        the projection, step :data:`H_FD`), ``err_f1`` (Eq. F.1 of that kernel), ``fd_columns``,
+        ``relabel`` = max |H(relabelled) - H| after moving a grain of an image pair onto its image,
+        and ``period`` = max |H(gamma + 1) - H(gamma)| [k_N].
     """
     m_noproj = model.with_(projection=False)
     g, ty = image_types(p)
@@ -104,9 +137,23 @@ def hessian_image_checks(p, model, label: str) -> dict:
 
 
 def lees_edwards_hessian(scale: str = "quick"):
-    """App. H.2 on the final FB state of the Chapter-4 run and on the same configuration
-    affinely sheared (unrelaxed, xi_T projected, :func:`project_history`) to gamma = 0.25 and
-    0.5: ``(meta, rows)`` with one :func:`hessian_image_checks` row per state."""
+    """App. H.2 on the final FB state of the Chapter-4 run and on sheared copies.
+
+    The same configuration is affinely sheared (unrelaxed, xi_T projected,
+    :func:`project_history`) to gamma = 0.25 and 0.5.
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+
+    Returns
+    -------
+    meta : dict
+        N, samples, scale, seed, phi, kt of the run.
+    rows : list of dict
+        One :func:`hessian_image_checks` row per state.
+    """
     spec = runs.quick_spec(scale)
     model = runs.model_for("harmonic")
     base = runs.coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max).packing
@@ -122,12 +169,26 @@ def lees_edwards_hessian(scale: str = "quick"):
 
 
 def image_pair_block(scale: str = "quick", half_width: float = 0.01, points: int = 21) -> dict:
-    """Fig. H.2: the Hessian block H_ij of the first pair that touches through the sheared y
-    image (Eq. H.26) under affine shear gamma_0 +- ``half_width`` (unrelaxed), and the same
-    block with grain j relabelled onto its image (an interior pair).
+    """Fig. H.2: the Hessian block H_ij of a pair touching through the sheared y image.
 
-    Returns ``gamma``, ``el`` and ``el_relabelled`` (points, 4): the xx, xy, yy, xl elements
-    [k_N]; ``asym``: max |H_ij - H_ji^T| per point; the pair ``i``, ``j`` and image ``k``.
+    The first such pair (Eq. H.26) under affine shear gamma_0 +- ``half_width`` (unrelaxed), and
+    the same block with grain j relabelled onto its image (an interior pair).
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+    half_width : float
+        Half width of the strain window around the FB state's strain [dimensionless].
+    points : int
+        Number of strains in the window.
+
+    Returns
+    -------
+    dict
+        ``gamma`` (points,) [dimensionless], ``el`` and ``el_relabelled`` (points, 4): the xx, xy,
+        yy, xl elements [k_N]; ``asym``: max |H_ij - H_ji^T| per point [k_N]; the pair ``i``,
+        ``j`` and image ``k``.
     """
     spec = runs.quick_spec(scale)
     model = runs.model_for("harmonic")
@@ -163,9 +224,25 @@ _EPS = np.finfo(float).eps
 
 
 def zero_mode_states(scale: str = "quick"):
-    """App. A's force-balanced Hertz packings: per seed the state with xi_T = 0, after a step
-    strain 1e-3 (xi_T != 0) and at gamma = 0.1 (pairs across sheared images), FIRE to 1e-12.
-    ``(params, prep_model, [(label, Packing)])``; the states are one record of the store."""
+    """App. A's force-balanced Hertz packings.
+
+    Per seed the state with xi_T = 0, after a step strain 1e-3 (xi_T != 0) and at gamma = 0.1
+    (pairs across sheared images), FIRE to 1e-12.  The states are one record of the store.
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"`` (:data:`APPA_PARAMS`).
+
+    Returns
+    -------
+    params : dict
+        The sizes of the scale (:data:`APPA_PARAMS`).
+    prep_model : ContactModel
+        The Hertz model of the preparation (k_T/k_N = 1e-2, no dashpots).
+    states : list of (str, Packing)
+        The labelled states.
+    """
     from thesis_repro.analysis import matrices as mx
     from thesis_repro.store.cached import cached
     from thesis_repro.kernel.model import ContactModel
@@ -197,8 +274,21 @@ def zero_mode_states(scale: str = "quick"):
 
 
 def translation_residuals(states, kts=APPA_KTS):
-    """Rows ``(label, kt, |J e_x|, |J e_y|, |e_x^T J|, |e_y^T J|)`` of max-norm residuals
-    relative to max |J| (Eq. A.7 and its left counterpart) for the Hertz model."""
+    """Residuals of the uniform translations under J (Eq. A.7 and its left counterpart).
+
+    Parameters
+    ----------
+    states : list of (str, Packing)
+        Labelled states (:func:`zero_mode_states`).
+    kts : sequence of float
+        Values of k_T/k_N of the Hertz model [dimensionless].
+
+    Returns
+    -------
+    list of tuple
+        Rows ``(label, kt, |J e_x|, |J e_y|, |e_x^T J|, |e_y^T J|)`` of max-norm residuals
+        relative to max |J| [dimensionless].
+    """
     from thesis_repro.analysis import matrices as mx
     from thesis_repro.kernel.model import ContactModel
     rows = []
@@ -214,19 +304,49 @@ def translation_residuals(states, kts=APPA_KTS):
 
 
 def nullity(J, rel: float = 100 * _EPS):
-    """Number of singular values of J below ``rel`` sigma_max and the first one above it
-    (relative to sigma_max)."""
+    """Number of singular values of J below ``rel`` sigma_max and the first one above it.
+
+    Parameters
+    ----------
+    J : sparse matrix
+        The Jacobian.
+    rel : float
+        Threshold relative to sigma_max [dimensionless].
+
+    Returns
+    -------
+    k : int
+        The measured nullity.
+    splus : float
+        The smallest singular value above the threshold, relative to sigma_max [dimensionless].
+    """
     s = np.linalg.svd(J.toarray(), compute_uv=False)
     k = int(np.sum(s < rel * s[0]))
     return k, s[-k - 1] / s[0]
 
 
 def nullity_table(states, prep_model, kts=(0.0, 1e-4, 1e-2, 1.0)):
-    """Per state and k_T/k_N: the measured nullity of J, the predicted one (2 translations + 3
-    per contact-less grain + 1 per single-contact grain; frictionless: 2 + N spins + 2 per
-    contact-less grain + 1 per single-contact grain), the counts z = 0 and z = 1, sigma_+ /
-    sigma_max, the residual |J w| / (|J| |w|) of a uniform spin, and the weakest xi_N [d].
-    Rows are dicts."""
+    """Measured against predicted nullity of J per state and k_T/k_N.
+
+    The predicted nullity is 2 translations + 3 per contact-less grain + 1 per single-contact
+    grain; frictionless: 2 + N spins + 2 per contact-less grain + 1 per single-contact grain.
+
+    Parameters
+    ----------
+    states : list of (str, Packing)
+        Labelled states (:func:`zero_mode_states`).
+    prep_model : ContactModel
+        The model whose contact geometry counts the contacts.
+    kts : sequence of float
+        Values of k_T/k_N of the Hertz Jacobian [dimensionless].
+
+    Returns
+    -------
+    list of dict
+        Per (state, kt): ``label``, ``kt``, ``nullity``, ``predicted``, the counts ``z0`` and
+        ``z1`` of grains with z = 0 and z = 1, ``splus`` = sigma_+ / sigma_max, ``spin`` the
+        residual |J w| / (|J| |w|) of a uniform spin, and ``xn_min`` the weakest xi_N [d].
+    """
     from thesis_repro.analysis import matrices as mx
     from thesis_repro.kernel.model import ContactModel
     rows = []
@@ -258,9 +378,22 @@ APPB_THRESH = 1e-6
 
 
 def appb_states(scale: str = "quick") -> dict:
-    """App. B's states ``{label: (Packing, model)}``: the FB packing with xi_T = 0 and the
-    packing after a step strain 1e-3 relaxed (FIRE, 1e-12) with and without the projection of
-    Eq. (3.9).  Packing and strained states are records of the store."""
+    """App. B's states: the FB packing and the packing after a step strain.
+
+    The FB packing with xi_T = 0 and the packing after a step strain 1e-3 relaxed (FIRE, 1e-12)
+    with and without the projection of Eq. (3.9).  Packing and strained states are records of
+    the store.
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"`` (:data:`APPB_PARAMS`).
+
+    Returns
+    -------
+    dict
+        ``{label: (Packing, ContactModel)}``.
+    """
     from thesis_repro.store.cached import cached
     from thesis_repro.kernel.model import ContactModel
     from thesis_repro.protocols.prepare import prepare, relax
@@ -290,7 +423,21 @@ def appb_states(scale: str = "quick") -> dict:
 
 
 def contact_summary(p, model) -> dict:
-    """Number of contacts, range of xi_N [d], max |xi_T| and max |xi_T . n| [d] of a state."""
+    """Number of contacts and ranges of xi_N and xi_T of a state.
+
+    Parameters
+    ----------
+    p : Packing
+        The state.
+    model : ContactModel
+        The model of the contact geometry.
+
+    Returns
+    -------
+    dict
+        ``contacts``, ``xn_min`` and ``xn_max`` (range of xi_N) [d], ``xi_t`` = max |xi_T| [d] and
+        ``xi_n`` = max |xi_T . n| [d].
+    """
     from thesis_repro.analysis import matrices as mx
     ca = mx.contact_geometry(p, model)
     return dict(contacts=len(ca.r), xn_min=float(ca.xn.min()), xn_max=float(ca.xn.max()),
@@ -310,10 +457,26 @@ def _appb_table(p, model, part):
 
 
 def appb_block_errors(scale: str, states: dict) -> dict:
-    """``{(state, part): (errors, fd_bound)}`` for part 'N' (frictionless model) and 'T'
-    (normal stiffness 1e-10 k_T): per candidate J (printed with t literal, printed with
-    t -> +xi, the corrected analytic J) the block errors against the FD Jacobian; one record
-    of the store per (state, part)."""
+    """Block errors of the candidate Jacobians against the FD Jacobian.
+
+    For part 'N' (frictionless model) and 'T' (normal stiffness 1e-10 k_T), per candidate J
+    (printed with t literal, printed with t -> +xi, the corrected analytic J); one record of the
+    store per (state, part).
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"`` (:data:`APPB_PARAMS`, part of the record key).
+    states : dict
+        ``{label: (Packing, ContactModel)}`` of :func:`appb_states`.
+
+    Returns
+    -------
+    dict
+        ``{(state, part): (errors, fd_bound)}``: ``errors`` maps each candidate to its
+        :func:`thesis_repro.analysis.fd.block_errors`; ``fd_bound`` is the FD error bound relative
+        to max |J_fd| [dimensionless].
+    """
     from thesis_repro.store.cached import cached
     params = APPB_PARAMS[scale]
     out = {}
@@ -326,8 +489,21 @@ def appb_block_errors(scale: str, states: dict) -> dict:
 
 
 def appb_table_lines(errs: dict, part: str) -> list[str]:
-    """The printed table of one (state, part): equation, block, relative error per candidate
-    ('0 (both)' where the element is zero in the FD Jacobian and in the formula)."""
+    """The printed table of one (state, part).
+
+    Parameters
+    ----------
+    errs : dict
+        Candidate -> block errors (the first element of an :func:`appb_block_errors` value).
+    part : str
+        ``'N'`` or ``'T'``: which equation numbers label the rows.
+
+    Returns
+    -------
+    list of str
+        Header and one line per block: equation, block, relative error per candidate ('0 (both)'
+        where the element is zero in the FD Jacobian and in the formula).
+    """
     from thesis_repro.analysis import printed as ab
     lines = [f"{'eq.':>6s} {'block':>6s} " + " ".join(f"{k:>20s}" for k in errs)]
     for kind, eqs in (("ij", ab.OFFDIAG_EQ), ("ii", ab.DIAG_EQ)):
@@ -344,9 +520,23 @@ def appb_table_lines(errs: dict, part: str) -> list[str]:
 
 
 def appb_misprints(results: dict, thresh: float = APPB_THRESH):
-    """``(wrong, worst_corrected)``: per printed equation the (state, block, error literal,
-    error +xi, error corrected) where a printed reading exceeds ``thresh``; and the worst
-    relative block error of the corrected J over all states."""
+    """The printed equations that do not reproduce, and the worst error of the corrected J.
+
+    Parameters
+    ----------
+    results : dict
+        :func:`appb_block_errors`.
+    thresh : float
+        Relative block error above which a printed reading does not reproduce [dimensionless].
+
+    Returns
+    -------
+    wrong : dict
+        Per printed equation (sorted by number) the list of (state, block, error literal, error
+        +xi, error corrected) where a printed reading exceeds ``thresh``.
+    worst_corrected : float
+        The worst relative block error of the corrected J over all states [dimensionless].
+    """
     from thesis_repro.analysis import printed as ab
     wrong = {}
     for (name, part), (errs, _) in results.items():
@@ -376,11 +566,23 @@ APPC_COLUMNS = ("kt", "res_J", "res_J339", "res_JC", "xi_b", "theta_J", "theta_J
 def rigidity_derivation_checks(scale: str = "quick"):
     """App. C's steps measured on the first Chapter-3 packing at the densest phi, per k_T/k_N.
 
-    Returns ``(meta, rows)``; ``rows`` is an array with the columns :data:`APPC_COLUMNS`:
-    the residual of Eq. (C.14) |K u_sim - Xi| / |Xi| with K = J, the printed J~ (3.38–3.39) and
-    the J~ of App. C (C.8–C.10); |Xi - b| / |b|; Theta(J) and Theta(J~) against -L^2 ds/dq;
-    G_A of Eq. (3.42) over G_A; and G_NA [G*] of the simulation (step 1e-6), the direct solve,
-    the eigen-expansion and the two printed J~.  One record of the store (unit ``appC_rows``).
+    ``rows`` has the columns :data:`APPC_COLUMNS`: the residual of Eq. (C.14)
+    |K u_sim - Xi| / |Xi| with K = J, the printed J~ (3.38–3.39) and the J~ of App. C
+    (C.8–C.10); |Xi - b| / |b|; Theta(J) and Theta(J~) against -L^2 ds/dq; G_A of Eq. (3.42) over
+    G_A; and G_NA [G*] of the simulation (step 1e-6), the direct solve, the eigen-expansion and
+    the two printed J~.  One record of the store (unit ``appC_rows``).
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"`` (the Chapter-3 parameters).
+
+    Returns
+    -------
+    meta : dict
+        N, samples, scale, phi.
+    rows : ndarray, shape (len(kts), len(APPC_COLUMNS))
+        The measured columns.
     """
     from thesis_repro.studies import ch3_spectra as ch3
     from thesis_repro.analysis import rigidity as rg
@@ -431,9 +633,24 @@ def rigidity_derivation_checks(scale: str = "quick"):
 # App. F: the normal component of the integrated tangential displacement (Err, Eq. F.1)
 
 def err_runs(scale: str = "quick"):
-    """The two AQS runs of App. F: ``(spec, noproj, proj)`` — the harmonic model without the
-    projection of Eq. (4.10) (to ``spec.err_gamma_max``) and the Chapter-4 model with it;
-    records of the store (:func:`thesis_repro.studies.ch4_aqs.coarse_run`)."""
+    """The two AQS runs of App. F.
+
+    The harmonic model without the projection of Eq. (4.10) (to ``spec.err_gamma_max``) and the
+    Chapter-4 model with it; records of the store
+    (:func:`thesis_repro.studies.ch4_aqs.coarse_run`).
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+
+    Returns
+    -------
+    spec : QuickSpec
+        The Chapter-4 run parameters of the scale.
+    noproj, proj : AQSResult
+        The unprojected and the projected run.
+    """
     spec = runs.quick_spec(scale)
     noproj = runs.coarse_run("harmonic_noproj", spec.n, spec.seed, spec.err_gamma_max)
     proj = runs.coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
@@ -441,17 +658,45 @@ def err_runs(scale: str = "quick"):
 
 
 def err_summary(R: dict, bound: float = 3e-16) -> dict:
-    """max Err over a run's records, Err at gamma = 0 and the first strain with Err > ``bound``
-    (None if never); ``gamma_end`` the last strain."""
+    """Summary of Err (Eq. F.1) over a run's records.
+
+    Parameters
+    ----------
+    R : dict
+        A run's records with arrays ``gamma`` and ``err``.
+    bound : float
+        The Err level that counts as exceeded [dimensionless].
+
+    Returns
+    -------
+    dict
+        ``max`` Err over the records, ``first`` = Err at gamma = 0, ``exceeds`` the first strain
+        with Err > ``bound`` (None if never) and ``gamma_end`` the last strain [dimensionless].
+    """
     e = R["err"]
     return dict(gamma_end=float(R["gamma"][-1]), max=float(np.nanmax(e)), first=float(e[0]),
                 exceeds=float(R["gamma"][np.argmax(e > bound)]) if np.any(e > bound) else None)
 
 
 def err_against_rotation(spec, noproj) -> dict:
-    """Per contact present at gamma = 0 and at the end of the unprojected run: Err of its
-    xi_T (Eq. F.1) and |sin| of the rotation of its normal since gamma = 0 (``err``, ``rot``),
-    their medians and the correlation of their logarithms."""
+    """Err of each contact's xi_T against the rotation of its normal.
+
+    Per contact present at gamma = 0 and at the end of the unprojected run.
+
+    Parameters
+    ----------
+    spec : QuickSpec
+        The Chapter-4 run parameters (N, seed).
+    noproj : AQSResult
+        The unprojected run of :func:`err_runs`.
+
+    Returns
+    -------
+    dict
+        ``err``: Err of xi_T per contact (Eq. F.1); ``rot``: |sin| of the rotation of its normal
+        since gamma = 0; ``contacts``, ``gamma_end``, the medians ``median_err`` and
+        ``median_rot``, and ``corr``, the correlation of their logarithms.
+    """
     p_end = noproj.packing
     p0 = runs.start_packing("harmonic_noproj", spec.n, spec.seed)
     m0 = runs.model_for("harmonic_noproj")
@@ -469,7 +714,18 @@ def err_against_rotation(spec, noproj) -> dict:
 
 
 def final_err(run) -> float:
-    """Err of Eq. (F.1) on the final state of a Chapter-4 (projected) run."""
+    """Err of Eq. (F.1) on the final state of a Chapter-4 (projected) run.
+
+    Parameters
+    ----------
+    run : AQSResult
+        A Chapter-4 run (harmonic model with the projection).
+
+    Returns
+    -------
+    float
+        Err [dimensionless].
+    """
     return float(err_f1(run.packing, runs.model_for("harmonic")))
 
 
@@ -477,13 +733,23 @@ def final_err(run) -> float:
 # App. G: the smallest eigenvalue near stress-drop points
 
 def event_refinement(scale: str = "quick") -> dict:
-    """App. G's data: the largest stress drop of the Chapter-4 run refined by the AQS driver to
-    each Delta gamma_Th < 1e-4 of ``spec.th_list`` and by :func:`precursor.precursor_study` to
-    1e-10, with the frictionless Hertz control.
+    """App. G's data: the largest stress drop of the Chapter-4 run, refined.
 
-    Returns ``spec``, ``g0`` (gamma_c- of the coarse event), ``branches`` ``{th: (records,
-    events)}`` (1e-4: the coarse run and its event), ``harmonic`` and ``hertz0`` (the stored
-    precursor studies).  Every run is a record of the store.
+    Refined by the AQS driver to each Delta gamma_Th < 1e-4 of ``spec.th_list`` and by
+    :func:`thesis_repro.studies.appG_precursor.precursor_study` to 1e-10, with the frictionless
+    Hertz control.  Every run is a record of the store.
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+
+    Returns
+    -------
+    dict
+        ``spec``, ``g0`` (gamma_c- of the coarse event) [dimensionless], ``branches``
+        ``{th: (records, events)}`` (1e-4: the coarse run and its event), ``harmonic`` and
+        ``hertz0`` (the stored precursor studies).
     """
     from thesis_repro.studies import appG_precursor as pc
     spec = runs.quick_spec(scale)
@@ -501,8 +767,20 @@ def event_refinement(scale: str = "quick") -> dict:
 
 
 def gamma_c_convergence(G: dict):
-    """Fig. G.2: ``(ths, gamma_c)`` sorted by Delta gamma_Th, gamma_c = gamma_c+ of the first
-    event of each branch and of the 1e-10 refinement."""
+    """Fig. G.2: gamma_c against the threshold Delta gamma_Th.
+
+    Parameters
+    ----------
+    G : dict
+        :func:`event_refinement`.
+
+    Returns
+    -------
+    ths : ndarray
+        Delta gamma_Th, sorted [dimensionless].
+    gamma_c : ndarray
+        gamma_c+ of the first event of each branch and of the 1e-10 refinement [dimensionless].
+    """
     b = G["branches"]
     ths = np.array(sorted(b) + [1e-10])
     gcs = np.array([runs.Event.of(b[t][1][0]).gamma_plus for t in sorted(b)]
@@ -512,9 +790,24 @@ def gamma_c_convergence(G: dict):
 
 
 def precursor_fits(d: dict) -> tuple[dict, dict]:
-    """The fits of lambda_min against s = gamma_c - gamma (App. G): lambda = A s^beta on
-    1e-9 <= s <= 1e-7 and with the saddle-node correction A s^beta (1 + B s^{1/2}) on
-    1e-9 <= s <= 1e-6 (windows widened by 1 % so the end points are in)."""
+    """The fits of lambda_min against s = gamma_c - gamma (App. G).
+
+    lambda = A s^beta on 1e-9 <= s <= 1e-7 and with the saddle-node correction
+    A s^beta (1 + B s^{1/2}) on 1e-9 <= s <= 1e-6 (windows widened by 1 % so the end points are
+    in).
+
+    Parameters
+    ----------
+    d : dict
+        A precursor study with arrays ``s`` [dimensionless] and ``app_lambda_min``.
+
+    Returns
+    -------
+    power : dict
+        :func:`thesis_repro.studies.appG_precursor.fit_power`.
+    corrected : dict
+        :func:`thesis_repro.studies.appG_precursor.fit_power_corrected`.
+    """
     from thesis_repro.studies import appG_precursor as pc
     w1 = (d["s"] >= 0.99e-9) & (d["s"] <= 1.01e-7)
     w2 = (d["s"] >= 0.99e-9) & (d["s"] <= 1.01e-6)
@@ -526,11 +819,25 @@ def precursor_fits(d: dict) -> tuple[dict, dict]:
 # App. I: the harmonic Jacobian against the Hessian
 
 def jacobian_minus_hessian(p, m) -> dict:
-    """max |J - H| [k_N] of a harmonic state split into blocks (``tt``: x, y rows and columns;
-    ``lt``: torque row; ``tl``: l column; ``ll``), with the history term App. I.2 drops as
-    predicted per contact (``pred``: max k_T |P xi_T| / r with the projection, k_T |xi_T . n| / r
-    without) and the asymmetry ``sym_J`` = max |J - J^T|.  J is the exact kernel Jacobian, H
-    the Hessian of Eq. (4.20)."""
+    """max |J - H| [k_N] of a harmonic state split into blocks.
+
+    J is the exact kernel Jacobian, H the Hessian of Eq. (4.20).
+
+    Parameters
+    ----------
+    p : Packing
+        The state.
+    m : ContactModel
+        The harmonic contact model.
+
+    Returns
+    -------
+    dict
+        ``total``, ``tt`` (x, y rows and columns), ``lt`` (torque rows), ``tl`` (l columns),
+        ``ll`` [k_N]; ``pred``: the history term App. I.2 drops as predicted per contact, max
+        k_T |P xi_T| / r with the projection, k_T |xi_T . n| / r without; and the asymmetry
+        ``sym_J`` = max |J - J^T|.
+    """
     J = jacobian(p, m).toarray()
     D = J - hessian(p, m).toarray()
     n = p.n
@@ -550,11 +857,22 @@ def jacobian_minus_hessian(p, m) -> dict:
 
 
 def jacobian_hessian_study(scale: str = "quick") -> dict:
-    """App. I's states: the Chapter-4 run (``run``, projection) and the unprojected run
-    (``run0``), the start state with xi_T = 0 (``start``) and its check (``start_check``:
-    :func:`jacobian_minus_hessian`, and ``fd`` = max |J_fd - H| with FD step 1e-5), and the
-    ``states`` [(label, Packing, model)] examined: both final states and gamma_c- of every
-    event."""
+    """App. I's states.
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+
+    Returns
+    -------
+    dict
+        ``spec``; the Chapter-4 run (``run``, projection) and the unprojected run (``run0``); the
+        start state with xi_T = 0 (``start``) and its check (``start_check``:
+        :func:`jacobian_minus_hessian`, and ``fd`` = max |J_fd - H| [k_N] with FD step 1e-5 [d]);
+        and the ``states`` [(label, Packing, model)] examined: both final states and gamma_c- of
+        every event.
+    """
     from thesis_repro.protocols.aqs import unpack_state
     spec = runs.quick_spec(scale)
     model = runs.model_for("harmonic")

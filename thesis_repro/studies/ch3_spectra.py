@@ -42,8 +42,20 @@ def parameters(scale: str, which: str = "main") -> dict:
 
     'main' — quick: N = 128, 3 samples, Phi = 1e-2; paper: the thesis's N = 1024, 10 samples,
     Phi = 1e-4 (Figs 3.3-3.8, 3.11-3.13, D.1, D.2).  'small' — paper: N = 128, 5 samples
-    (Figs 3.2, 3.9, 3.10); quick: the quick main grid.  Keys: ``n, phis, kts, seeds,
-    increment, tol_intermediate, dgamma``."""
+    (Figs 3.2, 3.9, 3.10); quick: the quick main grid.
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+    which : str
+        ``"main"`` or ``"small"``.
+
+    Returns
+    -------
+    dict
+        Keys ``n, phis, kts, seeds, increment, tol_intermediate, dgamma``.
+    """
     return _scales.ch3_grid(scale, which)
 
 
@@ -66,7 +78,19 @@ PREP_RELAXER_THESIS_PATH = "fire"
 
 
 def prep_relaxer(tol_intermediate) -> str:
-    """Relaxer of the compression increments (protocols.compress ``relaxer``) for a path."""
+    """Relaxer of the compression increments (protocols.compress ``relaxer``) for a path.
+
+    Parameters
+    ----------
+    tol_intermediate : float or None
+        Force tolerance of the intermediate increments [k_N d^{3/2}]; None: every increment to
+        F_Th (the thesis's path, :data:`PREP_RELAXER_THESIS_PATH`).
+
+    Returns
+    -------
+    str
+        The relaxer's name.
+    """
     return PREP_RELAXER_THESIS_PATH if tol_intermediate is None else "fire"
 
 
@@ -74,7 +98,28 @@ def packing_params(n, phis, seed, increment, tol_intermediate, phi) -> dict:
     """Store parameters of the packing of ``seed`` at ``phi`` on the compression path ``phis``.
 
     A relaxer other than the thesis's FIRE is part of the key (``relaxer``); FIRE packings keep
-    the key they had before the option existed, so no record is reused across relaxers."""
+    the key they had before the option existed, so no record is reused across relaxers.
+
+    Parameters
+    ----------
+    n : int
+        Number of grains.
+    phis : sequence of float
+        Area fractions of the compression path [dimensionless].
+    seed : int
+        Seed of the initial configuration.
+    increment : float
+        Compression increment Phi of the area fraction [dimensionless].
+    tol_intermediate : float or None
+        Force tolerance of the intermediate increments [k_N d^{3/2}] (None: F_Th).
+    phi : float
+        Area fraction of the packing [dimensionless].
+
+    Returns
+    -------
+    dict
+        The record's parameters.
+    """
     d = dict(n=int(n), path_phis=sorted(float(p) for p in phis), seed=int(seed),
              increment=float(increment),
              tol_intermediate=None if tol_intermediate is None else float(tol_intermediate),
@@ -93,10 +138,19 @@ def _fb_status(p: Packing) -> dict:
 def packing_path_unit(points: list) -> list:
     """Batched sweep unit: the compression path of one seed, the packings at the points' phi.
 
-    ``points`` are :func:`packing_params` of one seed and one path (``path_phis``); the path
-    runs through every phi of it (the packings at later phi depend on the earlier ones) and
-    the packings asked for are returned, one :class:`~thesis_repro.store.records.UnitResult` each
-    (arrays :func:`thesis_repro.kernel.packing.packing_arrays`, status :func:`_fb_status`).
+    The path runs through every phi of ``path_phis`` (the packings at later phi depend on the
+    earlier ones) and the packings asked for are returned.
+
+    Parameters
+    ----------
+    points : list of dict
+        :func:`packing_params` of one seed and one path (``path_phis``).
+
+    Returns
+    -------
+    list of UnitResult
+        One :class:`~thesis_repro.store.records.UnitResult` per point (arrays
+        :func:`thesis_repro.kernel.packing.packing_arrays`, status :func:`_fb_status`).
     """
     p0 = points[0]
     snaps = prepare(p0["n"], tuple(p0["path_phis"]), ContactModel(normal="hertz"),
@@ -121,7 +175,7 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
                      tol_intermediate: float | None = 1e-10, store=None,
                      workers: int | None = None, scheduler: str | None = None,
                      progress: bool = False) -> dict:
-    """Frictionless Hertzian FB packings ``{(seed, phi): Packing}`` (Sec. 2.3, SPEC §2).
+    """Frictionless Hertzian FB packings (Sec. 2.3, SPEC §2).
 
     One compression path per seed through all ``phis`` (increment Phi, intermediate increments
     relaxed to ``tol_intermediate``, snapshots to F_Th).  Every (seed, phi) is one record
@@ -129,6 +183,32 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
     residual as status; the missing ones are computed by :func:`packing_path_unit`, one path
     per seed, on the executor of ``workers`` / ``scheduler`` (module docstring).  The packings
     returned are the stored ones.
+
+    Parameters
+    ----------
+    n : int
+        Number of grains.
+    phis : sequence of float
+        Area fractions of the snapshots [dimensionless].
+    seeds : iterable of int
+        Seeds of the initial configurations.
+    increment : float
+        Compression increment Phi of the area fraction [dimensionless].
+    tol_intermediate : float or None
+        Force tolerance of the intermediate increments [k_N d^{3/2}] (None: F_Th).
+    store : Store, optional
+        The result store (default :class:`~thesis_repro.store.records.Store`).
+    workers : int, optional
+        Number of worker processes (default :func:`thesis_repro.store.settings.workers`).
+    scheduler : str, optional
+        Dask scheduler address (default :func:`thesis_repro.store.settings.scheduler`).
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        ``{(seed, phi): Packing}``.
 
     Raises
     ------
@@ -154,7 +234,18 @@ def prepare_packings(n: int, phis, seeds, *, increment: float = 1e-2,
 
 
 def with_friction(p: Packing) -> Packing:
-    """Copy of a frictionless FB packing with friction switched on (theta = 0, xi_T = 0)."""
+    """Copy of a frictionless FB packing with friction switched on (theta = 0, xi_T = 0).
+
+    Parameters
+    ----------
+    p : Packing
+        A frictionless FB packing (not modified).
+
+    Returns
+    -------
+    Packing
+        The copy with friction switched on (Sec. 2.3.2).
+    """
     q = p.copy()
     switch_on_friction(q)
     return q
@@ -183,7 +274,8 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
     p0 : Packing
         Frictionless FB packing (friction is switched on here).
     kt : float
-        k_T/k_N >= 0 (k_T = 0: the frictionless Hessian, 2N translational dof only).
+        k_T/k_N >= 0 [dimensionless] (k_T = 0: the frictionless Hessian, 2N translational dof
+        only).
     spectra : bool
         Spectrum of M^{-1} J: ``omega, lam, included, psi_t, psi_r, p`` (all 3N modes), the same
         with rattler dof removed (prefix ``nr_``), rattler mask ``rattler``.
@@ -192,12 +284,27 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
         ``u_direct`` (see :func:`thesis_repro.analysis.rigidity.linear_response`).
     simulate : bool
         ``G_sim`` (step strain dgamma, FIRE to F_Th), ``u_sim``, ``sim_iterations``.
-    expansions : bool
-        With ``rigidity``: also the eigen-expansion and the thesis's formula (dense eigen
-        decompositions); False gives only G_A and the sparse direct solve.
     hessian : bool
         Spectra of the effective Hessian of App. E in both readings (prefix ``hc_`` contact
         stiffnesses, ``hl_`` literal constants).
+    dgamma : float
+        Strain of the simulated step strain (Eq. 3.18) [dimensionless].
+    z_th : int
+        Contact number below which a grain is a rattler (Z_Th, App. D).
+    expansions : bool
+        With ``rigidity``: also the eigen-expansion and the thesis's formula (dense eigen
+        decompositions); False gives only G_A and the sparse direct solve.
+
+    Returns
+    -------
+    dict
+        The arrays asked for, plus ``kt``, ``phi``, ``N``, ``rattler``, ``positions`` [d],
+        ``diam`` [d] and ``L`` [d]; rigidities in [G*], omega in [1/t0].
+
+    Raises
+    ------
+    ValueError
+        If ``kt`` is negative or not finite.
     """
     from thesis_repro.analysis import matrices as mx
     from thesis_repro.analysis.rattlers import find_rattlers
@@ -253,7 +360,32 @@ SAMPLE_UNIT = "ch3_sample"
 
 
 def sample_params(n, phi, kt, seed, opts: dict, increment, tol_intermediate, phis) -> dict:
-    """Store parameters of the :func:`analyse` record of one grid point."""
+    """Store parameters of the :func:`analyse` record of one grid point.
+
+    Parameters
+    ----------
+    n : int
+        Number of grains.
+    phi : float
+        Area fraction of the packing [dimensionless].
+    kt : float
+        k_T/k_N [dimensionless].
+    seed : int
+        Seed of the packing.
+    opts : dict
+        Options of :func:`analyse`.
+    increment : float
+        Compression increment Phi of the packing's path [dimensionless].
+    tol_intermediate : float or None
+        Force tolerance of the path's intermediate increments [k_N d^{3/2}] (None: F_Th).
+    phis : sequence of float
+        Area fractions of the packing's compression path [dimensionless].
+
+    Returns
+    -------
+    dict
+        The record's parameters.
+    """
     d = dict(schema=SCHEMA, n=int(n), phi=float(phi), kt=float(kt), seed=int(seed),
              opts={k: opts[k] for k in sorted(opts)},
              packing=dict(path_phis=sorted(float(p) for p in phis),
@@ -276,8 +408,20 @@ def _sample_status(rec: dict) -> dict:
 
 
 def sample_unit(params: dict, packing: Packing):
-    """Sweep unit: :func:`analyse` of the frictionless FB ``packing`` at ``params["kt"]`` with
-    the options ``params["opts"]`` (:func:`sample_params`); the arrays and their status."""
+    """Sweep unit: :func:`analyse` of one frictionless FB packing at one grid point.
+
+    Parameters
+    ----------
+    params : dict
+        :func:`sample_params` (``kt`` and the options ``opts`` are read).
+    packing : Packing
+        The frictionless FB packing.
+
+    Returns
+    -------
+    UnitResult
+        The arrays of :func:`analyse` and their status (spectrum and simulation residuals).
+    """
     rec = analyse(packing, params["kt"], **params["opts"])
     return UnitResult(rec, status=_sample_status(rec))
 
@@ -285,14 +429,43 @@ def sample_unit(params: dict, packing: Packing):
 def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
         tol_intermediate: float | None = 1e-10, store=None, workers: int | None = None,
         scheduler: str | None = None, progress: bool = False, **opts) -> dict:
-    """:func:`analyse` over a grid; returns ``{(phi, kt, seed): dict of arrays}``.
+    """Run :func:`analyse` over a grid.
 
-    ``opts`` are passed to :func:`analyse` (spectra, rigidity, simulate, hessian, dgamma).
     Each grid point is one record ``ch3_sample`` of ``store`` (default
-    :class:`~thesis_repro.store.records.Store`; parameters :func:`sample_params`), loaded when present;
-    the missing ones are computed by :func:`sample_unit` on the executor of ``workers`` /
+    :class:`~thesis_repro.store.records.Store`; parameters :func:`sample_params`), loaded when
+    present; the missing ones are computed by :func:`sample_unit` on the executor of ``workers`` /
     ``scheduler`` (module docstring) from the stored packings (:func:`prepare_packings`, only
     for the samples whose record is absent).
+
+    Parameters
+    ----------
+    n : int
+        Number of grains.
+    phis : sequence of float
+        Area fractions [dimensionless].
+    kts : sequence of float
+        Values of k_T/k_N [dimensionless].
+    seeds : iterable of int
+        Seeds of the packings.
+    increment : float
+        Compression increment Phi of the area fraction [dimensionless].
+    tol_intermediate : float or None
+        Force tolerance of the intermediate increments [k_N d^{3/2}] (None: F_Th).
+    store : Store, optional
+        The result store.
+    workers : int, optional
+        Number of worker processes.
+    scheduler : str, optional
+        Dask scheduler address.
+    progress : bool
+        Show a progress bar.
+    **opts
+        Passed to :func:`analyse` (spectra, rigidity, simulate, hessian, dgamma).
+
+    Returns
+    -------
+    dict
+        ``{(phi, kt, seed): dict of arrays}``.
 
     Raises
     ------
@@ -338,8 +511,30 @@ def _same(a, b) -> bool:
 
 
 def pooled(samples: dict, phi, kt, key: str, prefix: str = "", included_only: bool = True):
-    """List over seeds of ``samples[(phi, kt, seed)][prefix + key]`` restricted to included
-    modes, and the list of mode counts (for DOS normalisation)."""
+    """A per-mode quantity pooled over seeds.
+
+    Parameters
+    ----------
+    samples : dict
+        ``{(phi, kt, seed): record}`` of :func:`run`.
+    phi : float
+        Area fraction [dimensionless].
+    kt : float
+        k_T/k_N [dimensionless].
+    key : str
+        Name of the per-mode array.
+    prefix : str
+        Prefix of the spectrum (``""``, ``"nr_"``, ``"hc_"``, ``"hl_"``).
+    included_only : bool
+        Keep only the included modes.
+
+    Returns
+    -------
+    vals : list of ndarray
+        Per seed (sorted) ``samples[(phi, kt, seed)][prefix + key]``.
+    counts : list of int
+        Per seed the number of modes (for DOS normalisation).
+    """
     vals, counts = [], []
     for (ph, k, _s), rec in sorted(samples.items(), key=lambda x: x[0][2]):
         if not (_same(ph, phi) and _same(k, kt)):
@@ -353,7 +548,31 @@ def pooled(samples: dict, phi, kt, key: str, prefix: str = "", included_only: bo
 
 
 def dos(samples: dict, phi, kt, prefix: str = ""):
-    """D(omega) (Eq. 3.25) pooled over seeds on the thesis's bins; returns centres, D [t0]."""
+    """D(omega) (Eq. 3.25) pooled over seeds on the thesis's bins.
+
+    Parameters
+    ----------
+    samples : dict
+        ``{(phi, kt, seed): record}`` of :func:`run`.
+    phi : float
+        Area fraction [dimensionless].
+    kt : float
+        k_T/k_N [dimensionless].
+    prefix : str
+        Prefix of the spectrum (``""``, ``"nr_"``, ``"hc_"``, ``"hl_"``).
+
+    Returns
+    -------
+    centres : ndarray
+        Bin centres omega [1/t0].
+    D : ndarray
+        The density of states [t0].
+
+    Raises
+    ------
+    ValueError
+        If there is no sample at (phi, kt).
+    """
     from thesis_repro.analysis.modes import bin_centers, density_of_states, log_bin_edges
     om, cnt = pooled(samples, phi, kt, "omega", prefix)
     if not om:
@@ -363,7 +582,28 @@ def dos(samples: dict, phi, kt, prefix: str = ""):
 
 
 def binned(samples: dict, phi, kt, key: str, prefix: str = ""):
-    """Conditional average of a per-mode quantity (psi_t, psi_r, p) on the thesis's bins."""
+    """Conditional average of a per-mode quantity (psi_t, psi_r, p) on the thesis's bins.
+
+    Parameters
+    ----------
+    samples : dict
+        ``{(phi, kt, seed): record}`` of :func:`run`.
+    phi : float
+        Area fraction [dimensionless].
+    kt : float
+        k_T/k_N [dimensionless].
+    key : str
+        Name of the per-mode array.
+    prefix : str
+        Prefix of the spectrum.
+
+    Returns
+    -------
+    centres : ndarray
+        Bin centres omega [1/t0].
+    average : ndarray
+        The average of ``key`` per bin.
+    """
     from thesis_repro.analysis.modes import bin_centers, binned_average, log_bin_edges
     om, _ = pooled(samples, phi, kt, "omega", prefix)
     va, _ = pooled(samples, phi, kt, key, prefix)
@@ -372,7 +612,24 @@ def binned(samples: dict, phi, kt, key: str, prefix: str = ""):
 
 
 def per_seed(samples: dict, phi, kt, key: str) -> np.ndarray:
-    """Array over seeds (sorted) of a scalar result."""
+    """Array over seeds (sorted) of a scalar result.
+
+    Parameters
+    ----------
+    samples : dict
+        ``{(phi, kt, seed): record}`` of :func:`run`.
+    phi : float
+        Area fraction [dimensionless].
+    kt : float
+        k_T/k_N [dimensionless].
+    key : str
+        Name of the scalar.
+
+    Returns
+    -------
+    ndarray
+        One value per seed.
+    """
     return np.array([float(rec[key]) for (ph, k, s), rec in sorted(samples.items(),
                      key=lambda x: x[0][2]) if _same(ph, phi) and _same(k, kt)])
 
@@ -389,9 +646,25 @@ FIG33_KTS = (1e-8, 1e-4)
 
 
 def samples(scale: str, *, progress: bool = False):
-    """Parameters and samples of the chapter at ``scale``: ``(P, S)`` with ``P`` from
-    :func:`parameters` and ``S = run(...)`` over phi, k_T/k_N = 0 and ``P["kts"]``, seeds
-    (spectra, both rigidities, the simulated step strain of Eq. 3.18 and the effective Hessian)."""
+    """Parameters and samples of the chapter at ``scale``.
+
+    ``S = run(...)`` over phi, k_T/k_N = 0 and ``P["kts"]``, seeds (spectra, both rigidities,
+    the simulated step strain of Eq. 3.18 and the effective Hessian).
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    P : dict
+        :func:`parameters` of the scale.
+    S : dict
+        :func:`run` over the grid.
+    """
     P = parameters(scale)
     S = run(P["n"], P["phis"], (0.0,) + tuple(P["kts"]), P["seeds"], increment=P["increment"],
             tol_intermediate=P["tol_intermediate"], progress=progress, **CHAPTER_OPTS)
@@ -401,9 +674,19 @@ def samples(scale: str, *, progress: bool = False):
 def fig33_modes(scale: str) -> dict:
     """Right eigenvectors of M^{-1} J nearest omega t0 = (k_T/k_N)^{1/2}, 1.3e-2, 1 (Fig. 3.3).
 
-    First seed, densest phi, k_T/k_N in :data:`FIG33_KTS`.  Returns ``{"xy": (N, 2) positions
-    folded into the box [d], kt: [(omega [1/t0], unit right eigenvector (N, 3))]}``; the modes
-    are one record of the store (unit ``ch3_fig33_modes``).
+    First seed, densest phi, k_T/k_N in :data:`FIG33_KTS`; the modes are one record of the store
+    (unit ``ch3_fig33_modes``).
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+
+    Returns
+    -------
+    dict
+        ``{"xy": (N, 2) positions folded into the box [d], kt: [(omega [1/t0], unit right
+        eigenvector (N, 3))]}``.
     """
     from thesis_repro.store.cached import cached
     from thesis_repro.analysis import matrices as mx, modes as md
@@ -437,8 +720,23 @@ def fig33_modes(scale: str) -> dict:
 def step_strain_fields(S: dict, phi, kt, seed) -> dict:
     """Displacement fields of one sample's step strain (Fig. 3.2) [d per unit strain].
 
-    ``xy`` positions in the box, ``affine`` dq/dgamma (y, 0, 0), ``nonaffine`` the simulated
-    non-affine displacement with its mean removed, each ``(N, 3)``."""
+    Parameters
+    ----------
+    S : dict
+        ``{(phi, kt, seed): record}`` of :func:`run` with ``simulate``.
+    phi : float
+        Area fraction [dimensionless].
+    kt : float
+        k_T/k_N [dimensionless].
+    seed : int
+        Seed of the sample.
+
+    Returns
+    -------
+    dict
+        ``xy`` positions in the box [d], ``affine`` dq/dgamma (y, 0, 0), ``nonaffine`` the
+        simulated non-affine displacement with its mean removed, each ``(N, 3)``.
+    """
     r = S[(phi, kt, seed)]
     un = r["u_sim"].reshape(-1, 3)
     return {"xy": r["positions"][:, :2] % float(r["L"]), "affine": r["u_aff"].reshape(-1, 3),
@@ -448,10 +746,24 @@ def step_strain_fields(S: dict, phi, kt, seed) -> dict:
 def nonaffine_vs_modes(S: dict, phi, kt, seed) -> dict:
     """Both sides of Eq. (3.40) for one sample (Fig. 3.9) [d per unit strain].
 
-    ``u_sim``: the simulated non-affine displacement (Eqs. 3.12–3.13) in the centre-of-mass
-    frame (grain masses m_i ~ d_i^2, the frame of the mode sum, whose translational zero modes
-    are excluded); ``u_modes``: the mode sum of Eq. (3.40) with the Jacobian; ``rel``:
-    ||u_sim - u_modes|| / ||u_modes||.
+    Parameters
+    ----------
+    S : dict
+        ``{(phi, kt, seed): record}`` of :func:`run` with ``simulate`` and ``rigidity``.
+    phi : float
+        Area fraction [dimensionless].
+    kt : float
+        k_T/k_N [dimensionless].
+    seed : int
+        Seed of the sample.
+
+    Returns
+    -------
+    dict
+        ``u_sim``: the simulated non-affine displacement (Eqs. 3.12–3.13) in the centre-of-mass
+        frame (grain masses m_i ~ d_i^2, the frame of the mode sum, whose translational zero modes
+        are excluded); ``u_modes``: the mode sum of Eq. (3.40) with the Jacobian; ``rel``:
+        ||u_sim - u_modes|| / ||u_modes||.
     """
     r = S[(phi, kt, seed)]
     n = len(r["diam"])
@@ -465,8 +777,26 @@ def nonaffine_vs_modes(S: dict, phi, kt, seed) -> dict:
 
 
 def rigidity_table(S: dict, phis, kts, key: str, *, err: bool = False):
-    """Mean over seeds of ``key`` (e.g. ``"G_direct"``, ``"G_sim"``, ``"GNA_direct"``) [G*] per
-    phi, for each k_T/k_N: ``{kt: [mean(phi) ...]}``; with ``err`` also the standard error."""
+    """Mean over seeds of a rigidity [G*] per phi, for each k_T/k_N.
+
+    Parameters
+    ----------
+    S : dict
+        ``{(phi, kt, seed): record}`` of :func:`run`.
+    phis : sequence of float
+        Area fractions [dimensionless].
+    kts : sequence of float
+        Values of k_T/k_N [dimensionless].
+    key : str
+        The rigidity (e.g. ``"G_direct"``, ``"G_sim"``, ``"GNA_direct"``).
+    err : bool
+        Also return the standard error.
+
+    Returns
+    -------
+    dict
+        ``{kt: [mean(phi) ...]}`` [G*]; with ``err`` ``{kt: (means, standard errors)}``.
+    """
     out = {}
     for kt in kts:
         v = [per_seed(S, ph, kt, key) for ph in phis]
@@ -477,9 +807,24 @@ def rigidity_table(S: dict, phis, kts, key: str, *, err: bool = False):
 
 
 def rattler_counts(S: dict, phi, kt) -> dict:
-    """Per sample (seed order of ``S``) at ``phi``, ``kt`` (App. D): rattlers (Z_Th = 2),
-    excluded modes (lambda t0^2/m <= 1e-12) and the smallest participation ratio p_n of the
-    included modes in units of 1/N (Eq. D.2)."""
+    """Rattlers, excluded modes and the smallest participation ratio per sample (App. D).
+
+    Parameters
+    ----------
+    S : dict
+        ``{(phi, kt, seed): record}`` of :func:`run`.
+    phi : float
+        Area fraction [dimensionless].
+    kt : float
+        k_T/k_N [dimensionless].
+
+    Returns
+    -------
+    dict
+        Per sample (seed order of ``S``): ``rattlers`` (Z_Th = 2), ``excluded`` modes
+        (lambda t0^2/m <= 1e-12) and ``p_min_N``, the smallest participation ratio p_n of the
+        included modes in units of 1/N (Eq. D.2).
+    """
     recs = [r for (ph, k, s), r in S.items() if ph == phi and k == kt]
     return {"rattlers": [int(r["rattler"].sum()) for r in recs],
             "excluded": [int((~r["included"]).sum()) for r in recs],
@@ -487,10 +832,24 @@ def rattler_counts(S: dict, phi, kt) -> dict:
 
 
 def hessian_readings(S: dict, phi, kt) -> dict:
-    """How the two readings of the effective Hessian (App. E, Eq. E.2) compare with J at
-    ``phi``, ``kt``: ``contact`` = max over samples of max |lambda_H - lambda| / max |lambda|
-    (sorted eigenvalues, contact stiffnesses), ``literal`` = median omega_H / median omega of
-    the literal-constant reading over the pooled included modes."""
+    """How the two readings of the effective Hessian (App. E, Eq. E.2) compare with J.
+
+    Parameters
+    ----------
+    S : dict
+        ``{(phi, kt, seed): record}`` of :func:`run` with ``hessian``.
+    phi : float
+        Area fraction [dimensionless].
+    kt : float
+        k_T/k_N [dimensionless].
+
+    Returns
+    -------
+    dict
+        ``contact`` = max over samples of max |lambda_H - lambda| / max |lambda| (sorted
+        eigenvalues, contact stiffnesses), ``literal`` = median omega_H / median omega of the
+        literal-constant reading over the pooled included modes.
+    """
     dl = max(np.abs(np.sort(r["hc_lam"]) - np.sort(r["lam"])).max() / np.abs(r["lam"]).max()
              for (ph, k, s), r in S.items() if ph == phi and k == kt)
     om = np.concatenate(pooled(S, phi, kt, "omega")[0])

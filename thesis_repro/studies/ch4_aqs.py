@@ -50,8 +50,35 @@ def _store(store) -> Store:
 class QuickSpec:
     """Sizes of the Chapter 4 study at one scale (a row of :data:`thesis_repro.studies.scales.CH4`).
 
-    ``seed``: the one sample of Figs 4.1-4.8, F.1, G.1-G.3; ``seeds``: the samples averaged in
-    Fig. 4.9 (the thesis: 30); ``maps_n``: N of Figs 4.4-4.6 (the thesis: 1024)."""
+    Attributes
+    ----------
+    n : int
+        Number of grains of the single-sample runs.
+    seed : int
+        The one sample of Figs 4.1-4.8, F.1, G.1-G.3.
+    gamma_max : float
+        Final strain of the Chapter-4 run [dimensionless].
+    dgamma_in : float
+        Initial strain step Delta gamma_in [dimensionless].
+    th_list : tuple of float
+        Thresholds Delta gamma_Th of the refined runs (App. G) [dimensionless].
+    hertz_n : int
+        Number of grains of the frictionless Hertz control.
+    hertz_seed : int
+        Seed of the Hertz control.
+    hertz_gamma_max : float
+        Final strain of the Hertz control [dimensionless].
+    err_gamma_max : float
+        Final strain of App. F's run without the projection [dimensionless].
+    scale : str
+        ``"quick"`` or ``"paper"``.
+    seeds : tuple of int
+        The samples averaged in Fig. 4.9 (the thesis: 30).
+    maps_n : int
+        N of Figs 4.4-4.6 (the thesis: 1024).
+    fine_th : float
+        Delta gamma_Th of the finest branch [dimensionless].
+    """
 
     n: int
     seed: int
@@ -73,7 +100,18 @@ def quick_spec(scale: str = "quick") -> QuickSpec:
 
     quick: N = 128, one sample, gamma to 0.046 (two plastic events of seed 1); paper: N = 128,
     30 samples to gamma = 0.5 with Delta gamma_in = Delta gamma_Th = 1e-4 (Sec. 4.5, Figs 4.1,
-    4.9), Delta gamma_Th down to 1e-10 (App. G), maps at N = 1024 (Figs 4.4-4.6)."""
+    4.9), Delta gamma_Th down to 1e-10 (App. G), maps at N = 1024 (Figs 4.4-4.6).
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+
+    Returns
+    -------
+    QuickSpec
+        The sizes of the study.
+    """
     from thesis_repro.studies.scales import ch4_params
     c = ch4_params(scale)
     return QuickSpec(c["n"], c["seed"], c["gamma_max"], c["dgamma_in"], tuple(c["th_list"]),
@@ -82,8 +120,24 @@ def quick_spec(scale: str = "quick") -> QuickSpec:
 
 
 def model_for(kind: str) -> ContactModel:
-    """"harmonic" (projection, the default kernel), "harmonic_noproj" (App. F's model),
-    "hertz0" (frictionless Hertz control of App. G)."""
+    """The contact model of a kind of run.
+
+    Parameters
+    ----------
+    kind : str
+        "harmonic" (projection, the default kernel), "harmonic_noproj" (App. F's model),
+        "hertz0" (frictionless Hertz control of App. G).
+
+    Returns
+    -------
+    ContactModel
+        The model (k_T/k_N = 1 for the harmonic kinds).
+
+    Raises
+    ------
+    ValueError
+        If ``kind`` is none of these.
+    """
     if kind == "harmonic":
         return thesis_harmonic(1.0)
     if kind == "harmonic_noproj":
@@ -94,14 +148,41 @@ def model_for(kind: str) -> ContactModel:
 
 
 def start_params(kind: str, n: int, seed: int) -> dict:
-    """Store parameters of the start packing (record ``ch4_start``)."""
+    """Store parameters of the start packing (record ``ch4_start``).
+
+    Parameters
+    ----------
+    kind : str
+        Kind of run (:func:`model_for`).
+    n : int
+        Number of grains.
+    seed : int
+        Seed of the initial configuration.
+
+    Returns
+    -------
+    dict
+        The record's parameters (phi = 0.90, increment 1e-2, intermediate tol 1e-10, FIRE).
+    """
     return dict(kind=kind, n=int(n), seed=int(seed), phi=0.90, increment=1e-2,
                 tol_intermediate=1e-10, tol=F_TH, relax_method="fire")
 
 
 def start_unit(params: dict) -> UnitResult:
-    """Store unit ``ch4_start``: the FB packing at phi = 0.90 of :func:`start_params` (prepare
-    with increment 1e-2, intermediate tol 1e-10, FIRE), its residual as status."""
+    """Store unit ``ch4_start``: the FB packing at phi = 0.90 of :func:`start_params`.
+
+    Prepared with increment 1e-2, intermediate tol 1e-10, FIRE.
+
+    Parameters
+    ----------
+    params : dict
+        :func:`start_params`.
+
+    Returns
+    -------
+    UnitResult
+        The packing's arrays, its residual as status.
+    """
     from thesis_repro.protocols import prepare as protocols
     kind = params["kind"]
     p = prepare(params["n"], [0.90], model_for(kind), seed=params["seed"], increment=1e-2,
@@ -116,8 +197,25 @@ def _start_label(p: dict) -> str:
 
 
 def start_packing(kind: str, n: int, seed: int, *, store: Store | None = None):
-    """FB packing at phi = 0.90 (prepare with increment 1e-2, intermediate tol 1e-10, FIRE);
-    one record ``ch4_start`` of ``store`` (default :class:`~thesis_repro.store.records.Store`).
+    """FB packing at phi = 0.90 (prepare with increment 1e-2, intermediate tol 1e-10, FIRE).
+
+    One record ``ch4_start`` of ``store`` (default :class:`~thesis_repro.store.records.Store`).
+
+    Parameters
+    ----------
+    kind : str
+        Kind of run (:func:`model_for`).
+    n : int
+        Number of grains.
+    seed : int
+        Seed of the initial configuration.
+    store : Store, optional
+        The result store.
+
+    Returns
+    -------
+    Packing
+        The stored start packing.
 
     Raises
     ------
@@ -130,7 +228,19 @@ def start_packing(kind: str, n: int, seed: int, *, store: Store | None = None):
 
 
 def result_arrays(r: aqs.AQSResult) -> dict:
-    """Arrays of an :class:`~thesis_repro.protocols.aqs.AQSResult` for its store record (module docstring)."""
+    """Arrays of an :class:`~thesis_repro.protocols.aqs.AQSResult` for its store record.
+
+    Parameters
+    ----------
+    r : AQSResult
+        A finished or interrupted run.
+
+    Returns
+    -------
+    dict
+        ``rec_<field>`` (records), ``ev<e>_<key>`` (events) and ``final_*`` (final packing), as in
+        the module docstring.
+    """
     arrays = {f"rec_{k}": np.asarray(v, float) for k, v in r.records.items()}
     for e, ev in enumerate(r.events):
         for k, v in ev.items():
@@ -140,7 +250,19 @@ def result_arrays(r: aqs.AQSResult) -> dict:
 
 
 def result_from_record(rec) -> aqs.AQSResult:
-    """Inverse of :func:`result_arrays` for a store record."""
+    """Inverse of :func:`result_arrays` for a store record.
+
+    Parameters
+    ----------
+    rec : Record
+        The store record of a run (arrays and scalars ``config``, ``finished``, ``trials``,
+        ``n_events``).
+
+    Returns
+    -------
+    AQSResult
+        The run, with ``meta = {"store_key": rec.key}``.
+    """
     a = rec.arrays
     sc = rec.scalars
     records = {k[4:]: np.array(v) for k, v in a.items() if k.startswith("rec_")}
@@ -156,11 +278,20 @@ def result_from_record(rec) -> aqs.AQSResult:
 def run_unit(params: dict, inputs: dict) -> UnitResult:
     """Store unit ``ch4_aqs`` / ``ch4_branch``: one :func:`thesis_repro.protocols.aqs.run_aqs` call.
 
-    ``params`` are the record's parameters (:func:`run_params`); ``inputs`` holds what is not a
-    parameter: ``config`` (the :class:`~thesis_repro.protocols.aqs.AQSConfig`), ``start`` (the start
-    Packing, or a function of no argument that gives it: called only when there is no
-    checkpoint to resume) and ``checkpoint`` (path of the resumable checkpoint, or None on a
-    remote worker).
+    Parameters
+    ----------
+    params : dict
+        The record's parameters (:func:`run_params`).
+    inputs : dict
+        What is not a parameter: ``config`` (the :class:`~thesis_repro.protocols.aqs.AQSConfig`),
+        ``start`` (the start Packing, or a function of no argument that gives it: called only when
+        there is no checkpoint to resume) and ``checkpoint`` (path of the resumable checkpoint, or
+        None on a remote worker).
+
+    Returns
+    -------
+    UnitResult
+        :func:`result_arrays` of the run, its scalars and its status.
     """
     ck = inputs.get("checkpoint")
     start = None
@@ -203,9 +334,35 @@ def _cfg(gamma_max, dgamma_in, th, eig, criterion="thesis"):
 
 def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
                dgamma_in: float = 1e-4, eig: bool = False, criterion: str = "thesis"):
-    """(store parameters, AQSConfig) of the :func:`coarse_run` record of one sample
-    (``criterion``: :attr:`~thesis_repro.protocols.aqs.AQSConfig.plastic_criterion`; the default
-    "thesis" keeps the store keys of runs made before the option existed)."""
+    """Store parameters and AQSConfig of the :func:`coarse_run` record of one sample.
+
+    Parameters
+    ----------
+    kind : str
+        Kind of run (:func:`model_for`).
+    n : int
+        Number of grains.
+    seed : int
+        Seed of the start packing.
+    gamma_max : float
+        Final strain [dimensionless].
+    dgamma_th : float
+        Refinement threshold Delta gamma_Th [dimensionless].
+    dgamma_in : float
+        Initial strain step Delta gamma_in [dimensionless].
+    eig : bool
+        Also record the eigen-expansion of g.
+    criterion : str
+        :attr:`~thesis_repro.protocols.aqs.AQSConfig.plastic_criterion`; the default "thesis"
+        keeps the store keys of runs made before the option existed.
+
+    Returns
+    -------
+    params : dict
+        The record's parameters.
+    config : AQSConfig
+        The run's configuration.
+    """
     cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig, criterion)
     par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
                start=start_params(kind, n, seed))
@@ -215,8 +372,33 @@ def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
 def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
                dgamma_in: float = 1e-4, eig: bool = False, criterion: str = "thesis", *,
                store: Store | None = None) -> aqs.AQSResult:
-    """AQS from the start packing (record ``ch4_aqs`` of ``store``, default
-    :class:`~thesis_repro.store.records.Store`).
+    """AQS from the start packing (record ``ch4_aqs`` of ``store``).
+
+    Parameters
+    ----------
+    kind : str
+        Kind of run (:func:`model_for`).
+    n : int
+        Number of grains.
+    seed : int
+        Seed of the start packing.
+    gamma_max : float
+        Final strain [dimensionless].
+    dgamma_th : float
+        Refinement threshold Delta gamma_Th [dimensionless].
+    dgamma_in : float
+        Initial strain step Delta gamma_in [dimensionless].
+    eig : bool
+        Also record the eigen-expansion of g.
+    criterion : str
+        The plastic criterion (:func:`run_params`).
+    store : Store, optional
+        The result store (default :class:`~thesis_repro.store.records.Store`).
+
+    Returns
+    -------
+    AQSResult
+        The stored run.
 
     Raises
     ------
@@ -232,19 +414,50 @@ def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1
                 dgamma_in: float = 1e-4, eig: bool = False, *, criterion: str = "thesis",
                 store: Store | None = None, workers: int | None = None,
                 scheduler: str | None = None, progress: bool = False) -> dict:
-    """:func:`coarse_run` for every sample of ``seeds``: ``{seed: AQSResult}``.
+    """:func:`coarse_run` for every sample of ``seeds``.
 
     Stored samples are loaded; the missing ones are computed by
-    :func:`thesis_repro.store.sweep.run_sweep` (one sample per unit): serially in this process, or on
-    a local process pool / Dask cluster when ``workers`` > 1 or ``scheduler`` is given, or the
-    settings ask for one (:func:`thesis_repro.store.sweep.executor_args`).  Their start packings are
-    records too, computed first (in parallel over the samples).  The calling process writes
+    :func:`thesis_repro.store.sweep.run_sweep` (one sample per unit): serially in this process, or
+    on a local process pool / Dask cluster when ``workers`` > 1 or ``scheduler`` is given, or the
+    settings ask for one (:func:`thesis_repro.store.sweep.executor_args`).  Their start packings
+    are records too, computed first (in parallel over the samples).  The calling process writes
     every record as each sample finishes, so an interrupted sweep keeps every finished sample;
     on a local pool each run also checkpoints to the store folder and resumes from it.  The
     arithmetic is the serial one in another process: the records are bit for bit those of the
-    serial run (tests/test_ch4_parallel.py).  ``criterion`` selects the plastic criterion
-    (default the thesis's; "rearrangement" is the opt-in one of :mod:`thesis_repro.protocols.aqs`, a
-    separate record).
+    serial run (tests/test_ch4_parallel.py).
+
+    Parameters
+    ----------
+    kind : str
+        Kind of run (:func:`model_for`).
+    n : int
+        Number of grains.
+    seeds : iterable of int
+        Seeds of the samples.
+    gamma_max : float
+        Final strain [dimensionless].
+    dgamma_th : float
+        Refinement threshold Delta gamma_Th [dimensionless].
+    dgamma_in : float
+        Initial strain step Delta gamma_in [dimensionless].
+    eig : bool
+        Also record the eigen-expansion of g.
+    criterion : str
+        The plastic criterion (default the thesis's; "rearrangement" is the opt-in one of
+        :mod:`thesis_repro.protocols.aqs`, a separate record).
+    store : Store, optional
+        The result store.
+    workers : int, optional
+        Number of worker processes.
+    scheduler : str, optional
+        Dask scheduler address.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        ``{seed: AQSResult}``.
 
     Raises
     ------
@@ -294,13 +507,41 @@ def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1
 def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
                coarse: aqs.AQSResult, dgamma_in: float = 1e-4, eig: bool = False,
                criterion: str = "thesis", *, store: Store | None = None):
-    """Run with a finer Delta gamma_Th started at the coarse run's first gamma_c- state
-    (record ``ch4_branch`` of ``store``, default :class:`~thesis_repro.store.records.Store`).
+    """Run with a finer Delta gamma_Th started at the coarse run's first gamma_c- state.
+
+    One record ``ch4_branch`` of ``store`` (default :class:`~thesis_repro.store.records.Store`).
+
+    Parameters
+    ----------
+    kind : str
+        Kind of run (:func:`model_for`).
+    n : int
+        Number of grains.
+    seed : int
+        Seed of the start packing.
+    gamma_max : float
+        Final strain [dimensionless].
+    dgamma_th : float
+        Refinement threshold Delta gamma_Th of the branch [dimensionless].
+    coarse : AQSResult
+        The coarse run branched from.
+    dgamma_in : float
+        Initial strain step Delta gamma_in [dimensionless].
+    eig : bool
+        Also record the eigen-expansion of g.
+    criterion : str
+        The plastic criterion (:func:`run_params`).
+    store : Store, optional
+        The result store.
 
     Returns
     -------
-    (records, events, result): records concatenated with the coarse prefix (identical by
-    construction), the branch's events and its :class:`~thesis_repro.protocols.aqs.AQSResult`.
+    records : dict
+        Records concatenated with the coarse prefix (identical by construction).
+    events : list of dict
+        The branch's events.
+    result : AQSResult
+        The branch's run.
 
     Raises
     ------
@@ -328,11 +569,24 @@ def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
 # The chapter's figures as study calls (chapters/ch4_harmonic_aqs.py).
 
 def chapter_runs(scale: str = "quick"):
-    """The AQS runs of Chapter 4 at ``scale``: ``(spec, coarse, fine, fine_events)``.
+    """The AQS runs of Chapter 4 at ``scale``.
 
-    ``coarse`` the run with Delta gamma_Th = Delta gamma_in = 1e-4 (Sec. 4.2), ``fine`` the
-    records and ``fine_events`` the events of its branch refined to Delta gamma_Th = 1e-8
-    (:func:`branch_run`); all are records of the store."""
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+
+    Returns
+    -------
+    spec : QuickSpec
+        :func:`quick_spec` of the scale.
+    coarse : AQSResult
+        The run with Delta gamma_Th = Delta gamma_in = 1e-4 (Sec. 4.2).
+    fine : dict
+        The records of its branch refined to Delta gamma_Th = 1e-8 (:func:`branch_run`).
+    fine_events : list of dict
+        The events of that branch.
+    """
     spec = quick_spec(scale)
     coarse = coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
     fine, fine_events, _ = branch_run("harmonic", spec.n, spec.seed, spec.gamma_max, 1e-8,
@@ -341,16 +595,40 @@ def chapter_runs(scale: str = "quick"):
 
 
 def smooth_steps(R: dict) -> np.ndarray:
-    """Mask of the accepted steps without an event and without any contact created or broken
-    (also none broken by the affine step): where sigma_th (Eq. 4.51) and g (Eq. 4.49) are meant
-    to follow the simulation.  The start state (no previous state) is excluded."""
+    """Mask of the accepted steps without an event and without any contact created or broken.
+
+    Also none broken by the affine step: where sigma_th (Eq. 4.51) and g (Eq. 4.49) are meant to
+    follow the simulation.  The start state (no previous state) is excluded.
+
+    Parameters
+    ----------
+    R : dict
+        A run's records (``event``, ``created``, ``broken``, ``affine_broken``).
+
+    Returns
+    -------
+    ndarray of bool
+        One entry per record.
+    """
     ok = (R["event"] == 0) & (R["created"] == 0) & (R["broken"] == 0) & (R["affine_broken"] == 0)
     ok[0] = False
     return ok
 
 
 def stress_agreement(R: dict) -> dict:
-    """|sigma_th - sigma| [k_N/d] on smooth steps (max) and at events (min, max) of a run."""
+    """|sigma_th - sigma| [k_N] on smooth steps (max) and at events (min, max) of a run.
+
+    Parameters
+    ----------
+    R : dict
+        A run's records (``sigma_th``, ``sigma`` and the fields of :func:`smooth_steps`).
+
+    Returns
+    -------
+    dict
+        ``smooth`` (number of smooth steps), ``steps``, ``max_smooth``, ``min_event`` and
+        ``max_event`` [k_N] (NaN without events).
+    """
     ok = smooth_steps(R)
     err = np.abs(R["sigma_th"] - R["sigma"])
     ev = R["event"] > 0
@@ -370,14 +648,30 @@ def _without_translation(p, u):
 def first_event_fields(spec, fine_events) -> dict:
     """Modes and displacements at the first resolved event (Figs. 4.4–4.6).
 
-    Returns the states ``minus`` (gamma_c-) and ``plus`` (gamma_c+); ``lambda_minus``,
-    ``lambda_plus`` [k_N] and unit eigenvectors ``v_minus``, ``v_plus`` (3N,) of the lowest
-    Hessian mode (Eq. 4.20); the non-affine rate |dq/dgamma> at gamma_c+ of the Hessian theory
-    (``u_hessian``, Eq. 4.37), of the exact kernel Jacobian (``u_jacobian``) and of the
-    simulation (``u_sim``: [q(gamma_c+ + 1e-8) - q(gamma_c+)] / 1e-8 minus the affine rate
-    (y, 0, 0)) [d]; and ``dq`` the non-affine displacement across the event [d].  Every field
-    is taken modulo the rigid translation.  The relaxed strained state is one record of the
-    store (unit ``ch4_fig45_strained``).
+    Every field is taken modulo the rigid translation.  The relaxed strained state is one record
+    of the store (unit ``ch4_fig45_strained``).
+
+    Parameters
+    ----------
+    spec : QuickSpec
+        The study's sizes (part of the record key).
+    fine_events : list of dict
+        The events of the refined branch (:func:`chapter_runs`).
+
+    Returns
+    -------
+    dict
+        The states ``minus`` (gamma_c-) and ``plus`` (gamma_c+); ``lambda_minus``,
+        ``lambda_plus`` [k_N] and unit eigenvectors ``v_minus``, ``v_plus`` (3N,) of the lowest
+        Hessian mode (Eq. 4.20); the non-affine rate |dq/dgamma> at gamma_c+ of the Hessian theory
+        (``u_hessian``, Eq. 4.37), of the exact kernel Jacobian (``u_jacobian``) and of the
+        simulation (``u_sim``: [q(gamma_c+ + 1e-8) - q(gamma_c+)] / 1e-8 minus the affine rate
+        (y, 0, 0)) [d]; and ``dq`` the non-affine displacement across the event [d].
+
+    Raises
+    ------
+    RuntimeError
+        If the relaxation after the 1e-8 strain step does not reach F_Th.
     """
     from thesis_repro.store.cached import cached
     from thesis_repro.analysis.rigidity import lambda_min, rigidity
@@ -415,7 +709,25 @@ def first_event_fields(spec, fine_events) -> dict:
 
 
 def event_window(R: dict, coarse, before: float = 2e-3, after: float = 1.5e-3) -> np.ndarray:
-    """Mask of the strain window [first gamma_c+ - before, last gamma_c+ + after] around the
-    events of a run (Figs. 4.7–4.8)."""
+    """Mask of the strain window around the events of a run (Figs. 4.7–4.8).
+
+    The window is [first gamma_c+ - before, last gamma_c+ + after].
+
+    Parameters
+    ----------
+    R : dict
+        A run's records (``gamma``).
+    coarse : AQSResult
+        The run whose events bound the window.
+    before : float
+        Strain before the first event [dimensionless].
+    after : float
+        Strain after the last event [dimensionless].
+
+    Returns
+    -------
+    ndarray of bool
+        One entry per record.
+    """
     gev = [aqs.Event.of(e).gamma_plus for e in coarse.events]
     return (R["gamma"] >= min(gev) - before) & (R["gamma"] <= max(gev) + after)

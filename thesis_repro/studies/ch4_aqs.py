@@ -351,7 +351,7 @@ def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
     dgamma_in : float
         Initial strain step Delta gamma_in [dimensionless].
     eig : bool
-        Also record the eigen-expansion of g.
+        Also evaluate g by the eigen-expansion (dense, small N).
     criterion : str
         :attr:`~thesis_repro.protocols.aqs.AQSConfig.plastic_criterion`; the default "thesis"
         keeps the store keys of runs made before the option existed.
@@ -389,7 +389,7 @@ def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
     dgamma_in : float
         Initial strain step Delta gamma_in [dimensionless].
     eig : bool
-        Also record the eigen-expansion of g.
+        Also evaluate g by the eigen-expansion (dense, small N).
     criterion : str
         The plastic criterion (:func:`run_params`).
     store : Store, optional
@@ -441,7 +441,7 @@ def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1
     dgamma_in : float
         Initial strain step Delta gamma_in [dimensionless].
     eig : bool
-        Also record the eigen-expansion of g.
+        Also evaluate g by the eigen-expansion (dense, small N).
     criterion : str
         The plastic criterion (default the thesis's; "rearrangement" is the opt-in one of
         :mod:`thesis_repro.protocols.aqs`, a separate record).
@@ -528,7 +528,7 @@ def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
     dgamma_in : float
         Initial strain step Delta gamma_in [dimensionless].
     eig : bool
-        Also record the eigen-expansion of g.
+        Also evaluate g by the eigen-expansion (dense, small N).
     criterion : str
         The plastic criterion (:func:`run_params`).
     store : Store, optional

@@ -50,20 +50,51 @@ __all__ = ["SCALES", "FIGURE_CHECK_MODES", "get", "environ", "overriding", "resu
 
 
 def get(name: str, default: str | None = None) -> str | None:
-    """Raw value of the environment variable ``name`` (``default`` when unset or empty)."""
+    """Raw value of the environment variable ``name``.
+
+    Parameters
+    ----------
+    name : str
+        The variable.
+    default : str, optional
+        Returned when the variable is unset or empty.
+
+    Returns
+    -------
+    str or None
+        The value, or ``default``.
+    """
     v = os.environ.get(name)
     return v if v else default
 
 
 def environ() -> dict:
-    """A copy of the whole environment (for starting a subprocess: a notebook kernel, pytest)."""
+    """A copy of the whole environment (for starting a subprocess: a notebook kernel, pytest).
+
+    Returns
+    -------
+    dict
+        ``{name: value}``.
+    """
     return dict(os.environ)
 
 
 @contextlib.contextmanager
 def overriding(**values):
-    """Set environment variables for the duration of a block (values ``None`` unset them);
-    the previous values are restored afterwards."""
+    """Set environment variables for the duration of a block.
+
+    The previous values are restored afterwards.
+
+    Parameters
+    ----------
+    **values
+        ``{name: value}``; a value is converted with ``str``, ``None`` unsets the variable.
+
+    Yields
+    ------
+    None
+        Control to the block, with the variables set.
+    """
     old = {k: os.environ.get(k) for k in values}
     try:
         for k, v in values.items():
@@ -81,17 +112,39 @@ def overriding(**values):
 
 
 def results_root() -> Path:
-    """``THESIS_REPRO_RESULTS`` or ``./results`` (not created)."""
+    """``THESIS_REPRO_RESULTS`` or ``./results`` (not created).
+
+    Returns
+    -------
+    Path
+        The result store root.
+    """
     return Path(get("THESIS_REPRO_RESULTS", "results"))
 
 
 def figures_dir() -> Path:
-    """``THESIS_REPRO_FIGURES`` or ``./figures`` (not created)."""
+    """``THESIS_REPRO_FIGURES`` or ``./figures`` (not created).
+
+    Returns
+    -------
+    Path
+        The figure / notebook folder.
+    """
     return Path(get("THESIS_REPRO_FIGURES", "figures"))
 
 
 def scale(default: str = "quick") -> str:
-    """``THESIS_REPRO_SCALE``: 'quick' or 'paper' (``default`` when unset).
+    """``THESIS_REPRO_SCALE``: 'quick' or 'paper'.
+
+    Parameters
+    ----------
+    default : str
+        The scale when the variable is unset.
+
+    Returns
+    -------
+    str
+        ``"quick"`` or ``"paper"``.
 
     Raises
     ------
@@ -105,8 +158,15 @@ def scale(default: str = "quick") -> str:
 
 
 def compute_enabled() -> bool:
-    """False when ``THESIS_REPRO_NO_COMPUTE`` is 1, yes or true (any case); True when unset,
+    """Whether the store may compute missing records.
+
+    False when ``THESIS_REPRO_NO_COMPUTE`` is 1, yes or true (any case); True when unset,
     empty, 0, no or false.
+
+    Returns
+    -------
+    bool
+        True if records may be computed.
 
     Raises
     ------
@@ -123,6 +183,11 @@ def compute_enabled() -> bool:
 
 def workers() -> int | None:
     """``THESIS_REPRO_WORKERS`` as an integer >= 1, or None when unset.
+
+    Returns
+    -------
+    int or None
+        The number of worker processes of a sweep.
 
     Raises
     ------
@@ -142,14 +207,24 @@ def workers() -> int | None:
 
 
 def scheduler() -> str | None:
-    """``THESIS_REPRO_SCHEDULER`` (a Dask scheduler address, scheduler file or 'local'), or
-    None when unset."""
+    """``THESIS_REPRO_SCHEDULER``, or None when unset.
+
+    Returns
+    -------
+    str or None
+        A Dask scheduler address, scheduler file or 'local'.
+    """
     s = get("THESIS_REPRO_SCHEDULER")
     return s.strip() if s and s.strip() else None
 
 
 def figure_check() -> str:
     """``THESIS_REPRO_FIGURE_CHECK``: 'warn' (default), 'error' or 'off'.
+
+    Returns
+    -------
+    str
+        The mode.
 
     Raises
     ------
@@ -164,37 +239,84 @@ def figure_check() -> str:
 
 
 def progress_file() -> str | None:
-    """``THESIS_REPRO_PROGRESS``: the runner's progress file inside a chapter kernel, or None."""
+    """``THESIS_REPRO_PROGRESS``: the runner's progress file inside a chapter kernel, or None.
+
+    Returns
+    -------
+    str or None
+        The path.
+    """
     return get("THESIS_REPRO_PROGRESS")
 
 
 def claims_file() -> str | None:
-    """``THESIS_REPRO_CLAIMS``: where the validation run appends its claim records, or None."""
+    """``THESIS_REPRO_CLAIMS``: where the validation run appends its claim records, or None.
+
+    Returns
+    -------
+    str or None
+        The path.
+    """
     return get("THESIS_REPRO_CLAIMS")
 
 
 def outcomes_file() -> str | None:
-    """``THESIS_REPRO_OUTCOMES``: where the validation run writes its test outcomes, or None."""
+    """``THESIS_REPRO_OUTCOMES``: where the validation run writes its test outcomes, or None.
+
+    Returns
+    -------
+    str or None
+        The path.
+    """
     return get("THESIS_REPRO_OUTCOMES")
 
 
 def only_claims() -> list[str]:
-    """``THESIS_REPRO_ONLY_CLAIMS`` split at commas (empty list when unset)."""
+    """``THESIS_REPRO_ONLY_CLAIMS`` split at commas (empty list when unset).
+
+    Returns
+    -------
+    list of str
+        The claim names, stripped.
+    """
     return [c.strip() for c in (get("THESIS_REPRO_ONLY_CLAIMS", "") or "").split(",")
             if c.strip()]
 
 
 def folder(kind: str) -> Path | None:
-    """``THESIS_REPRO_<KIND>`` (``/`` read as ``_``; e.g. ``THESIS_REPRO_CHAPTERS``), or None."""
+    """``THESIS_REPRO_<KIND>`` (``/`` read as ``_``; e.g. ``THESIS_REPRO_CHAPTERS``), or None.
+
+    Parameters
+    ----------
+    kind : str
+        The folder's kind, e.g. ``"chapters"``, ``"validation"``.
+
+    Returns
+    -------
+    Path or None
+        The folder, or None when the variable is unset.
+    """
     v = get(f"THESIS_REPRO_{kind.upper().replace('/', '_')}")
     return Path(v) if v else None
 
 
 def in_ci() -> bool:
-    """True when ``CI`` is set (continuous integration: no terminal progress bars)."""
+    """True when ``CI`` is set (continuous integration: no terminal progress bars).
+
+    Returns
+    -------
+    bool
+        Whether ``CI`` is set.
+    """
     return bool(get("CI"))
 
 
 def current_test() -> str | None:
-    """The pytest node id of the running test (``PYTEST_CURRENT_TEST`` without its phase)."""
+    """The pytest node id of the running test (``PYTEST_CURRENT_TEST`` without its phase).
+
+    Returns
+    -------
+    str or None
+        The node id, or None outside a test.
+    """
     return (get("PYTEST_CURRENT_TEST", "") or "").rsplit(" (", 1)[0] or None

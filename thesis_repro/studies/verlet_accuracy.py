@@ -19,7 +19,7 @@ and :func:`run_chapter2` (every system of the chapter).  The parts live in
                                        (:func:`derived_orders`) and :func:`order_tolerance`
 =====================================  ============================================================
 
-and every name of them is importable from here (``from thesis_repro.studies import verlet_accuracy as verlet_accuracy as
+and every name of them is importable from here (``from thesis_repro.studies import verlet_accuracy as
 va``; ``va.Oscillator``, ``va.fit_order``, ...).
 """
 from __future__ import annotations
@@ -239,8 +239,20 @@ def run_chapter2(scale: str = "quick") -> dict:
 # Chapter 2 as study calls (chapters/ch2_verlet_accuracy.py)
 
 def chapter2_results(scale: str = "quick") -> dict:
-    """:func:`run_chapter2` at ``scale`` as one record of the store (unit ``ch2_verlet``, keyed by
-    the scale and its grids): ``{system name: measurement}``."""
+    """:func:`run_chapter2` at ``scale`` as one record of the store.
+
+    Unit ``ch2_verlet``, keyed by the scale and its grids.
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Grid sizes (:func:`scale_grids`).
+
+    Returns
+    -------
+    dict
+        ``{system name: Measurement}``.
+    """
     from thesis_repro.store.cached import cached
     grids = scale_grids(scale)
     grid_params = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in grids.items()}
@@ -248,9 +260,24 @@ def chapter2_results(scale: str = "quick") -> dict:
 
 
 def central_impact_control(scale: str = "quick"):
-    """The history-update control of Chapter 2: local errors of a central impact with spins
-    only (dn/dt(0) = 0, :func:`central_impact_system` with the Hertz model and k_T = k_N), one
-    record of the store (unit ``ch2_central_impact``); returns ``(errors, fit of xi_T)``."""
+    """The history-update control of Chapter 2.
+
+    Local errors of a central impact with spins only (dn/dt(0) = 0,
+    :func:`central_impact_system` with the Hertz model and k_T = k_N), one record of the store
+    (unit ``ch2_central_impact``).
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Grid sizes (:func:`scale_grids`: its local dt grid).
+
+    Returns
+    -------
+    errors : ErrorCurve
+        The local errors versus dt [t0].
+    fit : OrderFit
+        The fitted order of the local error of xi_T (asymptotic range, above the fit floor).
+    """
     from thesis_repro.store.cached import cached
     from thesis_repro.kernel.model import ContactModel
     grids = scale_grids(scale)
@@ -261,8 +288,19 @@ def central_impact_control(scale: str = "quick"):
 
 
 def figure_columns(results: dict) -> dict:
-    """CSV columns of Fig. 2.1: every local curve (both first-step conventions) and every global
-    curve, dt and the errors of q, q-dot and xi_T per system."""
+    """CSV columns of Fig. 2.1.
+
+    Parameters
+    ----------
+    results : dict
+        ``{system name: Measurement}`` (:func:`chapter2_results`).
+
+    Returns
+    -------
+    dict
+        Every local curve (both first-step conventions) and every global curve: dt [t0] and the
+        errors of q, q-dot and xi_T per system, ``{column name: array}``.
+    """
     columns = {}
     for name, m in results.items():
         for conv, curve in m.local.items():
@@ -276,13 +314,35 @@ def figure_columns(results: dict) -> dict:
 
 
 def fitted_orders(results: dict) -> dict:
-    """``{kind_var_conv_system: [slope, stderr]}`` rounded to 4 digits (Fig. 2.1 metadata)."""
+    """The fitted orders rounded to 4 digits (Fig. 2.1 metadata).
+
+    Parameters
+    ----------
+    results : dict
+        ``{system name: Measurement}``.
+
+    Returns
+    -------
+    dict
+        ``{kind_var_conv_system: [slope, stderr]}``.
+    """
     return {f"{kind}_{var}_{conv}_{name}": [round(f.slope, 4), round(f.stderr, 4)]
             for name, m in results.items() for (kind, var, conv), f in m.fits.items()}
 
 
 def order_disagreements(results: dict) -> list[str]:
-    """Every fitted order outside its derived value +- :func:`order_tolerance`, as text."""
+    """Every fitted order outside its derived value +- :func:`order_tolerance`, as text.
+
+    Parameters
+    ----------
+    results : dict
+        ``{system name: Measurement}``.
+
+    Returns
+    -------
+    list of str
+        One line per disagreement (empty when all agree).
+    """
     bad = []
     for name, m in results.items():
         for (kind, var, conv), f in m.fits.items():
@@ -295,8 +355,19 @@ def order_disagreements(results: dict) -> list[str]:
 
 
 def order_groups(results: dict) -> dict:
-    """The systems grouped as Chapter 2 discusses them: ``velocity`` (velocity-dependent
-    forces), ``conservative`` (no history) and ``history`` (elastic tangential spring)."""
+    """The systems grouped as Chapter 2 discusses them.
+
+    Parameters
+    ----------
+    results : dict
+        ``{system name: Measurement}``.
+
+    Returns
+    -------
+    dict
+        ``velocity`` (velocity-dependent forces), ``conservative`` (no history) and ``history``
+        (elastic tangential spring): lists of Measurement.
+    """
     return {"velocity": [m for m in results.values() if m.velocity_dependent],
             "conservative": [m for m in results.values()
                              if not m.velocity_dependent and not m.has_history],
@@ -305,13 +376,43 @@ def order_groups(results: dict) -> dict:
 
 
 def order_span(ms, kind: str, var: str) -> str:
-    """'min…max' of the fitted orders of (kind, var) over systems ``ms`` ('—' if none)."""
+    """'min…max' of the fitted orders of (kind, var) over systems ``ms``.
+
+    Parameters
+    ----------
+    ms : list of Measurement
+        The systems.
+    kind : str
+        ``"local"`` or ``"global"``.
+    var : str
+        ``"q"``, ``"qdot"`` or ``"xi"``.
+
+    Returns
+    -------
+    str
+        The span of the fresh-convention slopes ('—' if none).
+    """
     s = [m.fits[(kind, var, "fresh")].slope for m in ms if (kind, var, "fresh") in m.fits]
     return f"{min(s):.3f}…{max(s):.3f}" if s else "—"
 
 
 def orders_agree(ms, kind: str, var: str) -> bool:
-    """All fits of (kind, var) of these systems agree with their derived order."""
+    """Whether all fits of (kind, var) of these systems agree with their derived order.
+
+    Parameters
+    ----------
+    ms : list of Measurement
+        The systems.
+    kind : str
+        ``"local"`` or ``"global"``.
+    var : str
+        ``"q"``, ``"qdot"`` or ``"xi"``.
+
+    Returns
+    -------
+    bool
+        True if every fit (both first-step conventions) is within :func:`order_tolerance`.
+    """
     return all(abs(m.fits[(kind, var, c)].slope - m.expected[f"{kind}_{var}"])
                <= order_tolerance(m.fits[(kind, var, c)])
                for m in ms for c in ("fresh", "scheme") if (kind, var, c) in m.fits)

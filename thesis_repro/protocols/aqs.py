@@ -385,7 +385,22 @@ class DriverState:
 
     @classmethod
     def start(cls, packing: Packing, model: ContactModel, config: AQSConfig) -> "DriverState":
-        """State at the start packing: its observables are the first record."""
+        """State at the start packing: its observables are the first record.
+
+        Parameters
+        ----------
+        packing : Packing
+            The start packing (copied).
+        model : ContactModel
+            The contact model of the run.
+        config : AQSConfig
+            The run's configuration.
+
+        Returns
+        -------
+        DriverState
+            The state before the first trial step.
+        """
         p = packing.copy()
         ob = analyze_state(p, model, config)
         row = dict(ob, gamma=p.gamma, dgamma=np.nan, g_sim=np.nan, sigma_th=np.nan,
@@ -396,9 +411,14 @@ class DriverState:
                    config)
 
     def to_arrays(self) -> dict:
-        """The checkpoint's arrays (keys ``cur_*`` packing, ``prev_obs``, ``levels``,
-        ``counters``, ``prev_keys``, ``rec_<field>``, ``n_events``, ``ev<e>_<key>``,
-        ``config``)."""
+        """The checkpoint's arrays.
+
+        Returns
+        -------
+        dict
+            Keys ``cur_*`` packing, ``prev_obs``, ``levels``, ``counters``, ``prev_keys``,
+            ``rec_<field>``, ``n_events``, ``ev<e>_<key>``, ``config``.
+        """
         arrays = dict(packing_arrays(self.packing, "cur_"))
         arrays["prev_obs"] = np.array(json.dumps(self.prev))
         arrays["levels"] = np.array(self.levels, float).reshape(-1, 2)
@@ -415,7 +435,18 @@ class DriverState:
 
     @classmethod
     def from_arrays(cls, d: dict) -> "DriverState":
-        """Inverse of :meth:`to_arrays`."""
+        """Inverse of :meth:`to_arrays`.
+
+        Parameters
+        ----------
+        d : dict
+            The arrays of :meth:`to_arrays` (or of a checkpoint file).
+
+        Returns
+        -------
+        DriverState
+            The state.
+        """
         events = []
         for e in range(int(d["n_events"])):
             pre = f"ev{e}_"
@@ -427,19 +458,53 @@ class DriverState:
                    config=AQSConfig(**json.loads(str(d["config"]))))
 
     def save(self, path) -> None:
-        """Write the checkpoint ``path`` atomically (:func:`thesis_repro.kernel.atomic.save_arrays`)."""
+        """Write the checkpoint ``path`` atomically (:func:`thesis_repro.kernel.atomic.save_arrays`).
+
+        Parameters
+        ----------
+        path : str or Path
+            The checkpoint file.
+        """
         save_arrays(path, self.to_arrays())
 
     @classmethod
     def load(cls, path) -> "DriverState":
-        """Read a checkpoint written by :meth:`save`."""
+        """Read a checkpoint written by :meth:`save`.
+
+        Parameters
+        ----------
+        path : str or Path
+            The checkpoint file.
+
+        Returns
+        -------
+        DriverState
+            The state.
+        """
         return cls.from_arrays(load_arrays(path))
 
     def step(self, model: ContactModel) -> float | None:
-        """One trial step of the current level; the accepted Delta gamma, or None when the
-        step was plastic above Delta gamma_Th and a finer level was pushed instead (Sec. 4.2,
-        App. G: the strain then advances with the smaller step until the event is found
-        again, or the end of the coarse step is reached)."""
+        """One trial step of the current level.
+
+        If the step was plastic above Delta gamma_Th a finer level is pushed instead (Sec. 4.2,
+        App. G: the strain then advances with the smaller step until the event is found again, or
+        the end of the coarse step is reached).
+
+        Parameters
+        ----------
+        model : ContactModel
+            The contact model of the run.
+
+        Returns
+        -------
+        float or None
+            The accepted Delta gamma [dimensionless], or None when a finer level was pushed.
+
+        Raises
+        ------
+        RuntimeError
+            If the relaxation after the strain step does not reach the force tolerance.
+        """
         config, p, levels = self.config, self.packing, self.levels
         step, _ = levels[-1]
         trial = p.copy()
@@ -497,10 +562,19 @@ EVENT_SCALARS = ("gamma_minus", "gamma_plus", "sigma_minus", "sigma_plus", "g_mi
 class Event(NamedTuple):
     """Named view of the ``scalars`` of a stored event (the order of :data:`EVENT_SCALARS`).
 
-    gamma_c- (the last state before the drop, ``*_minus``) and gamma_c+ (the first after it,
-    ``*_plus``): strain gamma [-], shear stress sigma [k_N/d] (Eq. 4.51 convention of the run),
-    the theoretical rigidity g_th [k_N] (Eq. 4.49) and the lowest non-zero eigenvalue lambda_min
-    [k_N] of the Hessian (Eq. 4.20).  ``Event.of(ev)`` reads an event dict as the run stores it.
+    gamma_c- is the last state before the drop (``*_minus``), gamma_c+ the first after it
+    (``*_plus``).  ``Event.of(ev)`` reads an event dict as the run stores it.
+
+    Attributes
+    ----------
+    gamma_minus, gamma_plus : float
+        Strain gamma at gamma_c- and gamma_c+ [dimensionless].
+    sigma_minus, sigma_plus : float
+        Shear stress sigma [k_N] (Eq. 4.51 convention of the run).
+    g_minus, g_plus : float
+        The theoretical rigidity g_th [k_N] (Eq. 4.49).
+    lambda_minus, lambda_plus : float
+        The lowest non-zero eigenvalue lambda_min [k_N] of the Hessian (Eq. 4.20).
     """
 
     gamma_minus: float
@@ -514,7 +588,23 @@ class Event(NamedTuple):
 
     @classmethod
     def of(cls, ev) -> "Event":
-        """The named scalars of one event dict (``ev["scalars"]``, 8 values)."""
+        """The named scalars of one event dict.
+
+        Parameters
+        ----------
+        ev : dict
+            An event as the run stores it (``ev["scalars"]``, 8 values).
+
+        Returns
+        -------
+        Event
+            The named scalars.
+
+        Raises
+        ------
+        ValueError
+            If ``ev["scalars"]`` does not hold 8 values.
+        """
         sc = np.asarray(ev["scalars"], float)
         if sc.shape != (len(EVENT_SCALARS),):
             raise ValueError(f"ev['scalars'] must hold {len(EVENT_SCALARS)} values "
@@ -523,12 +613,12 @@ class Event(NamedTuple):
 
     @property
     def drop(self) -> float:
-        """Stress drop sigma(gamma_c-) - sigma(gamma_c+) [k_N/d] (positive for a drop)."""
+        """Stress drop sigma(gamma_c-) - sigma(gamma_c+) [k_N] (positive for a drop)."""
         return self.sigma_minus - self.sigma_plus
 
     @property
     def width(self) -> float:
-        """Strain bracket gamma_c+ - gamma_c- of the event [-]."""
+        """Strain bracket gamma_c+ - gamma_c- of the event [dimensionless]."""
         return self.gamma_plus - self.gamma_minus
 
 

@@ -51,15 +51,35 @@ STYLE = {
 
 
 def scale_from_env(default: str = "quick") -> str:
-    """Scale of a chapter run, 'quick' or 'paper': :func:`thesis_repro.store.settings.scale`
-    (``THESIS_REPRO_SCALE``, set by ``thesis-repro --scale``)."""
+    """Scale of a chapter run, 'quick' or 'paper'.
+
+    :func:`thesis_repro.store.settings.scale` (``THESIS_REPRO_SCALE``, set by
+    ``thesis-repro --scale``).
+
+    Parameters
+    ----------
+    default : str
+        The scale when the variable is unset.
+
+    Returns
+    -------
+    str
+        ``"quick"`` or ``"paper"``.
+    """
     return settings.scale(default)
 
 
 def figure_dir() -> Path:
-    """Output folder for figures when ``save_figure`` is given none:
-    :func:`thesis_repro.store.settings.figures_dir` (``THESIS_REPRO_FIGURES``, default ./figures),
-    created."""
+    """Output folder for figures when ``save_figure`` is given none, created.
+
+    :func:`thesis_repro.store.settings.figures_dir` (``THESIS_REPRO_FIGURES``, default
+    ./figures).
+
+    Returns
+    -------
+    Path
+        The folder (it exists on return).
+    """
     d = settings.figures_dir()
     d.mkdir(parents=True, exist_ok=True)
     return d
@@ -505,7 +525,21 @@ def fold_lees_edwards(q, L: float, gamma: float = 0.0):
     """Positions folded into the primary box of the Lees–Edwards frame [d].
 
     ``x - gamma y (mod L)`` and ``y (mod L)`` (SPEC §3: the image of a grain crossing the top
-    boundary is shifted by gamma L in x).  ``q`` is ``(N, >=2)``; returns ``(x, y)``.
+    boundary is shifted by gamma L in x).
+
+    Parameters
+    ----------
+    q : array_like, shape (N, >=2)
+        Positions [d] (further columns ignored).
+    L : float
+        Box side [d].
+    gamma : float
+        Shear strain of the frame [dimensionless].
+
+    Returns
+    -------
+    x, y : ndarray
+        The folded coordinates [d].
     """
     q = np.asarray(q, float)
     return np.mod(q[:, 0] - q[:, 1] * gamma, L), np.mod(q[:, 1], L)
@@ -513,11 +547,35 @@ def fold_lees_edwards(q, L: float, gamma: float = 0.0):
 
 def quiver_field(ax, x, y, vec, *, title=None, vlim=None, scale=None, size=8, width=None,
                  xlabel="x - gamma y (mod L) [d]"):
-    """A field of per-grain vectors ``vec`` ``(N, 3)``: arrows (x, y), colour the rotational
-    component l (one symmetric colour scale ``+-vlim``; without ``vlim`` arrows only).
+    """A field of per-grain vectors: arrows (x, y), colour the rotational component l.
 
-    ``scale`` is the arrow length per unit of ``vec`` [d] (None: matplotlib's autoscale).
-    Returns the scatter of the colours (for a colour bar) or None.
+    One symmetric colour scale ``+-vlim``; without ``vlim`` arrows only.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The panel.
+    x, y : array_like
+        Grain positions [d] (e.g. :func:`fold_lees_edwards`).
+    vec : array_like, shape (N, 3)
+        The per-grain vectors (x, y, l components).
+    title : str, optional
+        Panel title.
+    vlim : float, optional
+        Colour limit of l (:func:`rotation_vlim`); None: no colours.
+    scale : float, optional
+        Arrow length per unit of ``vec`` [d] (None: matplotlib's autoscale).
+    size : int
+        Marker size of the coloured points [pt^2].
+    width : float, optional
+        Arrow shaft width (fraction of the plot width, matplotlib's ``quiver``).
+    xlabel : str
+        Label of the x axis.
+
+    Returns
+    -------
+    matplotlib.collections.PathCollection or None
+        The scatter of the colours (for a colour bar), or None without ``vlim``.
     """
     v = np.asarray(vec, float).reshape(len(x), 3)
     sc = None
@@ -538,14 +596,39 @@ def quiver_field(ax, x, y, vec, *, title=None, vlim=None, scale=None, size=8, wi
 
 
 def rotation_vlim(*vecs) -> float:
-    """Common colour limit of the rotational components of ``(N, 3)`` fields (> 0)."""
+    """Common colour limit of the rotational components of ``(N, 3)`` fields (> 0).
+
+    Parameters
+    ----------
+    *vecs : array_like
+        The fields, each reshaped to ``(N, 3)``.
+
+    Returns
+    -------
+    float
+        max |l| over all fields (at least 1e-300).
+    """
     return max(max(float(np.abs(np.asarray(v).reshape(-1, 3)[:, 2]).max()) for v in vecs),
                1e-300)
 
 
 def dos_panel(ax, omega, curves, *, title=None, ylabel="D(omega) [t0]"):
-    """Log–log density of states: ``curves`` is ``[(D, fmt, kwargs)]`` on the bin centres
-    ``omega`` [1/t0]; empty bins (D = 0) are not drawn (log axis)."""
+    """Log–log density of states; empty bins (D = 0) are not drawn (log axis).
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The panel.
+    omega : array_like
+        Bin centres [1/t0].
+    curves : list of (array_like, str, dict)
+        ``[(D, fmt, kwargs)]``: the density of states on the bin centres [t0], its format string
+        and keywords of ``Axes.loglog``.
+    title : str, optional
+        Panel title.
+    ylabel : str
+        Label of the y axis.
+    """
     omega = np.asarray(omega, float)
     for D, fmt, kw in curves:
         D = np.asarray(D, float)
@@ -557,7 +640,19 @@ def dos_panel(ax, omega, curves, *, title=None, ylabel="D(omega) [t0]"):
 
 
 def mark_settings(ax, thesis: float, quick: float, axis: str = "x"):
-    """Mark a knob's thesis setting (red dashed) and quick-scale setting (green dotted)."""
+    """Mark a knob's thesis setting (red dashed) and quick-scale setting (green dotted).
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The panel.
+    thesis : float
+        The thesis's value of the knob (in the units of the axis).
+    quick : float
+        The quick scale's value of the knob (in the units of the axis).
+    axis : str
+        ``"x"``: vertical lines at x; otherwise horizontal lines at y.
+    """
     f = ax.axvline if axis == "x" else ax.axhline
     f(thesis, color="C3", ls="--", lw=1, label="thesis")
     f(quick, color="C2", ls=":", lw=1.5, label="quick scale")

@@ -67,7 +67,22 @@ def replacing(path, *, fsync: bool = True):
 
 
 def write_bytes(path, data: bytes, *, fsync: bool = True) -> Path:
-    """Write ``data`` to ``path`` atomically (module docstring); returns the path."""
+    """Write ``data`` to ``path`` atomically (module docstring).
+
+    Parameters
+    ----------
+    path : path-like
+        Destination; its folder is created if missing.
+    data : bytes
+        The content.
+    fsync : bool
+        Flush the file to disk before the move.
+
+    Returns
+    -------
+    pathlib.Path
+        The destination.
+    """
     path = Path(path)
     with replacing(path, fsync=False) as tmp:
         with open(tmp, "wb") as fh:
@@ -79,25 +94,77 @@ def write_bytes(path, data: bytes, *, fsync: bool = True) -> Path:
 
 
 def write_text(path, text: str, *, fsync: bool = True) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically; returns the path."""
+    """Write ``text`` (UTF-8) to ``path`` atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        Destination; its folder is created if missing.
+    text : str
+        The content.
+    fsync : bool
+        Flush the file to disk before the move.
+
+    Returns
+    -------
+    pathlib.Path
+        The destination.
+    """
     return write_bytes(path, text.encode("utf-8"), fsync=fsync)
 
 
 def save_arrays(path, arrays: dict) -> Path:
-    """Write a dict of arrays as one ``.npz`` file atomically (numpy ``savez``, no pickles)."""
+    """Write a dict of arrays as one ``.npz`` file atomically (numpy ``savez``, no pickles).
+
+    Parameters
+    ----------
+    path : path-like
+        Destination.
+    arrays : dict
+        ``{name: array}``; object arrays are not allowed (they would need pickles to read).
+
+    Returns
+    -------
+    pathlib.Path
+        The destination.
+    """
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     return write_bytes(path, buf.getvalue())
 
 
 def load_arrays(path) -> dict:
-    """Arrays of an ``.npz`` file written by :func:`save_arrays` (``allow_pickle=False``)."""
+    """Arrays of an ``.npz`` file written by :func:`save_arrays` (``allow_pickle=False``).
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+
+    Returns
+    -------
+    dict
+        ``{name: ndarray}``, read into memory.
+    """
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
 
 
 def move(src, dst) -> Path:
-    """Move the finished file ``src`` to ``dst`` (``os.replace``: atomic on one filesystem)."""
+    """Move the finished file ``src`` to ``dst`` (``os.replace``: atomic on one filesystem).
+
+    Parameters
+    ----------
+    src : path-like
+        The finished file.
+    dst : path-like
+        Destination; its folder is created if missing.
+
+    Returns
+    -------
+    pathlib.Path
+        The destination.
+    """
     dst = Path(dst)
     dst.parent.mkdir(parents=True, exist_ok=True)
     os.replace(src, dst)

@@ -375,14 +375,29 @@ def meta_digest(meta: dict) -> str:
 
 
 def default_root() -> Path:
-    """The store root when none is given: ``THESIS_REPRO_RESULTS`` or ``./results``
-    (:func:`thesis_repro.store.settings.results_root`)."""
+    """The store root when none is given: ``THESIS_REPRO_RESULTS`` or ``./results``.
+
+    Returns
+    -------
+    Path
+        :func:`thesis_repro.store.settings.results_root` (not created).
+    """
     return settings.results_root()
 
 
 def compute_enabled() -> bool:
-    """False when ``THESIS_REPRO_NO_COMPUTE`` is 1, yes or true
-    (:func:`thesis_repro.store.settings.compute_enabled`)."""
+    """False when ``THESIS_REPRO_NO_COMPUTE`` is 1, yes or true.
+
+    Returns
+    -------
+    bool
+        :func:`thesis_repro.store.settings.compute_enabled`.
+
+    Raises
+    ------
+    ValueError
+        If the variable holds any other value.
+    """
     return settings.compute_enabled()
 
 
@@ -409,14 +424,33 @@ class Store:
         return f"Store({str(self.root)!r})"
 
     def computing(self) -> bool:
-        """May a missing unit be computed?  (``compute`` if given, else :func:`compute_enabled`.)"""
+        """May a missing unit be computed?
+
+        Returns
+        -------
+        bool
+            ``compute`` if given, else :func:`compute_enabled`.
+        """
         return compute_enabled() if self.compute is None else bool(self.compute)
 
     def checkpoint_path(self, name: str, params: dict) -> Path:
-        """Where a long unit keeps its resumable checkpoint while it is computed:
-        ``<root>/_checkpoints/<name>/<key>.npz`` (written with :mod:`thesis_repro.kernel.atomic`,
-        which creates the folder).  The unit removes it once its record is written; it is not
-        a record."""
+        """Where a long unit keeps its resumable checkpoint while it is computed.
+
+        The unit removes it once its record is written; it is not a record.
+
+        Parameters
+        ----------
+        name : str
+            Unit name (folder).
+        params : dict
+            Parameters of the unit, JSON-able (:func:`canonical`).
+
+        Returns
+        -------
+        Path
+            ``<root>/_checkpoints/<name>/<key>.npz`` (written with
+            :mod:`thesis_repro.kernel.atomic`, which creates the folder).
+        """
         return self.root / "_checkpoints" / check_name(name) / f"{unit_key(name, params)}.npz"
 
     # paths ----------------------------------------------------------------------------------
@@ -644,10 +678,15 @@ class Store:
             The unit computation, called as ``fn(params, *args, **kwargs)``.
         *args, **kwargs
             Passed to ``fn`` (not part of the key: they must not change the result).
+        label : str, optional
+            Names the unit in the error message (default: name and parameters).
+        recompute : bool
+            Compute and overwrite the record even when a valid one exists.
 
         Returns
         -------
         Record
+            The loaded or newly written record.
 
         Raises
         ------

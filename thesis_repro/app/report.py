@@ -251,6 +251,21 @@ def _item_claims(item) -> list[str]:
 
 
 def pytest_collection_modifyitems(session, config, items):
+    """pytest hook of the validation run: keep the claims asked for and note each test's claims.
+
+    With ``THESIS_REPRO_ONLY_CLAIMS`` set (:func:`thesis_repro.store.settings.only_claims`) the
+    tests of no listed claim are deselected; every kept test's claims and the first line of its
+    docstring are noted for the outcomes file.
+
+    Parameters
+    ----------
+    session : pytest.Session
+        The test session.
+    config : pytest.Config
+        The pytest configuration (its hook reports the deselected tests).
+    items : list of pytest.Item
+        The collected tests, changed in place.
+    """
     only = settings.only_claims()
     keep, drop = [], []
     for item in items:
@@ -298,6 +313,19 @@ def _crash_line(report) -> str:
 
 
 def pytest_sessionfinish(session, exitstatus):
+    """pytest hook of the validation run: write the test outcomes file atomically.
+
+    Does nothing unless ``THESIS_REPRO_OUTCOMES`` names the file
+    (:func:`thesis_repro.store.settings.outcomes_file`); a test collected but never reported is
+    written as "not run".
+
+    Parameters
+    ----------
+    session : pytest.Session
+        The test session.
+    exitstatus : int
+        pytest's exit status, written into the file.
+    """
     path = settings.outcomes_file()
     if not path:
         return
@@ -481,9 +509,18 @@ def describe_claim(summary: dict | None, claim_id: str) -> str:
 
 
 def print_claims(*claim_ids: str, results_dir=None) -> None:
-    """Print the stored verdict and numbers of each claim (:func:`describe_claim`) from the last
-    full validation summary (:func:`load_summary`): a chapter's measured verdicts, never typed
-    by hand."""
+    """Print the stored verdict and numbers of each claim from the last validation summary.
+
+    Each claim as :func:`describe_claim` words it, from the last full validation summary
+    (:func:`load_summary`): a chapter's measured verdicts, never typed by hand.
+
+    Parameters
+    ----------
+    *claim_ids : str
+        The claims, e.g. ``"C14"``.
+    results_dir : path-like, optional
+        Folder of the validation summary (default: that of :func:`load_summary`).
+    """
     summary = load_summary(results_dir)
     for c in claim_ids:
         print(describe_claim(summary, c))
@@ -491,7 +528,18 @@ def print_claims(*claim_ids: str, results_dir=None) -> None:
 
 
 def verdict_counts(summary: dict | None) -> dict:
-    """``{verdict: number of claims}`` over the claims of a validation summary (empty if None)."""
+    """Number of claims per verdict over the claims of a validation summary.
+
+    Parameters
+    ----------
+    summary : dict or None
+        A validation summary (:func:`load_summary`); None counts nothing.
+
+    Returns
+    -------
+    dict
+        ``{verdict: number of claims}``, sorted by verdict (empty if None).
+    """
     counts = {}
     for e in (summary or {}).get("claims", {}).values():
         counts[e["verdict"]] = counts.get(e["verdict"], 0) + 1

@@ -97,8 +97,19 @@ def repo_root() -> Path:
 
 
 def default_dir(kind: str) -> Path:
-    """``chapters``/``validation``/``tests/benchmarks`` folder: env ``THESIS_REPRO_<KIND>``, else
-    ``./<kind>`` if it exists, else the one beside the package."""
+    """The ``chapters``/``validation``/``tests/benchmarks`` folder.
+
+    Parameters
+    ----------
+    kind : str
+        ``"chapters"``, ``"validation"`` or ``"tests/benchmarks"``.
+
+    Returns
+    -------
+    Path
+        env ``THESIS_REPRO_<KIND>`` (:func:`thesis_repro.store.settings.folder`), else
+        ``./<kind>`` if it exists, else the one beside the package.
+    """
     env = settings.folder(kind)
     if env is not None:
         return env
@@ -338,9 +349,16 @@ def _file_tqdm_class():
 
 
 def forward_progress() -> bool:
-    """In a chapter kernel run by :func:`execute_chapter`: make ``tqdm.auto.tqdm`` (which the
+    """Forward the package's progress bars of a chapter kernel to the runner.
+
+    In a chapter kernel run by :func:`execute_chapter`: make ``tqdm.auto.tqdm`` (which the
     package's progress bars import when they start) report to the runner's progress file.
-    Does nothing (returns False) outside such a kernel."""
+
+    Returns
+    -------
+    bool
+        True if forwarding is on; False (and nothing done) outside such a kernel.
+    """
     if not settings.progress_file():
         return False
     import warnings
@@ -359,8 +377,14 @@ def forward_progress() -> bool:
 
 
 def progress_wanted() -> bool:
-    """Should a chapter turn on the package's progress bars (``progress=`` arguments)?  Under
-    :func:`execute_chapter` (they are forwarded to the runner) or in a script on a terminal."""
+    """Should a chapter turn on the package's progress bars (``progress=`` arguments)?
+
+    Returns
+    -------
+    bool
+        True under :func:`execute_chapter` (they are forwarded to the runner) or in a script on
+        a terminal outside CI.
+    """
     return bool(settings.progress_file()) or (sys.stderr.isatty() and not settings.in_ci())
 
 
@@ -390,7 +414,13 @@ def progress(iterable=None, *, total=None, desc: str = "", unit: str = "it"):
 
 
 def terminal_progress_enabled() -> bool:
-    """Runner-side bars: only on a terminal and not in CI."""
+    """Runner-side bars: only on a terminal and not in CI.
+
+    Returns
+    -------
+    bool
+        True if stderr is a terminal and ``CI`` is not set.
+    """
     return sys.stderr.isatty() and not settings.in_ci()
 
 

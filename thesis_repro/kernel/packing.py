@@ -288,13 +288,25 @@ def new_packing(n: int, phi: float, *, seed=None, rng: np.random.Generator | Non
 def packing_arrays(p: Packing, prefix: str = "") -> dict:
     """Arrays that restore a :class:`Packing` exactly, its neighbour list included.
 
-    Keys (each with ``prefix``): ``q`` (N, 3) [d], ``v`` (N, 3) [d/t0], ``diam``, ``mass``,
-    ``inertia``; the neighbour list ``pi, pj`` (pairs), ``xi`` (tangential histories xi_T [d]),
-    ``touch``, ``qref`` (positions at the last rebuild; (0, 2) when none) and ``scal`` =
-    [L, gamma, skin, gamma at the last rebuild, L at the last rebuild (NaN when none), number of
-    rebuilds, skin of the last rebuild].  With the reference state restored, the skin test of
-    the restored packing takes the decisions the original would have taken, so a run continued
-    from these arrays is bit for bit the uninterrupted run.
+    With the reference state restored, the skin test of the restored packing takes the decisions
+    the original would have taken, so a run continued from these arrays is bit for bit the
+    uninterrupted run.
+
+    Parameters
+    ----------
+    p : Packing
+        The packing.
+    prefix : str
+        Prefix of every key (several packings in one file).
+
+    Returns
+    -------
+    dict
+        Keys (each with ``prefix``): ``q`` (N, 3) [d], ``v`` (N, 3) [d/t0], ``diam``, ``mass``,
+        ``inertia``; the neighbour list ``pi, pj`` (pairs), ``xi`` (tangential histories xi_T [d]),
+        ``touch``, ``qref`` (positions at the last rebuild; (0, 2) when none) and ``scal`` =
+        [L, gamma, skin, gamma at the last rebuild, L at the last rebuild (NaN when none), number
+        of rebuilds, skin of the last rebuild].
     """
     c = p.contacts
     return {prefix + "q": p.q, prefix + "v": p.v, prefix + "diam": p.diam,
@@ -314,6 +326,18 @@ def packing_from_arrays(arrays, prefix: str = "") -> Packing:
     ``skin`` instead of ``scal``, no ``qref``), in which Chapter 3's packing records are stored
     in existing result stores: the pairs and tangential histories are restored and the list is
     rebuilt at its first use, keeping the histories of the touching pairs.
+
+    Parameters
+    ----------
+    arrays : mapping
+        The arrays (a dict or an open ``.npz`` file).
+    prefix : str
+        Prefix of the keys of this packing.
+
+    Returns
+    -------
+    Packing
+        The restored packing.
     """
     a = {k[len(prefix):]: arrays[k] for k in arrays if k.startswith(prefix)}
     full = "scal" in a

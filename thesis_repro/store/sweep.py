@@ -114,7 +114,14 @@ class _InlineExecutor(cf.Executor):
 
 
 def default_workers() -> int:
-    """:func:`thesis_repro.store.settings.workers` (``THESIS_REPRO_WORKERS``) or ``os.cpu_count()``."""
+    """Number of workers of a parallel sweep.
+
+    Returns
+    -------
+    int
+        :func:`thesis_repro.store.settings.workers` (``THESIS_REPRO_WORKERS``) or
+        ``os.cpu_count()`` (at least 1).
+    """
     return settings.workers() or os.cpu_count() or 1
 
 
@@ -208,11 +215,26 @@ class ExecutorFactory:
 
 
 def executor_args(workers: int | None = None, scheduler: str | None = None) -> dict:
-    """``workers`` / ``scheduler`` for a study's sweep that runs serially in the calling
-    process (``workers=1``: notebooks, tests) unless ``workers`` > 1 or a ``scheduler`` is
-    given, or, when neither is given, :mod:`thesis_repro.store.settings` asks for one
-    (``thesis-repro --workers N`` / ``--scheduler``).  ``scheduler`` None in the result means
-    a local pool (or inline)."""
+    """``workers`` / ``scheduler`` for a study's sweep.
+
+    The sweep runs serially in the calling process (``workers=1``: notebooks, tests) unless
+    ``workers`` > 1 or a ``scheduler`` is given, or, when neither is given,
+    :mod:`thesis_repro.store.settings` asks for one (``thesis-repro --workers N`` /
+    ``--scheduler``).
+
+    Parameters
+    ----------
+    workers : int, optional
+        Number of worker processes.
+    scheduler : str, optional
+        Dask scheduler address, scheduler file or ``local``.
+
+    Returns
+    -------
+    dict
+        ``workers`` and ``scheduler`` for :func:`run_sweep`; ``scheduler`` None means a local
+        pool (or inline).
+    """
     if workers is None and scheduler is None:
         workers, scheduler = settings.workers(), settings.scheduler()
     if scheduler is None and (workers is None or workers <= 1):

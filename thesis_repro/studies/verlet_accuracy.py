@@ -6,18 +6,20 @@ scheme does; this module is its study: :func:`measure` (local and global errors 
 fitted and derived orders, a :class:`Measurement`), the dt grids per scale (:func:`scale_grids`)
 and :func:`run_chapter2` (every system of the chapter).  The parts live in
 
-=====================================  ============================================================
-:mod:`thesis_repro.studies.verlet_reference`   the reference systems (:class:`Oscillator` with its exact
-                                       solution, :class:`TwoDiskContact` with its own ODE force
-                                       law and a solve_ivp reference), :func:`verlet_1dof`,
-                                       :func:`kernel_step`, :func:`standard_systems`
-:mod:`thesis_repro.studies.verlet_errors`      local / global error definitions (:func:`local_errors`,
-                                       :func:`global_errors`, :class:`ErrorCurve`), the fit floors
-                                       and the q-dot error coefficients
-:mod:`thesis_repro.studies.verlet_orders`      least-squares orders (:func:`fit_order`,
-                                       :class:`OrderFit`), the derived orders
-                                       (:func:`derived_orders`) and :func:`order_tolerance`
-=====================================  ============================================================
+============================================  ======================================================
+:mod:`thesis_repro.studies.verlet_reference`  the reference systems (:class:`Oscillator` with its
+                                              exact solution, :class:`TwoDiskContact` with its own
+                                              ODE force law and a solve_ivp reference),
+                                              :func:`verlet_1dof`, :func:`kernel_step`,
+                                              :func:`standard_systems`
+:mod:`thesis_repro.studies.verlet_errors`     local / global error definitions
+                                              (:func:`local_errors`, :func:`global_errors`,
+                                              :class:`ErrorCurve`), the fit floors and the q-dot
+                                              error coefficients
+:mod:`thesis_repro.studies.verlet_orders`     least-squares orders (:func:`fit_order`,
+                                              :class:`OrderFit`), the derived orders
+                                              (:func:`derived_orders`) and :func:`order_tolerance`
+============================================  ======================================================
 
 and every name of them is importable from here (``from thesis_repro.studies import verlet_accuracy as
 va``; ``va.Oscillator``, ``va.fit_order``, ...).

@@ -458,7 +458,9 @@ class DriverState:
                    config=AQSConfig(**json.loads(str(d["config"]))))
 
     def save(self, path) -> None:
-        """Write the checkpoint ``path`` atomically (:func:`thesis_repro.kernel.atomic.save_arrays`).
+        """Write the checkpoint ``path`` atomically.
+
+        Written with :func:`thesis_repro.kernel.atomic.save_arrays`.
 
         Parameters
         ----------

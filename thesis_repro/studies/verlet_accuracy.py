@@ -21,8 +21,9 @@ and :func:`run_chapter2` (every system of the chapter).  The parts live in
                                               (:func:`derived_orders`) and :func:`order_tolerance`
 ============================================  ======================================================
 
-and every name of them is importable from here (``from thesis_repro.studies import verlet_accuracy as
-va``; ``va.Oscillator``, ``va.fit_order``, ...).
+and every name of them is importable from here
+(``from thesis_repro.studies import verlet_accuracy as va``; ``va.Oscillator``,
+``va.fit_order``, ...).
 """
 from __future__ import annotations
 

@@ -664,7 +664,18 @@ def appx_params(scale: str) -> dict:
     """Settings of every knob scanned by Appendix X at ``scale`` ('quick' or 'paper'):
     packing (n, phi, seed(s), k_T/k_N), time steps dts [t0], force thresholds tols [k_N d],
     strain steps dgammas, compression increments, backtracking floors, sizes, solver sizes and
-    relaxer thresholds."""
+    relaxer thresholds.
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Scale of the run.
+
+    Returns
+    -------
+    dict
+        The settings above, by knob name.
+    """
     if scale == "quick":
         return dict(n=32, phi=0.90, seed=1, seeds=(1, 2), kt=1e-4,
                     dts=(0.04, 0.02, 0.01, 0.005, 0.0025),
@@ -692,6 +703,25 @@ APPX_MARK = dict(dt=(0.01, 0.01), fth=(1e-14, 1e-14), dgamma=(1e-6, 1e-6), inc=(
 def measured(name: str, scale: str, P: dict, fn, *args, **kw):
     """An atlas measurement as one record of the result store (``appX_<name>``): computed once
     (with its wall times), loaded by later runs and by `thesis-repro figures`.  Its inputs all
-    follow from the scale's parameters ``P`` (:func:`appx_params`), which are the record's key."""
+    follow from the scale's parameters ``P`` (:func:`appx_params`), which are the record's key.
+
+    Parameters
+    ----------
+    name : str
+        Measurement name; the record's unit is ``appX_<name>``.
+    scale : {"quick", "paper"}
+        Scale of the run (part of the key).
+    P : dict
+        The scale's settings (:func:`appx_params`; part of the key).
+    fn : callable
+        The measurement, ``fn(*args, **kw)``.
+    *args, **kw
+        Its arguments; ``kw`` is part of the key.
+
+    Returns
+    -------
+    object
+        What ``fn`` returned (decoded from the record when it was stored).
+    """
     from thesis_repro.store.cached import cached
     return cached(f"appX_{name}", {"scale": scale, "P": P, "kw": kw}, fn, *args, **kw)

@@ -61,7 +61,7 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
              tol: float = F_TH, tol_intermediate: float | None = None,
              max_iter: int = 10_000_000, fire_params: FireParams = FireParams(),
              progress: bool = False, on_snapshot=None, on_increment=None,
-             relaxer: str = "fire") -> dict:
+             relaxer: str = "fire", relaxer_options: dict | None = None) -> dict:
     """Compress from the packing's current phi through every target in ``phis``.
 
     Parameters
@@ -100,6 +100,10 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
         "fire+newton": :func:`thesis_repro.relaxers.relax_frictionless` (harmonic FIRE below
         jamming for Hertz, FIRE to 1e-6 then Newton above), the same FB criterion; a different
         but statistically equivalent path (docs/relaxer-speed.md).
+    relaxer_options : dict, optional
+        Keyword arguments of :func:`thesis_repro.relaxers.relax_frictionless` for
+        "fire+newton"; one :class:`thesis_repro.relaxers.NewtonCache` (the last Newton LU,
+        reused for chord steps) serves the whole path unless ``cache`` is given.
 
     Returns
     -------
@@ -125,6 +129,12 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
     from .relaxers import PREP_METHODS, relax_frictionless
     if relaxer not in PREP_METHODS:
         raise ValueError(f"relaxer must be one of {PREP_METHODS}, got {relaxer!r}")
+    opts = dict(relaxer_options or {})
+    if relaxer == "fire" and opts:
+        raise ValueError("relaxer_options apply to relaxer='fire+newton' only")
+    if relaxer != "fire":
+        from .relaxers import NewtonCache
+        opts.setdefault("cache", NewtonCache())
     free = model.frictionless()
     out = {}
     nsteps = sum(1 for _ in _schedule(phi0, targets, increment))
@@ -138,7 +148,7 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
         else:
             st = relax_frictionless(packing, free, tol if is_target else tol_mid,
                                     method=relaxer, params=fire_params, max_iter=max_iter,
-                                    jammed=jammed)
+                                    jammed=jammed, **opts)
             # once Newton was needed the packing is jammed: the harmonic stage is skipped
             jammed = st.method.startswith("FIRE+Newton")
         if not st.converged:

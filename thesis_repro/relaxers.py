@@ -48,8 +48,8 @@ from .protocols import relax_damped
 
 METHODS = ("damped", "fire", "newton", "fire+newton")
 
-__all__ = ["METHODS", "PREP_METHODS", "newton_polish", "relax_to_fb", "newton_frictionless",
-           "relax_frictionless"]
+__all__ = ["METHODS", "PREP_METHODS", "NewtonCache", "newton_polish", "relax_to_fb",
+           "newton_frictionless", "relax_frictionless"]
 
 
 def _residual(packing, model):
@@ -196,8 +196,8 @@ def relax_to_fb(packing, model: ContactModel, tol: float, *, method: str = "fire
 PREP_METHODS = ("fire", "fire+newton")
 
 
-def _frictionless_system(packing, model, z_th=2, eps=1e-10):
-    """Modified Newton matrix K (2M x 2M CSC) on the translations of the grains with contacts.
+def _frictionless_system(packing, model, z_th=2, eps=1e-10, g=None):
+    """Modified Newton matrix K on the translations of all grains, one backbone grain pinned.
 
     Backbone contacts (both grains non-rattlers after iterated removal with Z_Th, App. D.1) carry
     the exact Hessian block -dF/dr = k' n n^T - (f_N / r) P of the frictionless potential
@@ -206,27 +206,41 @@ def _frictionless_system(packing, model, z_th=2, eps=1e-10):
     (a grain with Z <= 2 cannot balance non-zero contact forces in general position), so the
     secant step closes its overlap in one step for Hertz as for Hooke (the tangent stiffness of
     Hertz would reduce xi_N only by a factor 3 per step), and the negative tangential stiffness
-    -f_N / r of a compressed contact on a free grain is left out.  ``eps`` I on the rattler
-    coordinates makes their zero-force directions (sliding along a contact) solvable with a zero
-    step.  K differs from the true Hessian only on rattler contacts, so the fixed point of
-    q <- q + K^{-1} F is F = 0 all the same.
+    -f_N / r of a compressed contact on a free grain is left out.  ``eps`` I on the coordinates
+    of rattlers (grains without contacts included: their force is zero, so is their step) makes
+    their zero-force directions solvable with a zero step.  K differs from the true Hessian only
+    on rattler contacts, so the fixed point of q <- q + K^{-1} F is F = 0 all the same.  The
+    global translation (a zero mode of K) is fixed by pinning x and y of the first backbone
+    grain: K is assembled directly on the other 2N - 2 coordinates (no slicing), so its size,
+    and the meaning of its rows, do not depend on the contact network (a factorization can be
+    reused as an approximate inverse after contacts change).
+
+    Parameters
+    ----------
+    g : dict, optional
+        :func:`thesis_repro.hessian.pair_geometry` of the packing, if already computed.
 
     Returns
     -------
-    K, grains (indices of the grains in the system), pin (two local indices to pin) or None when
-    there is no backbone.
+    Kk : scipy.sparse.csc_matrix or None
+        K on the coordinates ``keep`` [model force units / d]; None when there is no backbone.
+    keep : ndarray of int or None
+        Flat coordinates 2 i + alpha (alpha = 0: x, 1: y) of ``Kk``'s rows, all but the pinned.
     """
     from .rattlers import find_rattlers
-    g = pair_geometry(packing, model)
+    if g is None:
+        g = pair_geometry(packing, model)
     n = packing.n
     i, j = g["i"], g["j"]
     if i.size == 0:
-        return None, np.zeros(0, np.int64), None
+        return None, None
     rat = find_rattlers(packing, z_th).rattler
-    z = np.bincount(np.concatenate([i, j]), minlength=n)
-    grains = np.flatnonzero(z > 0)
-    loc = np.full(n, -1, np.int64)
-    loc[grains] = np.arange(grains.size)
+    bb = np.flatnonzero(~rat)
+    if bb.size == 0:
+        return None, None
+    keep = np.concatenate([np.arange(2 * bb[0]), np.arange(2 * bb[0] + 2, 2 * n)])
+    loc = np.full(2 * n, -1, np.int64)          # flat coordinate -> row of Kk (-1: pinned)
+    loc[keep] = np.arange(keep.size)
     nx, ny, r, xn = g["nx"], g["ny"], g["r"], g["xn"]
     kn = model.kn
     if model.normal == "hertz":
@@ -241,74 +255,134 @@ def _frictionless_system(packing, model, z_th=2, eps=1e-10):
     bxx = k_n * nx * nx - pre * (1 - nx * nx)
     byy = k_n * ny * ny - pre * (1 - ny * ny)
     bxy = (k_n + pre) * nx * ny
-    li, lj = 2 * loc[i], 2 * loc[j]
-    rows = [li, li + 1, li, li + 1, lj, lj + 1, lj, lj + 1,
-            li, li + 1, li, li + 1, lj, lj + 1, lj, lj + 1]
-    cols = [li, li + 1, li + 1, li, lj, lj + 1, lj + 1, lj,
-            lj, lj + 1, lj + 1, lj, li, li + 1, li + 1, li]
-    vals = [bxx, byy, bxy, bxy, bxx, byy, bxy, bxy,
-            -bxx, -byy, -bxy, -bxy, -bxx, -byy, -bxy, -bxy]
-    m = 2 * grains.size
-    rd = np.flatnonzero(np.repeat(rat[grains], 2))
-    K = sp.coo_matrix((np.concatenate(vals + [np.full(rd.size, eps)]),
-                       (np.concatenate(rows + [rd]), np.concatenate(cols + [rd]))),
-                      shape=(m, m)).tocsc()
-    bb = np.flatnonzero(~rat[grains])
-    pin = None if bb.size == 0 else np.array([2 * bb[0], 2 * bb[0] + 1])
-    return K, grains, pin
+    ix, iy, jx, jy = loc[2 * i], loc[2 * i + 1], loc[2 * j], loc[2 * j + 1]
+    rows = np.concatenate([ix, iy, ix, iy, jx, jy, jx, jy, ix, iy, ix, iy, jx, jy, jx, jy])
+    cols = np.concatenate([ix, iy, iy, ix, jx, jy, jy, jx, jx, jy, jy, jx, ix, iy, iy, ix])
+    vals = np.concatenate([bxx, byy, bxy, bxy, bxx, byy, bxy, bxy,
+                           -bxx, -byy, -bxy, -bxy, -bxx, -byy, -bxy, -bxy])
+    rd = loc[np.repeat(2 * np.flatnonzero(rat), 2) + np.tile([0, 1], int(rat.sum()))]
+    ok = (rows >= 0) & (cols >= 0)
+    Kk = sp.csc_matrix((np.concatenate([vals[ok], np.full(rd.size, eps)]),
+                        (np.concatenate([rows[ok], rd]), np.concatenate([cols[ok], rd]))),
+                       shape=(keep.size, keep.size))
+    return Kk, keep
+
+
+class NewtonCache:
+    """The last sparse LU of :func:`newton_frictionless` (of K without Levenberg-Marquardt
+    shift), reused across its iterations and across the increments of one compression path as
+    the approximate inverse of chord steps q <- q + K_old^{-1} F.
+
+    Any fixed approximate inverse has the fixed point F = 0, so a chord step changes the rate
+    of convergence, not the criterion of the result; a chord step is kept only if it lowers
+    max |F| by a set factor.
+    """
+
+    def __init__(self):
+        self.lu = None
+        self.keep = None
+        self.n = -1
+
+    def clear(self):
+        self.lu, self.keep, self.n = None, None, -1
 
 
 def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: int = 30,
                         max_step: float = 1e-2, z_th: int = 2,
                         max_halvings: int = 8, max_lm: int = 4,
-                        mu0: float = 1e-8) -> RelaxStatus:
+                        mu0: float = 1e-8, cache: NewtonCache | None = None,
+                        chord_rate: float = 0.25, max_slow: int = 4) -> RelaxStatus:
     """Modified Newton iterations K delta = F on the frictionless potential, in place.
 
     K is :func:`_frictionless_system` (exact Hessian on backbone contacts, secant stiffness on
-    rattler contacts).  The global translation (a zero mode) is fixed by pinning one backbone
-    grain and then removed from the step (sum_i m_i q_i unchanged).  A step is accepted if it
-    lowers max |F| or the elastic energy; otherwise, or when the linear solve is singular, a
-    step exceeds ``max_step`` [d], or the cap is hit, ``converged`` is False and the state is
-    the last accepted one if its residual is below the initial one, else the input state (the
-    caller then continues with FIRE).  A step that lowers neither is halved, at most
+    rattler contacts), factored by SuperLU in symmetric mode
+    (:func:`thesis_repro.ch4.splu_symmetric`).  The global translation (a zero mode) is fixed by
+    pinning one backbone grain and then removed from the step (sum_i m_i q_i unchanged).  A step
+    is accepted if it lowers max |F| or the elastic energy; otherwise, or when the linear solve
+    is singular, a step exceeds ``max_step`` [d], or the cap is hit, ``converged`` is False and
+    the state is the last accepted one if its residual is below the initial one, else the input
+    state (the caller then continues with FIRE).  A step that lowers neither is halved, at most
     ``max_halvings`` times (backtracking line search).  Near marginal jamming the backbone can
     be nearly floppy (huge or non-descent Newton steps): a failed step is retried with
     K + mu <K_ii> I (Levenberg-Marquardt), mu = ``mu0`` and then 100 times larger, at most
-    ``max_lm`` times; mu is lowered tenfold after each accepted step.
+    ``max_lm`` times; mu is lowered tenfold after each accepted step.  After ``max_slow``
+    consecutive accepted steps that do not halve max |F| the iteration stops as stalled (near
+    marginal jamming a contact can open and close in turn; measured at N = 1024, phi = 0.861:
+    30 iterations at max |F| ~ 2e-6 before the cap).
+
+    With a ``cache``, each iteration first tries a chord step with the cached LU (of K at an
+    earlier iteration or increment: the same 2N - 2 coordinates whatever the contacts): it is
+    kept if it lowers max |F| by at least the factor ``chord_rate`` (or below ``tol``), else
+    undone and a fresh K is factored.
 
     Parameters
     ----------
     tol : float
         F_Th [model force units], > 0.
     max_iter : int
-        Cap on Newton iterations (>= 1).
+        Cap on Newton iterations (>= 1), chord steps included.
     max_step : float
         Largest allowed |delta| component [d].
     z_th : int
         Rattler threshold Z_Th of the iterated removal (frictionless disks: 2).
+    cache : NewtonCache, optional
+        Factorization kept between calls (updated in place).
+    chord_rate : float
+        Smallest reduction of max |F| that keeps a chord step, in (0, 1).
+    max_slow : int
+        Consecutive accepted steps without halving max |F| after which Newton gives up (>= 1).
+
+    Returns
+    -------
+    RelaxStatus
+        ``iterations`` counts Newton and chord steps; ``factorizations`` (attribute) the LUs.
     """
+    from .ch4 import splu_symmetric
     tol = _check_dt(tol, "tol")
     max_iter = _check_count("max_iter", max_iter, 1)
     if model.frictional:
         raise ValueError("newton_frictionless needs a frictionless model (kt = 0)")
+    max_slow = _check_count("max_slow", max_slow, 1)
+    if not 0 < chord_rate < 1:
+        raise ValueError(f"chord_rate must lie in (0, 1), got {chord_rate}")
     backup = packing.copy()
     v0 = np.zeros_like(packing.v)
     F, obs = evaluate_forces(packing, model, v=v0, update=False)
     res, en = float(np.abs(F).max()), obs["energy"]
     res0 = res
     it = 0
+    nlu = 0
     ok = True
     why = ""
     mu = 0.0
+    slow = 0
+    mass = packing.mass
+    mtot = mass.sum()
+
+    def full_step(keep, dk):
+        d2 = np.zeros(2 * packing.n)
+        d2[keep] = dk
+        step = d2.reshape(-1, 2)
+        return step - (mass @ step) / mtot
+
     while res >= tol and it < max_iter:
         it += 1
-        K, grains, pin = _frictionless_system(packing, model, z_th)
-        if pin is None or np.abs(np.delete(F[:, :2], grains, axis=0)).max(initial=0.0) >= tol:
-            ok, why = False, "no backbone"     # or a force on a grain without contacts
+        if cache is not None and cache.lu is not None and cache.n == packing.n:
+            dk = cache.lu.solve(F[:, :2].ravel()[cache.keep])
+            if np.all(np.isfinite(dk)) and np.abs(dk).max(initial=0.0) <= max_step:
+                q0 = packing.q[:, :2].copy()
+                packing.q[:, :2] = q0 + full_step(cache.keep, dk)
+                F2, obs2 = evaluate_forces(packing, model, v=v0, update=False)
+                new = float(np.abs(F2).max())
+                if new < chord_rate * res or new < tol:
+                    F, res, en = F2, new, obs2["energy"]
+                    continue
+                packing.q[:, :2] = q0
+        Kk, keep = _frictionless_system(packing, model, z_th)
+        if keep is None:
+            ok, why = False, "no backbone"
             break
-        b = F[grains, :2].ravel()
-        keep = np.setdiff1d(np.arange(b.size), pin)
-        Kk = K[keep][:, keep].tocsc()
+        b = F[:, :2].ravel()[keep]
         scale = float(np.abs(Kk.diagonal()).mean()) if Kk.shape[0] else 1.0
         accepted = False
         for _lm in range(max_lm + 1):
@@ -316,10 +390,10 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
             # step along F.  Raised by 100 after a failed step, lowered by 10 after a good one.
             A = Kk if mu == 0.0 else (Kk + (mu * scale) * sp.identity(Kk.shape[0], format="csc"))
             try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("error", spla.MatrixRankWarning)
-                    dk = spla.spsolve(A.tocsc(), b[keep], permc_spec="MMD_AT_PLUS_A")
-            except (RuntimeError, spla.MatrixRankWarning):
+                lu = splu_symmetric(A)
+                nlu += 1
+                dk = lu.solve(b)
+            except RuntimeError:
                 why = "singular"
                 mu = max(100.0 * mu, mu0)
                 continue
@@ -327,11 +401,7 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
                 why = f"step {np.abs(dk).max(initial=0.0):.1e} > max_step"
                 mu = max(100.0 * mu, mu0)
                 continue
-            step = np.zeros((packing.n, 2))
-            d2 = np.zeros(b.size)
-            d2[keep] = dk
-            step[grains] = d2.reshape(-1, 2)
-            step -= (packing.mass @ step) / packing.mass.sum()
+            step = full_step(keep, dk)
             # backtracking: contacts that open or close within the step (the force law is not
             # smooth at xi_N = 0) can make the full step overshoot
             q0 = packing.q[:, :2].copy()
@@ -344,6 +414,8 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
                     break
                 step *= 0.5
             if accepted:
+                if cache is not None and mu == 0.0:
+                    cache.lu, cache.keep, cache.n = lu, keep, packing.n
                 mu = 0.0 if mu <= mu0 else mu / 10.0
                 break
             packing.q[:, :2] = q0
@@ -353,12 +425,18 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
         if not accepted:
             ok = False
             break
+        # stalled (e.g. a contact opening and closing in turn): give up early for FIRE
+        slow = slow + 1 if new > 0.5 * res else 0
         res, en = new, enew
+        if slow >= max_slow:
+            ok, why = False, f"stalled at {res:.1e}"
+            break
     packing.v[:] = 0.0
     if ok and res >= tol:
         why = "iteration cap"
     st = RelaxStatus(bool(ok and res < tol), it, res, tol,
                      "Newton (frictionless)" + ("" if ok and res < tol else f": {why}"))
+    st.factorizations = nlu
     if not st.converged and not res < res0:
         _restore(packing, backup)
     return st
@@ -392,7 +470,8 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
                        max_iter: int = 10_000_000, surrogate_max_iter: int = 20_000,
                        surrogate_params: FireParams = FireParams(dt_max=0.2),
                        surrogate_chunk: int = 2_000,
-                       jammed: bool | None = None) -> RelaxStatus:
+                       jammed: bool | None = None,
+                       cache: NewtonCache | None = None) -> RelaxStatus:
     """Relax a frictionless packing in place to max |F_i^alpha| < tol (one preparation increment).
 
     ``method="fire"`` is the thesis's FIRE (Sec. 2.3.1) to ``tol``.  ``method="fire+newton"``:
@@ -419,6 +498,9 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
        last one FIRE finishes the job, so the result is always an FB state.  Measured at
        N = 1024, phi = 0.86 (Hertz): FIRE to 1e-6 takes ~90 iterations and Newton 4-6, against
        ~15,000 FIRE iterations to 1e-14.
+
+    ``cache`` (a :class:`NewtonCache`, kept by :func:`thesis_repro.protocols.compress` for the
+    whole path) lets Newton reuse the last LU for chord steps across increments.
 
     Returns
     -------
@@ -449,7 +531,7 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
         its += st1.iterations
         if not st1.converged or st1.residual < tol:
             return RelaxStatus(st1.converged, its, st1.residual, tol, "FIRE")
-        st2 = newton_frictionless(packing, model, tol)
+        st2 = newton_frictionless(packing, model, tol, cache=cache)
         its += st2.iterations
         if st2.converged:
             return RelaxStatus(True, its, st2.residual, tol,

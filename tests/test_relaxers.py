@@ -159,3 +159,37 @@ def test_relax_frictionless_bad_input(jammed):
         rx.relax_frictionless(p0.copy(), tr.thesis_hertz(1.0), tr.F_TH)
     with pytest.raises(ValueError, match="frictionless"):
         rx.newton_frictionless(p0.copy(), tr.thesis_hertz(1.0), tr.F_TH)
+
+
+def test_ensemble_record_and_comparison_tiny():
+    """relaxers.ensemble_record / compare_ensembles at a tiny scale (N = 32, two seeds, a coarse
+    path): every snapshot at force balance, phi_J inside the path, identical ensembles at z = 0,
+    a shifted one flagged.  This exercises the functions, not the N = 128 check of
+    docs/relaxer-speed.md."""
+    import copy
+    m = tr.ContactModel("hertz")
+    recs = {r: [rx.ensemble_record(32, m, r, s, phis=(0.86, 0.90), increment=5e-3)
+                for s in (1, 2)] for r in rx.PREP_METHODS}
+    for rs in recs.values():
+        for rec in rs:
+            assert set(rec["snaps"]) == {"0.86", "0.90"}
+            assert all(s["residual"] < tr.F_TH for s in rec["snaps"].values())
+            # a 32-disk packing jams between phi_ini = 0.6 and 0.90 (every seed here reaches
+            # P > 0 before 0.90: finite-size phi_J of small packings scatters ~0.80-0.86)
+            assert rec["phiJ"] is not None and 0.6 < rec["phiJ"] <= 0.90
+            s90 = rec["snaps"]["0.90"]
+            assert s90["P"] > 0 and np.isfinite(s90["G_kt1"])
+    a = recs["fire"]
+    same = rx.compare_ensembles(a, a)
+    assert same["same"] and all(r["z"] == 0 or np.isnan(r["z"]) for r in same["rows"].values())
+    # the phi = 0.90 pressures shifted by 100 of their standard errors: |z| ~ 70 > z_max = 3
+    b = copy.deepcopy(a)
+    se = np.std([r["snaps"]["0.90"]["P"] for r in a], ddof=1) / np.sqrt(2) + 1e-12
+    for r in b:
+        r["snaps"]["0.90"]["P"] += 100 * se
+    diff = rx.compare_ensembles(a, b)
+    assert "P@0.90" in diff["different"] and not diff["same"]
+    both = rx.compare_ensembles(recs["fire"], recs["fire+newton"])
+    assert np.isfinite(both["rows"]["P@0.90"]["z"]) and np.isfinite(both["rows"]["phiJ"]["z"])
+    with pytest.raises(ValueError, match="ensemble"):
+        rx.compare_ensembles(a[:1], a)

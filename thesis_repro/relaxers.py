@@ -49,7 +49,8 @@ from .protocols import relax_damped
 METHODS = ("damped", "fire", "newton", "fire+newton")
 
 __all__ = ["METHODS", "PREP_METHODS", "NewtonCache", "newton_polish", "relax_to_fb",
-           "newton_frictionless", "relax_frictionless"]
+           "newton_frictionless", "relax_frictionless", "ENSEMBLE_PHIS", "snapshot_record",
+           "ensemble_record", "compare_ensembles"]
 
 
 def _residual(packing, model):
@@ -549,3 +550,170 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
     st3 = fire(packing, model, tol, max_iter=max_iter, params=params)
     return RelaxStatus(st3.converged, its + st3.iterations, st3.residual, tol,
                        "FIRE (Newton failed)")
+
+
+# --- ensemble check: does a relaxer of the preparation path reach the same ensemble? -----------
+
+#: Snapshots of the ensemble check (Chapter 3's range above jamming).
+ENSEMBLE_PHIS = (0.84, 0.85, 0.86, 0.87, 0.88, 0.89, 0.90)
+#: Per-snapshot quantities of :func:`ensemble_record` compared by :func:`compare_ensembles`.
+ENSEMBLE_KEYS = ("Z", "P", "G0", "G_kt1", "rattlers")
+
+
+def _pressure(packing, model):
+    """Pressure (1 / 2L^2) sum_contacts f_N r (half the trace of the virial stress)
+    [model force units / d]."""
+    g = pair_geometry(packing, model)
+    fn = model.kn * (g["xn"] ** 1.5 if model.normal == "hertz" else g["xn"])
+    return float(np.sum(fn * g["r"]) / (2 * packing.L ** 2))
+
+
+def snapshot_record(packing, model) -> dict:
+    """The ensemble quantities of one frictionless FB snapshot.
+
+    Returns
+    -------
+    dict
+        ``phi``; ``Z``, contacts per grain on the backbone after iterated rattler removal
+        (Z_Th = 2, App. D.1); ``rattlers`` (count); ``P``, the pressure [k_N d^{1/2} (Hertz),
+        k_N (Hooke)]; ``G0``, the direct linear-response shear modulus G_A + G_NA
+        (:func:`thesis_repro.rigidity.linear_response`) of the frictionless snapshot, and
+        ``G_kt1`` of the same snapshot with friction k_T / k_N = 1 switched on (theta = 0,
+        xi_T = 0, Sec. 2.3.2) [same units as P], both NaN when the snapshot is not jammed;
+        ``residual``, max |F| [model force units].
+    """
+    from .model import thesis_harmonic, thesis_hertz
+    from .protocols import residual, switch_on_friction
+    from .rattlers import find_rattlers
+    from .rigidity import linear_response
+    rat = find_rattlers(packing, 2)
+    keep = ~rat.rattler
+    z = float(rat.z[keep].sum() / max(int(keep.sum()), 1))
+    try:
+        G0 = float(linear_response(packing, model, eigen=False, thesis=False)["G_direct"])
+        pf = packing.copy()
+        switch_on_friction(pf)
+        fm = thesis_hertz(1.0) if model.normal == "hertz" else thesis_harmonic(1.0)
+        G1 = float(linear_response(pf, fm, eigen=False, thesis=False)["G_direct"])
+    except ValueError:          # not jammed: no backbone
+        G0 = G1 = float("nan")
+    return dict(phi=packing.phi, Z=z, rattlers=int(rat.count), P=_pressure(packing, model),
+                G0=G0, G_kt1=G1, residual=residual(packing, model))
+
+
+def ensemble_record(n: int, model: ContactModel, relaxer: str, seed: int, *,
+                    phis=ENSEMBLE_PHIS, increment: float = 1e-4, tol: float | None = None,
+                    p_jam: float = 1e-12) -> dict:
+    """One seed of the preparation path (random start at phi = 0.6, compression in increments
+    ``increment`` with F_Th after every one, Sec. 2.3.1) with ``relaxer``, summarised.
+
+    Parameters
+    ----------
+    n : int
+        Number of grains.
+    model : ContactModel
+        Frictionless normal law of the path ("hertz" or "hooke").
+    relaxer : {"fire", "fire+newton"}
+        Relaxer of every increment (:func:`thesis_repro.protocols.compress`).
+    seed : int
+        Seed of the random start.
+    phis : sequence of float
+        Snapshots.
+    increment : float
+        Phi (thesis: 1e-4).
+    tol : float, optional
+        F_Th [model force units] (default: the thesis's 1e-14).
+    p_jam : float
+        Pressure [model force units / d] above which an FB state counts as jammed; phi_J is the
+        first increment whose FB state exceeds it (an unjammed FB state has P < F_Th-level
+        overlaps, ~1e-20).
+
+    Returns
+    -------
+    dict
+        ``seed, n, normal, relaxer, cpu`` (CPU seconds of the compression, process time),
+        ``phiJ`` (None if never jammed) and ``snaps`` {"%.2f" phi: :func:`snapshot_record`}.
+    """
+    import time
+    from .protocols import F_TH, compress, random_start
+    tol = F_TH if tol is None else tol
+    p = random_start(n, model, seed=seed, tol=tol)
+    state = {"phiJ": None}
+
+    def on_inc(phi, st):
+        if state["phiJ"] is None and _pressure(p, model) > p_jam:
+            state["phiJ"] = phi
+
+    c0 = time.process_time()
+    snaps = compress(p, model, list(phis), increment=increment, tol=tol, relaxer=relaxer,
+                     on_increment=on_inc)
+    cpu = time.process_time() - c0
+    return dict(seed=int(seed), n=int(n), normal=model.normal, relaxer=relaxer, cpu=cpu,
+                phiJ=state["phiJ"],
+                snaps={f"{phi:.2f}": snapshot_record(s, model) for phi, (s, _) in snaps.items()})
+
+
+def _ensemble_values(records):
+    """{quantity name: array over seeds (NaN where undefined)} of ensemble records."""
+    out = {"phiJ": np.array([np.nan if r["phiJ"] is None else r["phiJ"] for r in records],
+                            float)}
+    phis = sorted(set.intersection(*(set(r["snaps"]) for r in records))) if records else []
+    for ph in phis:
+        for k in ENSEMBLE_KEYS:
+            out[f"{k}@{ph}"] = np.array([r["snaps"][ph][k] for r in records], float)
+    return out
+
+
+def compare_ensembles(a, b, *, z_max: float = 3.0) -> dict:
+    """Compare two ensembles of :func:`ensemble_record` (e.g. the thesis's FIRE and the fast
+    relaxer, on the same seeds): for each quantity the difference of the means over its
+    standard error, z = (<b> - <a>) / sqrt(s_a^2 / n_a + s_b^2 / n_b) (Welch; s the sample
+    standard deviation over seeds, NaNs — unjammed snapshots' G — left out), and, on the seeds
+    present in both, the paired difference's mean over its standard error.
+
+    Parameters
+    ----------
+    a, b : sequence of dict
+        Records (each with at least two seeds with a finite value of a quantity for its z).
+    z_max : float
+        |z| above which a quantity counts as different.  With ~30 quantities compared, a
+        threshold of 2 would flag one or two by chance alone (5 % each); 3 flags a
+        difference of the ensembles with ~7 % chance of a false alarm among 30 independent
+        normal quantities.
+
+    Returns
+    -------
+    dict
+        ``rows``: {quantity: dict(mean_a, sd_a, n_a, mean_b, sd_b, n_b, z, paired_mean,
+        paired_z)}; ``different``: the quantities with |z| > ``z_max``; ``same``: True when
+        there are none.
+    """
+    if len(a) < 2 or len(b) < 2:
+        raise ValueError(f"each ensemble needs >= 2 records, got {len(a)} and {len(b)}")
+    va, vb = _ensemble_values(list(a)), _ensemble_values(list(b))
+    sa = {r["seed"]: i for i, r in enumerate(a)}
+    sb = {r["seed"]: i for i, r in enumerate(b)}
+    both = sorted(set(sa) & set(sb))
+    rows = {}
+    for k in va:
+        if k not in vb:
+            continue
+        xa, xb = va[k][np.isfinite(va[k])], vb[k][np.isfinite(vb[k])]
+        row = dict(mean_a=np.nan, sd_a=np.nan, n_a=int(xa.size), mean_b=np.nan, sd_b=np.nan,
+                   n_b=int(xb.size), z=np.nan, paired_mean=np.nan, paired_z=np.nan)
+        if xa.size >= 2 and xb.size >= 2:
+            ma, mb = xa.mean(), xb.mean()
+            sda, sdb = xa.std(ddof=1), xb.std(ddof=1)
+            se = np.sqrt(sda ** 2 / xa.size + sdb ** 2 / xb.size)
+            z = (mb - ma) / se if se > 0 else (0.0 if mb == ma else np.inf)
+            row.update(mean_a=ma, sd_a=sda, mean_b=mb, sd_b=sdb, z=float(z))
+        d = np.array([vb[k][sb[s]] - va[k][sa[s]] for s in both])
+        d = d[np.isfinite(d)]
+        if d.size >= 2:
+            sed = d.std(ddof=1) / np.sqrt(d.size)
+            row.update(paired_mean=float(d.mean()),
+                       paired_z=float(d.mean() / sed) if sed > 0 else
+                       (0.0 if d.mean() == 0 else np.inf))
+        rows[k] = row
+    different = [k for k, r in rows.items() if abs(r["z"]) > z_max]      # NaN: not compared
+    return dict(rows=rows, different=different, same=not different)

@@ -1,0 +1,58 @@
+"""Preparation-path benchmarks (pytest-benchmark; run with --benchmark-only and
+``--benchmark-timer time.process_time``): jammed compression increments of the thesis's path
+(Phi = 1e-4, F_Th = 1e-14 after each, Hertz) from a jammed FB packing, relaxed by
+relaxers.relax_frictionless with and without the factorization cache (chord steps with the last
+Newton LU), and by the thesis's FIRE, in one run.  N = 128 always, N = 1024 with
+THESIS_REPRO_BENCH_LARGE=1.
+
+extra_info: increments, the largest residual reached (asserted < F_Th), the iterations (FIRE +
+Newton), and max |Delta q| [d] of the final state against the thesis's FIRE path (the rigid
+translation removed: FIRE does not conserve sum_i m_i q_i).
+"""
+import os
+
+import numpy as np
+import pytest
+
+import thesis_repro as tr
+from thesis_repro import relaxers as rx
+from thesis_repro.protocols import rescale_to
+
+SIZES = [128] + ([1024] if os.environ.get("THESIS_REPRO_BENCH_LARGE") else [])
+INCREMENTS = 20
+_final = {}
+
+
+def _path(p0, m, how):
+    p = p0.copy()
+    cache = rx.NewtonCache() if how == "fire+newton, cache" else None
+    worst = 0.0
+    its = 0
+    for _ in range(INCREMENTS):
+        rescale_to(p, p.phi + 1e-4)
+        if how == "fire":
+            st = rx.relax_frictionless(p, m, tr.F_TH, method="fire")
+        else:
+            st = rx.relax_frictionless(p, m, tr.F_TH, jammed=True, cache=cache)
+        worst = max(worst, tr.residual(p, m))
+        its += st.iterations
+    return p, worst, its
+
+
+@pytest.mark.parametrize("n", SIZES)
+@pytest.mark.parametrize("how", ["fire", "fire+newton", "fire+newton, cache"])
+def test_bench_jammed_increments(benchmark, packing_factory, n, how):
+    m = tr.ContactModel("hertz")
+    p0 = packing_factory(n, 0.86, seed=0)
+    _path(p0, m, how)                                   # compile outside the timing
+    out = benchmark.pedantic(lambda: _path(p0, m, how), rounds=1, iterations=1)
+    p, worst, its = out
+    _final[(n, how)] = p
+    info = dict(increments=INCREMENTS, max_residual=worst, iterations=its)
+    if (n, "fire") in _final:
+        ref = _final[(n, "fire")]
+        d = p.q[:, :2] - ref.q[:, :2]
+        d -= (p.mass @ d) / p.mass.sum()
+        info["max_dq_vs_fire"] = float(np.abs(d).max())
+    benchmark.extra_info.update(info)
+    assert worst < tr.F_TH

@@ -472,7 +472,8 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
                        surrogate_params: FireParams = FireParams(dt_max=0.2),
                        surrogate_chunk: int = 2_000,
                        jammed: bool | None = None,
-                       cache: NewtonCache | None = None) -> RelaxStatus:
+                       cache: NewtonCache | None = None,
+                       harmonic_fallback: bool = False) -> RelaxStatus:
     """Relax a frictionless packing in place to max |F_i^alpha| < tol (one preparation increment).
 
     ``method="fire"`` is the thesis's FIRE (Sec. 2.3.1) to ``tol``.  ``method="fire+newton"``:
@@ -502,6 +503,9 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
 
     ``cache`` (a :class:`NewtonCache`, kept by :func:`thesis_repro.protocols.compress` for the
     whole path) lets Newton reuse the last LU for chord steps across increments.
+    ``harmonic_fallback`` (Hertz): when Newton has failed at every threshold, try the capped
+    harmonic stage before the final Hertz FIRE (opt-in: the ensemble check of
+    docs/relaxer-speed.md was run without it).
 
     Returns
     -------
@@ -547,6 +551,17 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
                     return RelaxStatus(True, its, res, tol, "harmonic FIRE")
             st3 = fire(packing, model, tol, max_iter=max_iter, params=params)
             return RelaxStatus(st3.converged, its + st3.iterations, st3.residual, tol, "FIRE")
+    if harmonic_fallback and model.normal == "hertz":
+        # Newton failed at every threshold: often the packing has unjammed again without
+        # Newton noticing (no decrease rather than no backbone), and Hertz FIRE then closes the
+        # last overlaps as slowly as below jamming (measured at N = 1024, phi = 0.8382:
+        # 1.48e6 iterations, 54 CPU-s).  The capped harmonic stage finds an unjammed FB state
+        # if there is one; otherwise Hertz FIRE finishes as before.
+        done, res = _surrogate_stage(packing, model, tol, surrogate_max_iter, surrogate_chunk,
+                                     surrogate_params)
+        its += done
+        if res < tol:
+            return RelaxStatus(True, its, res, tol, "harmonic FIRE (Newton failed)")
     st3 = fire(packing, model, tol, max_iter=max_iter, params=params)
     return RelaxStatus(st3.converged, its + st3.iterations, st3.residual, tol,
                        "FIRE (Newton failed)")

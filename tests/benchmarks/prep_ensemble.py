@@ -51,7 +51,7 @@ def compare(a_paths, b_paths):
     print(f"| CPU per seed [s] | {ca.mean():.4g} ± {ca.std(ddof=1):.2g} | "
           f"{cb.mean():.4g} ± {cb.std(ddof=1):.2g} | | | |")
     res = max(s["residual"] for r in a + b for s in r["snaps"].values())
-    print(f"\nlargest snapshot residual: {res:.2e}; |z| > 3: {out['different'] or 'none'}")
+    print(f"\nlargest snapshot residual: {res:.4e}; |z| > 3: {out['different'] or 'none'}")
 
 
 def main(argv):

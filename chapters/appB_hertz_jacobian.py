@@ -22,13 +22,13 @@
 # substituted).
 #
 # **Computation.** The force kernel is the definition of the model, so the reference is the
-# finite-difference Jacobian of the kernel itself (`matrices.jacobian_fd`: central differences,
+# finite-difference Jacobian of the kernel itself (`fd.jacobian_fd`: central differences,
 # h = 1e-7, every coordinate displaced, ξ_T advanced by the kernel's own increment rule).  Against
 # it we compare, per block type (rows = force component, columns = coordinate; diagonal blocks
 # J_ii and off-diagonal blocks J_ij):
 #
 # * `printed (t literal)` — the printed elements with ξ_T t_ij = −ξ_T (t_ij as defined after
-#   Eq. 3.9), assembled by `thesis_repro.appendix_b.printed_jacobian`;
+#   Eq. 3.9), assembled by `thesis_repro.analysis.printed.printed_jacobian`;
 # * `printed (t -> +xi)` — the same with ξ_T t_ij = +ξ_T (the reading that makes B.23 follow
 #   from B.12);
 # * `corrected` — the analytic J of `thesis_repro.analysis.matrices.jacobian`, derived from the kernel's
@@ -38,7 +38,7 @@
 # tangential ones (J_T, B.26, B.28, …) with a model whose normal stiffness is 1e-10 k_T, so that
 # neither hides below the other's round-off.  The error measure is
 # max|ΔJ| / max|J_fd| over the entries of one block type; the finite-difference error bound
-# (`matrices.fd_error_bound`) is printed alongside.
+# (`fd.fd_error_bound`) is printed alongside.
 
 # %%
 from thesis_repro.studies import appendices as aps

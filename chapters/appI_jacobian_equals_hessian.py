@@ -5,7 +5,7 @@
 # (App. I.1–I.3) equals the Hessian of Eq. (4.20) (App. H.1), because the tangential force is no
 # longer history dependent (App. I.2 drops the terms that involve (n . f_T) / r).
 #
-# **Computation.** `thesis_repro.hessian.harmonic_jacobian` is the exact derivative of the package's
+# **Computation.** `thesis_repro.analysis.matrices.jacobian` is the exact derivative of the package's
 # force kernel with its tangential-history rule (checked against finite differences of
 # `evaluate_forces` in tests/test_hessian.py); `hessian` is Eq. (4.20). We measure max|J - H| (k_N)
 # at gamma = 0 (the state right after friction is switched on, xi_T = 0) and at every accepted state

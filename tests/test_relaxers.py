@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro.analysis.contacts import active_dofs, contact_geometry
-from thesis_repro.protocols import relax as rx
+from thesis_repro.app.analyze.contacts import active_dofs, contact_geometry
+from thesis_repro.protocols.prepare import relax as rx
 
 
 @pytest.fixture(scope="module")
@@ -100,8 +100,8 @@ def test_relax_frictionless_jammed_increment(jammed):
     """One compression increment above jamming: FIRE to 1e-6 + Newton reaches F_Th, at an
     energy minimum (no state with a lower energy along +-(the lowest Hessian mode)), and in far
     fewer iterations than the thesis's FIRE alone."""
-    from thesis_repro.analysis.matrices import hessian
-    from thesis_repro.protocols.prepare import rescale_to
+    from thesis_repro.app.analyze.matrices import hessian
+    from thesis_repro.protocols.prepare.prepare import rescale_to
     m, p0 = jammed
     a = p0.copy()
     rescale_to(a, 0.8801)
@@ -122,7 +122,7 @@ def test_relax_frictionless_jammed_increment(jammed):
 
 def test_relax_frictionless_harmonic_stage_below_jamming():
     """Below jamming the harmonic FIRE stage alone gives a Hertz FB state: no overlap left."""
-    from thesis_repro.protocols.prepare import rescale_to
+    from thesis_repro.protocols.prepare.prepare import rescale_to
     m = tr.ContactModel("hertz")
     p = tr.random_start(64, m, seed=4)
     rescale_to(p, 0.70)
@@ -138,7 +138,7 @@ def test_newton_frictionless_cap_keeps_progress_or_restores(jammed):
     """A cap of one Newton iteration from an increment's affine state: not converged, and the
     state is either the input (nothing gained) or one with a lower residual (progress kept for
     the FIRE that follows)."""
-    from thesis_repro.protocols.prepare import rescale_to
+    from thesis_repro.protocols.prepare.prepare import rescale_to
     m, p0 = jammed
     a = p0.copy()
     rescale_to(a, 0.8810)
@@ -159,3 +159,37 @@ def test_relax_frictionless_bad_input(jammed):
         rx.relax_frictionless(p0.copy(), tr.thesis_hertz(1.0), tr.F_TH)
     with pytest.raises(ValueError, match="frictionless"):
         rx.newton_frictionless(p0.copy(), tr.thesis_hertz(1.0), tr.F_TH)
+
+
+def test_ensemble_record_and_comparison_tiny():
+    """relaxers.ensemble_record / compare_ensembles at a tiny scale (N = 32, two seeds, a coarse
+    path): every snapshot at force balance, phi_J inside the path, identical ensembles at z = 0,
+    a shifted one flagged.  This exercises the functions, not the N = 128 check of
+    docs/relaxer-speed.md."""
+    import copy
+    m = tr.ContactModel("hertz")
+    recs = {r: [rx.ensemble_record(32, m, r, s, phis=(0.86, 0.90), increment=5e-3)
+                for s in (1, 2)] for r in rx.PREP_METHODS}
+    for rs in recs.values():
+        for rec in rs:
+            assert set(rec["snaps"]) == {"0.86", "0.90"}
+            assert all(s["residual"] < tr.F_TH for s in rec["snaps"].values())
+            # a 32-disk packing jams between phi_ini = 0.6 and 0.90 (every seed here reaches
+            # P > 0 before 0.90: finite-size phi_J of small packings scatters ~0.80-0.86)
+            assert rec["phiJ"] is not None and 0.6 < rec["phiJ"] <= 0.90
+            s90 = rec["snaps"]["0.90"]
+            assert s90["P"] > 0 and np.isfinite(s90["G_kt1"])
+    a = recs["fire"]
+    same = rx.compare_ensembles(a, a)
+    assert same["same"] and all(r["z"] == 0 or np.isnan(r["z"]) for r in same["rows"].values())
+    # the phi = 0.90 pressures shifted by 100 of their standard errors: |z| ~ 70 > z_max = 3
+    b = copy.deepcopy(a)
+    se = np.std([r["snaps"]["0.90"]["P"] for r in a], ddof=1) / np.sqrt(2) + 1e-12
+    for r in b:
+        r["snaps"]["0.90"]["P"] += 100 * se
+    diff = rx.compare_ensembles(a, b)
+    assert "P@0.90" in diff["different"] and not diff["same"]
+    both = rx.compare_ensembles(recs["fire"], recs["fire+newton"])
+    assert np.isfinite(both["rows"]["P@0.90"]["z"]) and np.isfinite(both["rows"]["phiJ"]["z"])
+    with pytest.raises(ValueError, match="ensemble"):
+        rx.compare_ensembles(a[:1], a)

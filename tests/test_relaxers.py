@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import thesis_repro as tr
-from thesis_repro.app.analyze.contacts import active_dofs, contact_geometry
+from thesis_repro.analysis.contacts import active_dofs, contact_geometry
 from thesis_repro.protocols.prepare import relax as rx
 
 
@@ -100,8 +100,8 @@ def test_relax_frictionless_jammed_increment(jammed):
     """One compression increment above jamming: FIRE to 1e-6 + Newton reaches F_Th, at an
     energy minimum (no state with a lower energy along +-(the lowest Hessian mode)), and in far
     fewer iterations than the thesis's FIRE alone."""
-    from thesis_repro.app.analyze.matrices import hessian
-    from thesis_repro.protocols.prepare.prepare import rescale_to
+    from thesis_repro.analysis.matrices import hessian
+    from thesis_repro.protocols.prepare import rescale_to
     m, p0 = jammed
     a = p0.copy()
     rescale_to(a, 0.8801)
@@ -122,7 +122,7 @@ def test_relax_frictionless_jammed_increment(jammed):
 
 def test_relax_frictionless_harmonic_stage_below_jamming():
     """Below jamming the harmonic FIRE stage alone gives a Hertz FB state: no overlap left."""
-    from thesis_repro.protocols.prepare.prepare import rescale_to
+    from thesis_repro.protocols.prepare import rescale_to
     m = tr.ContactModel("hertz")
     p = tr.random_start(64, m, seed=4)
     rescale_to(p, 0.70)
@@ -138,7 +138,7 @@ def test_newton_frictionless_cap_keeps_progress_or_restores(jammed):
     """A cap of one Newton iteration from an increment's affine state: not converged, and the
     state is either the input (nothing gained) or one with a lower residual (progress kept for
     the FIRE that follows)."""
-    from thesis_repro.protocols.prepare.prepare import rescale_to
+    from thesis_repro.protocols.prepare import rescale_to
     m, p0 = jammed
     a = p0.copy()
     rescale_to(a, 0.8810)

@@ -1,10 +1,10 @@
 """Fast relaxers to the force-balanced state |F~_i^alpha| < F_Th (Sec. 2.3.2, SPEC §2).
 
 * ``"damped"`` — the thesis's damped dynamics (velocity Verlet with drag, dt = 0.01 t0;
-  :func:`thesis_repro.protocols.prepare.prepare.relax_damped`).  Converges at a rate ~ lambda_min / eta_D.
+  :func:`thesis_repro.protocols.prepare.relax_damped`).  Converges at a rate ~ lambda_min / eta_D.
 * ``"fire"`` — FIRE with tangential history (:func:`thesis_repro.kernel.integrate.fire`).
 * ``"newton"`` — :func:`newton_polish`: Newton iterations with the exact sparse kernel
-  Jacobian J = -dF~/dq of :func:`thesis_repro.app.analyze.matrices.jacobian` (which equals the Hessian of
+  Jacobian J = -dF~/dq of :func:`thesis_repro.analysis.matrices.jacobian` (which equals the Hessian of
   Eq. 4.20 plus the history terms); each Newton displacement is applied through
   ``evaluate_forces(..., dq=step, update=True)``, i.e. with the kernel's own tangential-history
   increment rule, exactly as a relaxation step of FIRE or of the dynamics would be.
@@ -40,13 +40,13 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from thesis_repro.app.analyze.contacts import _check_model, active_dofs, contact_geometry
-from thesis_repro.app.analyze.matrices import assemble, contact_matrices
-from thesis_repro.app.analyze.rigidity import PinnedFactor, _pinned
+from thesis_repro.analysis.contacts import _check_model, active_dofs, contact_geometry
+from thesis_repro.analysis.matrices import assemble, contact_matrices
+from thesis_repro.analysis.rigidity import PinnedFactor, _pinned
 from thesis_repro.kernel.integrate import (
     FireParams, RelaxStatus, evaluate_forces, fire, _check_count, _check_dt)
 from thesis_repro.kernel.model import ContactModel
-from thesis_repro.protocols.prepare.prepare import relax_damped
+from thesis_repro.protocols.prepare import relax_damped
 
 METHODS = ("damped", "fire", "newton", "fire+newton")
 
@@ -231,7 +231,7 @@ def _frictionless_system(packing, model, z_th=2, eps=1e-10, g=None):
     keep : ndarray of int or None
         Flat coordinates 2 i + alpha (alpha = 0: x, 1: y) of ``Kk``'s rows, all but the pinned.
     """
-    from thesis_repro.app.analyze.rattlers import find_rattlers
+    from thesis_repro.analysis.rattlers import find_rattlers
     if g is None:
         g = contact_geometry(packing, model)
     n = packing.n

@@ -68,12 +68,24 @@ def newton_polish(packing, model: ContactModel, tol: float, *, max_iter: int = 2
                   max_step: float = 1e-2) -> RelaxStatus:
     """Newton iterations J delta = F~ with the exact sparse kernel Jacobian, in place.
 
+    J = -dF~/dq is :func:`thesis_repro.analysis.matrices.jacobian` (the Hessian of Eq. 4.20 plus
+    the tangential-history terms) on the active coordinates, with x and y of the first active
+    grain pinned; each step is applied through the kernel's tangential-history increment rule
+    and has its mass-weighted mean translation removed (sum_i m_i q_i unchanged).  The polish
+    fails when a grain without contacts carries a force >= ``tol``, the Jacobian is exactly
+    singular, a step exceeds ``max_step``, the residual does not decrease, or the cap is hit.
+
     Parameters
     ----------
+    packing : Packing
+        State relaxed in place; velocities are zero on exit.  Restored to the input when the
+        polish fails.
+    model : ContactModel
+        Force law (frictional or frictionless).
     tol : float
-        F_Th [k_N d], > 0.
+        F_Th [k_N d^{3/2} for Hertz, k_N d for Hooke], > 0.
     max_iter : int
-        Cap on Newton iterations.
+        Cap on Newton iterations (>= 1).
     max_step : float
         Largest allowed |delta q| component [d]; a larger step means the linearization is not
         trustworthy (e.g. an instability) and the polish gives up.
@@ -82,7 +94,10 @@ def newton_polish(packing, model: ContactModel, tol: float, *, max_iter: int = 2
     -------
     RelaxStatus
         ``converged`` False when the residual did not drop below ``tol``; on failure the state is
-        restored to the input (so the caller can fall back to FIRE).
+        restored to the input (so the caller can fall back to FIRE).  ``jacobian_factor``
+        (attribute): the factorization of the last iteration's pinned Jacobian
+        (:class:`thesis_repro.analysis.rigidity.PinnedFactor`), None on failure or when no
+        iteration was needed.
     """
     tol = _check_dt(tol, "tol")
     max_iter = _check_count("max_iter", max_iter, 1)
@@ -158,11 +173,40 @@ def relax_to_fb(packing, model: ContactModel, tol: float, *, method: str = "fire
                 damped_max_steps: int = 50_000_000) -> RelaxStatus:
     """Relax ``packing`` in place to |F~_i^alpha| < tol with the chosen relaxer (module doc).
 
+    Parameters
+    ----------
+    packing : Packing
+        State relaxed in place.
+    model : ContactModel
+        Force law (frictional or frictionless).
+    tol : float
+        F_Th [k_N d^{3/2} for Hertz, k_N d for Hooke], > 0 (Sec. 2.3.2).
+    method : {"damped", "fire", "newton", "fire+newton"}
+        "damped": :func:`thesis_repro.protocols.prepare.relax_damped`; "fire": FIRE to ``tol``;
+        "newton": :func:`newton_polish` (default caps) from the input state, FIRE to ``tol``
+        if it fails; "fire+newton": FIRE to max(``tol``, ``switch_tol``), then
+        :func:`newton_polish`, FIRE to ``tol`` if it fails.
+    switch_tol : float
+        Residual [same units as ``tol``] at which "fire+newton" hands over from FIRE to Newton;
+        > 0 (checked for every method, used by "fire+newton" only).
+    fire_max_iter : int
+        Iteration cap of each FIRE run (the main one and the one after a failed Newton).
+    damped_max_steps : int
+        Step cap of the damped dynamics ("damped" only).
+
     Returns
     -------
     RelaxStatus
         ``method`` names the relaxer(s) that produced the final state, e.g. "FIRE+Newton" or
-        "FIRE (Newton failed)".
+        "FIRE (Newton failed)".  ``iterations`` adds the stages' iterations: FIRE's and
+        Newton's after a successful "fire+newton", Newton's and FIRE's after a failed
+        "newton", the two FIRE runs' after a failed Newton of "fire+newton".  After a
+        successful Newton it carries ``jacobian_factor`` (see :func:`newton_polish`).
+
+    Raises
+    ------
+    ValueError
+        If ``method`` is not one of :data:`METHODS`, or ``tol`` or ``switch_tol`` is not > 0.
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -288,6 +332,8 @@ class NewtonCache:
         self.n = -1
 
     def clear(self):
+        """Forget the cached LU: the next iteration of :func:`newton_frictionless` factors a
+        fresh K."""
         self.lu, self.keep, self.n = None, None, -1
 
 
@@ -300,19 +346,19 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
 
     K is :func:`_frictionless_system` (exact Hessian on backbone contacts, secant stiffness on
     rattler contacts), factored by SuperLU in symmetric mode
-    (:func:`thesis_repro.analysis.rigidity.splu_symmetric`).  The global translation (a zero mode) is fixed by
-    pinning one backbone grain and then removed from the step (sum_i m_i q_i unchanged).  A step
-    is accepted if it lowers max |F| or the elastic energy; otherwise, or when the linear solve
-    is singular, a step exceeds ``max_step`` [d], or the cap is hit, ``converged`` is False and
-    the state is the last accepted one if its residual is below the initial one, else the input
-    state (the caller then continues with FIRE).  A step that lowers neither is halved, at most
-    ``max_halvings`` times (backtracking line search).  Near marginal jamming the backbone can
-    be nearly floppy (huge or non-descent Newton steps): a failed step is retried with
-    K + mu <K_ii> I (Levenberg-Marquardt), mu = ``mu0`` and then 100 times larger, at most
-    ``max_lm`` times; mu is lowered tenfold after each accepted step.  After ``max_slow``
-    consecutive accepted steps that do not halve max |F| the iteration stops as stalled (near
-    marginal jamming a contact can open and close in turn; measured at N = 1024, phi = 0.861:
-    30 iterations at max |F| ~ 2e-6 before the cap).
+    (:func:`thesis_repro.analysis.rigidity.splu_symmetric`).  The global translation (a zero
+    mode) is fixed by pinning one backbone grain and then removed from the step (sum_i m_i q_i
+    unchanged).  A step is accepted if it lowers max |F| or the elastic energy; otherwise, or
+    when the linear solve is singular, a step exceeds ``max_step`` [d], or the cap is hit,
+    ``converged`` is False and the state is the last accepted one if its residual is below the
+    initial one, else the input state (the caller then continues with FIRE).  A step that lowers
+    neither is halved, at most ``max_halvings`` times (backtracking line search).  Near marginal
+    jamming the backbone can be nearly floppy (huge or non-descent Newton steps): a failed step
+    is retried with K + mu <K_ii> I (Levenberg-Marquardt), mu = ``mu0`` and then 100 times
+    larger, at most ``max_lm`` times; mu is lowered tenfold after each accepted step.  After
+    ``max_slow`` consecutive accepted steps that do not halve max |F| the iteration stops as
+    stalled (near marginal jamming a contact can open and close in turn; measured at N = 1024,
+    phi = 0.861: 30 iterations at max |F| ~ 2e-6 before the cap).
 
     With a ``cache``, each iteration first tries a chord step with the cached LU (of K at an
     earlier iteration or increment: the same 2N - 2 coordinates whatever the contacts): it is
@@ -321,14 +367,27 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
 
     Parameters
     ----------
+    packing : Packing
+        Frictionless state; its translations are relaxed in place (rotations untouched),
+        velocities are zero on exit.
+    model : ContactModel
+        Frictionless force law (k_T = 0), Hertz or Hooke normal.
     tol : float
-        F_Th [model force units], > 0.
+        F_Th [k_N d^{3/2} for Hertz, k_N d for Hooke], > 0.
     max_iter : int
         Cap on Newton iterations (>= 1), chord steps included.
     max_step : float
         Largest allowed |delta| component [d].
     z_th : int
         Rattler threshold Z_Th of the iterated removal (frictionless disks: 2).
+    max_halvings : int
+        Cap on the halvings of one step in the backtracking line search.
+    max_lm : int
+        Cap on the Levenberg-Marquardt retries of one iteration after its first attempt fails
+        (shift mu = ``mu0``, then 100 times the previous one).
+    mu0 : float
+        First and smallest non-zero Levenberg-Marquardt shift mu [dimensionless], relative to
+        the mean |K_ii|.
     cache : NewtonCache, optional
         Factorization kept between calls (updated in place).
     chord_rate : float
@@ -340,6 +399,13 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
     -------
     RelaxStatus
         ``iterations`` counts Newton and chord steps; ``factorizations`` (attribute) the LUs.
+        On failure ``method`` says why, e.g. "Newton (frictionless): no backbone".
+
+    Raises
+    ------
+    ValueError
+        If ``tol`` is not > 0, ``max_iter`` or ``max_slow`` < 1, ``chord_rate`` outside
+        (0, 1), or ``model`` is frictional.
     """
     from thesis_repro.analysis.rigidity import splu_symmetric
     tol = _check_dt(tol, "tol")
@@ -502,13 +568,45 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
        the state), FIRE continues to the next threshold and Newton is tried again; after the
        last one FIRE finishes the job, so the result is always an FB state.  Measured at
        N = 1024, phi = 0.86 (Hertz): FIRE to 1e-6 takes ~90 iterations and Newton 4-6, against
-       ~15,000 FIRE iterations to 1e-14.
+       ~15,000 FIRE iterations to 1e-14.  If Newton finds no backbone (the packing has
+       unjammed again), the harmonic stage (Hertz) and then FIRE to ``tol`` finish instead of
+       the remaining thresholds.
 
-    ``cache`` (a :class:`NewtonCache`, kept by :func:`thesis_repro.protocols.prepare.compress` for the
-    whole path) lets Newton reuse the last LU for chord steps across increments.
-    ``harmonic_fallback`` (Hertz): when Newton has failed at every threshold, try the capped
-    harmonic stage before the final Hertz FIRE (opt-in: the ensemble check of
-    docs/relaxer-speed.md was run without it).
+    Parameters
+    ----------
+    packing : Packing
+        Frictionless state relaxed in place.
+    model : ContactModel
+        Frictionless force law (k_T = 0), Hertz or Hooke normal.
+    tol : float
+        F_Th [k_N d^{3/2} for Hertz, k_N d for Hooke], > 0 (Sec. 2.3.1).
+    method : {"fire", "fire+newton"}
+        Relaxer (one of :data:`PREP_METHODS`).
+    switch_tol : float or sequence of float
+        FIRE-to-Newton thresholds [same units as ``tol``], each > 0, tried in the given order
+        ("fire+newton" only); FIRE runs to max(``tol``, threshold) before each Newton.
+    params : FireParams
+        FIRE constants of the FIRE runs with ``model`` (thesis values by default).
+    max_iter : int
+        Iteration cap of each FIRE run with ``model``.
+    surrogate_max_iter : int
+        Iteration cap of one harmonic stage (Hertz, "fire+newton").
+    surrogate_params : FireParams
+        FIRE constants of the harmonic stage (default dt_max = 0.2 t0).
+    surrogate_chunk : int
+        Harmonic FIRE iterations between two checks of the Hertz residual.
+    jammed : bool, optional
+        True skips the harmonic stage at the start; False or None runs it (Hertz only).
+        :func:`thesis_repro.protocols.prepare.compress` passes True once an increment needed
+        Newton.
+    cache : NewtonCache, optional
+        Passed to :func:`newton_frictionless`: the last LU, reused for chord steps and
+        updated in place (kept by :func:`thesis_repro.protocols.prepare.compress` for the
+        whole path, so chord steps reach across increments).
+    harmonic_fallback : bool
+        Hertz: when Newton has failed at every threshold, try the capped harmonic stage before
+        the final Hertz FIRE (opt-in: the ensemble check of docs/relaxer-speed.md was run
+        without it).
 
     Returns
     -------
@@ -516,6 +614,12 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
         ``method`` names the stages that produced the final state, e.g. "harmonic FIRE",
         "FIRE+Newton", "FIRE (Newton failed)"; ``iterations`` counts FIRE iterations plus Newton
         iterations.
+
+    Raises
+    ------
+    ValueError
+        If ``method`` is not one of :data:`PREP_METHODS`, ``tol`` is not > 0, ``switch_tol``
+        is empty or holds a threshold that is not > 0, or ``model`` is frictional.
     """
     if method not in PREP_METHODS:
         raise ValueError(f"method must be one of {PREP_METHODS}, got {method!r}")
@@ -589,6 +693,16 @@ def _pressure(packing, model):
 def snapshot_record(packing, model) -> dict:
     """The ensemble quantities of one frictionless FB snapshot.
 
+    Parameters
+    ----------
+    packing : Packing
+        Frictionless FB snapshot (not modified: friction is switched on in a copy).
+    model : ContactModel
+        Frictionless force law of the snapshot (Hertz or Hooke normal), for ``P``, ``G0`` and
+        ``residual``.  ``G_kt1`` uses the thesis model of the same normal law
+        (:func:`thesis_repro.kernel.model.thesis_hertz` or
+        :func:`thesis_repro.kernel.model.thesis_harmonic` with k_T / k_N = 1, k_N = 1).
+
     Returns
     -------
     dict
@@ -628,7 +742,7 @@ def ensemble_record(n: int, model: ContactModel, relaxer: str, seed: int, *,
     Parameters
     ----------
     n : int
-        Number of grains.
+        Number of grains N (even).
     model : ContactModel
         Frictionless normal law of the path ("hertz" or "hooke").
     relaxer : {"fire", "fire+newton"}
@@ -636,15 +750,16 @@ def ensemble_record(n: int, model: ContactModel, relaxer: str, seed: int, *,
     seed : int
         Seed of the random start.
     phis : sequence of float
-        Snapshots.
+        Snapshot packing fractions [dimensionless], each above 0.6 and below 1.
     increment : float
-        Phi (thesis: 1e-4).
+        Phi, the area-fraction increment [dimensionless] (thesis: 1e-4).
     tol : float, optional
-        F_Th [model force units] (default: the thesis's 1e-14).
+        F_Th [k_N d^{3/2} for Hertz, k_N d for Hooke] of the start and of every increment
+        (default: the thesis's 1e-14).
     p_jam : float
-        Pressure [model force units / d] above which an FB state counts as jammed; phi_J is the
-        first increment whose FB state exceeds it (an unjammed FB state has P < F_Th-level
-        overlaps, ~1e-20).
+        Pressure [k_N d^{1/2} for Hertz, k_N for Hooke] above which an FB state counts as
+        jammed; phi_J is the first increment whose FB state exceeds it (the pressure of an
+        unjammed FB state, from F_Th-level overlaps, is ~1e-20).
 
     Returns
     -------

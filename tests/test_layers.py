@@ -112,3 +112,15 @@ def test_public_names_importable():
     import thesis_repro as tr
     missing = [n for n in tr.__all__ if not hasattr(tr, n)]
     assert not missing, missing
+
+
+def test_imports_are_absolute():
+    """Inside the package every import names its layer (``from thesis_repro.kernel.forces
+    import ...``): a relative import hides which layer it reaches into."""
+    rel = []
+    for mod in modules():
+        path = PKG.joinpath(*mod.split(".")).with_suffix(".py")
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                rel.append(f"{mod}:{node.lineno}")
+    assert not rel, f"relative imports: {rel}"

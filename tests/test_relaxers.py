@@ -5,7 +5,7 @@ import pytest
 
 import thesis_repro as tr
 from thesis_repro.analysis.contacts import active_dofs, contact_geometry
-from thesis_repro.protocols.prepare import relax as rx
+from thesis_repro.protocols import relax as rx
 
 
 @pytest.fixture(scope="module")

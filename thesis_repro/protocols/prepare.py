@@ -168,7 +168,7 @@ def compress(packing: Packing, model: ContactModel, phis, *, increment: float = 
     if relaxer == "fire" and opts:
         raise ValueError("relaxer_options apply to relaxer='fire+newton' only")
     if relaxer != "fire":
-        from .relaxers import NewtonCache
+        from thesis_repro.protocols.relax import NewtonCache
         opts.setdefault("cache", NewtonCache())
     free = model.frictionless()
     out = {}

@@ -122,3 +122,17 @@ def test_direct_rejects_floppy_block():
     J[4, 5] = 1e-30
     with pytest.raises(ValueError):
         rg.nonaffine_direct(J, np.ones(6), np.ones(6), pin=False)
+
+
+def test_translation_projection_takes_indices_or_mask():
+    """The centre-of-mass gauge removes the mass-weighted mean x and y displacement of the
+    solved grains; a boolean mask over the 3N coordinates selects the same grains as their
+    indices (a mask read as indices would remove the mean of coordinate 1 only)."""
+    rng = np.random.default_rng(3)
+    u, mass = rng.normal(size=30), rng.uniform(0.5, 1.0, 30)
+    a = rg._translation_project(u, np.arange(30), mass)
+    b = rg._translation_project(u, np.ones(30, bool), mass)
+    assert np.array_equal(a, b)
+    for c in (0, 1):                       # exact up to the round-off of one weighted mean
+        assert abs(np.sum(mass[c::3] * a[c::3])) < 64 * np.finfo(float).eps * np.sum(mass[c::3] * abs(u[c::3]))
+    assert np.array_equal(a[2::3], u[2::3])   # rotations l = d theta / 2 are not shifted

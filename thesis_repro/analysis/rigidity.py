@@ -315,8 +315,12 @@ def solve_pinned(M, b, dofs, *, Ms=None, approx=None, rcond: float = 1e-8,
 
 def _translation_project(u, dofs, mass):
     """Remove the mass-weighted (plain when ``mass`` is None) mean x and y displacement of
-    the solved grains."""
+    the solved grains.  ``dofs``: flat coordinates 3 i + alpha of the solved grains (indices;
+    a boolean mask over the 3N coordinates is taken as the coordinates it selects)."""
     u = u.copy()
+    dofs = np.asarray(dofs)
+    if dofs.dtype == bool:
+        dofs = np.flatnonzero(dofs)
     comp = dofs % 3
     for a in (0, 1):
         idx = dofs[comp == a]

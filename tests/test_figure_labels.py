@@ -153,6 +153,20 @@ def test_log_axis_rule_removes_minor_label_collisions():
     assert lo <= 1e-3 and hi >= 1e-2
 
 
+def test_widened_log_axis_keeps_decade_labels_off_the_corners():
+    """A widened axis ends a fifth of a decade beyond its decades: the corner x label (10^1 of
+    N = 32 ... 128) no longer sits under the lowest y label of a panel spanning many decades."""
+    from thesis_repro.app.figures import tidy_log_axes
+    fig, (a, b) = new_figure(1, 2)
+    for ax in (a, b):
+        ax.loglog([32, 64, 128], [1e-17, 3e-12, 2e-9], "s-")
+        ax.set(xlabel="N", ylabel="relative difference")
+    tidy_log_axes(fig)
+    lo, hi = b.get_xlim()
+    assert lo < 10 < 1000 < hi and np.isclose(np.log10(10 / lo), 0.2)
+    assert not [p for p in check_figure(fig) if "tick label" in p]
+
+
 def test_lees_edwards_fold_and_quiver_field_pass_the_check():
     """fold_lees_edwards maps every image of a grain (x + k gamma L + m L, y + k L) to the same
     box position (to round-off of L = 10); a quiver field with its colour bar is a clean figure."""

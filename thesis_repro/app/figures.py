@@ -341,8 +341,8 @@ def check_figure(fig, *, margin_px: float = 0.5) -> list[str]:
 def tidy_log_axes(fig):
     """The package's rule for log axes (applied by :func:`save_figure`): no labels on minor
     ticks (on a narrow panel spanning about a decade they run into each other), and an axis
-    showing fewer than two labelled decades is widened to whole decades so that it keeps two
-    labels to read the scale by.
+    showing fewer than two labelled decades is widened to a fifth of a decade beyond whole
+    decades, so that it keeps two labels to read the scale by, clear of the panel's corners.
 
     Parameters
     ----------
@@ -365,6 +365,9 @@ def tidy_log_axes(fig):
                 na, nb = 10.0 ** np.floor(np.log10(a)), 10.0 ** np.ceil(np.log10(b))
                 if nb <= na * 1.0001:
                     nb = na * 10.0
+                # a fifth of a decade beyond the decades: their labels then sit inside the
+                # panel, not on its corners, where they would run into the other axis's labels
+                na, nb = na / 10.0 ** 0.2, nb * 10.0 ** 0.2
                 set_((na, nb) if lo <= hi else (nb, na))
 
 

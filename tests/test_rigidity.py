@@ -136,3 +136,18 @@ def test_translation_projection_takes_indices_or_mask():
     for c in (0, 1):                       # exact up to the round-off of one weighted mean
         assert abs(np.sum(mass[c::3] * a[c::3])) < 64 * np.finfo(float).eps * np.sum(mass[c::3] * abs(u[c::3]))
     assert np.array_equal(a[2::3], u[2::3])   # rotations l = d theta / 2 are not shifted
+
+
+@pytest.mark.parametrize("kt", [1e-4, 1.0])
+def test_one_rigidity_eig_equals_solve_for_the_jacobian(packs, kt):
+    """rigidity(matrix="jacobian", method="eig") is Eq. (3.40)'s expansion in the modes of
+    M^{-1} J; it solves the same J u = b as the pinned direct solve.  Tolerance as for
+    nonaffine_eigen above: condition number of J (~1e6 at k_T = 1e-4, N = 32) times eps."""
+    m = tr.thesis_hertz(kt)
+    mass = packs.gmass.ravel()
+    rs = rg.rigidity(packs, m, matrix="jacobian", method="solve", mass=mass)
+    re = rg.rigidity(packs, m, matrix="jacobian", method="eig", mass=mass)
+    assert re.G_A == rs.G_A
+    assert abs(re.G_NA - rs.G_NA) <= 1e-8 * abs(rs.G_NA), (rs.G_NA, re.G_NA)
+    assert np.linalg.norm(re.u - rs.u) <= 1e-7 * np.linalg.norm(rs.u)
+    assert re.residual < 1e-9 and re.method == "eig"

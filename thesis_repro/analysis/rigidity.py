@@ -351,9 +351,10 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "jacobian", stress: 
     stress : {"xy", "sym"}
         sigma_xy of Eq. (3.16) or the symmetrised stress of Eq. (4.15).
     method : {"solve", "eig"}
-        "solve": :func:`solve_pinned`; "eig": the eigen-expansion of Eq. (4.47) with dense
-        ``eigh`` of the active block (needs ``matrix="hessian"``), excluding
-        lambda_n <= 1e-12.
+        "solve": :func:`solve_pinned`; "eig": the eigen-expansion of the active block,
+        excluding lambda_n <= 1e-12 (Sec. 3.3.2) -- for ``matrix="hessian"`` Eq. (4.47) with
+        dense ``eigh``, for ``matrix="jacobian"`` Eq. (3.40) with the left and right
+        eigenvectors of M^{-1} J (M from ``mass``; J itself when ``mass`` is None).
     mass : (3N,) ndarray, optional
         Weights of the translation removed from u [m] (the generalized masses for the
         centre-of-mass frame of Ch. 3); None keeps the pinned gauge.
@@ -384,8 +385,6 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "jacobian", stress: 
         raise ValueError(f"method must be 'solve' or 'eig', got {method!r}")
     if matrix not in ("jacobian", "hessian"):
         raise ValueError(f"matrix must be 'jacobian' or 'hessian', got {matrix!r}")
-    if method == "eig" and matrix != "hessian":
-        raise ValueError("method='eig' uses the symmetric eigenproblem: needs matrix='hessian'")
     if terms is None:
         terms = linear_response_terms(packing, model, matrix=matrix, stress=stress,
                                       geometry=geometry, assemble_matrix=M is None)
@@ -401,7 +400,7 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "jacobian", stress: 
     if method == "solve":
         u, res, fac, pinned = solve_pinned(M, b, dofs, approx=approx, singular=singular,
                                            rcond=rcond)
-    else:
+    elif matrix == "hessian":       # symmetric: Eq. (4.47) with eigh
         Md = M[dofs][:, dofs].toarray()
         with blas_threads(1):
             lam, phi = np.linalg.eigh(0.5 * (Md + Md.T))
@@ -409,6 +408,14 @@ def rigidity(packing, model: ContactModel, *, matrix: str = "jacobian", stress: 
         coef = (phi[:, keep].T @ b[dofs]) / lam[keep]
         u = np.zeros(3 * n)
         u[dofs] = phi[:, keep] @ coef
+        res = float(np.linalg.norm(Md @ u[dofs] - b[dofs]) / max(np.linalg.norm(b), 1e-300))
+    else:                           # the non-symmetric Jacobian: Eq. (3.40), M^{-1} J modes
+        Md = M[dofs][:, dofs].toarray()
+        md = None if mass is None else np.asarray(mass, float).ravel()[dofs]
+        with blas_threads(1):
+            er = nonaffine_eigen(Md, b[dofs], s[dofs], mass=md)
+        u = np.zeros(3 * n)
+        u[dofs] = er.u
         res = float(np.linalg.norm(Md @ u[dofs] - b[dofs]) / max(np.linalg.norm(b), 1e-300))
     if mass is not None:
         u = _translation_project(u, dofs, np.asarray(mass, float).ravel())

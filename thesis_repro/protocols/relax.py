@@ -41,7 +41,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from thesis_repro.analysis.contacts import _check_model, active_dofs, contact_geometry
-from thesis_repro.analysis.matrices import assemble, contact_matrices
+from thesis_repro.analysis.matrices import assemble, contact_matrices, pressure
 from thesis_repro.analysis.rigidity import PinnedFactor, _pinned
 from thesis_repro.kernel.integrate import (
     FireParams, RelaxStatus, evaluate_forces, fire, _check_count, _check_dt)
@@ -682,14 +682,6 @@ ENSEMBLE_PHIS = (0.84, 0.85, 0.86, 0.87, 0.88, 0.89, 0.90)
 ENSEMBLE_KEYS = ("Z", "P", "G0", "G_kt1", "rattlers")
 
 
-def _pressure(packing, model):
-    """Pressure (1 / 2L^2) sum_contacts f_N r (half the trace of the virial stress)
-    [model force units / d]."""
-    g = contact_geometry(packing, model)
-    fn = model.kn * (g.xn ** 1.5 if model.normal == "hertz" else g.xn)
-    return float(np.sum(fn * g.r) / (2 * packing.L ** 2))
-
-
 def snapshot_record(packing, model) -> dict:
     """The ensemble quantities of one frictionless FB snapshot.
 
@@ -729,7 +721,7 @@ def snapshot_record(packing, model) -> dict:
         G1 = float(linear_response(pf, fm, eigen=False, thesis=False)["G_direct"])
     except ValueError:          # not jammed: no backbone
         G0 = G1 = float("nan")
-    return dict(phi=packing.phi, Z=z, rattlers=int(rat.count), P=_pressure(packing, model),
+    return dict(phi=packing.phi, Z=z, rattlers=int(rat.count), P=pressure(packing, model),
                 G0=G0, G_kt1=G1, residual=residual(packing, model))
 
 
@@ -774,7 +766,7 @@ def ensemble_record(n: int, model: ContactModel, relaxer: str, seed: int, *,
     state = {"phiJ": None}
 
     def on_inc(phi, st):
-        if state["phiJ"] is None and _pressure(p, model) > p_jam:
+        if state["phiJ"] is None and pressure(p, model) > p_jam:
             state["phiJ"] = phi
 
     c0 = time.process_time()

@@ -47,6 +47,8 @@ def _build_fixture(root: Path):
                 tol_intermediate=c3["tol_intermediate"], **paper.CH3_OPTS)
         R = ch4_runs.coarse_runs("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
                                  c4["dgamma_th"], c4["dgamma_in"], workers=1)
+        ch4_runs.path_summaries("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
+                                c4["dgamma_th"], c4["dgamma_in"], workers=1)
         # App. G branches of the first sample's first event (N = 16 seed 1: gamma_c ~ 0.0144)
         c = R[c4["seeds"][0]]
         assert c.events, "fixture run has no plastic event to branch from"
@@ -59,13 +61,14 @@ def _build_fixture(root: Path):
 
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
-    """(root, grids, scale) of the store under test."""
+    """(root, grids, scale, figures) of the store under test: a committed store is checked for
+    the figures its manifest promises (every figure without a manifest)."""
     root = _committed()
     if root is not None:
-        return root, paper.grids("paper"), "paper"
+        return root, paper.grids("paper"), "paper", paper.shipped_figures(root) or FIGS
     root = tmp_path_factory.mktemp("paper_fixture") / "results"
     _build_fixture(root)
-    return root, FIXTURE, "fixture"
+    return root, FIXTURE, "fixture", FIGS
 
 
 def _count(root):
@@ -74,48 +77,54 @@ def _count(root):
 
 
 def test_no_record_missing(store):
-    root, g, _ = store
-    miss = paper.missing(root, g)
+    root, g, _, figs = store
+    assert figs, "a manifest that promises no figure"
+    miss = paper.missing(root, g, figs)
     assert not miss, f"{len(miss)} records missing from {root}, first: {miss[0]}"
 
 
 def test_redraw_without_computing(store, tmp_path):
-    root, g, scale = store
+    root, g, scale, figs = store
     before = _count(root)
-    done = paper.redraw(root, g, tmp_path, scale)
-    assert set(done) == set(FIGS)
-    for f in FIGS:
+    done = paper.redraw(root, g, tmp_path, scale, figs)
+    assert set(done) == set(figs)
+    for f in figs:
         for ext in ("png", "pdf", "csv"):
             assert (tmp_path / f"{f}.{ext}").stat().st_size > 0
         head = (tmp_path / f"{f}.csv").read_text().splitlines()[0]
         meta = json.loads(head.split(" ", 2)[2])
         assert meta["scale"] == scale and meta["N"] in (g["ch3"]["n"], g["ch4"]["n"])
         assert meta["samples"] >= 1
-    assert json.loads((tmp_path / "fig_4_9.csv").read_text().splitlines()[0]
-                      .split(" ", 2)[2])["samples"] == len(g["ch4"]["seeds"])
+    if "fig_4_9" in figs:
+        assert json.loads((tmp_path / "fig_4_9.csv").read_text().splitlines()[0]
+                          .split(" ", 2)[2])["samples"] == len(g["ch4"]["seeds"])
     assert _count(root) == before, "the redraw wrote records (it computed something)"
 
 
 def test_missing_record_is_named(store, tmp_path):
-    """Copy of the store without one Chapter 4 run: check and redraw both name it."""
-    root, g, scale = store
+    """Copy of the store without the last Chapter 4 sample (its path summary and its run):
+    check and redraw both name it."""
+    root, g, scale, figs = store
+    if "fig_4_9" not in figs:
+        figs = tuple(figs) + ("fig_4_9",)
     cp = tmp_path / "results"
     shutil.copytree(root, cp)
     par, _ = ch4_runs.run_params("harmonic", g["ch4"]["n"], g["ch4"]["seeds"][-1],
                                  g["ch4"]["gamma_max"], g["ch4"]["dgamma_th"],
                                  g["ch4"]["dgamma_in"])
     from thesis_repro.store.records import unit_key
-    key = unit_key(ch4_runs.RUN_UNIT, par)
-    for ext in ("json", "npz"):
-        (cp / ch4_runs.RUN_UNIT / f"{key}.{ext}").unlink()
-    miss = paper.missing(cp, g)
-    assert len(miss) == 1 and miss[0].startswith(ch4_runs.RUN_UNIT)
+    for unit, p in ((ch4_runs.PATH_UNIT, dict(run=par, fields=list(ch4_runs.PATH_FIELDS))),
+                    (ch4_runs.RUN_UNIT, par)):
+        for ext in ("json", "npz"):
+            (cp / unit / f"{unit_key(unit, p)}.{ext}").unlink(missing_ok=True)
+    miss = paper.missing(cp, g, figs)
+    assert len(miss) == 1 and miss[0].startswith(ch4_runs.PATH_UNIT)
     with pytest.raises(NotComputedError, match=f"seed={g['ch4']['seeds'][-1]} "):
-        paper.redraw(cp, g, tmp_path / "figs", scale)
+        paper.redraw(cp, g, tmp_path / "figs", scale, figs)
 
 
 def test_provenance_sums_cpu_times(store, tmp_path):
-    root, _, scale = store
+    root, _, scale, _ = store
     out = paper.write_provenance(root, tmp_path / "provenance.json")
     prov = json.loads(out.read_text())
     assert prov["total"]["records"] == sum(_count(root).values())

@@ -134,6 +134,46 @@ def test_relax_frictionless_harmonic_stage_below_jamming():
     assert tr.residual(p, m) < tr.F_TH
 
 
+def test_stiffness_dt_max_is_below_the_verlet_stability_limit(jammed):
+    """The FIRE time step scaled to the contact stiffness never exceeds velocity Verlet's
+    stability limit 2 / omega_max (omega_max^2 the largest eigenvalue of M^-1 H on the
+    translations, dense), and is within the Gershgorin factor of it; floor and cap hold."""
+    from thesis_repro.analysis.matrices import hessian
+    m, p = jammed
+    H = hessian(p, m).toarray()
+    t = np.sort(np.concatenate([3 * np.arange(p.n), 3 * np.arange(p.n) + 1]))
+    s = 1.0 / np.sqrt(np.repeat(p.mass, 2))
+    w2 = np.linalg.eigvalsh(s[:, None] * H[np.ix_(t, t)] * s[None, :]).max()
+    dt = rx.stiffness_dt_max(p, m, floor=1e-9, cap=1e9, safety=1.0)
+    limit = 2.0 / np.sqrt(w2)
+    # Gershgorin bounds omega_max^2 from above, so dt <= limit; the row-sum bound is at most
+    # (1 + sqrt 2) * (largest coordination ~ 6) / (smallest eigen-share) above it: 10x is loose
+    assert 0.1 * limit < dt <= limit, (dt, limit)
+    assert rx.stiffness_dt_max(p, m, floor=5.0) == 5.0
+    assert rx.stiffness_dt_max(p, m, floor=1e-9, cap=1e-3) == 1e-3
+    with pytest.raises(ValueError, match="safety"):
+        rx.stiffness_dt_max(p, m, safety=0.0)
+
+
+def test_scaled_fire_reaches_the_same_criterion_in_fewer_iterations():
+    """Below jamming (Hertz, phi = 0.80, overlaps of the affine step ~ 1e-4 d) FIRE with the
+    stiffness-scaled dt_max and FIRE with the thesis's dt_max both reach |F| < F_Th (the
+    criterion of Sec. 2.3.1, measured again here); the scaled one needs fewer iterations, because the
+    Hertz stiffness k_N xi^{1/2} of the last overlaps puts the stability limit far above
+    0.1 t0."""
+    from thesis_repro.kernel.integrate import FireParams, fire
+    from thesis_repro.protocols.prepare import rescale_to
+    m = tr.ContactModel("hertz")
+    p = tr.random_start(64, m, seed=4)
+    rescale_to(p, 0.80)
+    a, b = p.copy(), p.copy()
+    st_a = rx._fire_scaled(a, m, tr.F_TH, FireParams(), 10_000_000, 50_000)
+    st_b = fire(b, m, tr.F_TH, params=FireParams(), max_iter=10_000_000)
+    for q, st in ((a, st_a), (b, st_b)):
+        assert st.converged and tr.residual(q, m) < tr.F_TH, st
+    assert st_a.iterations < st_b.iterations, (st_a, st_b)
+
+
 def test_newton_frictionless_cap_keeps_progress_or_restores(jammed):
     """A cap of one Newton iteration from an increment's affine state: not converged, and the
     state is either the input (nothing gained) or one with a lower residual (progress kept for

@@ -56,3 +56,38 @@ def test_bench_jammed_increments(benchmark, packing_factory, n, how):
         info["max_dq_vs_fire"] = float(np.abs(d).max())
     benchmark.extra_info.update(info)
     assert worst < tr.F_TH
+
+
+# --- the whole preparation path of the thesis ----------------------------------------------------
+
+PATH_PHIS = (0.83, 0.84, 0.85, 0.86, 0.87, 0.88, 0.89, 0.90)
+PATH_CASES = ([(128, "fire+newton"), (128, "fire")]
+              + ([(1024, "fire+newton")] if os.environ.get("THESIS_REPRO_BENCH_LARGE") else []))
+
+
+@pytest.mark.parametrize("normal", ["hertz", "hooke"])
+@pytest.mark.parametrize("n,relaxer", PATH_CASES)
+def test_bench_preparation_path(benchmark, n, relaxer, normal):
+    """The thesis's path of Sec. 2.3.1 / SPEC §2: random start at phi = 0.6, Phi = 1e-4, every
+    increment relaxed to F_Th = 1e-14, snapshots at phi = 0.83 ... 0.90; one seed, one round
+    (CPU seconds with ``--benchmark-timer time.process_time``).  The thesis's FIRE at N = 1024
+    costs more than 37 CPU-min (docs/relaxer-speed.md) and is not run here."""
+    m = tr.ContactModel(normal)
+    warm = tr.random_start(16, m, seed=0)
+    tr.compress(warm, m, [0.9], increment=2e-2, relaxer=relaxer)    # compile outside timing
+    counts = {}
+
+    def on_inc(phi, st):
+        counts[st.method] = counts.get(st.method, 0) + 1
+
+    def path():
+        counts.clear()
+        p = tr.random_start(n, m, seed=1)
+        return tr.compress(p, m, PATH_PHIS, increment=1e-4, relaxer=relaxer,
+                           on_increment=on_inc)
+
+    snaps = benchmark.pedantic(path, rounds=1, iterations=1)
+    worst = max(tr.residual(p, m) for p, _ in snaps.values())
+    benchmark.extra_info.update(dict(increments=sum(counts.values()), max_residual=worst,
+                                     stages=dict(counts)))
+    assert set(snaps) == set(PATH_PHIS) and worst < tr.F_TH

@@ -54,8 +54,9 @@ def grids(scale: str) -> dict:
     dict
         ``{"ch3": {...}, "ch4": {...}}``; strains [dimensionless].
     """
+    from thesis_repro.studies import ch3_spectra as ch3
     c4 = scales.ch4_params(scale)
-    return {"ch3": scales.ch3_grid(scale, "main"),
+    return {"ch3": scales.ch3_grid(scale, "main"), "ch3_blocks": ch3.analysis_blocks(scale),
             "ch4": dict(n=c4["n"], seeds=tuple(c4["seeds"]), gamma_max=c4["gamma_max"],
                         dgamma_in=c4["dgamma_in"], dgamma_th=c4["dgamma_th"],
                         criterion=c4["criterion"], th_list=tuple(c4["th_list"]))}
@@ -83,11 +84,70 @@ def _branch_params(g: dict, coarse) -> list[tuple[str, dict]]:
     return out
 
 
-def required(g: dict, root=None) -> list[tuple[str, dict]]:
+#: the figures :func:`redraw` draws
+FIGURES = ("fig_3_5", "fig_3_11", "fig_D_1", "fig_4_1", "fig_4_9", "fig_G_2")
+
+
+def shipped_figures(root):
+    """The figures a shipped store promises (``manifest.json`` beside the store folder).
+
+    A paper run is shipped as it finishes, chapter by chapter: ``paper/manifest.json`` lists
+    the figures of :data:`FIGURES` whose records ``paper/results`` holds (and what ran), and
+    :func:`missing` / :func:`redraw` check exactly those.
+
+    Parameters
+    ----------
+    root : str or Path
+        Folder of the store.
+
+    Returns
+    -------
+    tuple of str or None
+        The figures listed, or None without a manifest (then every figure is expected).
+    """
+    path = Path(root).parent / "manifest.json"
+    if not path.exists():
+        return None
+    return _figures(json.loads(path.read_text())["figures"])
+
+
+def _figures(figures) -> tuple:
+    if figures is None:
+        return FIGURES
+    bad = [f for f in figures if f not in FIGURES]
+    if bad:
+        raise ValueError(f"figures must be among {FIGURES}, got {bad}")
+    return tuple(figures)
+
+
+def _blocks(g: dict) -> list[dict]:
+    """The Chapter 3 analysis blocks of ``g`` (one block of :data:`CH3_OPTS` on the whole grid
+    when ``g`` names none, as grids built before the blocks)."""
+    c3 = g["ch3"]
+    return g.get("ch3_blocks") or [dict(name="all", phis=tuple(c3["phis"]),
+                                        kts=(0.0,) + tuple(c3["kts"]), opts=dict(CH3_OPTS))]
+
+
+def _ch3_samples(g: dict) -> dict:
+    """Every Chapter 3 record of ``g``'s blocks, merged per (phi, k_T/k_N, seed)."""
+    from thesis_repro.studies import ch3_spectra as ch3
+    c3 = g["ch3"]
+    S: dict = {}
+    for b in _blocks(g):
+        part = ch3.run(c3["n"], b["phis"], b["kts"], c3["seeds"], increment=c3["increment"],
+                       tol_intermediate=c3["tol_intermediate"], path_phis=c3["phis"],
+                       **b["opts"])
+        for key, rec in part.items():
+            S.setdefault(key, {}).update(rec)
+    return S
+
+
+def required(g: dict, root=None, figures=None) -> list[tuple[str, dict]]:
     """(unit, params) of every record the redrawn figures read, for grids ``g`` (:func:`grids`).
 
-    The App. G branch runs are keyed by the first event of the first sample's run, so they are
-    listed only when ``root`` (a store) holds that run.
+    Chapter 4's samples are read as their path summaries (``ch4_path``); the first sample's
+    full run only for Fig. G.2, whose App. G branch runs are keyed by that run's first event,
+    so they are listed only when ``root`` (a store) holds it.
 
     Parameters
     ----------
@@ -95,31 +155,37 @@ def required(g: dict, root=None) -> list[tuple[str, dict]]:
         Grids of :func:`grids`.
     root : str or Path, optional
         Folder of the store.
+    figures : sequence of str, optional
+        The figures of :data:`FIGURES` to redraw (default all).
 
     Returns
     -------
     list of (str, dict)
     """
     from thesis_repro.studies import ch3_spectra as ch3, ch4_aqs as ch4_runs
+    figs = _figures(figures)
+    ch3_needed = bool(set(figs) & {"fig_3_5", "fig_3_11", "fig_D_1"})
     c3, c4 = g["ch3"], g["ch4"]
     phis = tuple(sorted(float(p) for p in c3["phis"]))
-    out = [(ch3.SAMPLE_UNIT, ch3.sample_params(c3["n"], phi, float(kt), seed, CH3_OPTS,
+    out = [(ch3.SAMPLE_UNIT, ch3.sample_params(c3["n"], phi, float(kt), seed, b["opts"],
                                                c3["increment"], c3["tol_intermediate"], phis))
-           for phi in phis for kt in (0.0,) + tuple(c3["kts"]) for seed in c3["seeds"]]
+           for b in _blocks(g) for phi in b["phis"] for kt in b["kts"] for seed in c3["seeds"]]
     for seed in c4["seeds"]:
         par, _ = ch4_runs.run_params("harmonic", c4["n"], seed, c4["gamma_max"],
                                      c4["dgamma_th"], c4["dgamma_in"],
                                      criterion=c4.get("criterion", "thesis"))
-        out.append((ch4_runs.RUN_UNIT, par))
-    if root is not None:
+        out.append((ch4_runs.PATH_UNIT, dict(run=par, fields=list(ch4_runs.PATH_FIELDS))))
+        if seed == c4["seeds"][0] and "fig_G_2" in figs:
+            out.append((ch4_runs.RUN_UNIT, par))
+    if root is not None and "fig_G_2" in figs:
         from thesis_repro.store.records import Store
-        rec = Store(root).load(*out[len(out) - len(c4["seeds"])])
+        rec = Store(root).load(*[u for u in out if u[0] == ch4_runs.RUN_UNIT][0])
         if rec is not None:
             out += _branch_params(g, ch4_runs.result_from_record(rec))
-    return out
+    return [(u, p) for u, p in out if u != ch3.SAMPLE_UNIT or ch3_needed]
 
 
-def missing(root, g: dict) -> list[str]:
+def missing(root, g: dict, figures=None) -> list[str]:
     """Records of :func:`required` not (validly) in the store at ``root``, one line each.
 
     Parameters
@@ -128,6 +194,8 @@ def missing(root, g: dict) -> list[str]:
         Folder of the store.
     g : dict
         Grids of :func:`grids`.
+    figures : sequence of str, optional
+        The figures of :data:`FIGURES` to redraw (default all).
 
     Returns
     -------
@@ -136,7 +204,7 @@ def missing(root, g: dict) -> list[str]:
     from thesis_repro.store.records import Store
     st = Store(root)
     return [f"{unit} {json.dumps(par, sort_keys=True, default=str)}"
-            for unit, par in required(g, root) if not st.has(unit, par)]
+            for unit, par in required(g, root, figures) if not st.has(unit, par)]
 
 
 def _env(**kv):
@@ -145,7 +213,7 @@ def _env(**kv):
     return overriding(**kv)
 
 
-def redraw(root, g: dict, out, scale: str) -> dict:
+def redraw(root, g: dict, out, scale: str, figures=None) -> dict:
     """Draw Figs 3.5, 3.11, D.1, 4.1, 4.9 and G.2 from the store at ``root`` without computing.
 
     Parameters
@@ -158,6 +226,8 @@ def redraw(root, g: dict, out, scale: str) -> dict:
         Figure folder.
     scale : {"quick", "paper"}
         Scale recorded in the figure metadata.
+    figures : sequence of str, optional
+        The figures of :data:`FIGURES` to draw (default all).
 
     Returns
     -------
@@ -169,105 +239,126 @@ def redraw(root, g: dict, out, scale: str) -> dict:
     NotComputedError
         If a record is missing (computing is switched off while this runs).
     """
-    from thesis_repro.studies import ch3_spectra as ch3, ch4_aqs as ch4_runs
-    from thesis_repro.protocols.aqs import Event
-    from thesis_repro.app.figures import new_figure, save_figure
-    c3, c4 = g["ch3"], g["ch4"]
+    figs = _figures(figures)
     done = {}
     with _env(THESIS_REPRO_RESULTS=root, THESIS_REPRO_NO_COMPUTE="1"):
-        S = ch3.run(c3["n"], c3["phis"], (0.0,) + tuple(c3["kts"]), c3["seeds"],
-                    increment=c3["increment"], tol_intermediate=c3["tol_intermediate"], **CH3_OPTS)
-        phi = max(float(p) for p in c3["phis"])
-        meta3 = dict(N=c3["n"], samples=len(c3["seeds"]), scale=scale, phi=phi,
-                     source="thesis_repro.app.paper.redraw (store records only)")
-        fig, ax = new_figure()
-        cols = {}
-        for kt in c3["kts"]:
-            c, D = ch3.dos(S, phi, kt)
-            ax.loglog(c[D > 0], D[D > 0], "o-", ms=3, label=f"k_T/k_N = {kt:g}")
-            cols["omega"], cols[f"D_{kt:g}"] = c, D
-        ax.set_xlabel("omega t0"); ax.set_ylabel("D(omega) / t0"); ax.legend()
-        done["fig_3_5"] = save_figure(fig, "fig_3_5", cols, meta3, outdir=out)
-        fig, ax = new_figure()
-        cols = {"kt": np.array((0.0,) + tuple(c3["kts"]))}
-        for ph in c3["phis"]:
-            G = np.array([ch3.per_seed(S, ph, float(kt), "G_direct").mean()
-                          for kt in cols["kt"]])
-            ax.semilogx(np.where(cols["kt"] > 0, cols["kt"], min(c3["kts"]) / 10), G, "o-",
-                        ms=3, label=f"phi = {ph}")
-            cols[f"G_phi{ph}"] = G
-        ax.set_xlabel("k_T/k_N (k_T = 0 drawn at the left)"); ax.set_ylabel("G [G*]")
-        ax.legend()
-        done["fig_3_11"] = save_figure(fig, "fig_3_11", cols, dict(meta3, phi=list(c3["phis"])),
-                                       outdir=out)
-        fig, ax = new_figure()
-        kt = min(c3["kts"])
-        c, D = ch3.dos(S, phi, kt)
-        _, Dn = ch3.dos(S, phi, kt, prefix="nr_")
-        ax.loglog(c[D > 0], D[D > 0], "o", label="all modes")
-        ax.loglog(c[Dn > 0], Dn[Dn > 0], "^", label="rattlers removed (Z_Th = 2)")
-        ax.set_xlabel("omega t0"); ax.set_ylabel("D(omega) / t0"); ax.legend()
-        done["fig_D_1"] = save_figure(fig, "fig_D_1", dict(omega=c, D=D, D_no_rattlers=Dn),
-                                      dict(meta3, kt=kt), outdir=out)
-        crit = c4.get("criterion", "thesis")
-        R = ch4_runs.coarse_runs("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
-                                 c4["dgamma_th"], c4["dgamma_in"], criterion=crit, workers=1)
-        meta4 = dict(N=c4["n"], scale=scale, phi=0.90, kt=1.0, plastic_criterion=crit,
-                     source="thesis_repro.app.paper.redraw (store records only)")
-        r0 = R[c4["seeds"][0]].records
-        fig, ax = new_figure()
-        ax.plot(r0["gamma"], r0["sigma"], "o", ms=2, label="simulation")
-        ax.plot(r0["gamma"], r0["sigma_th"], "-", lw=0.8, label="theory (Eq. 4.51)")
-        ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend()
-        done["fig_4_1"] = save_figure(fig, "fig_4_1", dict(gamma=r0["gamma"], sigma=r0["sigma"],
-                                                           sigma_th=r0["sigma_th"]),
-                                      dict(meta4, samples=1, seed=c4["seeds"][0]), outdir=out)
-        grid = np.round(np.arange(0.0, c4["gamma_max"] + 1e-12, c4["dgamma_in"]), 12)
-        gs, gt = [], []
-        for r in R.values():
-            rr = r.records
-            smooth = (rr["event"] == 0) & np.isfinite(rr["g_sim"])
-            k = np.round(rr["gamma"], 12)
-            a = np.full(grid.size, np.nan)
-            b = np.full(grid.size, np.nan)
-            idx = np.searchsorted(grid, k)
-            on = (idx < grid.size) & (np.abs(grid[np.minimum(idx, grid.size - 1)] - k) < 1e-12)
-            a[idx[on & smooth]] = rr["g_sim"][on & smooth]
-            b[idx[on]] = rr["g_th"][on]
-            gs.append(a)
-            gt.append(b)
-        gs, gt = np.array(gs), np.array(gt)
-        with np.errstate(all="ignore"), contextlib.suppress(RuntimeWarning):
-            import warnings
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                ms, ss, mt = np.nanmean(gs, 0), np.nanstd(gs, 0), np.nanmean(gt, 0)
-        fig, ax = new_figure()
-        ax.errorbar(grid, ms, yerr=ss, fmt=".", ms=2, lw=0.3, label="simulation (mean +- sd)")
-        ax.plot(grid, mt, "-", lw=0.8, label="theory (Hessian)")
-        ax.set_xlabel("gamma"); ax.set_ylabel("G [k_N]"); ax.legend()
-        done["fig_4_9"] = save_figure(fig, "fig_4_9", dict(gamma=grid, g_sim_mean=ms,
-                                                           g_sim_sd=ss, g_th_mean=mt),
-                                      dict(meta4, samples=len(R)), outdir=out)
-        # Fig. G.2: gamma_c of the first sample's first event against Delta gamma_Th
-        s0 = c4["seeds"][0]
-        c = R[s0]
-        if c.events:
-            ths, gcs = [c4["dgamma_th"]], [Event.of(c.events[0]).gamma_plus]
-            g0 = Event.of(c.events[0]).gamma_minus
-            for th in c4.get("th_list", ()):
-                if th < c4["dgamma_th"]:
-                    _, evs, _ = ch4_runs.branch_run("harmonic", c4["n"], s0, g0 + 2e-4, th, c,
-                                                    c4["dgamma_in"])
-                    ths.append(th)
-                    gcs.append(Event.of(evs[0]).gamma_plus if evs else np.nan)
-            fig, ax = new_figure()
-            ax.semilogx(ths, gcs, "o-")
-            ax.set_xlabel("Delta gamma_Th"); ax.set_ylabel("gamma_c")
-            done["fig_G_2"] = save_figure(fig, "fig_G_2", dict(dgamma_th=np.array(ths),
-                                                               gamma_c=np.array(gcs)),
-                                          dict(meta4, samples=1, seed=s0), outdir=out)
+        if set(figs) & {"fig_3_5", "fig_3_11", "fig_D_1"}:
+            done.update(_redraw_ch3(g, out, scale, figs))
+        if set(figs) & {"fig_4_1", "fig_4_9", "fig_G_2"}:
+            done.update(_redraw_ch4(g, out, scale, figs))
     return done
+
+
+def _redraw_ch3(g, out, scale, figs):
+    """Figs 3.5, 3.11 and D.1 of :func:`redraw` (those of ``figs``)."""
+    from thesis_repro.studies import ch3_spectra as ch3
+    from thesis_repro.app.figures import new_figure, save_figure
+    c3 = g["ch3"]
+    done = {}
+    S = _ch3_samples(g)
+    phi = max(float(p) for p in c3["phis"])
+    meta3 = dict(N=c3["n"], samples=len(c3["seeds"]), scale=scale, phi=phi,
+                 source="thesis_repro.app.paper.redraw (store records only)")
+    fig, ax = new_figure()
+    cols = {}
+    for kt in c3["kts"]:
+        c, D = ch3.dos(S, phi, kt)
+        ax.loglog(c[D > 0], D[D > 0], "o-", ms=3, label=f"k_T/k_N = {kt:g}")
+        cols["omega"], cols[f"D_{kt:g}"] = c, D
+    ax.set_xlabel("omega t0"); ax.set_ylabel("D(omega) / t0"); ax.legend()
+    done["fig_3_5"] = save_figure(fig, "fig_3_5", cols, meta3, outdir=out)
+    fig, ax = new_figure()
+    cols = {"kt": np.array((0.0,) + tuple(c3["kts"]))}
+    for ph in c3["phis"]:
+        G = np.array([ch3.per_seed(S, ph, float(kt), "G_direct").mean()
+                      for kt in cols["kt"]])
+        ax.semilogx(np.where(cols["kt"] > 0, cols["kt"], min(c3["kts"]) / 10), G, "o-",
+                    ms=3, label=f"phi = {ph}")
+        cols[f"G_phi{ph}"] = G
+    ax.set_xlabel("k_T/k_N (k_T = 0 drawn at the left)"); ax.set_ylabel("G [G*]")
+    ax.legend()
+    done["fig_3_11"] = save_figure(fig, "fig_3_11", cols, dict(meta3, phi=list(c3["phis"])),
+                                   outdir=out)
+    fig, ax = new_figure()
+    kt = min(c3["kts"])
+    c, D = ch3.dos(S, phi, kt)
+    _, Dn = ch3.dos(S, phi, kt, prefix="nr_")
+    ax.loglog(c[D > 0], D[D > 0], "o", label="all modes")
+    ax.loglog(c[Dn > 0], Dn[Dn > 0], "^", label="rattlers removed (Z_Th = 2)")
+    ax.set_xlabel("omega t0"); ax.set_ylabel("D(omega) / t0"); ax.legend()
+    done["fig_D_1"] = save_figure(fig, "fig_D_1", dict(omega=c, D=D, D_no_rattlers=Dn),
+                                  dict(meta3, kt=kt), outdir=out)
+    return {f: v for f, v in done.items() if f in figs}
+
+
+def _redraw_ch4(g, out, scale, figs):
+    """Figs 4.1, 4.9 and G.2 of :func:`redraw` (those of ``figs``): the samples' paths from
+    their summaries, Fig. G.2 from the first sample's full run and its branches."""
+    from thesis_repro.studies import ch4_aqs as ch4_runs
+    from thesis_repro.protocols.aqs import Event
+    from thesis_repro.app.figures import new_figure, save_figure
+    c4 = g["ch4"]
+    done = {}
+    crit = c4.get("criterion", "thesis")
+    R = ch4_runs.path_summaries("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
+                                c4["dgamma_th"], c4["dgamma_in"], criterion=crit, workers=1)
+    meta4 = dict(N=c4["n"], scale=scale, phi=0.90, kt=1.0, plastic_criterion=crit,
+                 source="thesis_repro.app.paper.redraw (store records only)")
+    r0 = R[c4["seeds"][0]]
+    fig, ax = new_figure()
+    ax.plot(r0["gamma"], r0["sigma"], "o", ms=2, label="simulation")
+    ax.plot(r0["gamma"], r0["sigma_th"], "-", lw=0.8, label="theory (Eq. 4.51)")
+    ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend()
+    done["fig_4_1"] = save_figure(fig, "fig_4_1", dict(gamma=r0["gamma"], sigma=r0["sigma"],
+                                                       sigma_th=r0["sigma_th"]),
+                                  dict(meta4, samples=1, seed=c4["seeds"][0]), outdir=out)
+    grid = np.round(np.arange(0.0, c4["gamma_max"] + 1e-12, c4["dgamma_in"]), 12)
+    gs, gt = [], []
+    for rr in R.values():
+        smooth = (rr["event"] == 0) & np.isfinite(rr["g_sim"])
+        k = np.round(rr["gamma"], 12)
+        a = np.full(grid.size, np.nan)
+        b = np.full(grid.size, np.nan)
+        idx = np.searchsorted(grid, k)
+        on = (idx < grid.size) & (np.abs(grid[np.minimum(idx, grid.size - 1)] - k) < 1e-12)
+        a[idx[on & smooth]] = rr["g_sim"][on & smooth]
+        b[idx[on]] = rr["g_th"][on]
+        gs.append(a)
+        gt.append(b)
+    gs, gt = np.array(gs), np.array(gt)
+    with np.errstate(all="ignore"), contextlib.suppress(RuntimeWarning):
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ms, ss, mt = np.nanmean(gs, 0), np.nanstd(gs, 0), np.nanmean(gt, 0)
+    fig, ax = new_figure()
+    ax.errorbar(grid, ms, yerr=ss, fmt=".", ms=2, lw=0.3, label="simulation (mean +- sd)")
+    ax.plot(grid, mt, "-", lw=0.8, label="theory (Hessian)")
+    ax.set_xlabel("gamma"); ax.set_ylabel("G [k_N]"); ax.legend()
+    done["fig_4_9"] = save_figure(fig, "fig_4_9", dict(gamma=grid, g_sim_mean=ms,
+                                                       g_sim_sd=ss, g_th_mean=mt),
+                                  dict(meta4, samples=len(R)), outdir=out)
+    # Fig. G.2: gamma_c of the first sample's first event against Delta gamma_Th
+    s0 = c4["seeds"][0]
+    c = (ch4_runs.coarse_runs("harmonic", c4["n"], [s0], c4["gamma_max"], c4["dgamma_th"],
+                              c4["dgamma_in"], criterion=crit, workers=1)[s0]
+         if "fig_G_2" in figs else None)
+    if c is not None and c.events:
+        ths, gcs = [c4["dgamma_th"]], [Event.of(c.events[0]).gamma_plus]
+        g0 = Event.of(c.events[0]).gamma_minus
+        for th in c4.get("th_list", ()):
+            if th < c4["dgamma_th"]:
+                _, evs, _ = ch4_runs.branch_run("harmonic", c4["n"], s0, g0 + 2e-4, th, c,
+                                                c4["dgamma_in"])
+                ths.append(th)
+                gcs.append(Event.of(evs[0]).gamma_plus if evs else np.nan)
+        fig, ax = new_figure()
+        ax.semilogx(ths, gcs, "o-")
+        ax.set_xlabel("Delta gamma_Th"); ax.set_ylabel("gamma_c")
+        done["fig_G_2"] = save_figure(fig, "fig_G_2", dict(dgamma_th=np.array(ths),
+                                                           gamma_c=np.array(gcs)),
+                                      dict(meta4, samples=1, seed=s0), outdir=out)
+    return {f: v for f, v in done.items() if f in figs}
 
 
 # --- provenance ----------------------------------------------------------------------------------
@@ -429,15 +520,19 @@ def main(argv=None) -> int:
     ap.add_argument("--results", default="paper/results")
     ap.add_argument("--scale", choices=scales.SCALES, default="paper")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--figures", default=None,
+                    help="comma-separated figures (default: the store's manifest, else all)")
     a = ap.parse_args(argv)
+    figs = (a.figures.split(",") if a.figures else shipped_figures(a.results))
     if a.verb == "provenance":
         print(write_provenance(a.results, a.out or "paper/provenance.json"))
         return 0
     if a.verb == "check":
-        miss = missing(a.results, grids(a.scale))
+        miss = missing(a.results, grids(a.scale), figs)
         print("\n".join(miss) if miss else "all records present")
         return 1 if miss else 0
-    for f, p in redraw(a.results, grids(a.scale), a.out or "paper/figures_check", a.scale).items():
+    for f, p in redraw(a.results, grids(a.scale), a.out or "paper/figures_check", a.scale,
+                       figs).items():
         print(f, p["png"])
     return 0
 
@@ -446,5 +541,5 @@ if __name__ == "__main__":
     raise SystemExit(main())
 
 
-__all__ = ["CH3_OPTS", "grids", "required", "missing", "redraw", "store_provenance",
+__all__ = ["CH3_OPTS", "FIGURES", "shipped_figures", "grids", "required", "missing", "redraw", "store_provenance",
            "provenance_markdown", "write_provenance"]

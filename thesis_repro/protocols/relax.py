@@ -34,6 +34,7 @@ tests/benchmarks/test_aqs_speed.py measures max |Delta q| and |Delta sigma| betw
 """
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -50,7 +51,7 @@ from thesis_repro.protocols.prepare import relax_damped
 
 METHODS = ("damped", "fire", "newton", "fire+newton")
 
-__all__ = ["METHODS", "PREP_METHODS", "NewtonCache", "newton_polish", "relax_to_fb",
+__all__ = ["METHODS", "PREP_METHODS", "NewtonCache", "stiffness_dt_max", "newton_polish", "relax_to_fb",
            "newton_frictionless", "relax_frictionless", "ENSEMBLE_PHIS", "snapshot_record",
            "ensemble_record", "compare_ensembles"]
 
@@ -512,6 +513,66 @@ def newton_frictionless(packing, model: ContactModel, tol: float, *, max_iter: i
     return st
 
 
+def stiffness_dt_max(packing, model: ContactModel, *, floor: float = 0.1, cap: float = 10.0,
+                     safety: float = 0.5) -> float:
+    """Largest FIRE time step for the packing's present contact stiffness [t0].
+
+    Velocity Verlet is stable for dt < 2 / omega_max.  omega_max^2 is bounded (Gershgorin) by
+    the largest row sum of |M^{-1} K| on the translations, K the frictionless Hessian: a
+    contact of normal stiffness k' = df_N/dxi_N (Eq. 3.3) and prestress f_N / r adds at most
+    (1 + sqrt 2)/2 (k' + f_N / r) to each of the four rows of its grains, so
+
+        omega_max^2 <= max_i (1 + sqrt 2) sum_j (k'_ij + f_N,ij / r_ij) / m_i .
+
+    For Hertz contacts k' = (3/2) k_N xi_N^{1/2} vanishes with the overlap, so near jamming
+    (overlaps ~ 1e-5 d) the thesis's dt_max = 0.1 t0 is ~ 40 times below the stability limit
+    and FIRE needs ~ 1e6 iterations to close the last overlaps (measured at N = 1024,
+    phi = 0.8382: 1.48e6 iterations; 35,923 with dt_max = 4 t0, the bound below).  The time
+    step returned is ``safety`` times that bound, clipped to [``floor``, ``cap``].
+
+    Parameters
+    ----------
+    packing : Packing
+        The state whose contacts set the stiffness.
+    model : ContactModel
+        Frictionless force law (k_T = 0).
+    floor : float
+        Smallest value returned [t0] (the thesis's dt_max).
+    cap : float
+        Largest value returned [t0] (a packing without contacts).
+    safety : float
+        Fraction of the stability bound, in (0, 1].
+
+    Returns
+    -------
+    float
+        dt_max [t0].
+    """
+    if not 0 < safety <= 1:
+        raise ValueError(f"safety must lie in (0, 1], got {safety}")
+    g = contact_geometry(packing, model)
+    if g.i.size == 0:
+        return float(cap)
+    k = np.abs(g.dfn) + np.abs(g.fn) / g.r
+    s = np.bincount(g.i, k, packing.n) + np.bincount(g.j, k, packing.n)
+    w2 = float(((1.0 + np.sqrt(2.0)) * s / packing.mass).max())
+    dt = safety * 2.0 / np.sqrt(w2) if w2 > 0 else cap
+    return float(min(cap, max(floor, dt)))
+
+
+def _fire_scaled(packing, model, tol, params, max_iter, chunk):
+    """FIRE with dt_max = :func:`stiffness_dt_max` (at least ``params.dt_max``), re-estimated
+    (and FIRE restarted) every ``chunk`` iterations as the overlaps change."""
+    done = 0
+    while True:
+        dt = stiffness_dt_max(packing, model, floor=params.dt_max)
+        par = dataclasses.replace(params, dt_max=dt)
+        st = fire(packing, model, tol, max_iter=min(chunk, max_iter - done), params=par)
+        done += st.iterations
+        if st.converged or done >= max_iter:
+            return RelaxStatus(st.converged, done, st.residual, tol, st.method)
+
+
 def _surrogate_stage(packing, model, tol, max_iter, chunk, params):
     """Harmonic FIRE for a Hertz packing (see :func:`relax_frictionless`); returns the
     iterations and the Hertz residual reached."""
@@ -542,7 +603,8 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
                        surrogate_chunk: int = 2_000,
                        jammed: bool | None = None,
                        cache: NewtonCache | None = None,
-                       harmonic_fallback: bool = False) -> RelaxStatus:
+                       harmonic_fallback: bool = False,
+                       scaled_dt: bool = True, scaled_chunk: int = 50_000) -> RelaxStatus:
     """Relax a frictionless packing in place to max |F_i^alpha| < tol (one preparation increment).
 
     ``method="fire"`` is the thesis's FIRE (Sec. 2.3.1) to ``tol``.  ``method="fire+newton"``:
@@ -571,6 +633,9 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
        ~15,000 FIRE iterations to 1e-14.  If Newton finds no backbone (the packing has
        unjammed again), the harmonic stage (Hertz) and then FIRE to ``tol`` finish instead of
        the remaining thresholds.
+    3. Every FIRE run with ``model`` in step 2 uses the stiffness-scaled dt_max
+       (``scaled_dt``, default): FIRE's constants are those of Sec. 2.3.1 except that the
+       largest time step follows the stability limit of the present contacts.
 
     Parameters
     ----------
@@ -607,6 +672,14 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
         Hertz: when Newton has failed at every threshold, try the capped harmonic stage before
         the final Hertz FIRE (opt-in: the ensemble check of docs/relaxer-speed.md was run
         without it).
+    scaled_dt : bool
+        Run the FIRE stages with ``model`` with dt_max = :func:`stiffness_dt_max` (the
+        stability limit of the present contacts, at least ``params.dt_max``), re-estimated
+        every ``scaled_chunk`` iterations.  At marginal jamming, where Newton fails and the
+        packing unjams again, this cuts the final Hertz FIRE from ~1e6 to ~4e4 iterations
+        (docs/relaxer-speed.md).  False: the FIRE constants ``params`` throughout.
+    scaled_chunk : int
+        FIRE iterations between two estimates of dt_max (``scaled_dt``).
 
     Returns
     -------
@@ -632,6 +705,12 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
     if method == "fire":
         return fire(packing, model, tol, max_iter=max_iter, params=params)
     its = 0
+
+    def fire_model(t):
+        if scaled_dt:
+            return _fire_scaled(packing, model, t, params, max_iter, scaled_chunk)
+        return fire(packing, model, t, max_iter=max_iter, params=params)
+
     if model.normal == "hertz" and not jammed:
         done, res = _surrogate_stage(packing, model, tol, surrogate_max_iter, surrogate_chunk,
                                      surrogate_params)
@@ -639,7 +718,7 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
         if res < tol:
             return RelaxStatus(True, its, res, tol, "harmonic FIRE")
     for k, sw in enumerate(switch_tol):
-        st1 = fire(packing, model, max(tol, sw), max_iter=max_iter, params=params)
+        st1 = fire_model(max(tol, sw))
         its += st1.iterations
         if not st1.converged or st1.residual < tol:
             return RelaxStatus(st1.converged, its, st1.residual, tol, "FIRE")
@@ -656,7 +735,7 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
                 its += done
                 if res < tol:
                     return RelaxStatus(True, its, res, tol, "harmonic FIRE")
-            st3 = fire(packing, model, tol, max_iter=max_iter, params=params)
+            st3 = fire_model(tol)
             return RelaxStatus(st3.converged, its + st3.iterations, st3.residual, tol, "FIRE")
     if harmonic_fallback and model.normal == "hertz":
         # Newton failed at every threshold: often the packing has unjammed again without
@@ -669,7 +748,7 @@ def relax_frictionless(packing, model: ContactModel, tol: float, *, method: str 
         its += done
         if res < tol:
             return RelaxStatus(True, its, res, tol, "harmonic FIRE (Newton failed)")
-    st3 = fire(packing, model, tol, max_iter=max_iter, params=params)
+    st3 = fire_model(tol)
     return RelaxStatus(st3.converged, its + st3.iterations, st3.residual, tol,
                        "FIRE (Newton failed)")
 

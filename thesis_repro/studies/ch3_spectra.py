@@ -70,11 +70,13 @@ PACKING_UNIT = "ch3_packing"
 
 
 #: Relaxer of the thesis's path (F_Th after every increment, ``tol_intermediate=None``, the
-#: paper scale): the thesis's FIRE.  "fire+newton" (relaxers.relax_frictionless) is ~10x cheaper
-#: there, but its ensemble has not yet been shown equal to FIRE's on ten seeds
-#: (docs/relaxer-speed.md); set this to "fire+newton" to use it (its records get their own
-#: store keys).  Paths with a looser intermediate tolerance (quick scale) always use "fire".
-PREP_RELAXER_THESIS_PATH = "fire"
+#: paper scale): "fire+newton" (relaxers.relax_frictionless: harmonic FIRE below jamming, FIRE
+#: with the stiffness-scaled time step and Newton above), ~1.5 CPU-min per N = 1024 path
+#: against > 37 CPU-min for the thesis's FIRE; its ensemble is compared with FIRE's on ten
+#: seeds in docs/relaxer-speed.md.  Set this to "fire" for the thesis's FIRE on that path
+#: (its records have their own store keys).  Paths with a looser intermediate tolerance
+#: (quick scale) always use "fire".
+PREP_RELAXER_THESIS_PATH = "fire+newton"
 
 
 def prep_relaxer(tol_intermediate) -> str:
@@ -266,7 +268,7 @@ def _spectrum_arrays(J, mass, prefix, keep=None):
 
 def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = True,
             simulate: bool = False, hessian: bool = False, dgamma: float = 1e-6,
-            z_th: int = 2, expansions: bool = True) -> dict:
+            z_th: int = 2, expansions: bool = True, fields: bool = True) -> dict:
     """Everything Chapter 3 measures on one packing at one k_T/k_N (plain arrays / floats).
 
     Parameters
@@ -294,6 +296,10 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
     expansions : bool
         With ``rigidity``: also the eigen-expansion and the thesis's formula (dense eigen
         decompositions); False gives only G_A and the sparse direct solve.
+    fields : bool
+        Keep the per-grain fields (``positions``, ``diam``, ``L``, ``u_direct``, ``u_sim``,
+        ``u_aff``); False keeps only the scalars, spectra and the rattler mask (records of
+        ~1 kB at N = 1024 instead of ~60 kB, for grids that need G only).
 
     Returns
     -------
@@ -349,9 +355,13 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
                    sim_iterations=np.int64(sim.iterations),
                    sim_contacts_changed=np.int64(sim.contacts_changed),
                    sim_residual=np.float64(sim.residual))
-    out["positions"] = p.q.copy()
-    out["diam"] = p.diam.copy()
-    out["L"] = np.float64(p.L)
+    if fields:
+        out["positions"] = p.q.copy()
+        out["diam"] = p.diam.copy()
+        out["L"] = np.float64(p.L)
+    else:
+        for k in ("u_direct", "u_sim", "u_aff"):
+            out.pop(k, None)
     return out
 
 
@@ -428,7 +438,8 @@ def sample_unit(params: dict, packing: Packing):
 
 def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
         tol_intermediate: float | None = 1e-10, store=None, workers: int | None = None,
-        scheduler: str | None = None, progress: bool = False, **opts) -> dict:
+        scheduler: str | None = None, progress: bool = False, path_phis=None,
+        **opts) -> dict:
     """Run :func:`analyse` over a grid.
 
     Each grid point is one record ``ch3_sample`` of ``store`` (default
@@ -459,8 +470,12 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
         Dask scheduler address.
     progress : bool
         Show a progress bar.
+    path_phis : sequence of float, optional
+        Area fractions of the compression paths the packings come from [dimensionless]
+        (default ``phis``); a superset of ``phis`` analyses some snapshots of longer paths.
     **opts
-        Passed to :func:`analyse` (spectra, rigidity, simulate, hessian, dgamma).
+        Passed to :func:`analyse` (spectra, rigidity, simulate, hessian, dgamma, expansions,
+        fields).
 
     Returns
     -------
@@ -476,8 +491,11 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
     """
     st = _store(store)
     phis = tuple(sorted(float(x) for x in phis))
+    path = phis if path_phis is None else tuple(sorted(float(x) for x in path_phis))
+    if not set(phis) <= set(path):
+        raise ValueError(f"phis {phis} must be snapshots of the path path_phis {path}")
     grid = [(phi, float(kt), seed) for phi in phis for kt in kts for seed in seeds]
-    points = [sample_params(n, phi, kt, seed, opts, increment, tol_intermediate, phis)
+    points = [sample_params(n, phi, kt, seed, opts, increment, tol_intermediate, path)
               for phi, kt, seed in grid]
     pack_args = dict(increment=increment, tol_intermediate=tol_intermediate, store=st,
                      workers=workers, scheduler=scheduler, progress=progress)
@@ -487,11 +505,11 @@ def run(n: int, phis, kts, seeds, *, increment: float = 1e-2,
         absent = sorted({seed for (_, _, seed), pt in zip(grid, points)
                          if not st.paths(SAMPLE_UNIT, unit_key(SAMPLE_UNIT, pt))[1].exists()})
         if absent:
-            packs.update(prepare_packings(n, phis, absent, **pack_args))
+            packs.update(prepare_packings(n, path, absent, **pack_args))
 
     def packing_of(pt):
         if (pt["seed"], pt["phi"]) not in packs:      # e.g. a corrupt record: its seed's path
-            packs.update(prepare_packings(n, phis, [pt["seed"]], **pack_args))
+            packs.update(prepare_packings(n, path, [pt["seed"]], **pack_args))
         return packs[(pt["seed"], pt["phi"])]
 
     res = run_sweep(sample_unit, points, name=SAMPLE_UNIT, store=st,
@@ -645,6 +663,80 @@ CHAPTER_OPTS = dict(spectra=True, rigidity=True, simulate=True, hessian=True)
 FIG33_KTS = (1e-8, 1e-4)
 
 
+def analysis_blocks(scale: str) -> list[dict]:
+    """The analyses of the main grid at ``scale``, one block per group of figures.
+
+    Quick scale: one block, every option of :data:`CHAPTER_OPTS` at every point.  Paper scale
+    (N = 1024): each option only where a figure draws it, since every option at every point
+    costs ~18 CPU-h (docs/paper-scale.md):
+
+    * ``spectra`` — phi = 0.90, k_T/k_N = 0 and every grid value: spectra with and without
+      rattlers and the direct G (Figs 3.3-3.7, D.1, D.2; claims C2-C6, C13);
+    * ``expansion`` — phi = 0.90, k_T/k_N = 1e-8: G_NA by the eigen-expansion, its Region I / II
+      parts (Fig. 3.13, C10);
+    * ``rigidity`` — every phi, k_T/k_N = 0, the grid and the G_NA scan
+      (:data:`thesis_repro.studies.scales.CH3_SCAN_KTS`): the direct G only, without per-grain
+      fields (Figs 3.11, 3.12; C8, C9, C12).
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Scale of the grid.
+
+    Returns
+    -------
+    list of dict
+        ``name``, ``phis`` [dimensionless], ``kts`` [dimensionless] and ``opts`` (keyword
+        arguments of :func:`analyse`) of each block.
+    """
+    P = parameters(scale)
+    kts = (0.0,) + tuple(P["kts"])
+    if scale == "quick":
+        return [dict(name="all", phis=tuple(P["phis"]), kts=kts, opts=dict(CHAPTER_OPTS))]
+    top = max(P["phis"])
+    scan = tuple(k for k in _scales.CH3_SCAN_KTS if k not in kts)
+    return [dict(name="spectra", phis=(top,), kts=kts,
+                 opts=dict(spectra=True, rigidity=True, expansions=False)),
+            dict(name="expansion", phis=(top,), kts=(1e-8,),
+                 opts=dict(spectra=False, rigidity=True, expansions=True, fields=False)),
+            dict(name="rigidity", phis=tuple(P["phis"]), kts=kts + scan,
+                 opts=dict(spectra=False, rigidity=True, expansions=False, fields=False))]
+
+
+def block_samples(scale: str, *, progress: bool = False, workers: int | None = None,
+                  scheduler: str | None = None, store=None) -> dict:
+    """:func:`run` over every block of :func:`analysis_blocks`, merged per grid point.
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Scale of the grid.
+    progress : bool
+        Show progress bars.
+    workers : int, optional
+        Number of worker processes.
+    scheduler : str, optional
+        Dask scheduler address.
+    store : Store, optional
+        The result store.
+
+    Returns
+    -------
+    dict
+        ``{(phi, kt, seed): dict of arrays}``, the union of the blocks' records at each point
+        (the quantities two blocks share are the same computation).
+    """
+    P = parameters(scale)
+    S: dict = {}
+    for b in analysis_blocks(scale):
+        part = run(P["n"], b["phis"], b["kts"], P["seeds"], increment=P["increment"],
+                   tol_intermediate=P["tol_intermediate"], path_phis=P["phis"], store=store,
+                   workers=workers, scheduler=scheduler, progress=progress, **b["opts"])
+        for key, rec in part.items():
+            S.setdefault(key, {}).update(rec)
+    return S
+
+
 def samples(scale: str, *, progress: bool = False):
     """Parameters and samples of the chapter at ``scale``.
 
@@ -663,9 +755,12 @@ def samples(scale: str, *, progress: bool = False):
     P : dict
         :func:`parameters` of the scale.
     S : dict
-        :func:`run` over the grid.
+        :func:`run` over the grid (paper scale: :func:`block_samples`, each option only where
+        a figure draws it).
     """
     P = parameters(scale)
+    if scale == "paper":
+        return P, block_samples(scale, progress=progress)
     S = run(P["n"], P["phis"], (0.0,) + tuple(P["kts"]), P["seeds"], increment=P["increment"],
             tol_intermediate=P["tol_intermediate"], progress=progress, **CHAPTER_OPTS)
     return P, S

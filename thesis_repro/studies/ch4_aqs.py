@@ -37,7 +37,7 @@ from thesis_repro.store.sweep import executor_args, run_sweep
 
 __all__ = ["QuickSpec", "quick_spec", "start_packing", "coarse_run", "coarse_runs",
            "run_params", "start_unit", "run_unit", "branch_run", "model_for", "result_arrays",
-           "result_from_record"]
+           "result_from_record", "PATH_FIELDS", "path_summaries"]
 
 START_UNIT, RUN_UNIT, BRANCH_UNIT = "ch4_start", "ch4_aqs", "ch4_branch"
 
@@ -501,6 +501,92 @@ def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1
     for s, rec in zip(seeds, res.records):
         out[s] = result_from_record(rec)
         out[s].meta = {"store_key": rec.key}
+    return out
+
+
+#: store unit of a run's path without the event states: the fields Figs 4.1 and 4.9 draw (a
+#: coarse run to gamma = 0.5 with its 300-odd event states is 4-25 MB at N = 128, its path
+#: ~0.3 MB)
+PATH_UNIT = "ch4_path"
+#: per-step fields kept by :func:`path_summaries` (``rec_<field>`` of the run's record)
+PATH_FIELDS = ("gamma", "sigma", "sigma_th", "g_sim", "g_th", "lambda_min", "contacts", "event")
+
+
+def path_summaries(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1e-4,
+                   dgamma_in: float = 1e-4, *, criterion: str = "thesis",
+                   store: Store | None = None, workers: int | None = None,
+                   scheduler: str | None = None) -> dict:
+    """The paths of :func:`coarse_runs` without their event states (record ``ch4_path``).
+
+    Each sample's summary is a record of its own (parameters: the run's, and the fields kept),
+    derived from the run's record, so a store can ship the paths of many samples without
+    their event states.  A missing summary is derived from the stored run (computed if
+    absent and the store may compute); it is written only when the store may compute.
+
+    Parameters
+    ----------
+    kind : str
+        Kind of run (:func:`model_for`).
+    n : int
+        Number of grains.
+    seeds : iterable of int
+        Seeds of the samples.
+    gamma_max : float
+        Final strain [dimensionless].
+    dgamma_th : float
+        Refinement threshold Delta gamma_Th [dimensionless].
+    dgamma_in : float
+        Initial strain step Delta gamma_in [dimensionless].
+    criterion : str
+        The plastic criterion (:func:`run_params`).
+    store : Store, optional
+        The result store.
+    workers : int, optional
+        Number of worker processes (for runs that are computed).
+    scheduler : str, optional
+        Dask scheduler address.
+
+    Returns
+    -------
+    dict
+        ``{seed: {field: array}}`` with the :data:`PATH_FIELDS` (per accepted step; strains
+        dimensionless, stresses and rigidities [k_N]), ``event_scalars`` ((events, 8): the
+        :data:`thesis_repro.protocols.aqs.EVENT_SCALARS` of each event) and ``finished``.
+
+    Raises
+    ------
+    NotComputedError
+        If neither the summary nor the run is stored and the store may not compute.
+    """
+    from thesis_repro.store.records import NotComputedError
+    st = _store(store)
+    seeds = [int(s) for s in seeds]
+    pars = {s: dict(run=run_params(kind, n, s, gamma_max, dgamma_th, dgamma_in,
+                                   criterion=criterion)[0], fields=list(PATH_FIELDS))
+            for s in seeds}
+    out = {s: rec.arrays for s in seeds if (rec := st.load(PATH_UNIT, pars[s])) is not None}
+    need = [s for s in seeds if s not in out]
+    if need:
+        try:
+            R = coarse_runs(kind, n, need, gamma_max, dgamma_th, dgamma_in,
+                            criterion=criterion, store=st, workers=workers, scheduler=scheduler)
+        except NotComputedError as e:
+            raise NotComputedError(f"{PATH_UNIT} of N={n} seeds {need}: {e}") from e
+        for s in need:
+            r = R[s]
+            arr = {f: np.asarray(r.records[f], float) for f in PATH_FIELDS}
+            arr["event_scalars"] = np.array([np.asarray(ev["scalars"], float)
+                                             for ev in r.events]).reshape(-1, 8)
+            arr["finished"] = np.bool_(r.finished)
+            if st.computing():
+                # the CPU time of the run it summarises, so a store of summaries still
+                # accounts for what the run cost (the derivation itself is milliseconds)
+                run = st.load(RUN_UNIT, pars[s]["run"])
+                cpu = None if run is None else run.meta.get("cpu_time_s")
+                st.save(PATH_UNIT, pars[s], arr, scalars=dict(trials=r.trials,
+                                                              n_events=len(r.events)),
+                        cpu_time_s=cpu)
+            out[s] = arr
     return out
 
 

@@ -62,16 +62,21 @@ def grids(scale: str) -> dict:
                         criterion=c4["criterion"], th_list=tuple(c4["th_list"]))}
 
 
-def _branch_params(g: dict, coarse) -> list[tuple[str, dict]]:
+def _branch_params(g: dict, path: dict) -> list[tuple[str, dict]]:
     """(unit, params) of the App. G branch runs (Fig. G.2): every Delta gamma_Th of ``th_list``
     finer than the coarse run's, branched at its first event to gamma_c + 2e-4 (as
-    ``chapters/appG`` and ``validation/test_ch4_aqs.py``)."""
+    ``chapters/appG`` and ``validation/test_ch4_aqs.py``), read off the first sample's path
+    summary ``path`` (:func:`thesis_repro.studies.ch4_aqs.path_summaries`)."""
     from thesis_repro.studies import ch4_aqs as ch4_runs
     from thesis_repro.protocols.aqs import Event, config_params
     c4 = g["ch4"]
-    if not coarse.events:
+    ev = np.asarray(path["event_scalars"]).reshape(-1, 8)
+    if not ev.shape[0]:
         return []
-    g0 = Event.of(coarse.events[0]).gamma_minus
+    g0 = Event(*map(float, ev[0])).gamma_minus
+    run, _ = ch4_runs.run_params("harmonic", c4["n"], c4["seeds"][0], c4["gamma_max"],
+                                 c4["dgamma_th"], c4["dgamma_in"],
+                                 criterion=c4.get("criterion", "thesis"))
     out = []
     for th in c4.get("th_list", ()):
         if th >= c4["dgamma_th"]:
@@ -80,7 +85,7 @@ def _branch_params(g: dict, coarse) -> list[tuple[str, dict]]:
         out.append((ch4_runs.BRANCH_UNIT, dict(
             kind="harmonic", n=int(c4["n"]), seed=int(c4["seeds"][0]), config=config_params(cfg),
             start=ch4_runs.start_params("harmonic", c4["n"], c4["seeds"][0]),
-            branch_from=config_params(coarse.config), at=round(g0, 12))))
+            branch_from=run["config"], at=round(g0, 12))))
     return out
 
 
@@ -175,13 +180,11 @@ def required(g: dict, root=None, figures=None) -> list[tuple[str, dict]]:
                                      c4["dgamma_th"], c4["dgamma_in"],
                                      criterion=c4.get("criterion", "thesis"))
         out.append((ch4_runs.PATH_UNIT, dict(run=par, fields=list(ch4_runs.PATH_FIELDS))))
-        if seed == c4["seeds"][0] and "fig_G_2" in figs:
-            out.append((ch4_runs.RUN_UNIT, par))
     if root is not None and "fig_G_2" in figs:
         from thesis_repro.store.records import Store
-        rec = Store(root).load(*[u for u in out if u[0] == ch4_runs.RUN_UNIT][0])
+        rec = Store(root).load(*[u for u in out if u[0] == ch4_runs.PATH_UNIT][0])
         if rec is not None:
-            out += _branch_params(g, ch4_runs.result_from_record(rec))
+            out += _branch_params(g, rec.arrays)
     return [(u, p) for u, p in out if u != ch3.SAMPLE_UNIT or ch3_needed]
 
 
@@ -340,18 +343,20 @@ def _redraw_ch4(g, out, scale, figs):
                                   dict(meta4, samples=len(R)), outdir=out)
     # Fig. G.2: gamma_c of the first sample's first event against Delta gamma_Th
     s0 = c4["seeds"][0]
-    c = (ch4_runs.coarse_runs("harmonic", c4["n"], [s0], c4["gamma_max"], c4["dgamma_th"],
-                              c4["dgamma_in"], criterion=crit, workers=1)[s0]
-         if "fig_G_2" in figs else None)
-    if c is not None and c.events:
-        ths, gcs = [c4["dgamma_th"]], [Event.of(c.events[0]).gamma_plus]
-        g0 = Event.of(c.events[0]).gamma_minus
-        for th in c4.get("th_list", ()):
-            if th < c4["dgamma_th"]:
-                _, evs, _ = ch4_runs.branch_run("harmonic", c4["n"], s0, g0 + 2e-4, th, c,
-                                                c4["dgamma_in"])
-                ths.append(th)
-                gcs.append(Event.of(evs[0]).gamma_plus if evs else np.nan)
+    ev = np.asarray(R[s0]["event_scalars"]).reshape(-1, 8)
+    if "fig_G_2" in figs and ev.shape[0]:
+        from thesis_repro.store.records import NotComputedError, Store
+        st = Store()                        # the store of redraw's settings
+        ths, gcs = [c4["dgamma_th"]], [Event(*map(float, ev[0])).gamma_plus]
+        for (unit, par), th in zip(_branch_params(g, R[s0]),
+                                   [t for t in c4.get("th_list", ()) if t < c4["dgamma_th"]]):
+            rec = st.load(unit, par)
+            if rec is None:
+                raise NotComputedError(f"{unit} seed={s0} Delta gamma_Th={th:g} is not in "
+                                       f"{st.root}")
+            evs = ch4_runs.result_from_record(rec).events
+            ths.append(th)
+            gcs.append(Event.of(evs[0]).gamma_plus if evs else np.nan)
         fig, ax = new_figure()
         ax.semilogx(ths, gcs, "o-")
         ax.set_xlabel("Delta gamma_Th"); ax.set_ylabel("gamma_c")

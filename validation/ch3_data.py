@@ -10,11 +10,8 @@ from functools import lru_cache
 
 from thesis_repro.studies import ch3_spectra as ch3
 
-from thesis_repro.app.paper import CH3_OPTS
 from thesis_repro.studies.scales import CH3_SCAN_KTS
 
-#: the chapter's analysis options (the same records as chapters/ch3 and thesis_repro.app.paper)
-FULL = dict(CH3_OPTS)
 SCAN_KTS = CH3_SCAN_KTS
 
 
@@ -25,13 +22,15 @@ def params(scale="quick"):
 
 @lru_cache(maxsize=None)
 def samples(scale="quick"):
-    P = params(scale)
-    return ch3.run(P["n"], P["phis"], (0.0,) + tuple(P["kts"]), P["seeds"],
-                   increment=P["increment"], tol_intermediate=P["tol_intermediate"], **FULL)
+    """The chapter's samples (ch3_spectra.samples: the quick grid with every option, the paper
+    grid in the analysis blocks of ch3_spectra.analysis_blocks)."""
+    return ch3.samples(scale)[1]
 
 
 @lru_cache(maxsize=None)
 def scan(scale="quick"):
+    if scale == "paper":            # the paper scale's rigidity block holds the scan
+        return samples(scale)
     P = params(scale)
     return ch3.run(P["n"], P["phis"], SCAN_KTS, P["seeds"], increment=P["increment"],
                    tol_intermediate=P["tol_intermediate"], spectra=False, rigidity=True,

@@ -18,6 +18,7 @@ CI runs against the committed records (``tests/test_paper_scale.py``):
 
 Command line::
 
+    python -m thesis_repro.app.paper compute --results paper/results --workers 2   # the records
     python -m thesis_repro.app.paper provenance --results paper/results --out paper/provenance.json
     python -m thesis_repro.app.paper check --results paper/results        # lists missing records
     python -m thesis_repro.app.paper redraw --results paper/results --out paper/figures_check
@@ -366,6 +367,64 @@ def _redraw_ch4(g, out, scale, figs):
     return {f: v for f, v in done.items() if f in figs}
 
 
+# --- computing the shipped part --------------------------------------------------------------------
+
+#: what :func:`compute` runs, in this order
+PARTS = ("ch3", "ch4", "appG")
+
+
+def compute(root, parts=PARTS, *, workers: int | None = None, scheduler: str | None = None,
+            progress: bool = False) -> None:
+    """Compute the records of the paper scale's redrawn figures into the store at ``root``.
+
+    ``ch3``: the ten N = 1024 compression paths and the analysis blocks of
+    :func:`thesis_repro.studies.ch3_spectra.analysis_blocks`; ``ch4``: the 30 coarse AQS runs
+    of Chapter 4 and their path summaries; ``appG``: App. G's branch runs of the first sample
+    (Fig. G.2).  Every unit is a record as soon as it finishes, so a killed run resumes where it
+    stopped (an AQS run from its checkpoint).
+
+    Parameters
+    ----------
+    root : str or Path
+        Folder of the store.
+    parts : sequence of str
+        Which of :data:`PARTS` to run.
+    workers : int, optional
+        Worker processes of the sweeps.
+    scheduler : str, optional
+        Dask scheduler address.
+    progress : bool
+        Show progress bars.
+    """
+    from thesis_repro.studies import ch3_spectra as ch3, ch4_aqs as ch4_runs
+    from thesis_repro.store.records import Store
+    from thesis_repro.protocols.aqs import Event
+    bad = [p for p in parts if p not in PARTS]
+    if bad:
+        raise ValueError(f"parts must be among {PARTS}, got {bad}")
+    st = Store(root)
+    g = grids("paper")
+    c4 = g["ch4"]
+    if "ch3" in parts:
+        ch3.block_samples("paper", progress=progress, workers=workers, scheduler=scheduler,
+                          store=st)
+    if "ch4" in parts:
+        ch4_runs.path_summaries("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
+                                c4["dgamma_th"], c4["dgamma_in"], criterion=c4["criterion"],
+                                store=st, workers=workers, scheduler=scheduler)
+    if "appG" in parts:
+        s0 = c4["seeds"][0]
+        coarse = ch4_runs.coarse_runs("harmonic", c4["n"], [s0], c4["gamma_max"],
+                                      c4["dgamma_th"], c4["dgamma_in"],
+                                      criterion=c4["criterion"], store=st, workers=1)[s0]
+        if coarse.events:
+            g0 = Event.of(coarse.events[0]).gamma_minus
+            for th in c4["th_list"]:
+                if th < c4["dgamma_th"]:
+                    ch4_runs.branch_run("harmonic", c4["n"], s0, g0 + 2e-4, th, coarse,
+                                        c4["dgamma_in"], criterion=c4["criterion"], store=st)
+
+
 # --- provenance ----------------------------------------------------------------------------------
 
 def _machine() -> dict:
@@ -507,7 +566,7 @@ def write_provenance(root, out) -> Path:
 
 
 def main(argv=None) -> int:
-    """``python -m thesis_repro.app.paper provenance|check|redraw`` (module docstring).
+    """``python -m thesis_repro.app.paper compute|provenance|check|redraw`` (module docstring).
 
     Parameters
     ----------
@@ -521,14 +580,20 @@ def main(argv=None) -> int:
     """
     import argparse
     ap = argparse.ArgumentParser(prog="python -m thesis_repro.app.paper")
-    ap.add_argument("verb", choices=("provenance", "check", "redraw"))
+    ap.add_argument("verb", choices=("compute", "provenance", "check", "redraw"))
     ap.add_argument("--results", default="paper/results")
     ap.add_argument("--scale", choices=scales.SCALES, default="paper")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--parts", default=None, help=f"compute: comma-separated of {PARTS}")
+    ap.add_argument("--workers", type=int, default=None, help="compute: worker processes")
     ap.add_argument("--figures", default=None,
                     help="comma-separated figures (default: the store's manifest, else all)")
     a = ap.parse_args(argv)
+    ap_parts = a.parts.split(",") if a.parts else list(PARTS)
     figs = (a.figures.split(",") if a.figures else shipped_figures(a.results))
+    if a.verb == "compute":
+        compute(a.results, ap_parts, workers=a.workers, progress=True)
+        return 0
     if a.verb == "provenance":
         print(write_provenance(a.results, a.out or "paper/provenance.json"))
         return 0
@@ -546,5 +611,5 @@ if __name__ == "__main__":
     raise SystemExit(main())
 
 
-__all__ = ["CH3_OPTS", "FIGURES", "shipped_figures", "grids", "required", "missing", "redraw", "store_provenance",
+__all__ = ["CH3_OPTS", "FIGURES", "PARTS", "compute", "shipped_figures", "grids", "required", "missing", "redraw", "store_provenance",
            "provenance_markdown", "write_provenance"]

@@ -274,11 +274,15 @@ def _redraw_ch3(g, out, scale, figs):
     fig, ax = new_figure()
     cols = {"kt": np.array((0.0,) + tuple(c3["kts"]))}
     for ph in c3["phis"]:
-        G = np.array([ch3.per_seed(S, ph, float(kt), "G_direct").mean()
-                      for kt in cols["kt"]])
-        ax.semilogx(np.where(cols["kt"] > 0, cols["kt"], min(c3["kts"]) / 10), G, "o-",
-                    ms=3, label=f"phi = {ph}")
+        # the mean over the samples whose packing is jammed (an unjammed one has no G)
+        vals = [ch3.per_seed(S, ph, float(kt), "G_direct") for kt in cols["kt"]]
+        G = np.array([v.mean() if v.size else np.nan for v in vals])
+        nj = min(v.size for v in vals)
+        if nj:
+            ax.semilogx(np.where(cols["kt"] > 0, cols["kt"], min(c3["kts"]) / 10), G, "o-",
+                        ms=3, label=f"phi = {ph} ({nj} of {len(c3['seeds'])} jammed)")
         cols[f"G_phi{ph}"] = G
+        cols[f"jammed_phi{ph}"] = np.array([v.size for v in vals], float)
     ax.set_xlabel("k_T/k_N (k_T = 0 drawn at the left)"); ax.set_ylabel("G [G*]")
     ax.legend()
     done["fig_3_11"] = save_figure(fig, "fig_3_11", cols, dict(meta3, phi=list(c3["phis"])),
@@ -326,7 +330,11 @@ def _redraw_ch4(g, out, scale, figs):
         idx = np.searchsorted(grid, k)
         on = (idx < grid.size) & (np.abs(grid[np.minimum(idx, grid.size - 1)] - k) < 1e-12)
         a[idx[on & smooth]] = rr["g_sim"][on & smooth]
-        b[idx[on]] = rr["g_th"][on]
+        # the theory at accepted steps without an event: at an event step lambda_min can be
+        # <= 0 (sample 10 at gamma = 0.4658: -7e-8 k_N, g_th = 3.4e3 k_N), where Eq. 4.49's
+        # inverse Hessian has no meaning
+        ev0 = rr["event"] == 0
+        b[idx[on & ev0]] = rr["g_th"][on & ev0]
         gs.append(a)
         gt.append(b)
     gs, gt = np.array(gs), np.array(gt)
@@ -337,7 +345,7 @@ def _redraw_ch4(g, out, scale, figs):
             ms, ss, mt = np.nanmean(gs, 0), np.nanstd(gs, 0), np.nanmean(gt, 0)
     fig, ax = new_figure()
     ax.errorbar(grid, ms, yerr=ss, fmt=".", ms=2, lw=0.3, label="simulation (mean +- sd)")
-    ax.plot(grid, mt, "-", lw=0.8, label="theory (Hessian)")
+    ax.plot(grid, mt, "-", lw=0.8, label="theory (Hessian), steps without an event")
     ax.set_xlabel("gamma"); ax.set_ylabel("G [k_N]"); ax.legend()
     done["fig_4_9"] = save_figure(fig, "fig_4_9", dict(gamma=grid, g_sim_mean=ms,
                                                        g_sim_sd=ss, g_th_mean=mt),

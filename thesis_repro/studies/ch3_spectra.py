@@ -283,7 +283,11 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
         with rattler dof removed (prefix ``nr_``), rattler mask ``rattler``.
     rigidity : bool
         ``GA, GNA_direct, GNA_eigen, GNA_I, GNA_II, GA_thesis, GNA_thesis_339, GNA_thesis_C`` and
-        ``u_direct`` (see :func:`thesis_repro.analysis.rigidity.linear_response`).
+        ``u_direct`` (see :func:`thesis_repro.analysis.rigidity.linear_response`), and
+        ``jammed``; a packing that is not jammed
+        (:func:`thesis_repro.analysis.rigidity.unjammed_message`) gets ``jammed = False`` and
+        ``unjammed_reason`` instead of the rigidities, one whose pinned solve fails
+        ``rigidity_error``.
     simulate : bool
         ``G_sim`` (step strain dgamma, FIRE to F_Th), ``u_sim``, ``sim_iterations``.
     hessian : bool
@@ -345,10 +349,24 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
                 H = mx.effective_hessian(p, model, stiffness=stiff).toarray()
                 out.update(_spectrum_arrays(H, mass, tag))
     if rigidity:
-        lr = linear_response(p, model, mass=mass, eigen=expansions,
-                             thesis=expansions and kt > 0)
-        for k, v in lr.items():
-            out[k] = np.asarray(v)
+        from thesis_repro.analysis.rigidity import unjammed_message
+        why = unjammed_message(p, model=model)
+        out["jammed"] = np.bool_(why is None)
+        if why is None:
+            try:
+                lr = linear_response(p, model, mass=mass, eigen=expansions,
+                                     thesis=expansions and kt > 0)
+            except ValueError as e:
+                # the pinned solve found floppy modes that the jamming check did not (seen
+                # once in 1,120 paper-scale points, N = 1024 near jamming): recorded, no G
+                out["rigidity_error"] = np.str_(str(e))
+            else:
+                for k, v in lr.items():
+                    out[k] = np.asarray(v)
+        else:
+            # below jamming (phi 0.83-0.84 at N = 1024 on some paths) there is no rigid
+            # backbone and the linear response is undefined: the record says why, no G
+            out["unjammed_reason"] = np.str_(why)
     if simulate:
         sim = simulated_rigidity(p, model, dgamma)
         out.update(G_sim=np.float64(sim.G), u_sim=sim.u_na, u_aff=sim.u_aff,
@@ -409,6 +427,11 @@ def sample_params(n, phi, kt, seed, opts: dict, increment, tol_intermediate, phi
 
 def _sample_status(rec: dict) -> dict:
     st = {}
+    if "jammed" in rec:
+        st["jammed"] = bool(rec["jammed"])
+    for k in ("unjammed_reason", "rigidity_error"):
+        if k in rec:
+            st[k] = str(rec[k])
     if "residual" in rec:
         st["spectrum_residual"] = float(rec["residual"])
     if "sim_residual" in rec:
@@ -646,10 +669,13 @@ def per_seed(samples: dict, phi, kt, key: str) -> np.ndarray:
     Returns
     -------
     ndarray
-        One value per seed.
+        One value per seed; for a rigidity ``key`` the seeds whose packing is not jammed
+        (``jammed = False``) or whose solve failed (``rigidity_error``) are left out.
     """
     return np.array([float(rec[key]) for (ph, k, s), rec in sorted(samples.items(),
-                     key=lambda x: x[0][2]) if _same(ph, phi) and _same(k, kt)])
+                     key=lambda x: x[0][2]) if _same(ph, phi) and _same(k, kt)
+                     and (key in rec or (bool(rec.get("jammed", True))
+                                         and "rigidity_error" not in rec))])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -890,14 +916,16 @@ def rigidity_table(S: dict, phis, kts, key: str, *, err: bool = False):
     Returns
     -------
     dict
-        ``{kt: [mean(phi) ...]}`` [G*]; with ``err`` ``{kt: (means, standard errors)}``.
+        ``{kt: [mean(phi) ...]}`` [G*] over the jammed seeds (NaN where none is); with ``err``
+        ``{kt: (means, standard errors)}``.
     """
     out = {}
     for kt in kts:
         v = [per_seed(S, ph, kt, key) for ph in phis]
-        out[kt] = [float(x.mean()) for x in v]
+        out[kt] = [float(x.mean()) if x.size else np.nan for x in v]
         if err:
-            out[kt] = (out[kt], [float(x.std(ddof=1) / np.sqrt(len(x))) for x in v])
+            out[kt] = (out[kt], [float(x.std(ddof=1) / np.sqrt(len(x))) if x.size > 1
+                                 else np.nan for x in v])
     return out
 
 

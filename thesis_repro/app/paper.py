@@ -594,13 +594,14 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None)
     ap.add_argument("--parts", default=None, help=f"compute: comma-separated of {PARTS}")
     ap.add_argument("--workers", type=int, default=None, help="compute: worker processes")
+    ap.add_argument("--scheduler", default=None, help="compute: Dask scheduler address")
     ap.add_argument("--figures", default=None,
                     help="comma-separated figures (default: the store's manifest, else all)")
     a = ap.parse_args(argv)
     ap_parts = a.parts.split(",") if a.parts else list(PARTS)
     figs = (a.figures.split(",") if a.figures else shipped_figures(a.results))
     if a.verb == "compute":
-        compute(a.results, ap_parts, workers=a.workers, progress=True)
+        compute(a.results, ap_parts, workers=a.workers, scheduler=a.scheduler, progress=True)
         return 0
     if a.verb == "provenance":
         print(write_provenance(a.results, a.out or "paper/provenance.json"))

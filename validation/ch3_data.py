@@ -42,3 +42,20 @@ def packings(scale="quick"):
     P = params(scale)
     return ch3.prepare_packings(P["n"], P["phis"], P["seeds"], increment=P["increment"],
                                 tol_intermediate=P["tol_intermediate"])
+
+
+def jammed_phis(S, P, kts=None):
+    """The phi of the grid at which every sample's record is jammed and has its rigidities.
+
+    The rigidity claims compare samples at one phi; a packing that is not jammed has no G
+    (ch3_spectra.analyse records ``jammed = False``).  At the quick scale (phi 0.86, 0.90) every
+    phi qualifies; at the paper scale the N = 1024 paths are not all jammed at phi 0.83-0.84.
+    ``kts`` restricts the check to the k_T/k_N a claim reads."""
+    out = []
+    for phi in P["phis"]:
+        recs = [r for (ph, kt, _), r in S.items() if ch3._same(ph, phi)
+                and (kts is None or any(ch3._same(kt, k) for k in kts))]
+        if recs and all(bool(r.get("jammed", True)) and "rigidity_error" not in r
+                        for r in recs):
+            out.append(phi)
+    return tuple(out)

@@ -290,7 +290,10 @@ def test_C13_rattler_modes_localised(scale, N):
     from thesis_repro.kernel.model import thesis_hertz
     from thesis_repro.analysis.rattlers import find_rattlers
     checked, worst_p = 0, 0.0
+    from thesis_repro.analysis.rigidity import unjammed_message
     for (seed, phi), p0 in ch3_data.packings(scale).items():
+        if unjammed_message(p0) is not None:
+            continue                # below jamming every grain is a rattler: no backbone
         p = ch3.with_friction(p0)
         rat = find_rattlers(p, 2)
         if rat.count == 0:

@@ -73,8 +73,10 @@ def test_C8_G_independent_of_kt_and_continuous(S, P, scale):
     """C8 (Fig. 3.11): G independent of k_T/k_N for k_T/k_N <= 1e-4 and continuous to the
     frictionless value.  Per sample, |G(1e-4) - G(1e-8)| and |G(1e-8) - G(0)| are compared with
     the seed-to-seed spread of G (the only scale against which 'independent' is meaningful):
-    both must be < 0.05 std_seeds(G)."""
-    for phi in P["phis"]:
+    both must be < 0.05 std_seeds(G).  Only the phi at which every sample is jammed."""
+    phis = ch3_data.jammed_phis(S, P, (0.0, 1e-8, 1e-4))
+    assert phis, "no phi with every sample jammed"
+    for phi in phis:
         g0 = ch3.per_seed(S, phi, 0.0, "G_direct")
         g8 = ch3.per_seed(S, phi, 1e-8, "G_direct")
         g4 = ch3.per_seed(S, phi, 1e-4, "G_direct")
@@ -109,14 +111,17 @@ def test_C9_sign_change_of_GNA(scale, P, S):
     sc = ch3_data.scan(scale)
     kts = np.array(ch3_data.SCAN_KTS)
     per_phi = {}
-    for phi in P["phis"]:
+    phis = ch3_data.jammed_phis(sc, P, tuple(kts))      # every sample jammed, G solved
+    assert phis, "no phi with every sample jammed"
+    for phi in phis:
         ks = []
         for seed in P["seeds"]:
             g = np.array([float(sc[(phi, float(k), seed)]["GNA_direct"]) for k in kts])
             assert g[0] < 0 < g[-1], f"phi={phi} seed={seed}: G_NA(k) = {g}"
             ks.append(es.zero_crossing(kts, g))
         per_phi[phi] = (np.array(ks),) + es.mean_se(ks)
-    pos10 = {phi: float(np.mean(ch3.per_seed(S, phi, 10.0, "GNA_direct") > 0)) for phi in P["phis"]}
+    pos10 = {phi: float(np.mean(ch3.per_seed(S, phi, 10.0, "GNA_direct") > 0))
+             for phi in ch3_data.jammed_phis(S, P, (10.0,))}
     line = ", ".join(f"{m:.2f} +- {se:.2f} (phi = {phi})" for phi, (_, m, sd, se, n)
                      in per_phi.items())
     n = len(P["seeds"])
@@ -135,7 +140,7 @@ def test_C9_sign_change_of_GNA(scale, P, S):
     record_claim("C9", measured={f"fraction of samples with G_NA(10) > 0 (phi={phi})": f
                                  for phi, f in pos10.items()},
                  tolerance="every sample positive", figures=["fig_3_12"],
-                 verdict="reproduced" if len(allpos) == len(P["phis"]) else "partly reproduced",
+                 verdict="reproduced" if len(allpos) == len(pos10) else "partly reproduced",
                  headline=f"G_NA > 0 at k_T/k_N = 10 in every sample at phi = "
                           f"{', '.join(str(p) for p in allpos) or 'none'} (of {list(P['phis'])})",
                  thesis="G_NA > 0 for k_T/k_N > 2 over the whole phi range 0.83-0.90 (Fig. 3.12)",
@@ -171,11 +176,13 @@ def test_C12_no_factorisation(S, P, scale):
     scatter of G0 at N = 128 — G(10)/G(0) is printed too: its scatter is too large to decide
     with 3 samples): the two phi must differ by more than 3 standard errors."""
     r, r0 = {}, {}
-    for phi in P["phis"]:
+    phis = ch3_data.jammed_phis(S, P, (0.0, 1.0, 10.0))     # every sample jammed
+    assert len(phis) >= 2, f"fewer than two phi with every sample jammed: {phis}"
+    for phi in phis:
         g10 = ch3.per_seed(S, phi, 10.0, "G_direct")
         r[phi] = g10 / ch3.per_seed(S, phi, 1.0, "G_direct")
         r0[phi] = g10 / ch3.per_seed(S, phi, 0.0, "G_direct")
-    lo, hi = min(P["phis"]), max(P["phis"])
+    lo, hi = min(phis), max(phis)
     a, b = r[lo], r[hi]
     se = np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
     print(f"C12: G(10)/G(1) = {a.mean():.4f} +- {a.std(ddof=1):.2g} (phi={lo}), "

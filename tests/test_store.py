@@ -263,7 +263,10 @@ def test_interrupted_sweep_resumes_where_it_stopped(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", code])
     st = Store(root)
     t0 = time.monotonic()
-    while len(st.keys("cnt")) < 3 and time.monotonic() - t0 < 60:
+    # count committed records (verified), not files: a kill between a record's npz and its
+    # sidecar leaves a key that is not (yet) a record
+    while (sum(st.verify("cnt", k)[0] for k in st.keys("cnt")) < 3
+           and time.monotonic() - t0 < 60):
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)

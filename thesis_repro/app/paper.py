@@ -79,9 +79,7 @@ def _branch_params(g: dict, path: dict) -> list[tuple[str, dict]]:
                                  c4["dgamma_th"], c4["dgamma_in"],
                                  criterion=c4.get("criterion", "thesis"))
     out = []
-    for th in c4.get("th_list", ()):
-        if th >= c4["dgamma_th"]:
-            continue
+    for th in _branch_ths(c4):
         cfg = ch4_runs._cfg(g0 + 2e-4, c4["dgamma_in"], th, False)
         out.append((ch4_runs.BRANCH_UNIT, dict(
             kind="harmonic", n=int(c4["n"]), seed=int(c4["seeds"][0]), config=config_params(cfg),
@@ -138,14 +136,14 @@ def _ch3_samples(g: dict) -> dict:
     """Every Chapter 3 record of ``g``'s blocks, merged per (phi, k_T/k_N, seed)."""
     from thesis_repro.studies import ch3_spectra as ch3
     c3 = g["ch3"]
-    S: dict = {}
-    for b in _blocks(g):
-        part = ch3.run(c3["n"], b["phis"], b["kts"], c3["seeds"], increment=c3["increment"],
-                       tol_intermediate=c3["tol_intermediate"], path_phis=c3["phis"],
-                       **b["opts"])
-        for key, rec in part.items():
-            S.setdefault(key, {}).update(rec)
-    return S
+    return ch3.run_blocks(c3["n"], c3["phis"], c3["seeds"], _blocks(g),
+                          increment=c3["increment"], tol_intermediate=c3["tol_intermediate"])
+
+
+def _branch_ths(c4: dict) -> list:
+    """The Delta gamma_Th of App. G's branches: those of ``th_list`` finer than the coarse
+    run's."""
+    return [th for th in c4.get("th_list", ()) if th < c4["dgamma_th"]]
 
 
 def required(g: dict, root=None, figures=None) -> list[tuple[str, dict]]:
@@ -357,8 +355,7 @@ def _redraw_ch4(g, out, scale, figs):
         from thesis_repro.store.records import NotComputedError, Store
         st = Store()                        # the store of redraw's settings
         ths, gcs = [c4["dgamma_th"]], [Event(*map(float, ev[0])).gamma_plus]
-        for (unit, par), th in zip(_branch_params(g, R[s0]),
-                                   [t for t in c4.get("th_list", ()) if t < c4["dgamma_th"]]):
+        for (unit, par), th in zip(_branch_params(g, R[s0]), _branch_ths(c4)):
             rec = st.load(unit, par)
             if rec is None:
                 raise NotComputedError(f"{unit} seed={s0} Delta gamma_Th={th:g} is not in "
@@ -427,10 +424,9 @@ def compute(root, parts=PARTS, *, workers: int | None = None, scheduler: str | N
                                       criterion=c4["criterion"], store=st, workers=1)[s0]
         if coarse.events:
             g0 = Event.of(coarse.events[0]).gamma_minus
-            for th in c4["th_list"]:
-                if th < c4["dgamma_th"]:
-                    ch4_runs.branch_run("harmonic", c4["n"], s0, g0 + 2e-4, th, coarse,
-                                        c4["dgamma_in"], criterion=c4["criterion"], store=st)
+            for th in _branch_ths(c4):
+                ch4_runs.branch_run("harmonic", c4["n"], s0, g0 + 2e-4, th, coarse,
+                                    c4["dgamma_in"], criterion=c4["criterion"], store=st)
 
 
 # --- provenance ----------------------------------------------------------------------------------

@@ -51,8 +51,8 @@ from thesis_repro.protocols.prepare import relax_damped
 
 METHODS = ("damped", "fire", "newton", "fire+newton")
 
-__all__ = ["METHODS", "PREP_METHODS", "NewtonCache", "stiffness_dt_max", "newton_polish", "relax_to_fb",
-           "newton_frictionless", "relax_frictionless", "ENSEMBLE_PHIS", "snapshot_record",
+__all__ = ["METHODS", "PREP_METHODS", "NewtonCache", "stiffness_dt_max", "newton_polish",
+           "relax_to_fb", "newton_frictionless", "relax_frictionless", "ENSEMBLE_PHIS", "snapshot_record",
            "ensemble_record", "compare_ensembles"]
 
 

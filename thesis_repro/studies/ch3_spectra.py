@@ -729,9 +729,46 @@ def analysis_blocks(scale: str) -> list[dict]:
                  opts=dict(spectra=False, rigidity=True, expansions=False, fields=False))]
 
 
+def run_blocks(n: int, path_phis, seeds, blocks, *, increment: float,
+               tol_intermediate: float | None, **kw) -> dict:
+    """:func:`run` over each analysis block of ``blocks``, merged per grid point.
+
+    Parameters
+    ----------
+    n : int
+        Number of grains.
+    path_phis : sequence of float
+        Area fractions of the compression paths [dimensionless]; every block's ``phis`` are
+        snapshots of them.
+    seeds : iterable of int
+        Seeds of the packings.
+    blocks : list of dict
+        ``phis``, ``kts`` and ``opts`` of each block (:func:`analysis_blocks`).
+    increment : float
+        Compression increment Phi [dimensionless].
+    tol_intermediate : float or None
+        Force tolerance of the intermediate increments [k_N d^{3/2}] (None: F_Th).
+    **kw
+        Passed to :func:`run` (store, workers, scheduler, progress).
+
+    Returns
+    -------
+    dict
+        ``{(phi, kt, seed): dict of arrays}``, the union of the blocks' records at each point
+        (the quantities two blocks share are the same computation).
+    """
+    S: dict = {}
+    for b in blocks:
+        part = run(n, b["phis"], b["kts"], seeds, increment=increment,
+                   tol_intermediate=tol_intermediate, path_phis=path_phis, **kw, **b["opts"])
+        for key, rec in part.items():
+            S.setdefault(key, {}).update(rec)
+    return S
+
+
 def block_samples(scale: str, *, progress: bool = False, workers: int | None = None,
                   scheduler: str | None = None, store=None) -> dict:
-    """:func:`run` over every block of :func:`analysis_blocks`, merged per grid point.
+    """:func:`run_blocks` over the blocks of :func:`analysis_blocks` at ``scale``.
 
     Parameters
     ----------
@@ -749,18 +786,12 @@ def block_samples(scale: str, *, progress: bool = False, workers: int | None = N
     Returns
     -------
     dict
-        ``{(phi, kt, seed): dict of arrays}``, the union of the blocks' records at each point
-        (the quantities two blocks share are the same computation).
+        ``{(phi, kt, seed): dict of arrays}`` (:func:`run_blocks`).
     """
     P = parameters(scale)
-    S: dict = {}
-    for b in analysis_blocks(scale):
-        part = run(P["n"], b["phis"], b["kts"], P["seeds"], increment=P["increment"],
-                   tol_intermediate=P["tol_intermediate"], path_phis=P["phis"], store=store,
-                   workers=workers, scheduler=scheduler, progress=progress, **b["opts"])
-        for key, rec in part.items():
-            S.setdefault(key, {}).update(rec)
-    return S
+    return run_blocks(P["n"], P["phis"], P["seeds"], analysis_blocks(scale),
+                      increment=P["increment"], tol_intermediate=P["tol_intermediate"],
+                      store=store, workers=workers, scheduler=scheduler, progress=progress)
 
 
 def samples(scale: str, *, progress: bool = False):
@@ -784,12 +815,7 @@ def samples(scale: str, *, progress: bool = False):
         :func:`run` over the grid (paper scale: :func:`block_samples`, each option only where
         a figure draws it).
     """
-    P = parameters(scale)
-    if scale == "paper":
-        return P, block_samples(scale, progress=progress)
-    S = run(P["n"], P["phis"], (0.0,) + tuple(P["kts"]), P["seeds"], increment=P["increment"],
-            tol_intermediate=P["tol_intermediate"], progress=progress, **CHAPTER_OPTS)
-    return P, S
+    return parameters(scale), block_samples(scale, progress=progress)
 
 
 def fig33_modes(scale: str) -> dict:

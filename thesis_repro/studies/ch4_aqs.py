@@ -500,7 +500,7 @@ def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1
     out = {}
     for s, rec in zip(seeds, res.records):
         out[s] = result_from_record(rec)
-        out[s].meta = {"store_key": rec.key}
+        out[s].meta = {"store_key": rec.key, "cpu_time_s": rec.meta.get("cpu_time_s")}
     return out
 
 
@@ -581,11 +581,9 @@ def path_summaries(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float 
             if st.computing():
                 # the CPU time of the run it summarises, so a store of summaries still
                 # accounts for what the run cost (the derivation itself is milliseconds)
-                run = st.load(RUN_UNIT, pars[s]["run"])
-                cpu = None if run is None else run.meta.get("cpu_time_s")
                 st.save(PATH_UNIT, pars[s], arr, scalars=dict(trials=r.trials,
                                                               n_events=len(r.events)),
-                        cpu_time_s=cpu)
+                        cpu_time_s=r.meta.get("cpu_time_s"))
             out[s] = arr
     return out
 

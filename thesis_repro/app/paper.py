@@ -36,9 +36,8 @@ import numpy as np
 
 from thesis_repro.kernel import atomic
 from thesis_repro.studies import scales
-
-#: analysis options of the Chapter 3 chapter's (and validation's) ch3.run call
-CH3_OPTS = dict(spectra=True, rigidity=True, simulate=True, hessian=True)
+#: analysis options of the Chapter 3 chapter's samples (one definition, ch3_spectra's)
+from thesis_repro.studies.ch3_spectra import CHAPTER_OPTS as CH3_OPTS
 
 
 def grids(scale: str) -> dict:

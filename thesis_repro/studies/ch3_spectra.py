@@ -797,8 +797,9 @@ def block_samples(scale: str, *, progress: bool = False, workers: int | None = N
 def samples(scale: str, *, progress: bool = False):
     """Parameters and samples of the chapter at ``scale``.
 
-    ``S = run(...)`` over phi, k_T/k_N = 0 and ``P["kts"]``, seeds (spectra, both rigidities,
-    the simulated step strain of Eq. 3.18 and the effective Hessian).
+    :func:`block_samples`: at the quick scale every option of :data:`CHAPTER_OPTS` (spectra,
+    both rigidities, the simulated step strain of Eq. 3.18, the effective Hessian) at every
+    point; at the paper scale each option only where a figure draws it.
 
     Parameters
     ----------
@@ -812,8 +813,7 @@ def samples(scale: str, *, progress: bool = False):
     P : dict
         :func:`parameters` of the scale.
     S : dict
-        :func:`run` over the grid (paper scale: :func:`block_samples`, each option only where
-        a figure draws it).
+        ``{(phi, kt, seed): dict of arrays}``.
     """
     return parameters(scale), block_samples(scale, progress=progress)
 

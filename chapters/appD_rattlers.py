@@ -8,8 +8,10 @@
 # removed, the coordination numbers are recounted without it, and this repeats until no new
 # rattler appears.
 #
-# Fig. D.1 draws the DOS of M^{-1}J with all 3N modes and with the rattler dof removed (each
-# normalised by the modes of the matrix analysed); Fig. D.2 the participation ratio p(omega) of
+# Fig. D.1 draws the DOS of M^{-1}J with all 3N modes and of the backbone, the rattlers removed
+# with their contacts (each normalised by the modes of the matrix analysed; a rattler touching
+# the backbone no longer stiffens its neighbours, so the backbone keeps its two translations
+# as exact zero modes); Fig. D.2 the participation ratio p(omega) of
 # Eq. (D.2) per bin with the 1/N guide line — a mode on a single grain has p = 1/N, an extended
 # mode p of order 1.  Claim C13: rattler removal removes the lowest modes, and rattler modes
 # have p ~ 1/N.  The thesis finds rattler modes at omega t0 ~ 1e-6 and 1e-3 (Fig. D.2a) and a

@@ -44,8 +44,22 @@ PHI = max(PHIS)
 SHOW = [k for k in (1e-8, 1e-4, 1.0, 10.0) if k in KTS]   # the four panels of Figs. 3.4, 3.5, 3.8
 META = dict(N=N, samples=len(SEEDS), scale=SCALE, phi=PHI, frequencies="M^-1 J")
 print(f"scale={SCALE}: N={N}, phi={PHIS}, k_T/k_N={KTS}, seeds={SEEDS}")
+# Figs. 3.2, 3.9 and 3.10 are N = 128 with five samples in the thesis (the `small` grid; at
+# the quick scale the same records as the main grid)
+PS = ch3.parameters(SCALE, "small")
+SS = ch3.small_samples(SCALE, progress=progress_wanted())
+META_S = dict(META, N=PS["n"], samples=len(PS["seeds"]))
+print(f"small grid: N={PS['n']}, seeds={PS['seeds']}")
 
 # %% [markdown]
+# **Two grids.**  The thesis draws its spectra (Figs. 3.3–3.8, 3.11–3.13) at N = 1024 with ten
+# samples, and its step-strain figures (Figs. 3.2, 3.9, 3.10) at N = 128 with five.  At the
+# paper scale this chapter reads the records of both grids: the N = 1024 one holds the spectra,
+# the effective Hessian, the eigen-expansion and the direct G at every phi, but no simulated
+# step strain; the N = 128 one holds the simulated G beside the theory at every jammed point.
+# At the quick scale both are the same N = 128 grid.  Below jamming (phi 0.83–0.84 on some
+# paths) a packing has no rigid backbone: its record says why, and it has no G.
+#
 # ## Fig. 3.2 — affine and non-affine displacements of a step strain
 #
 # Sec. 3.2 defines the rigidity by a step strain Delta gamma: every grain is first moved
@@ -57,14 +71,14 @@ print(f"scale={SCALE}: N={N}, phi={PHIS}, k_T/k_N={KTS}, seeds={SEEDS}")
 # is what lowers G below its affine part G_A.
 
 # %%
-F = ch3.step_strain_fields(S, PHI, 1e-4, SEEDS[0])
+F = ch3.step_strain_fields(SS, PHI, 1e-4, PS["seeds"][0])
 x, y = F["xy"][:, 0], F["xy"][:, 1]
 fig, ax = new_figure(1, 2, figsize=(9, 4))
 quiver_field(ax[0], x, y, F["affine"], title="(a) affine  dq/dgamma", xlabel="x [d]")
 quiver_field(ax[1], x, y, F["nonaffine"], title="(b) non-affine (simulation)", xlabel="x [d]")
 save_figure(fig, "fig_3_2", dict(x=x, y=y, ua_x=F["affine"][:, 0], ua_y=F["affine"][:, 1],
                                  un_x=F["nonaffine"][:, 0], un_y=F["nonaffine"][:, 1]),
-            {**META, "kt": 1e-4},
+            {**META_S, "samples": 1, "kt": 1e-4},
             caption="affine and non-affine displacement per unit strain [d] of a step strain, "
                     "k_T/k_N = 1e-4, seed 1")
 
@@ -207,14 +221,14 @@ print_claims("C11")
 # relative difference is what our sample gives (the simulation stops at F_Th, so it is not 0).
 
 # %%
-U = ch3.nonaffine_vs_modes(S, PHI, 1e-4, SEEDS[0])
+U = ch3.nonaffine_vs_modes(SS, PHI, 1e-4, PS["seeds"][0])
 fig, ax = new_figure()
 ax.plot(U["u_sim"], "ko", ms=3, label="simulation (3.12-3.13)")
 ax.plot(U["u_modes"], "r.", ms=2, label="mode sum (3.40, J)")
 ax.set(xlabel="component index (3.35 order)", ylabel="non-affine displacement per strain [d]")
 ax.legend()
 save_figure(fig, "fig_3_9", dict(u_sim=U["u_sim"], u_modes=U["u_modes"]),
-            {**META, "samples": 1, "kt": 1e-4},
+            {**META_S, "samples": 1, "kt": 1e-4},
             caption="non-affine displacement: simulation vs mode sum, k_T/k_N = 1e-4, seed 1")
 print(f"Fig 3.9: ||u_sim - u_modes|| / ||u_modes|| = {U['rel']:.2e}")
 
@@ -234,39 +248,46 @@ print(f"Fig 3.9: ||u_sim - u_modes|| / ||u_modes|| = {U['rel']:.2e}")
 # `appC_rigidity_derivation.py`).
 
 # %%
-Gth = ch3.rigidity_table(S, PHIS, KTS, "G_direct")
-Gsim = ch3.rigidity_table(S, PHIS, KTS, "G_sim")
+Gth = ch3.rigidity_table(SS, PS["phis"], KTS, "G_direct")
+Gsim = ch3.rigidity_table(SS, PS["phis"], KTS, "G_sim")
 GNA = ch3.rigidity_table(S, PHIS, KTS, "GNA_direct", err=True)
 fig10, ax10 = new_figure()
 fig12, ax12 = new_figure()
 for kt in KTS:
-    ax10.plot(PHIS, Gsim[kt], "o-", label=f"{kt:g} simulation")
-    ax10.plot(PHIS, Gth[kt], "x--", color=ax10.lines[-1].get_color(), label=f"{kt:g} theory")
+    ax10.plot(PS["phis"], Gsim[kt], "o-", label=f"{kt:g} simulation")
+    ax10.plot(PS["phis"], Gth[kt], "x--", color=ax10.lines[-1].get_color(),
+              label=f"{kt:g} theory")
     ax12.errorbar(PHIS, GNA[kt][0], yerr=GNA[kt][1], fmt="o-", label=f"{kt:g}")
 ax10.set(xlabel="phi", ylabel="G/G*")
 ax10.legend(fontsize=6, ncol=2, title="k_T/k_N", title_fontsize=6)
 ax12.axhline(0, color="k", lw=0.5)
 ax12.set(xlabel="phi", ylabel="G_NA/G*")
 ax12.legend(title="k_T/k_N", fontsize=6)
-c10 = {"phi": PHIS}
+c10 = {"phi": PS["phis"]}
 for k in KTS:
     c10.update({f"Gth_{k:g}": Gth[k], f"Gsim_{k:g}": Gsim[k]})
-save_figure(fig10, "fig_3_10", c10, META,
+save_figure(fig10, "fig_3_10", c10, META_S,
             caption="shear modulus: simulation (Eq. 3.18) vs theory (Eq. 3.41, direct solve)")
 save_figure(fig12, "fig_3_12", {"phi": PHIS, **{f"GNA_{k:g}": GNA[k][0] for k in KTS}}, META,
             caption="non-affine part G_NA vs phi (mean and standard error over samples)")
 
-G11 = ch3.rigidity_table(S, PHIS, tuple(KTS) + (0.0,), "G_sim")
+# the simulated G where the grid has the step strain (quick scale); at N = 1024 the theory's
+# direct solve, which equals it (Fig. 3.10, C7)
+G11_KEY = "G_sim" if all("G_sim" in r for r in S.values() if r.get("jammed", True)) \
+    else "G_direct"
+G11 = ch3.rigidity_table(S, PHIS, tuple(KTS) + (0.0,), G11_KEY)
 fig, ax = new_figure()
 for i, ph in enumerate(PHIS):
     ax.semilogx(KTS, [G11[k][i] for k in KTS], "o-", label=f"phi={ph}")
     ax.axhline(G11[0.0][i], ls=":", color=ax.lines[-1].get_color())
-ax.set(xlabel="k_T/k_N", ylabel="G/G* (dotted: frictionless)")
+ax.set(xlabel="k_T/k_N", ylabel=f"G/G* ({G11_KEY}; dotted: frictionless)")
 ax.legend()
 c11 = {"kt": KTS}
 for i, ph in enumerate(PHIS):
     c11.update({f"G_{ph}": [G11[k][i] for k in KTS], f"G0_{ph}": [G11[0.0][i]]})
-save_figure(fig, "fig_3_11", c11, META, caption="simulated G vs k_T/k_N; dotted: frictionless G")
+save_figure(fig, "fig_3_11", c11, {**META, "G": G11_KEY},
+            caption=f"G ({'simulated' if G11_KEY == 'G_sim' else 'theory, direct solve'}) vs "
+                    f"k_T/k_N; dotted: frictionless G")
 
 # %%
 print_claims("C7", "C8", "C9", "C12")

@@ -75,14 +75,42 @@ print(f"smooth steps: {A['smooth']} of {A['steps']}; max|sigma_th - sigma| there
 # The event strain gamma_c is bracketed by backtracking; the thesis shows that refining the
 # bracket from 1e-4 to 1e-8 leaves the stress–strain curve unchanged (claim C15).
 
+#
+# Where the thesis's criterion stalls (a smooth branch of slightly negative rigidity, on which
+# condition (i) flags every step, so every step is refined to 1e-8), the branch stops at the
+# stall cap and the opt-in "rearrangement" criterion's branch (not the thesis's protocol:
+# a stress decrease is plastic only with a contact change) is drawn beside it, labelled.
+# The cap (`AQSConfig.stall_trials`) counts trial steps in which the accepted strain has not
+# advanced by Delta gamma_in: a resolved event costs a few tens of them, the stalled branch
+# five per 1e-8 of strain, so a cap of a few thousand separates the two without touching the
+# criterion itself.  At the quick scale the branch ends at gamma = 0.046, before any such
+# branch, and both curves are the thesis's.
+
 # %%
+FB = runs.fine_branches(SCALE)
 fig, ax = new_figure()
 ax.plot(R["gamma"], R["sigma"], "o", ms=2, label="Delta gamma_Th = 1e-4")
-ax.plot(fine["gamma"], fine["sigma"], "^", ms=2, label="Delta gamma_Th = 1e-8")
+cols = dict(gamma=fine["gamma"], sigma=fine["sigma"])
+if "rearrangement" in FB:
+    rr = FB["rearrangement"][0]
+    st = FB["thesis"][2].meta
+    ax.plot(rr["gamma"], rr["sigma"], "x", ms=2, color="tab:green",
+            label="Delta gamma_Th = 1e-8, opt-in 'rearrangement' criterion")
+    ax.axvline(st["stalled_at"], color="gray", lw=0.5, ls="--")
+    cols.update(gamma_rearrangement=rr["gamma"], sigma_rearrangement=rr["sigma"])
+    print(f"thesis criterion, Delta gamma_Th = 1e-8: stalled at gamma = {st['stalled_at']:.6f} "
+          f"(no advance of Delta gamma_in since gamma = {st['stall_from']:.6f} in "
+          f"{runs.quick_spec(SCALE).fine_stall_trials} trials); the 'rearrangement' branch "
+          f"reaches gamma = {rr['gamma'][-1]:.4f} with {len(FB['rearrangement'][1])} events")
+# drawn last: where the two 1e-8 branches coincide the thesis's one stays visible
+ax.plot(fine["gamma"], fine["sigma"], "^", ms=1.5, color="tab:orange",
+        label="Delta gamma_Th = 1e-8")
 ax.set(xlabel="gamma", ylabel="sigma [k_N]")
-ax.legend()
-save_figure(fig, "fig_4_2", dict(gamma=fine["gamma"], sigma=fine["sigma"]), meta,
-            caption="stress-strain curve for Delta gamma_Th = 1e-4 and 1e-8")
+ax.legend(fontsize=6)
+save_figure(fig, "fig_4_2", cols, meta,
+            caption="stress-strain curve for Delta gamma_Th = 1e-4 and 1e-8"
+                    + (" (dashed: where the thesis's criterion stalls)" if "rearrangement" in FB
+                       else ""))
 
 # %%
 print_claims("C14", "C15")

@@ -251,8 +251,10 @@ def test_config_params_keep_default_store_keys():
     plastic_criterion key); a non-default criterion is part of them."""
     from dataclasses import asdict
     d = aqs.config_params(aqs.AQSConfig())
-    assert "plastic_criterion" not in d
-    assert d == {k: v for k, v in asdict(aqs.AQSConfig()).items() if k != "plastic_criterion"}
+    assert "plastic_criterion" not in d and "stall_trials" not in d
+    assert d == {k: v for k, v in asdict(aqs.AQSConfig()).items()
+                 if k not in ("plastic_criterion", "stall_trials")}
+    assert aqs.config_params(aqs.AQSConfig(stall_trials=5))["stall_trials"] == 5
     assert aqs.AQSConfig(**d) == aqs.AQSConfig()
     r = aqs.config_params(aqs.AQSConfig(plastic_criterion="rearrangement"))
     assert r["plastic_criterion"] == "rearrangement"
@@ -289,3 +291,25 @@ def test_event_view_names_the_stored_scalars():
     assert ev.drop == 2.0 - 3.0 and ev.width == 1.0 - 0.0
     with pytest.raises(ValueError, match="scalars"):
         aqs.Event.of({"scalars": np.arange(7.0)})
+
+
+def test_stall_cap_stops_a_run_that_does_not_advance(start, full_run):
+    """The forced criterion of CFG refines every event to Delta gamma_Th = dgamma_in / 100,
+    which takes more than two trials without the strain advancing by dgamma_in: with
+    stall_trials = 2 the run stops at the first such event, says where, and is not finished;
+    the accepted states it has are those of the uncapped run (same steps, same order)."""
+    m, p = start
+    r = aqs.run_aqs(p, m, replace(CFG, stall_trials=2))
+    assert not r.finished and "stalled_at" in r.meta
+    assert r.meta["stall_from"] <= r.meta["stalled_at"] < CFG.gamma_max
+    k = len(r.records["gamma"])
+    assert k < len(full_run.records["gamma"])
+    for f in ("gamma", "sigma", "residual"):
+        assert _same(r.records[f], full_run.records[f][:k]), f
+    assert "stalled_at" not in full_run.meta and full_run.finished
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, True, "10"])
+def test_stall_trials_validation(bad):
+    with pytest.raises(ValueError, match="stall_trials"):
+        aqs.AQSConfig(stall_trials=bad)

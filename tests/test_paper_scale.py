@@ -128,7 +128,12 @@ def test_provenance_sums_cpu_times(store, tmp_path):
     out = paper.write_provenance(root, tmp_path / "provenance.json")
     prov = json.loads(out.read_text())
     assert prov["total"]["records"] == sum(_count(root).values())
-    assert abs(prov["total"]["cpu_s"] - sum(r["cpu_s"] or 0.0 for r in prov["records"])) < 1e-9
+    import csv
+    rows = list(csv.DictReader(out.with_suffix(".csv").open()))
+    assert len(rows) == prov["total"]["records"]
+    # a summary whose run is in the store carries that run's CPU: counted once, in the run
+    assert abs(prov["total"]["cpu_s"] - sum(float(r["cpu_s"] or 0.0) for r in rows
+                                            if r["counted"] != "False")) < 1e-6
     assert prov["machine"]["cpus"] >= 1 and prov["date"]
     if scale == "fixture":      # every record of the fixture was computed here, with CPU time
         assert prov["total"]["without_cpu"] == 0 and prov["total"]["cpu_s"] > 0
@@ -161,3 +166,48 @@ def test_report_shows_headline_thesis_and_scale(tmp_path):
     assert "C9: thesis G_NA ~ 0 at k_T/k_N = 2.0 — ours k* = 2.11 +- 0.11 (quick, N = 128, " \
            "3 samples)" in text
     assert "k* = 2.11 +- 0.11" in html.read_text()
+
+
+def test_claims_side_by_side_lists_every_claim_at_both_scales():
+    """One row per claim of the report's table; a claim's quick and paper verdicts, headlines
+    and scales in its row, the thesis's number once; a claim run at neither scale says so."""
+    from thesis_repro.app.report import CLAIMS
+    rec = dict(thesis="G_NA ~ 0 at k_T/k_N = 2.0")
+    quick = {"claims": {"C9": {"verdict": "reproduced", "records": [dict(
+        rec, headline="k* = 2.23 +- 0.15", scale="quick", N=128, samples=3)]}}}
+    pap = {"claims": {"C9": {"verdict": "FAIL (not reproduced)", "records": [dict(
+        rec, headline="k* = 1.93 +- 0.01", scale="paper", N=1024, samples=10)]}}}
+    rows = paper.claims_side_by_side(quick, pap).strip().splitlines()[2:]
+    assert len(rows) == len(CLAIMS) == 22
+    c9 = next(r for r in rows if r.startswith("| C9 "))
+    for s in ("G_NA ~ 0 at k_T/k_N = 2.0", "reproduced", "k* = 2.23 +- 0.15 (quick, N = 128, "
+              "3 samples)", "FAIL (not reproduced)", "k* = 1.93 +- 0.01 (paper, N = 1024"):
+        assert s in c9, s
+    assert c9.count("G_NA ~ 0") == 1
+    c1 = next(r for r in rows if r.startswith("| C1 "))
+    assert c1.count("not run") == 2
+
+
+def test_chapters_draw_their_paper_figures_from_the_shipped_records(tmp_path):
+    """The chapters that ``paper/manifest.json`` lists under ``chapter_figures`` execute at the
+    paper scale from the committed records with computing switched off (what
+    ``thesis-repro figures --scale paper --results paper/results`` does), draw every figure
+    listed, each saying the paper scale and its N, and write no record."""
+    from thesis_repro.app.runner import execute_chapter, resolve_chapter
+    root = repo_root() / "paper" / "results"
+    man = json.loads((root.parent / "manifest.json").read_text())
+    chapters = man["chapter_figures"]
+    assert chapters, "the manifest lists no chapter executed at the paper scale"
+    before = _count(root)
+    env = {"THESIS_REPRO_SCALE": "paper", "THESIS_REPRO_RESULTS": str(root),
+           "THESIS_REPRO_FIGURES": str(tmp_path), "THESIS_REPRO_NO_COMPUTE": "1",
+           "THESIS_REPRO_FIGURE_CHECK": "error"}
+    for name, figs in chapters.items():
+        run = execute_chapter(resolve_chapter(name, repo_root() / "chapters"),
+                              tmp_path / f"{name}.ipynb", env=env, timeout=900)
+        assert run.ok, f"{name} at the paper scale from {root}: {run.error}"
+        for f in figs:
+            meta = json.loads((tmp_path / f"{f}.csv").read_text().splitlines()[0]
+                              .split(" ", 2)[2])
+            assert meta["scale"] == "paper" and meta["N"] in (128, 1024), (f, meta)
+    assert _count(root) == before, "a chapter wrote records (it computed something)"

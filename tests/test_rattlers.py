@@ -54,3 +54,39 @@ def test_bad_threshold(bad):
     p = _packing([[1.0, 1.0], [5.0, 5.0]])
     with pytest.raises(ValueError):
         find_rattlers(p, bad)
+
+
+def test_backbone_jacobian_removes_the_rattlers_contacts():
+    """The backbone Jacobian leaves out every contact of a rattler (App. D.1 removes the grains),
+    so the two global translations of the backbone are exact zero modes (App. A, J e_x = 0):
+    the row sums over x (and y) columns vanish to round-off (1e-12 of the largest entry, a few
+    hundred additions of O(1) numbers).  Deleting only the rattler's rows and columns of the
+    full J keeps its contacts' stiffness on the neighbours' diagonal, and the sums are of the
+    order of that stiffness.  Between two backbone grains the blocks equal those of J."""
+    import thesis_repro as tr
+    from thesis_repro.analysis import matrices as mx
+    from thesis_repro.kernel.model import thesis_hertz
+    p = tr.prepare(32, [0.86], tr.ContactModel(normal="hertz"), seed=3, increment=2e-2,
+                   tol_intermediate=1e-10)[0.86]
+    model = thesis_hertz(1e-2)
+    cg = mx.contact_geometry(p, model)
+    grain = int(cg.i[0])                              # any grain with contacts
+    rattler = np.zeros(p.n, bool)
+    rattler[grain] = True
+    keep = np.repeat(~rattler, 3)
+    J = mx.jacobian(p, model).toarray()
+    Jb = mx.backbone_jacobian(p, model, rattler).toarray()
+    assert not Jb[~keep].any() and not Jb[:, ~keep].any()
+    scale = np.abs(J).max()
+    for axis in (0, 1):
+        cols = keep & (np.arange(3 * p.n) % 3 == axis)
+        assert np.abs(Jb[np.ix_(keep, cols)].sum(axis=1)).max() < 1e-12 * scale
+        assert np.abs(J[np.ix_(keep, cols)].sum(axis=1)).max() > 1e-3 * scale
+    nb = np.flatnonzero(~rattler)
+    for a in nb[:8]:
+        for b in nb[:8]:
+            if a != b:
+                blk = np.s_[3 * a:3 * a + 3, 3 * b:3 * b + 3]
+                assert np.array_equal(Jb[blk], J[blk])
+    with pytest.raises(ValueError, match="rattler"):
+        mx.backbone_jacobian(p, model, rattler[:-1])

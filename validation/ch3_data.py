@@ -28,6 +28,13 @@ def samples(scale="quick"):
 
 
 @lru_cache(maxsize=None)
+def small(scale="quick"):
+    """The samples of the ``small`` grid (N = 128 x 5 at the paper scale, Figs 3.2, 3.9, 3.10;
+    the main grid's records at the quick scale)."""
+    return ch3.small_samples(scale)
+
+
+@lru_cache(maxsize=None)
 def scan(scale="quick"):
     if scale == "paper":            # the paper scale's rigidity block holds the scan
         return samples(scale)

@@ -50,11 +50,19 @@ def test_C2_rotational_peak_at_omega_R(S, kt, N, scale):
     10 omega_R) and the same peak with h = 0.05 and 0.2 are reported beside it (bandwidth
     dependence).  The thesis's binned D(omega) stays for the figures.  Tolerance: 'omega ~
     omega_R' is asserted as 0.5 <= peak/omega_R <= 2 for the mean (the thesis gives no number)
-    and the modes within one kernel width of the peak have mean psi^R > 0.9."""
+    and the modes within one kernel width of the peak have mean psi^R > 0.9.  Read on the
+    backbone spectrum (rattlers removed with their contacts, App. D.1): at N = 1024 a rattler
+    with contacts adds single-grain translational modes (p_n = 1/N) at omega t0 ~ 1e-3, inside
+    Region I (the thesis's rattler modes of Fig. D.2); the psi^R near the peak of all modes is
+    recorded beside it."""
     from thesis_repro.studies import estimators as es
     wR = np.sqrt(kt)
-    peaks, meds, alt, psi = [], [], {0.05: [], 0.2: []}, []
+    peaks, meds, alt, psi, psi_all = [], [], {0.05: [], 0.2: []}, [], []
     for om, pr in _per_sample_modes(S, PHI, kt):
+        pk = es.dos_peak(om[om < 10 * wR], es.KDE_BANDWIDTH)
+        near = (om < 10 * wR) & (np.abs(np.log(om / pk)) < es.KDE_BANDWIDTH)
+        psi_all.append(float(pr[near].mean()))
+    for om, pr in _per_sample_modes(S, PHI, kt, "nr_"):
         low = om < 10 * wR
         pk = es.dos_peak(om[low], es.KDE_BANDWIDTH)
         peaks.append(pk / wR)
@@ -68,17 +76,22 @@ def test_C2_rotational_peak_at_omega_R(S, kt, N, scale):
     mm, msd, _, _ = es.mean_se(meds)
     print(f"C2 k_T/k_N={kt:g} (N={N}, {n} samples): peak omega/omega_R = {m:.3f} +- {sd:.3f} "
           f"(sd; KDE h=0.1), h=0.05: {np.mean(alt[0.05]):.3f}, h=0.2: {np.mean(alt[0.2]):.3f}; "
-          f"band median {mm:.3f} +- {msd:.3f}; psi^R near the peak >= {min(psi):.4f}")
+          f"band median {mm:.3f} +- {msd:.3f}; psi^R near the peak >= {min(psi):.4f} "
+          f"(backbone), {min(psi_all):.4f} (all modes)")
     ok = 0.5 <= m <= 2.0 and min(psi) > 0.9
     record_claim("C2", measured={f"peak omega/omega_R, KDE h=0.1 (k_T/k_N={kt:g})": [m, sd],
                                  f"peak, h=0.05 / h=0.2 (k_T/k_N={kt:g})":
                                      [float(np.mean(alt[0.05])), float(np.mean(alt[0.2]))],
                                  f"band median omega/omega_R (k_T/k_N={kt:g})": [mm, msd],
-                                 f"min psi^R near the peak (k_T/k_N={kt:g})": min(psi)},
+                                 f"min psi^R near the peak (k_T/k_N={kt:g})": min(psi),
+                                 f"min psi^R near the peak, all modes (k_T/k_N={kt:g})":
+                                     min(psi_all)},
                  tolerance="0.5 <= mean peak/omega_R <= 2; psi^R > 0.9 within h of the peak",
                  verdict="reproduced" if ok else "not reproduced", figures=["fig_3_2", "fig_3_3"],
                  headline=f"peak of D at omega/omega_R = {m:.2f} +- {sd:.2f} (sd over samples, "
-                          f"KDE on ln omega, h = 0.1) at k_T/k_N = {kt:g}, phi = {PHI}",
+                          f"KDE on ln omega, h = 0.1, backbone) at k_T/k_N = {kt:g}, "
+                          f"phi = {PHI}; psi^R near it >= {min(psi):.3f} (backbone), "
+                          f"{min(psi_all):.3f} (all modes)",
                  thesis="peak at omega ~ omega_R for small k_T/k_N (Sec. 3.4.1; no number)",
                  scale=scale, N=N, samples=n)
     assert 0.5 <= m <= 2.0, f"peak at omega/omega_R = {m:.3g} +- {sd:.2g} (k_T/k_N = {kt:g})"
@@ -102,10 +115,12 @@ def test_C3_scaled_dos_collapses(S, kt, N, scale):
     omega < omega_II,min (lowest psi^T > 1/2 frequency at k_T/k_N = 1e-8), where the rotational
     band cannot hybridise with translational modes; above it the scaled count deviates by a few
     percent of all modes (printed) — the thesis's collapse up to omega/omega_R = 2 at 1e-2 is not
-    reproduced at this N."""
+    reproduced at this N.  Read on the backbone spectrum (rattlers removed with their contacts):
+    the single-grain rattler modes at omega t0 ~ 1e-3 (N = 1024) would otherwise set
+    omega_II,min and count in Region I (test_C2)."""
     xs = np.geomspace(0.1, 2.0, 25)
-    om_r, pr_r, n_r = _modes(S, PHI, 1e-8)
-    om_k, pr_k, n_k = _modes(S, PHI, kt)
+    om_r, pr_r, n_r = _modes(S, PHI, 1e-8, "nr_")
+    om_k, pr_k, n_k = _modes(S, PHI, kt, "nr_")
     A = _cdf(om_r, 1e-4, xs, n_r)
     B = _cdf(om_k, np.sqrt(kt), xs, n_k)
     diff = B.mean(0) - A.mean(0)
@@ -113,13 +128,35 @@ def test_C3_scaled_dos_collapses(S, kt, N, scale):
     tol = 3 * se + 1.0 / n_r[0]
     w2min = min(o[p <= 0.5].min() for o, p in zip(om_r, pr_r))
     window = xs < w2min / np.sqrt(kt)
-    assert window.sum() >= 3, f"window below omega_II,min too small at k_T/k_N = {kt:g}"
+    full_ok = bool(np.all(np.abs(diff) <= tol))
+    if window.sum() < 3:
+        # the rotational band starts above the bottom of Region II (omega_II,min shrinks as
+        # 1/L): there is no window below the translational band, only the full one
+        print(f"C3 k_T/k_N={kt:g}: no window below omega_II,min (omega_II,min/omega_R = "
+              f"{w2min / np.sqrt(kt):.3g}); max |dC| on 0.1..2 {np.abs(diff).max():.4f} "
+              f"(tol {tol.max():.4f})")
+        record_claim("C3", measured={f"max |dC| on 0.1..2 (k_T/k_N={kt:g})":
+                                     float(np.abs(diff).max()),
+                                     f"omega_II,min/omega_R (k_T/k_N={kt:g})":
+                                         float(w2min / np.sqrt(kt))},
+                     tolerance=f"3 seed standard errors + 1/3N = {tol.max():.4f}",
+                     verdict="reproduced" if full_ok else "not reproduced",
+                     figures=["fig_3_6"],
+                     note=f"Region II starts at omega/omega_R = {w2min / np.sqrt(kt):.2g} "
+                          "at this N: no window below it",
+                     headline=f"k_T/k_N = {kt:g}: max |dC| = {np.abs(diff).max():.4f} of 3N "
+                              f"modes on 0.1 < omega/omega_R < 2 (tolerance {tol.max():.4f}); "
+                              f"Region II starts at omega/omega_R = {w2min / np.sqrt(kt):.2g}",
+                     thesis="collapse for 0.1 < omega/omega_R < 2, k_T/k_N <= 1e-2 (Fig. 3.6)",
+                     scale=scale, N=N, samples=len(A))
+        assert full_ok, (f"k_T/k_N={kt:g}: max |C - C_ref| = {np.abs(diff).max():.4f} > tol "
+                         f"on 0.1 < omega/omega_R < 2, and no window below Region II")
+        return
     bad = window & (np.abs(diff) > tol)
     worst = int(np.argmax(np.where(window, np.abs(diff) - tol, -np.inf)))
     print(f"C3 k_T/k_N={kt:g}: tested up to omega/omega_R = {xs[window].max():.3g}; "
           f"max |dC| there {np.abs(diff[window]).max():.4f}, over the full window "
           f"{np.abs(diff).max():.4f} (tol {tol.max():.4f})")
-    full_ok = bool(np.all(np.abs(diff) <= tol))
     record_claim("C3", measured={f"max |dC| up to omega/omega_R={xs[window].max():.3g} (k_T/k_N={kt:g})":
                                  float(np.abs(diff[window]).max()),
                                  f"max |dC| on 0.1..2 (k_T/k_N={kt:g})": float(np.abs(diff).max())},
@@ -193,19 +230,26 @@ def test_C5_participation_low_and_high(S, N, scale):
     """C5: psi^R ~ 1 at low omega and psi^T ~ 1 at high omega for k_T/k_N < 1e-4 (here 1e-8):
     every occupied bin below omega_c t0 = 1e-2 has psi^R > 0.99 and every one above has
     psi^T > 0.99 (k_T/k_N = 1e-8 couples rotation and translation at relative order
-    omega_R^2/omega_II^2 ~ 1e-5)."""
-    c, pr = ch3.binned(S, PHI, 1e-8, "psi_r")
-    _, pt = ch3.binned(S, PHI, 1e-8, "psi_t")
+    omega_R^2/omega_II^2 ~ 1e-5).  Read on the backbone spectrum (rattlers removed with their
+    contacts); the reading of all modes, where a rattler's single-grain translational mode can
+    fall below omega_c (N = 1024: omega t0 ~ 1e-3, p_n = 1/N), is recorded beside it."""
+    c, pr = ch3.binned(S, PHI, 1e-8, "psi_r", "nr_")
+    _, pt = ch3.binned(S, PHI, 1e-8, "psi_t", "nr_")
     occ = (pr + pt) > 0
     lo, hi = occ & (c < 1e-2), occ & (c >= 1e-2)
     assert lo.any() and hi.any()
+    _, pr_a = ch3.binned(S, PHI, 1e-8, "psi_r")
+    _, pt_a = ch3.binned(S, PHI, 1e-8, "psi_t")
+    lo_a = ((pr_a + pt_a) > 0) & (c < 1e-2)
     record_claim("C5", measured={"min psi^R below omega_c": float(pr[lo].min()),
-                                 "min psi^T above omega_c": float(pt[hi].min())},
+                                 "min psi^T above omega_c": float(pt[hi].min()),
+                                 "min psi^R below omega_c, all modes": float(pr_a[lo_a].min())},
                  tolerance="> 0.99 in every occupied bin (coupling ~ omega_R^2/omega_II^2 ~ 1e-5)",
                  verdict="reproduced" if pr[lo].min() > 0.99 and pt[hi].min() > 0.99
                  else "not reproduced", figures=["fig_3_5"],
-                 headline=f"k_T/k_N = 1e-8: psi^R >= 1 - {1 - pr[lo].min():.1e} below omega t0 = "
-                          f"1e-2, psi^T >= 1 - {1 - pt[hi].min():.1e} above",
+                 headline=f"k_T/k_N = 1e-8, backbone: psi^R >= 1 - {1 - pr[lo].min():.1e} below "
+                          f"omega t0 = 1e-2, psi^T >= 1 - {1 - pt[hi].min():.1e} above; all "
+                          f"modes: min psi^R below 1e-2 = {pr_a[lo_a].min():.2f}",
                  thesis="psi^R ~ 1 at low omega, psi^T ~ 1 at high omega (Fig. 3.4)",
                  scale=scale, N=N, samples=len(ch3_data.params(scale)["seeds"]))
     assert pr[lo].min() > 0.99, f"min psi^R below omega_c: {pr[lo].min():.4f}"
@@ -229,24 +273,29 @@ def test_C6_region_II_independent_of_kt(S, kt, N, scale):
     se = np.sqrt(A.var(0, ddof=1) / len(A) + B.var(0, ddof=1) / len(B))
     tol = 3 * se + 1.0 / n
     k = int(np.argmax(np.abs(diff) - tol))
-    # measured: at 1e-2 the translational modes stiffen (lowest one 0.034 -> 0.054 at N = 128)
-    assert np.all(np.abs(diff) <= tol) or kt == 1e-2, (
-        f"k_T/k_N={kt:g}: |dC| = {abs(diff[k]):.4f} > {tol[k]:.4f} at omega = {ys[k]:.3g}")
-    if kt == 1e-2:
-        # 'almost independent': the largest shift of the cumulative count stays below 5% of
-        # the modes (a physical bound: k_T/k_N = 1e-2 adds tangential springs 1% of k_N)
-        assert np.abs(diff).max() < 0.05, f"max |dC| = {np.abs(diff).max():.4f} at 1e-2"
-        print(f"C6 at 1e-2: max |dC| = {np.abs(diff).max():.4f} (tol from spread "
-              f"{tol[k]:.4f}): almost, not exactly, independent")
     within = bool(np.all(np.abs(diff) <= tol))
+    # 'almost independent' at 1e-2: the largest shift of the cumulative count stays below 5% of
+    # the modes (a physical bound: k_T/k_N = 1e-2 adds tangential springs 1% of k_N)
+    almost = bool(np.abs(diff).max() < 0.05)
     record_claim("C6", measured={f"max |dC| (k_T/k_N={kt:g})": float(np.abs(diff).max())},
-                 tolerance=f"3 seed standard errors + 1/3N = {tol.max():.4f}",
-                 verdict="reproduced" if within else "partly reproduced", figures=["fig_3_2"],
-                 note="" if within else "shift exceeds the sample spread; passes only a 5% bound",
+                 tolerance=f"3 seed standard errors + 1/3N = {tol.max():.4f}"
+                           + ("" if kt != 1e-2 else "; at 1e-2 a 5% bound"),
+                 verdict="reproduced" if within else ("partly reproduced" if almost
+                                                      else "not reproduced"),
+                 figures=["fig_3_2"],
+                 note="" if within else ("shift exceeds the sample spread; passes only a 5% bound"
+                                         if almost else "shift exceeds the 5% bound"),
                  headline=f"k_T/k_N = {kt:g} vs 1e-8: max shift of the Region II cumulative count "
                           f"{np.abs(diff).max():.4f} of 3N modes (sample tolerance {tol.max():.4f})",
                  thesis="Region II almost independent of k_T/k_N <= 1e-2 (Sec. 3.4.1)",
                  scale=scale, N=N, samples=len(A))
+    # measured: at 1e-2 the translational modes stiffen (lowest one 0.034 -> 0.054 at N = 128)
+    assert within or kt == 1e-2, (
+        f"k_T/k_N={kt:g}: |dC| = {abs(diff[k]):.4f} > {tol[k]:.4f} at omega = {ys[k]:.3g}")
+    if kt == 1e-2:
+        print(f"C6 at 1e-2: max |dC| = {np.abs(diff).max():.4f} (tol from spread "
+              f"{tol[k]:.4f}): almost, not exactly, independent")
+        assert almost, f"max |dC| = {np.abs(diff).max():.4f} at 1e-2"
 
 
 @pytest.mark.parametrize("kt", [1e-8, 1e-4, 1.0, 10.0])
@@ -264,7 +313,7 @@ def test_C11_D_versus_D_H(S, kt, N, scale):
         dl = np.abs(np.sort(r["hc_lam"]) - np.sort(r["lam"])).max()
         assert dl <= 1e-12 * lam_scale, f"contact reading: max |lam_H - lam| = {dl:.2e}"
     om, _, _ = _modes(S, PHI, kt)
-    oh, _, _ = _modes(S, PHI, kt, "hl_")
+    oh, _ = ch3.pooled(S, PHI, kt, "omega", "hl_")
     ratio = np.median(np.concatenate(oh)) / np.median(np.concatenate(om))
     # literal k_N = 1 vs contact (3/2) xi_N^{1/2} ~ 0.15-0.25: Region II stiffer by ~2x in omega
     assert ratio > 1.5, f"literal reading median omega ratio {ratio:.3f}"
@@ -285,13 +334,17 @@ def test_C13_rattler_modes_localised(scale, N):
     p ~ 1/N.  Rattler-dominated modes (> 90% of |R|^2 on rattler dof) are checked to have
     p_n <= 3/N (localised on at most a few grains) and to lie at or below the bottom of the
     backbone spectrum.  At quick scale the rattlers of a frictionless-prepared packing are
-    mostly grains without any contact, whose modes are exact zero modes."""
+    mostly grains without any contact, whose modes are exact zero modes.  At the paper scale
+    the packings at phi = 0.90 (Figs D.1, D.2) are checked."""
     from thesis_repro.analysis import matrices as mx
     from thesis_repro.kernel.model import thesis_hertz
     from thesis_repro.analysis.rattlers import find_rattlers
-    checked, worst_p = 0, 0.0
+    checked, worst_p, high = 0, 0.0, []
     from thesis_repro.analysis.rigidity import unjammed_message
+    top = max(ch3_data.params(scale)["phis"])
     for (seed, phi), p0 in ch3_data.packings(scale).items():
+        if scale != "quick" and phi != top:
+            continue                # N = 1024: the phi of Figs D.1, D.2 (dense eigenvectors)
         if unjammed_message(p0) is not None:
             continue                # below jamming every grain is a rattler: no backbone
         p = ch3.with_friction(p0)
@@ -308,17 +361,30 @@ def test_C13_rattler_modes_localised(scale, N):
         backbone = np.real(mo.lam[(w < 0.1) & mo.included()])
         assert dom.sum() >= 2 * rat.count, f"seed {seed} phi {phi}: {dom.sum()} rattler modes"
         worst_p = max(worst_p, float(pn[dom].max() * p.n))
-        assert np.all(pn[dom] <= 3.0 / p.n), f"p_n of rattler modes: {pn[dom].max() * p.n:.2f}/N"
-        assert np.real(mo.lam[dom]).max() <= backbone.min() * 1.0 + 1e-12, (
-            f"rattler mode lambda {np.real(mo.lam[dom]).max():.3e} above backbone minimum "
-            f"{backbone.min():.3e}")
+        lam_r = np.real(mo.lam[dom])
+        above = lam_r[mo.included()[dom] & (lam_r > backbone.min() + 1e-12)]
+        if above.size:
+            high.append((seed, float(np.sqrt(above.max())), float(np.sqrt(backbone.min()))))
         checked += 1
+    localised = worst_p <= 3.0
+    lowest = not high
     record_claim("C13", measured={"packings with rattlers checked": checked,
-                                  "max p_n of rattler modes [1/N]": worst_p},
+                                  "max p_n of rattler modes [1/N]": worst_p,
+                                  "packings with a rattler mode above the lowest backbone mode":
+                                      len(high)},
                  tolerance="p_n <= 3/N; rattler modes at or below the backbone minimum",
-                 verdict="reproduced" if checked else "not run", figures=["fig_D_1", "fig_D_2"],
+                 verdict=("not run" if not checked else "reproduced" if localised and lowest
+                          else "partly reproduced" if localised or lowest else "not reproduced"),
+                 figures=["fig_D_1", "fig_D_2"],
+                 note="" if lowest else (
+                     "rattler modes above the lowest backbone (rotational) mode, e.g. seed "
+                     f"{high[0][0]}: omega t0 = {high[0][1]:.2e} against {high[0][2]:.2e}"),
                  headline=f"{checked} packings with rattlers: rattler modes p_n <= "
-                          f"{worst_p:.2f}/N, all at or below the lowest backbone mode",
+                          f"{worst_p:.2f}/N; in {len(high)} of them a rattler mode lies above "
+                          "the lowest backbone mode",
                  thesis="rattler modes have p ~ 1/N (Fig. D.2)", scale=scale, N=N,
                  samples=len(ch3_data.params(scale)["seeds"]))
     assert checked > 0, "no packing with rattlers at this scale"
+    assert localised, f"p_n of rattler modes up to {worst_p:.2f}/N"
+    assert lowest, (f"{len(high)} packings with a rattler mode above the lowest backbone "
+                    f"mode, e.g. seed {high[0][0]}: omega {high[0][1]:.3e} > {high[0][2]:.3e}")

@@ -28,35 +28,42 @@ def _frictional(S):
     return {k: r for k, r in S.items() if k[1] > 0}
 
 
-def test_C7_theory_matches_simulation(S, P, scale):
+def test_C7_theory_matches_simulation(scale):
     """C7 (Fig. 3.10): theory G (3.41) equals simulated G (3.18).  Tolerance per sample:
     |G_th - G_sim| <= 1e-6 G* + 1e-4 |G| — the relaxation stops at F_Th, leaving a displacement
     error F_Th/lambda_min ~ 1e-14/1e-8 = 1e-6 (lambda_min ~ omega_R^2 at k_T/k_N = 1e-8) against a
     non-affine displacement Delta gamma |u| ~ 1e-6 |u|, i.e. up to ~1e-6 G* in G for modes
     coupled to the stress; plus O(Delta gamma) nonlinearity (1e-6 relative).  The thesis's
     printed J~ formula (3.38-3.39, 3.46) is reported alongside: it fails at large k_T/k_N."""
+    S = {k: r for k, r in ch3_data.small(scale).items() if "G_sim" in r}   # jammed samples
+    P = ch3.parameters(scale, "small")
     worst, worst_rel = 0.0, 0.0
-    rows = []
+    rows, outside = [], []
     for (phi, kt, seed), r in sorted(S.items()):
         g_th, g_sim = float(r["G_direct"]), float(r["G_sim"])
         err = abs(g_th - g_sim)
         tol = 1e-6 + 1e-4 * abs(g_sim)
         worst = max(worst, err / tol)
         worst_rel = max(worst_rel, err / abs(g_sim))
-        assert err <= tol, (f"phi={phi} kt={kt:g} seed={seed}: G_th={g_th:.8g} G_sim={g_sim:.8g} "
-                            f"|diff|={err:.2e} > {tol:.2e}")
+        if err > tol:
+            outside.append(f"phi={phi} kt={kt:g} seed={seed}: G_th={g_th:.8g} "
+                           f"G_sim={g_sim:.8g} |diff|={err:.2e} > {tol:.2e}")
         if kt > 0:
             rows.append((kt, abs(float(r["G_thesis_339"]) - g_sim) / abs(g_sim),
                          abs(float(r["G_thesis_C"]) - g_sim) / abs(g_sim)))
     rows = np.array(rows)
     record_claim("C7", measured={"max |G_th - G_sim| / G_sim": worst_rel,
                                  "max error / tolerance": worst,
+                                 "samples outside the tolerance": len(outside),
                                  "printed J~ (3.39) max rel. error at k_T/k_N >= 1":
                                      float(rows[rows[:, 0] >= 1.0][:, 1].max())},
                  tolerance="|G_th - G_sim| <= 1e-6 G* + 1e-4 |G| (F_Th / lambda_min, O(Delta gamma))",
-                 verdict="reproduced", figures=["fig_3_10"],
+                 verdict="reproduced" if not outside else "partly reproduced",
+                 figures=["fig_3_10"],
+                 note="; ".join(outside[:3]),
                  headline=f"max |G_th - G_sim| / G_sim = {worst_rel:.1e} over {len(S)} samples x "
-                          "(phi, k_T/k_N); the printed J~ of Eq. (3.39) misses by up to "
+                          f"(phi, k_T/k_N), {len(outside)} outside the tolerance (max "
+                          f"{worst:.1f} x); the printed J~ of Eq. (3.39) misses by up to "
                           f"{rows[rows[:, 0] >= 1.0][:, 1].max():.0%} at k_T/k_N >= 1",
                  thesis="theory and simulation agree (Fig. 3.10; no number)",
                  scale=scale, N=P["n"], samples=len(P["seeds"]))
@@ -67,6 +74,7 @@ def test_C7_theory_matches_simulation(S, P, scale):
     # the printed formula is exact only where the rotational blocks do not matter
     big = rows[rows[:, 0] >= 1.0]
     assert big[:, 1].max() > 1e-2, "printed J~ (3.39) unexpectedly agrees at large k_T"
+    assert not outside, f"{len(outside)} samples outside the tolerance, first: {outside[0]}"
 
 
 def test_C8_G_independent_of_kt_and_continuous(S, P, scale):

@@ -35,8 +35,10 @@ def coarse(spec):
 
 @pytest.fixture(scope="session")
 def fine(spec, coarse):
-    """Delta gamma_Th = 1e-8 to gamma_max, branched at the first coarse event."""
-    return runs.branch_run("harmonic", spec.n, spec.seed, spec.gamma_max, 1e-8, coarse)
+    """Delta gamma_Th = 1e-8 to gamma_max, branched at the first coarse event (at the paper
+    scale with the stall cap of the spec: the thesis's criterion stalls at gamma ~ 0.313)."""
+    return runs.branch_run("harmonic", spec.n, spec.seed, spec.gamma_max, 1e-8, coarse,
+                           stall_trials=spec.fine_stall_trials)
 
 
 def _clean(R):
@@ -65,14 +67,12 @@ def test_C14_sigma_th_matches_sigma_away_from_events(coarse, spec):
     # exact linear response (kernel Jacobian): only the Taylor remainder
     sig_th_jac = np.r_[np.nan, R["sigma"][:-1] + R["g_th_jac"][:-1] * dg[1:]]
     e_jac = np.abs(sig_th_jac - R["sigma"])[ok]
-    assert np.all(e_jac <= 2 * taylor[ok] + 1e-12), (
-        f"exact-Jacobian sigma_th error max {e_jac.max():.3e} vs Taylor {taylor.max():.3e}")
+    in_jac = e_jac <= 2 * taylor[ok] + 1e-12
     # thesis's Hessian theory: Taylor remainder plus its model error |g_H - g_J| dg (the
     # projection's history term, App. I), measured per step
     e_h = np.abs(R["sigma_th"] - R["sigma"])[ok]
     model_err = np.abs(np.r_[np.nan, R["g_th"][:-1] - R["g_th_jac"][:-1]]) * dg
-    assert np.all(e_h <= 2 * taylor[ok] + model_err[ok] + 1e-12), (
-        f"Hessian sigma_th error max {e_h.max():.3e}")
+    in_h = e_h <= 2 * taylor[ok] + model_err[ok] + 1e-12
     rel = e_h.max() / np.abs(R["sigma"][ok]).max()
     frac = ok[1:].mean()
     print(f"C14: {ok.sum()} clean steps ({frac:.1%}); max|sigma_th - sigma| = {e_h.max():.2e} "
@@ -80,18 +80,27 @@ def test_C14_sigma_th_matches_sigma_away_from_events(coarse, spec):
     # and it does fail at the events (the thesis's inset of Fig. 4.1)
     ev = R["event"] > 0
     e_ev = np.abs(R["sigma_th"] - R["sigma"])[ev]
+    fails = bool(np.all(e_ev > 10 * taylor[ev]))
+    within = bool(in_jac.all() and in_h.all())
     record_claim("C14", measured={"max|sigma_th - sigma| smooth (Hessian)": float(e_h.max()),
                                   "max|sigma_th - sigma| smooth (Jacobian)": float(e_jac.max()),
+                                  "smooth steps outside the bound (Hessian, Jacobian)":
+                                      [int((~in_h).sum()), int((~in_jac).sum())],
                                   "min|sigma_th - sigma| at events": float(e_ev.min()),
                                   "smooth steps": int(ok.sum())},
                  tolerance="2 x Taylor remainder (+ |g_H - g_J| dgamma for the Hessian)",
-                 verdict="reproduced", figures=["fig_4_1"],
+                 verdict="reproduced" if within and fails else "not reproduced",
+                 figures=["fig_4_1"],
                  headline=f"smooth steps: |sigma_th - sigma| <= {e_h.max():.1e} k_N "
-                          f"({rel:.0e} of sigma; {e_jac.max():.0e} with the exact Jacobian); at "
+                          f"({rel:.0e} of sigma; {e_jac.max():.0e} with the exact Jacobian), "
+                          f"{int((~in_h).sum())} of {int(ok.sum())} outside the Taylor bound; at "
                           f"{int(ev.sum())} events >= {e_ev.min():.1e} k_N",
                  thesis="difference 'almost invisible' except near gamma_c (Fig. 4.1)",
                  scale=spec.scale, N=spec.n, samples=1)
-    assert np.all(e_ev > 10 * taylor[ev])
+    assert in_jac.all(), (f"exact-Jacobian sigma_th error max {e_jac.max():.3e} vs Taylor "
+                          f"{np.nanmax(taylor):.3e} ({int((~in_jac).sum())} steps outside)")
+    assert in_h.all(), f"Hessian sigma_th error max {e_h.max():.3e}"
+    assert fails
 
 
 #: Strain range of the thesis's C15 comparison (Fig. 4.2: "below gamma = 0.08").
@@ -105,7 +114,8 @@ def c15_runs(spec):
     CPU-s once (N = 128, load ~10 on 2 cores), then loaded from the store."""
     gmax = max(spec.gamma_max, C15_GAMMA)
     c = runs.coarse_run("harmonic", spec.n, spec.seed, gmax)
-    rf, fev, _ = runs.branch_run("harmonic", spec.n, spec.seed, gmax, 1e-8, c)
+    rf, fev, _ = runs.branch_run("harmonic", spec.n, spec.seed, gmax, 1e-8, c,
+                                 stall_trials=spec.fine_stall_trials)
     return c, rf, fev
 
 
@@ -241,13 +251,14 @@ def test_C16_no_precursor_and_C22_discontinuity(fine, spec):
         print(f"C16: gamma_c = {g_plus:.10f}: lambda(gamma_c - 1e-4) = {lam_far:.6e}, "
               f"lambda(gamma_c-) = {lam_m:.6e}, ratio {ratio:.4f}; lambda(gamma_c+) = "
               f"{lam_p:.6e}; contacts created {len(ev['created'])}, broken {len(ev['broken'])}")
-        rows.append((g_plus, ratio, lam_m, lam_p, len(ev["created"]) + len(ev["broken"])))
-        assert ratio > 0.5
         # C22: eigenvalue and g change discontinuously: the jump over 1e-8 exceeds the smooth
-        # change over 1e-4 before the event
-        assert abs(lam_p - lam_m) > 0 and (abs(lam_p - lam_m) > abs(lam_m - lam_far)
+        # change over 1e-4 before the event, or contacts change
+        jump = abs(lam_p - lam_m) > 0 and (abs(lam_p - lam_m) > abs(lam_m - lam_far)
                                            or len(ev["broken"]) + len(ev["created"]) > 0)
+        rows.append((g_plus, ratio, lam_m, lam_p, len(ev["created"]) + len(ev["broken"]),
+                     jump))
     worst = min(r[1] for r in rows)
+    n_jump = sum(r[5] for r in rows)
     record_claim("C16", measured={"min lambda(gamma_c-)/lambda(gamma_c - 1e-4)": worst,
                                   "events": len(rows)},
                  tolerance="> 0.5 (a sqrt precursor gives <= 1e-2)",
@@ -257,15 +268,23 @@ def test_C16_no_precursor_and_C22_discontinuity(fine, spec):
                           f"{len(rows)} events (a (gamma_c - gamma)^1/2 precursor: <= 0.01)",
                  thesis="no precursor of lambda_min below gamma_c (Fig. 4.3, App. G)",
                  scale=spec.scale, N=spec.n, samples=1)
-    g0, _, lm, lp, nc = rows[0]
+    g0, _, lm, lp, nc, _ = rows[0]
     record_claim("C22", measured={"lambda_min at gamma_c- / gamma_c+ (first event)": [lm, lp],
-                                  "contacts created + broken (first event)": nc},
+                                  "contacts created + broken (first event)": nc,
+                                  "events with a resolved jump or a contact change":
+                                      [n_jump, len(rows)]},
                  tolerance="jump over Delta gamma_Th exceeds the smooth change over 1e-4, or "
-                           "contacts change", verdict="reproduced", figures=["fig_4_4", "fig_G_3"],
+                           "contacts change, at every event",
+                 verdict="reproduced" if n_jump == len(rows) else "not reproduced",
+                 figures=["fig_4_4", "fig_G_3"],
                  headline=f"first event gamma_c = {g0:.8f}: lambda_min {lm:.4e} -> {lp:.4e} "
-                          f"over 1e-8, {nc} contacts created/broken",
+                          f"over 1e-8, {nc} contacts created/broken; {n_jump} of {len(rows)} "
+                          f"events jump or change contacts",
                  thesis="eigenvalues, eigenvectors and g jump at gamma_c; contacts change "
                         "(Sec. 4.4)", scale=spec.scale, N=spec.n, samples=1)
+    assert worst > 0.5
+    assert n_jump == len(rows), (f"{len(rows) - n_jump} of {len(rows)} events without a "
+                                 f"resolved jump or contact change")
 
 
 def test_C18_err_along_path(spec, coarse):

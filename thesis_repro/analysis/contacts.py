@@ -18,7 +18,7 @@ kernel.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -82,6 +82,24 @@ class ContactGeometry:
     ch: np.ndarray
     f: np.ndarray
     ft: np.ndarray
+
+    def subset(self, mask) -> "ContactGeometry":
+        """The pairs selected by ``mask`` (every per-pair array cut the same way).
+
+        Parameters
+        ----------
+        mask : (P,) bool ndarray
+            Pairs to keep.
+
+        Returns
+        -------
+        ContactGeometry
+        """
+        mask = np.asarray(mask, bool)
+        if mask.shape != self.r.shape:
+            raise ValueError(f"mask must have shape {self.r.shape} (one entry per pair), "
+                             f"got {mask.shape}")
+        return ContactGeometry(**{f.name: getattr(self, f.name)[mask] for f in fields(self)})
 
 
 def _check_model(model):

@@ -14,6 +14,8 @@ Matrices (3N x 3N, CSR, units of force / length: k_N d^{1/2} for Hertz, k_N for 
 --------
 * :func:`jacobian` — J = -dF~/dq of the kernel with its tangential-history increment rule
   (Eq. 3.20; App. B and App. I.2 corrected, history terms included).
+* :func:`backbone_jacobian` — J of the backbone, the rattlers removed with their contacts
+  (App. D.1).
 * :func:`hessian` — the Hessian of Eq. (4.19)-(4.20) (App. H.1): the contact matrices at
   xi_T = 0 with the same geometry, k' = df_N/dxi_N and k_e the tangential stiffness
   (k_T linear, k_T xi_N^{1/2} Hertz-scaled), symmetric; equal to ``jacobian(history=False)``
@@ -126,7 +128,7 @@ STRESSES = ("xy", "sym")
 MATRICES = ("jacobian", "hessian")
 
 __all__ = ["ContactGeometry", "contact_geometry", "contact_matrices", "assemble", "jacobian",
-           "hessian", "history_terms", "effective_hessian", "is_symmetric",
+           "backbone_jacobian", "hessian", "history_terms", "effective_hessian", "is_symmetric",
            "affine_force_derivative", "stress_gradient", "affine_rigidity", "shear_stress",
            "stress_tensor", "pressure", "LinearTerms", "linear_response_terms", "KINDS",
            "STRESSES", "MATRICES"]
@@ -303,6 +305,47 @@ def jacobian(packing, model: ContactModel, *, history: bool = True,
     """
     _check_model(model)
     cg = contact_geometry(packing, model, xn_floor=xn_floor) if geometry is None else geometry
+    K = contact_matrices(cg, model, "jacobian" if history else "hessian")
+    return assemble(cg, K, packing.n)
+
+
+def backbone_jacobian(packing, model: ContactModel, rattler, *, history: bool = True,
+                      geometry: ContactGeometry | None = None) -> sp.csr_matrix:
+    """Jacobian of the backbone: the rattler grains removed together with their contacts
+    (App. D.1 removes the rattler grains, Fig. D.1) [force/d].
+
+    Deleting only the rattlers' rows and columns of :func:`jacobian` would keep the stiffness
+    of every rattler-backbone contact on the backbone grain's diagonal block, as if the
+    rattler were pinned; the two global translations would then no longer be zero modes of
+    the backbone.  Here those contacts are left out of the assembly, so J_b e_x = J_b e_y = 0
+    (App. A) holds on the backbone exactly.
+
+    Parameters
+    ----------
+    packing : Packing
+        State.
+    model : ContactModel
+        Contact law.
+    rattler : (N,) bool ndarray
+        Rattler mask (:func:`thesis_repro.analysis.rattlers.find_rattlers`).
+    history : bool
+        As in :func:`jacobian` (False: the Hessian of Eq. 4.20).
+    geometry : ContactGeometry, optional
+        :func:`contact_geometry` of this state and model.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (3N, 3N)
+        The rattlers' rows and columns are zero; take the backbone's coordinates with
+        ``RattlerResult.dof_mask()``.  Units as :func:`jacobian`.
+    """
+    _check_model(model)
+    rattler = np.asarray(rattler, bool)
+    if rattler.shape != (packing.n,):
+        raise ValueError(f"rattler must be a bool array of shape ({packing.n},), "
+                         f"got shape {rattler.shape}")
+    cg = contact_geometry(packing, model) if geometry is None else geometry
+    cg = cg.subset(~rattler[cg.i] & ~rattler[cg.j])
     K = contact_matrices(cg, model, "jacobian" if history else "hessian")
     return assemble(cg, K, packing.n)
 

@@ -17,7 +17,7 @@
    (:func:`thesis_repro.analysis.matrices.stress_tensor`, Eq. 3.16);
 5. **spectrum**: the frictional Jacobian J (Eq. 3.20) of the chosen contact model with the
    packing's tangential history, the eigenmodes of M^{-1} J of all coordinates that carry
-   stiffness and of the backbone alone (rattlers' coordinates removed, App. D.1, as in
+   stiffness and of the backbone alone (rattlers removed with their contacts, App. D.1, as in
    Fig. D.1), the DOS on the thesis's logarithmic bins (Eq. 3.25), psi^T, psi^R
    (Eqs. 3.51-3.52) and p_n (Eq. D.1) per mode and binned;
 6. **rigidity**: G = G_A + G_NA by the direct solve J u = b (Eq. 3.33, G_A of Eq. 3.42 from the
@@ -95,7 +95,7 @@ class Analysis:
         Binned arrays: omega [1/t0], D [t0], psi_t, psi_r, p [dimensionless], and the same with
         suffix ``_nr`` without rattlers.
     spectrum_no_rattlers : thesis_repro.analysis.modes.Spectrum
-        That of the backbone (rattlers' coordinates removed, App. D.1).
+        That of the backbone (rattlers removed with their contacts, App. D.1).
     files : dict of str -> Path
         Written paths.
     """
@@ -257,7 +257,7 @@ def analyze(source, model="hertz", *, kt: float = 1.0, relax: bool = False,
     _force_balance(p, mdl, tol, relax, max_iter, numbers)
     contacts = _jamming(p, mdl, tol, z_th, numbers)
     _stress(p, mdl, numbers)
-    spec, spec_nr, dos = _spectrum_and_rigidity(p, mdl, contacts["keep"], numbers)
+    spec, spec_nr, dos = _spectrum_and_rigidity(p, mdl, contacts, numbers)
     if simulate:
         _simulate(p, mdl, dgamma, tol, max_iter, numbers)
     _lambda_min(p, mdl, spec, spec_nr, numbers)
@@ -322,8 +322,8 @@ def _jamming(p, mdl, tol, z_th, numbers):
         "n_rattlers": int(rat.count), "rattler_passes": int(rat.passes),
         "n_rattlers_touching_count": int(rat_all.count),
         "n_backbone": nb, "contacts_backbone": nc,
-        # touching rattler-backbone pairs: with them the backbone spectrum (rattlers'
-        # coordinates removed) has no exact translational zero modes
+        # touching rattler-backbone pairs (left out of the backbone spectrum with the
+        # rattlers)
         "contacts_rattler_backbone": int(np.sum(rat.rattler[ca.i] != rat.rattler[ca.j])),
         "Z_backbone": 2.0 * nc / nb if nb else 0.0,
         "Z_iso": z_iso, "contacts_needed": need,
@@ -376,15 +376,16 @@ def _spectrum_numbers(spec, warn):
             "warnings": warn}
 
 
-def _spectrum_and_rigidity(p, mdl, keep, numbers):
+def _spectrum_and_rigidity(p, mdl, contacts, numbers):
     """Two spectra, as in the thesis (Figs. 3.4-3.7 and D.1): of every coordinate that carries
-    stiffness ("all modes") and of the backbone, with the rattlers' coordinates removed
-    (App. D.1; their contacts then hold the neighbours as fixed springs would, so the two
-    translations are exact zero modes only when no rattler touches the backbone).  G by the
+    stiffness ("all modes") and of the backbone, the rattler grains removed with their
+    contacts (App. D.1; :func:`thesis_repro.analysis.matrices.backbone_jacobian`, whose two
+    translations are exact zero modes).  G by the
     direct solve and by the eigen-expansion uses all coordinates, the system that the
     simulated G of Eq. (3.18) relaxes."""
     from thesis_repro.analysis import modes as md
     from thesis_repro.analysis import rigidity as rg
+    from thesis_repro.analysis.matrices import backbone_jacobian
     d = rg.derivatives(p, mdl, normal_part=False)
     J, b, s = d["J"], d["b"], d["s"]
     mass = p.gmass.ravel()
@@ -393,7 +394,8 @@ def _spectrum_and_rigidity(p, mdl, keep, numbers):
     spec, mo = md.spectrum(J, mass, keep=stiff, keep_vectors=True)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", md.UnjammedWarning)
-        spec_nr, _ = md.spectrum(J, mass, keep=keep, expected_zero_modes=2)
+        Jb = backbone_jacobian(p, mdl, contacts["rattler"])
+        spec_nr, _ = md.spectrum(Jb, mass, keep=contacts["keep"], expected_zero_modes=2)
     warn = [" ".join(str(w.message).split()) for w in caught
             if issubclass(w.category, md.UnjammedWarning)]
     edges = md.log_bin_edges()

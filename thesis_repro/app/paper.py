@@ -22,6 +22,7 @@ Command line::
     python -m thesis_repro.app.paper provenance --results paper/results --out paper/provenance.json
     python -m thesis_repro.app.paper check --results paper/results        # lists missing records
     python -m thesis_repro.app.paper redraw --results paper/results --out paper/figures_check
+    python -m thesis_repro.app.paper claims        # paper/claims.md: quick and paper verdicts
 """
 from __future__ import annotations
 
@@ -88,7 +89,7 @@ def _branch_params(g: dict, path: dict) -> list[tuple[str, dict]]:
 
 
 #: the figures :func:`redraw` draws
-FIGURES = ("fig_3_5", "fig_3_11", "fig_D_1", "fig_4_1", "fig_4_9", "fig_G_2")
+FIGURES = ("fig_3_5", "fig_3_11", "fig_D_1", "fig_4_1", "fig_4_2", "fig_4_9", "fig_G_2")
 
 
 def shipped_figures(root):
@@ -183,7 +184,23 @@ def required(g: dict, root=None, figures=None) -> list[tuple[str, dict]]:
         rec = Store(root).load(*[u for u in out if u[0] == ch4_runs.PATH_UNIT][0])
         if rec is not None:
             out += _branch_params(g, rec.arrays)
+    if root is not None and "fig_4_2" in figs:
+        out += _fine_branch_required(root)
     return [(u, p) for u, p in out if u != ch3.SAMPLE_UNIT or ch3_needed]
+
+
+def _fine_branch_required(root) -> list[tuple[str, dict]]:
+    """(unit, params) of Fig. 4.2's branch summaries (paper scale) in the store at ``root``:
+    the thesis criterion's, and the "rearrangement" one where the thesis's stalled; named
+    only as far as the store lets them be keyed (the first event of the coarse summary)."""
+    from thesis_repro.studies import ch4_aqs as ch4_runs
+    from thesis_repro.store.records import NotComputedError, Store
+    st = Store(root, compute=False)
+    try:
+        return [(ch4_runs.PATH_UNIT, par) for par in
+                ch4_runs.fine_branch_params("paper", store=st)]
+    except NotComputedError:
+        return []
 
 
 def missing(root, g: dict, figures=None) -> list[str]:
@@ -245,7 +262,7 @@ def redraw(root, g: dict, out, scale: str, figures=None) -> dict:
     with _env(THESIS_REPRO_RESULTS=root, THESIS_REPRO_NO_COMPUTE="1"):
         if set(figs) & {"fig_3_5", "fig_3_11", "fig_D_1"}:
             done.update(_redraw_ch3(g, out, scale, figs))
-        if set(figs) & {"fig_4_1", "fig_4_9", "fig_G_2"}:
+        if set(figs) & {"fig_4_1", "fig_4_2", "fig_4_9", "fig_G_2"}:
             done.update(_redraw_ch4(g, out, scale, figs))
     return done
 
@@ -317,6 +334,27 @@ def _redraw_ch4(g, out, scale, figs):
     done["fig_4_1"] = save_figure(fig, "fig_4_1", dict(gamma=r0["gamma"], sigma=r0["sigma"],
                                                        sigma_th=r0["sigma_th"]),
                                   dict(meta4, samples=1, seed=c4["seeds"][0]), outdir=out)
+    if "fig_4_2" in figs:
+        B = ch4_runs.fine_branch_summaries(scale)
+        fig, ax = new_figure()
+        ax.plot(r0["gamma"], r0["sigma"], "o", ms=2, label="Delta gamma_Th = 1e-4")
+        th = B["thesis"]
+        cols = dict(gamma=r0["gamma"], sigma=r0["sigma"], gamma_fine=th["gamma"],
+                    sigma_fine=th["sigma"])
+        m42 = dict(meta4, samples=1, seed=c4["seeds"][0])
+        if "rearrangement" in B:
+            rr = B["rearrangement"]
+            ax.plot(rr["gamma"], rr["sigma"], "x", ms=2, color="tab:green",
+                    label="Delta gamma_Th = 1e-8, opt-in 'rearrangement' criterion")
+            ax.axvline(float(th["stalled_at"]), color="gray", lw=0.5, ls="--")
+            cols.update(gamma_rearrangement=rr["gamma"], sigma_rearrangement=rr["sigma"])
+            m42["thesis_criterion_stalled_at"] = float(th["stalled_at"])
+        # drawn last: where the two 1e-8 branches coincide the thesis's one stays visible
+        ax.plot(th["gamma"], th["sigma"], "^", ms=1.5, color="tab:orange",
+                label="Delta gamma_Th = 1e-8" + (" (thesis criterion; stalls at the dashed "
+                                                 "line)" if "rearrangement" in B else ""))
+        ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend(fontsize=6)
+        done["fig_4_2"] = save_figure(fig, "fig_4_2", cols, m42, outdir=out)
     grid = np.round(np.arange(0.0, c4["gamma_max"] + 1e-12, c4["dgamma_in"]), 12)
     gs, gt = [], []
     for rr in R.values():
@@ -374,15 +412,18 @@ def _redraw_ch4(g, out, scale, figs):
 # --- computing the shipped part --------------------------------------------------------------------
 
 #: what :func:`compute` runs, in this order
-PARTS = ("ch3", "ch4", "appG")
+PARTS = ("ch3", "ch3_small", "ch4", "appG")
 
 
 def compute(root, parts=PARTS, *, workers: int | None = None, scheduler: str | None = None,
             progress: bool = False) -> None:
     """Compute the records of the paper scale's redrawn figures into the store at ``root``.
 
-    ``ch3``: the ten N = 1024 compression paths and the analysis blocks of
-    :func:`thesis_repro.studies.ch3_spectra.analysis_blocks`; ``ch4``: the 30 coarse AQS runs
+    ``ch3``: the ten N = 1024 compression paths, the analysis blocks of
+    :func:`thesis_repro.studies.ch3_spectra.analysis_blocks` and the modes of Fig. 3.3;
+    ``ch3_small``: the five N = 128 paths and the blocks of
+    :func:`thesis_repro.studies.ch3_spectra.small_blocks` (Figs 3.2, 3.9, 3.10);
+    ``ch4``: the 30 coarse AQS runs
     of Chapter 4 and their path summaries; ``appG``: App. G's branch runs of the first sample
     (Fig. G.2).  Every unit is a record as soon as it finishes, so a killed run resumes where it
     stopped (an AQS run from its checkpoint).
@@ -411,6 +452,11 @@ def compute(root, parts=PARTS, *, workers: int | None = None, scheduler: str | N
     c4 = g["ch4"]
     if "ch3" in parts:
         ch3.block_samples("paper", progress=progress, workers=workers, scheduler=scheduler,
+                          store=st)
+        with _env(THESIS_REPRO_RESULTS=str(root)):
+            ch3.fig33_modes("paper")
+    if "ch3_small" in parts:
+        ch3.small_samples("paper", progress=progress, workers=workers, scheduler=scheduler,
                           store=st)
     if "ch4" in parts:
         ch4_runs.path_summaries("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
@@ -471,13 +517,16 @@ def store_provenance(root) -> dict:
         ``commit`` (of this checkout), ``machine``, ``date`` (UTC), ``units``: per unit name the
         record count, ``cpu_s`` (sum of recorded CPU times), ``wall_s`` (sum of wall times),
         ``without_cpu`` (records with only a wall time, e.g. written before CPU times were
-        recorded, or adopted), ``commits`` and ``hosts`` that wrote them, first / last creation
+        recorded, or adopted), ``cpu_in_source_s`` (CPU of summaries whose run is in the store
+        too, counted there and left out here), ``commits`` and ``hosts`` that wrote them, first / last creation
         date; ``records``: one line per record (unit, key, seed, cpu_s, wall_s, created,
-        git_commit, host); ``total``: the same sums over all units.
+        git_commit, host; ``counted`` False for a summary whose run is in the store);
+        ``total``: the same sums over all units.
     """
     from thesis_repro.store.records import Store, _git_commit
     st = Store(root)
     units, rows = {}, []
+    derived = []            # (unit, cpu, source "unit/key") of summaries that carry a run's CPU
     for name in st.names():
         u = dict(records=0, cpu_s=0.0, wall_s=0.0, without_cpu=0, commits=[], hosts=[],
                  first=None, last=None)
@@ -491,6 +540,9 @@ def store_provenance(root) -> dict:
             if cpu is None:
                 cpu = (meta.get("status") or {}).get("cpu_time_s")
             wall = meta.get("wall_time_s")
+            src = (meta.get("scalars") or {}).get("derived_from")
+            if src and cpu is not None:
+                derived.append((name, key, float(cpu), src))
             u["records"] += 1
             if cpu is not None:
                 u["cpu_s"] += float(cpu)
@@ -508,6 +560,13 @@ def store_provenance(root) -> dict:
             rows.append(dict(unit=name, key=key, seed=meta.get("seed"), cpu_s=cpu, wall_s=wall,
                              created=c, git_commit=meta.get("git_commit"), host=meta.get("host")))
         units[name] = u
+    # a summary whose run is in the store too: its CPU is that run's, counted once (in the run)
+    for name, key, cpu, src in derived:
+        unit, _, skey = src.partition("/")
+        if (Path(st.root) / unit / f"{skey}.json").exists():
+            units[name]["cpu_s"] -= cpu
+            units[name]["cpu_in_source_s"] = units[name].get("cpu_in_source_s", 0.0) + cpu
+            next(r for r in rows if r["unit"] == name and r["key"] == key)["counted"] = False
     total = dict(records=sum(u["records"] for u in units.values()),
                  cpu_s=sum(u["cpu_s"] for u in units.values()),
                  wall_s=sum(u["wall_s"] for u in units.values()),
@@ -544,8 +603,9 @@ def provenance_markdown(prov: dict) -> str:
 
 
 def write_provenance(root, out) -> Path:
-    """Write :func:`store_provenance` of ``root`` as JSON to ``out`` (atomic) and the Markdown
-    table beside it (``.md``).
+    """Write :func:`store_provenance` of ``root`` as JSON to ``out`` (atomic), its per-record
+    lines as CSV (``.csv``, a third of their JSON size) and the Markdown table (``.md``) beside
+    it.
 
     Parameters
     ----------
@@ -557,19 +617,77 @@ def write_provenance(root, out) -> Path:
     Returns
     -------
     Path
-        The JSON file.
+        The JSON file (without ``records``: they are the CSV).
     """
     prov = store_provenance(root)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    for path, text in ((out, json.dumps(prov, indent=1, sort_keys=True)),
+    cols = ("unit", "key", "seed", "cpu_s", "wall_s", "counted", "created", "git_commit",
+            "host")
+    lines = [",".join(cols)] + [",".join("" if r.get(c) is None else str(r.get(c)).replace(",", ";")
+                                         for c in cols) for r in prov["records"]]
+    head = {k: v for k, v in prov.items() if k != "records"}
+    for path, text in ((out, json.dumps(head, indent=1, sort_keys=True)),
+                       (out.with_suffix(".csv"), "\n".join(lines) + "\n"),
                        (out.with_suffix(".md"), provenance_markdown(prov))):
         atomic.write_text(path, text)
     return out
 
 
+# --- the claims at both scales -------------------------------------------------------------------
+
+#: the paragraph above the table of ``claims``
+CLAIMS_PREAMBLE = (
+    "Each claim of SPEC §5 with the thesis's statement or number, the verdict and headline of "
+    "the quick-scale validation (N = 128, 3 samples; `paper/validation/quick_summary.json`) and "
+    "of the paper-scale validation (N = 1024 x 10 and N = 128 x 5 or 30, from `paper/results`; "
+    "`paper/validation/paper_summary.json`, report in `paper/report.md`).  Written by "
+    "`python -m thesis_repro.app.paper claims`.\n\n")
+
+
+def claims_side_by_side(quick: dict | None, paper: dict | None) -> str:
+    """A Markdown table of the 22 claims: the thesis's statement and number, then the verdict,
+    headline and scale of the quick and the paper validation side by side.
+
+    Parameters
+    ----------
+    quick, paper : dict or None
+        Validation summaries (:func:`thesis_repro.app.report.build_summary`) of the two
+        scales; a claim absent from one (or a summary that is None) reads "not run".
+
+    Returns
+    -------
+    str
+        The table, one row per claim of :data:`thesis_repro.app.report.CLAIMS`.
+    """
+    from thesis_repro.app.report import CLAIMS, claim_headline, _md_cell
+
+    def cell(summary, cid):
+        e = ((summary or {}).get("claims") or {}).get(cid)
+        if not e or not e.get("records"):
+            return "not run", "", ""
+        ours, _, sc = claim_headline(e)
+        return e.get("verdict", "not run"), ours, sc
+
+    rows = ["| Claim | Thesis | Quick: verdict | Quick: measured (scale) | Paper: verdict | "
+            "Paper: measured (scale) |", "|---|---|---|---|---|---|"]
+    for cid in CLAIMS:
+        th = ""
+        for s in (paper, quick):
+            e = ((s or {}).get("claims") or {}).get(cid) or {}
+            _, t, _ = claim_headline(e)
+            th = th or t
+        qv, qh, qs = cell(quick, cid)
+        pv, ph, ps = cell(paper, cid)
+        rows.append("| " + " | ".join(_md_cell(x) for x in (
+            f"{cid} ({CLAIMS[cid][0]})", th or CLAIMS[cid][1], qv, f"{qh} ({qs})" if qs else qh, pv,
+            f"{ph} ({ps})" if ps else ph)) + " |")
+    return "\n".join(rows) + "\n"
+
+
 def main(argv=None) -> int:
-    """``python -m thesis_repro.app.paper compute|provenance|check|redraw`` (module docstring).
+    """``python -m thesis_repro.app.paper compute|provenance|check|redraw|claims`` (module
+    docstring).
 
     Parameters
     ----------
@@ -583,7 +701,7 @@ def main(argv=None) -> int:
     """
     import argparse
     ap = argparse.ArgumentParser(prog="python -m thesis_repro.app.paper")
-    ap.add_argument("verb", choices=("compute", "provenance", "check", "redraw"))
+    ap.add_argument("verb", choices=("compute", "provenance", "check", "redraw", "claims"))
     ap.add_argument("--results", default="paper/results")
     ap.add_argument("--scale", choices=scales.SCALES, default="paper")
     ap.add_argument("--out", default=None)
@@ -592,7 +710,19 @@ def main(argv=None) -> int:
     ap.add_argument("--scheduler", default=None, help="compute: Dask scheduler address")
     ap.add_argument("--figures", default=None,
                     help="comma-separated figures (default: the store's manifest, else all)")
+    ap.add_argument("--quick", default="paper/validation/quick_summary.json",
+                    help="claims: the quick-scale validation summary")
+    ap.add_argument("--paper", default="paper/validation/paper_summary.json",
+                    help="claims: the paper-scale validation summary")
     a = ap.parse_args(argv)
+    if a.verb == "claims":
+        summ = [json.loads(Path(f).read_text()) if Path(f).exists() else None
+                for f in (a.quick, a.paper)]
+        text = ("# The claims at both scales\n\n" + CLAIMS_PREAMBLE
+                + claims_side_by_side(*summ))
+        atomic.write_text(a.out or "paper/claims.md", text)
+        print(a.out or "paper/claims.md")
+        return 0
     ap_parts = a.parts.split(",") if a.parts else list(PARTS)
     figs = (a.figures.split(",") if a.figures else shipped_figures(a.results))
     if a.verb == "compute":
@@ -611,9 +741,9 @@ def main(argv=None) -> int:
     return 0
 
 
+__all__ = ["CH3_OPTS", "FIGURES", "PARTS", "compute", "shipped_figures", "grids", "required", "missing", "redraw", "store_provenance",
+           "provenance_markdown", "write_provenance", "claims_side_by_side", "CLAIMS_PREAMBLE"]
+
+
 if __name__ == "__main__":
     raise SystemExit(main())
-
-
-__all__ = ["CH3_OPTS", "FIGURES", "PARTS", "compute", "shipped_figures", "grids", "required", "missing", "redraw", "store_provenance",
-           "provenance_markdown", "write_provenance"]

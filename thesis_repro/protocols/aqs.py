@@ -84,6 +84,13 @@ class AQSConfig:
         Cap on trial steps.
     plastic_criterion : {"thesis", "rearrangement"}
         Which steps count as plastic (see Notes).
+    stall_trials : int or None
+        Stop the run (``finished`` False, ``meta["stalled_at"]`` the strain reached) when this
+        many consecutive trial steps have advanced the accepted strain by less than
+        ``dgamma_in`` in all.  A resolved event costs a few tens of trials; on a smooth branch
+        of negative rigidity the thesis's criterion refines every step to Delta gamma_Th
+        (Notes), which at Delta gamma_Th = 1e-8 takes ~5e4 trials per Delta gamma_in.  None
+        (default): no such cap, only ``max_steps``.
 
     Notes
     -----
@@ -118,6 +125,7 @@ class AQSConfig:
     lambda_method: str = "auto"
     max_steps: int = 1_000_000
     plastic_criterion: str = "thesis"
+    stall_trials: int | None = None
 
     def __post_init__(self):
         for name in ("dgamma_in", "dgamma_th", "gamma_max", "tol", "g_drop"):
@@ -136,6 +144,11 @@ class AQSConfig:
         if self.plastic_criterion not in PLASTIC_CRITERIA:
             raise ValueError(f"plastic_criterion must be one of {PLASTIC_CRITERIA}, got "
                              f"{self.plastic_criterion!r}")
+        if self.stall_trials is not None and (isinstance(self.stall_trials, bool)
+                                              or not isinstance(self.stall_trials, int)
+                                              or self.stall_trials < 1):
+            raise ValueError(f"stall_trials must be None or an integer >= 1, got "
+                             f"{self.stall_trials!r}")
 
     @property
     def levels(self) -> int:
@@ -177,9 +190,10 @@ class AQSResult:
 
 def config_params(config: AQSConfig) -> dict:
     """``dataclasses.asdict(config)`` without ``plastic_criterion`` when it is the default
-    "thesis", for result-store parameters: a key computed from it for a default config equals
-    the key of the layout before the option existed, so stored default runs stay valid.  (The
-    checkpoints of run_aqs store the full config, criterion included.)
+    "thesis" and without ``stall_trials`` when it is None, for result-store parameters: a key
+    computed from it for a default config equals the key of the layout before the options
+    existed, so stored default runs stay valid.  (The checkpoints of run_aqs store the full
+    config.)
 
     Parameters
     ----------
@@ -195,6 +209,8 @@ def config_params(config: AQSConfig) -> dict:
     d = asdict(config)
     if d["plastic_criterion"] == "thesis":
         del d["plastic_criterion"]
+    if d["stall_trials"] is None:
+        del d["stall_trials"]
     return d
 
 
@@ -690,6 +706,10 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
         from tqdm.auto import tqdm
         bar = tqdm(total=config.gamma_max, initial=st.packing.gamma, desc="AQS", leave=False)
     finished = False
+    stalled_at = None
+    # strain and trial count when the strain last advanced by dgamma_in (stall_trials); a
+    # resumed run starts counting afresh
+    mark_gamma, mark_trials = st.packing.gamma, st.trials
     try:
         with blas_threads(1):
             while True:
@@ -697,6 +717,12 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
                     finished = True
                     break
                 if st.trials >= config.max_steps:
+                    break
+                if st.packing.gamma - mark_gamma >= config.dgamma_in * (1 - 1e-9):
+                    mark_gamma, mark_trials = st.packing.gamma, st.trials
+                elif (config.stall_trials is not None
+                      and st.trials - mark_trials >= config.stall_trials):
+                    stalled_at = float(st.packing.gamma)
                     break
                 if stop_after is not None and accepted_here >= stop_after:
                     break
@@ -714,5 +740,7 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
     if checkpoint is not None:
         st.save(checkpoint)
     records = {k: np.array(v, float) for k, v in st.records.items()}
-    return AQSResult(records, st.events, st.packing, config, finished, st.trials,
-                     meta=dict(checkpoint=checkpoint))
+    meta = dict(checkpoint=checkpoint)
+    if stalled_at is not None:
+        meta.update(stalled_at=stalled_at, stall_from=float(mark_gamma))
+    return AQSResult(records, st.events, st.packing, config, finished, st.trials, meta=meta)

@@ -31,7 +31,10 @@ from thesis_repro.store.records import Store, UnitResult, unit_key
 from thesis_repro.store.sweep import executor_args, run_sweep
 
 #: bump when the content of cached analyses changes
-SCHEMA = 3
+SCHEMA = 4
+#: schema of the records without spectra: schema 4 changed only the backbone (``nr_``)
+#: spectrum (rattlers removed with their contacts), so records of G alone keep schema 3
+SCHEMA_NO_SPECTRA = 3
 #: the Chapter 3 grids of :mod:`thesis_repro.studies.scales` (the one table of both scales)
 QUICK = _scales.ch3_grid("quick")
 PAPER = _scales.ch3_grid("paper")
@@ -255,15 +258,20 @@ def with_friction(p: Packing) -> Packing:
 
 # --- analysis of one sample -------------------------------------------------------------------------
 
-def _spectrum_arrays(J, mass, prefix, keep=None):
+def _spectrum_arrays(J, mass, prefix, keep=None, participation=True):
+    """The spectrum of M^{-1} J as record arrays under ``prefix``; ``participation=False``
+    leaves out psi_t, psi_r and p (the effective Hessian's spectra: Fig. 3.8 draws only D_H)."""
     from thesis_repro.analysis.modes import spectrum
     sp_, _ = spectrum(J, mass, keep=keep)
-    return {f"{prefix}omega": sp_.omega, f"{prefix}lam": sp_.lam,
-            f"{prefix}included": sp_.included, f"{prefix}psi_t": sp_.psi_t,
-            f"{prefix}psi_r": sp_.psi_r, f"{prefix}p": sp_.p,
-            f"{prefix}residual": np.float64(sp_.residual),
-            f"{prefix}asymmetry": np.float64(sp_.asymmetry),
-            f"{prefix}nmodes": np.int64(J.shape[0] if keep is None else int(np.sum(keep)))}
+    out = {f"{prefix}omega": sp_.omega, f"{prefix}lam": sp_.lam,
+           f"{prefix}included": sp_.included}
+    if participation:
+        out.update({f"{prefix}psi_t": sp_.psi_t, f"{prefix}psi_r": sp_.psi_r,
+                    f"{prefix}p": sp_.p})
+    out.update({f"{prefix}residual": np.float64(sp_.residual),
+                f"{prefix}asymmetry": np.float64(sp_.asymmetry),
+                f"{prefix}nmodes": np.int64(J.shape[0] if keep is None else int(np.sum(keep)))})
+    return out
 
 
 def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = True,
@@ -280,7 +288,8 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
         only).
     spectra : bool
         Spectrum of M^{-1} J: ``omega, lam, included, psi_t, psi_r, p`` (all 3N modes), the same
-        with rattler dof removed (prefix ``nr_``), rattler mask ``rattler``.
+        for the backbone, the rattler grains removed with their contacts (prefix ``nr_``,
+        :func:`thesis_repro.analysis.matrices.backbone_jacobian`), rattler mask ``rattler``.
     rigidity : bool
         ``GA, GNA_direct, GNA_eigen, GNA_I, GNA_II, GA_thesis, GNA_thesis_339, GNA_thesis_C`` and
         ``u_direct`` (see :func:`thesis_repro.analysis.rigidity.linear_response`), and
@@ -289,10 +298,12 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
         ``unjammed_reason`` instead of the rigidities, one whose pinned solve fails
         ``rigidity_error``.
     simulate : bool
-        ``G_sim`` (step strain dgamma, FIRE to F_Th), ``u_sim``, ``sim_iterations``.
+        ``G_sim`` (step strain dgamma, FIRE to F_Th), ``u_sim``, ``sim_iterations``; with
+        ``rigidity``, not for a packing found unjammed (its step strain meets no restoring
+        force, and G_sim would be the relaxation's noise).
     hessian : bool
         Spectra of the effective Hessian of App. E in both readings (prefix ``hc_`` contact
-        stiffnesses, ``hl_`` literal constants).
+        stiffnesses, ``hl_`` literal constants): ``omega, lam, included`` (no participation).
     dgamma : float
         Strain of the simulated step strain (Eq. 3.18) [dimensionless].
     z_th : int
@@ -333,21 +344,21 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
     rat = find_rattlers(p, z_th)
     out["rattler"] = rat.rattler
     mass = p.gmass.ravel()
-    J = mx.jacobian(p, model)
+    cg = mx.contact_geometry(p, model)
+    J = mx.jacobian(p, model, geometry=cg)
     if spectra:
         Jd = J.toarray()
+        # the backbone: rattler grains removed with their contacts (App. D.1)
+        Jb = mx.backbone_jacobian(p, model, rat.rattler, geometry=cg).toarray()
+        keep_t = np.ones(3 * p.n, bool)
         if kt == 0.0:
-            keep_t = np.ones(3 * p.n, bool)
             keep_t[2::3] = False
-            out.update(_spectrum_arrays(Jd, mass, "", keep_t))
-            out.update(_spectrum_arrays(Jd, mass, "nr_", keep_t & rat.dof_mask()))
-        else:
-            out.update(_spectrum_arrays(Jd, mass, ""))
-            out.update(_spectrum_arrays(Jd, mass, "nr_", rat.dof_mask()))
-        if hessian and kt > 0:
-            for tag, stiff in (("hc_", "contact"), ("hl_", "literal")):
-                H = mx.effective_hessian(p, model, stiffness=stiff).toarray()
-                out.update(_spectrum_arrays(H, mass, tag))
+        out.update(_spectrum_arrays(Jd, mass, "", keep_t if kt == 0.0 else None))
+        out.update(_spectrum_arrays(Jb, mass, "nr_", keep_t & rat.dof_mask()))
+    if hessian and kt > 0:
+        for tag, stiff in (("hc_", "contact"), ("hl_", "literal")):
+            H = mx.effective_hessian(p, model, stiffness=stiff).toarray()
+            out.update(_spectrum_arrays(H, mass, tag, participation=False))
     if rigidity:
         from thesis_repro.analysis.rigidity import unjammed_message
         why = unjammed_message(p, model=model)
@@ -367,7 +378,7 @@ def analyse(p0: Packing, kt: float, *, spectra: bool = True, rigidity: bool = Tr
             # below jamming (phi 0.83-0.84 at N = 1024 on some paths) there is no rigid
             # backbone and the linear response is undefined: the record says why, no G
             out["unjammed_reason"] = np.str_(why)
-    if simulate:
+    if simulate and bool(out.get("jammed", True)):
         sim = simulated_rigidity(p, model, dgamma)
         out.update(G_sim=np.float64(sim.G), u_sim=sim.u_na, u_aff=sim.u_aff,
                    sim_iterations=np.int64(sim.iterations),
@@ -414,7 +425,7 @@ def sample_params(n, phi, kt, seed, opts: dict, increment, tol_intermediate, phi
     dict
         The record's parameters.
     """
-    d = dict(schema=SCHEMA, n=int(n), phi=float(phi), kt=float(kt), seed=int(seed),
+    d = dict(schema=SCHEMA if opts.get("spectra", True) else SCHEMA_NO_SPECTRA, n=int(n), phi=float(phi), kt=float(kt), seed=int(seed),
              opts={k: opts[k] for k in sorted(opts)},
              packing=dict(path_phis=sorted(float(p) for p in phis),
                           increment=float(increment),
@@ -698,6 +709,8 @@ def analysis_blocks(scale: str) -> list[dict]:
 
     * ``spectra`` — phi = 0.90, k_T/k_N = 0 and every grid value: spectra with and without
       rattlers and the direct G (Figs 3.3-3.7, D.1, D.2; claims C2-C6, C13);
+    * ``hessian`` — phi = 0.90 at the k_T/k_N of Fig. 3.8: spectra of the effective Hessian of
+      App. E in both readings (Fig. 3.8, C11);
     * ``expansion`` — phi = 0.90, k_T/k_N = 1e-8: G_NA by the eigen-expansion, its Region I / II
       parts (Fig. 3.13, C10);
     * ``rigidity`` — every phi, k_T/k_N = 0, the grid and the G_NA scan
@@ -723,6 +736,8 @@ def analysis_blocks(scale: str) -> list[dict]:
     scan = tuple(k for k in _scales.CH3_SCAN_KTS if k not in kts)
     return [dict(name="spectra", phis=(top,), kts=kts,
                  opts=dict(spectra=True, rigidity=True, expansions=False)),
+            dict(name="hessian", phis=(top,), kts=tuple(_scales.FIGURES["fig_3_8"]["kts"]),
+                 opts=dict(spectra=False, rigidity=False, hessian=True, fields=False)),
             dict(name="expansion", phis=(top,), kts=(1e-8,),
                  opts=dict(spectra=False, rigidity=True, expansions=True, fields=False)),
             dict(name="rigidity", phis=tuple(P["phis"]), kts=kts + scan,
@@ -764,6 +779,68 @@ def run_blocks(n: int, path_phis, seeds, blocks, *, increment: float,
         for key, rec in part.items():
             S.setdefault(key, {}).update(rec)
     return S
+
+
+def small_blocks(scale: str) -> list[dict]:
+    """The analyses of the ``small`` grid (N = 128 x 5 samples at the paper scale), one block
+    per group of figures.
+
+    * ``small`` — every phi, k_T/k_N = 0 and the grid: G by the direct solve, the
+      eigen-expansion and the thesis's printed formulas, and by the simulated step strain of
+      Eq. (3.18), without per-grain fields (Fig. 3.10, C7);
+    * ``small_fields`` — phi = 0.90, k_T/k_N = 1e-4: the same with the displacement fields and
+      the eigen-expansion (Figs 3.2, 3.9).
+
+    At the quick scale the small grid is the main grid, and these are its one block.
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Scale of the grid.
+
+    Returns
+    -------
+    list of dict
+        As :func:`analysis_blocks`.
+    """
+    if scale == "quick":
+        return analysis_blocks(scale)
+    P = parameters(scale, "small")
+    kts = (0.0,) + tuple(P["kts"])
+    return [dict(name="small", phis=tuple(P["phis"]), kts=kts,
+                 opts=dict(spectra=False, rigidity=True, simulate=True, expansions=True,
+                           fields=False)),
+            dict(name="small_fields", phis=(max(P["phis"]),), kts=(1e-4,),
+                 opts=dict(spectra=False, rigidity=True, simulate=True, expansions=True,
+                           fields=True))]
+
+
+def small_samples(scale: str, *, progress: bool = False, workers: int | None = None,
+                  scheduler: str | None = None, store=None) -> dict:
+    """:func:`run_blocks` over the blocks of :func:`small_blocks` on the ``small`` grid.
+
+    Parameters
+    ----------
+    scale : {"quick", "paper"}
+        Scale of the grid.
+    progress : bool
+        Show progress bars.
+    workers : int, optional
+        Number of worker processes.
+    scheduler : str, optional
+        Dask scheduler address.
+    store : Store, optional
+        The result store.
+
+    Returns
+    -------
+    dict
+        ``{(phi, kt, seed): dict of arrays}`` (:func:`run_blocks`).
+    """
+    P = parameters(scale, "small")
+    return run_blocks(P["n"], P["phis"], P["seeds"], small_blocks(scale),
+                      increment=P["increment"], tol_intermediate=P["tol_intermediate"],
+                      store=store, workers=workers, scheduler=scheduler, progress=progress)
 
 
 def block_samples(scale: str, *, progress: bool = False, workers: int | None = None,
@@ -840,13 +917,14 @@ def fig33_modes(scale: str) -> dict:
 
     P = parameters(scale)
     phi, seed = max(P["phis"]), P["seeds"][0]
-    packs = prepare_packings(P["n"], P["phis"], (seed,), increment=P["increment"],
-                             tol_intermediate=P["tol_intermediate"])
-    p = with_friction(packs[(seed, phi)])
     targets = {kt: (np.sqrt(kt), 1.3e-2, 1.0) for kt in FIG33_KTS}
 
     def selected():
-        out = {}
+        # the packing only when the modes are computed (a store of records alone suffices)
+        packs = prepare_packings(P["n"], P["phis"], (seed,), increment=P["increment"],
+                                 tol_intermediate=P["tol_intermediate"])
+        p = with_friction(packs[(seed, phi)])
+        out = {"xy": p.q[:, :2] % p.L}
         for kt, tg in targets.items():
             mo = md.eigenmodes(mx.jacobian(p, thesis_hertz(kt)), md.mass_vector(p))
             R, om = mo.unit_right(), mo.omega
@@ -860,8 +938,9 @@ def fig33_modes(scale: str) -> dict:
     modes = cached("ch3_fig33_modes",
                    {**sample_params(P["n"], phi, 0.0, seed, {}, P["increment"],
                                     P["tol_intermediate"], P["phis"]),
-                    "targets": {f"{k:g}": v for k, v in targets.items()}}, selected)
-    return {"xy": p.q[:, :2] % p.L, **modes}
+                    "targets": {f"{k:g}": v for k, v in targets.items()}, "positions": True},
+                   selected)
+    return modes
 
 
 def step_strain_fields(S: dict, phi, kt, seed) -> dict:

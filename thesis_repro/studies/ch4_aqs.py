@@ -78,6 +78,9 @@ class QuickSpec:
         N of Figs 4.4-4.6 (the thesis: 1024).
     fine_th : float
         Delta gamma_Th of the finest branch [dimensionless].
+    fine_stall_trials : int or None
+        :attr:`~thesis_repro.protocols.aqs.AQSConfig.stall_trials` of the finest branch (None:
+        uncapped).
     """
 
     n: int
@@ -93,6 +96,7 @@ class QuickSpec:
     seeds: tuple = (1,)
     maps_n: int = 128
     fine_th: float = 1e-8
+    fine_stall_trials: int | None = None
 
 
 def quick_spec(scale: str = "quick") -> QuickSpec:
@@ -116,7 +120,8 @@ def quick_spec(scale: str = "quick") -> QuickSpec:
     c = ch4_params(scale)
     return QuickSpec(c["n"], c["seed"], c["gamma_max"], c["dgamma_in"], tuple(c["th_list"]),
                      c["hertz_n"], c["hertz_seed"], c["hertz_gamma_max"], c["err_gamma_max"],
-                     scale, tuple(c["seeds"]), c["maps_n"], c["fine_th"])
+                     scale, tuple(c["seeds"]), c["maps_n"], c["fine_th"],
+                     c.get("fine_stall_trials"))
 
 
 def model_for(kind: str) -> ContactModel:
@@ -261,7 +266,8 @@ def result_from_record(rec) -> aqs.AQSResult:
     Returns
     -------
     AQSResult
-        The run, with ``meta = {"store_key": rec.key}``.
+        The run, with ``meta = {"store_key": rec.key}`` (and ``stalled_at``, ``stall_from``
+        for a run stopped by :attr:`~thesis_repro.protocols.aqs.AQSConfig.stall_trials`).
     """
     a = rec.arrays
     sc = rec.scalars
@@ -270,9 +276,11 @@ def result_from_record(rec) -> aqs.AQSResult:
     for e in range(int(sc["n_events"])):
         pre = f"ev{e}_"
         events.append({k[len(pre):]: np.array(v) for k, v in a.items() if k.startswith(pre)})
+    meta = {"store_key": rec.key}
+    meta.update({k: float(sc[k]) for k in ("stalled_at", "stall_from") if k in sc})
     return aqs.AQSResult(records, events, packing_from_arrays(a, "final_"),
                          aqs.AQSConfig(**sc["config"]), bool(sc["finished"]), int(sc["trials"]),
-                         {"store_key": rec.key})
+                         meta)
 
 
 def run_unit(params: dict, inputs: dict) -> UnitResult:
@@ -298,9 +306,12 @@ def run_unit(params: dict, inputs: dict) -> UnitResult:
     if ck is None or not Path(ck).exists():
         start = inputs["start"]() if callable(inputs["start"]) else inputs["start"]
     r = aqs.run_aqs(start, model_for(params["kind"]), inputs["config"], checkpoint=ck)
+    sc = dict(config=config_params(r.config), finished=r.finished, trials=r.trials,
+              n_events=len(r.events))
+    if "stalled_at" in r.meta:                 # stopped by AQSConfig.stall_trials
+        sc.update(stalled_at=r.meta["stalled_at"], stall_from=r.meta["stall_from"])
     return UnitResult(result_arrays(r),
-                      scalars=dict(config=config_params(r.config), finished=r.finished,
-                                   trials=r.trials, n_events=len(r.events)),
+                      scalars=sc,
                       status=dict(converged=bool(r.finished), finished=bool(r.finished),
                                   trials=r.trials, events=len(r.events)))
 
@@ -323,13 +334,14 @@ def _stored_run(st: Store, unit: str, par: dict, start, cfg) -> aqs.AQSResult:
     if ck is not None:
         ck.unlink(missing_ok=True)
     r = result_from_record(rec)
-    r.meta = {"store_key": rec.key}
+    r.meta.update(store_key=rec.key, cpu_time_s=rec.meta.get("cpu_time_s"))
     return r
 
 
-def _cfg(gamma_max, dgamma_in, th, eig, criterion="thesis"):
+def _cfg(gamma_max, dgamma_in, th, eig, criterion="thesis", stall_trials=None):
     return aqs.AQSConfig(dgamma_in=dgamma_in, dgamma_th=th, gamma_max=gamma_max,
-                         eig_expansion=eig, jacobian_g=True, plastic_criterion=criterion)
+                         eig_expansion=eig, jacobian_g=True, plastic_criterion=criterion,
+                         stall_trials=stall_trials)
 
 
 def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
@@ -590,7 +602,8 @@ def path_summaries(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float 
 
 def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
                coarse: aqs.AQSResult, dgamma_in: float = 1e-4, eig: bool = False,
-               criterion: str = "thesis", *, store: Store | None = None):
+               criterion: str = "thesis", *, store: Store | None = None,
+               stall_trials: int | None = None):
     """Run with a finer Delta gamma_Th started at the coarse run's first gamma_c- state.
 
     One record ``ch4_branch`` of ``store`` (default :class:`~thesis_repro.store.records.Store`).
@@ -617,6 +630,9 @@ def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
         The plastic criterion (:func:`run_params`).
     store : Store, optional
         The result store.
+    stall_trials : int, optional
+        :attr:`~thesis_repro.protocols.aqs.AQSConfig.stall_trials` of the branch (None: no
+        stall cap; part of the record's key only when set).
 
     Returns
     -------
@@ -638,7 +654,7 @@ def branch_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float,
         raise ValueError("the coarse run has no plastic event to branch from")
     ev = coarse.events[0]
     g0 = float(ev["scalars"][0])
-    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig, criterion)
+    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig, criterion, stall_trials)
     par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
                start=start_params(kind, n, seed), branch_from=config_params(coarse.config),
                at=round(g0, 12))
@@ -674,8 +690,138 @@ def chapter_runs(scale: str = "quick"):
     spec = quick_spec(scale)
     coarse = coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
     fine, fine_events, _ = branch_run("harmonic", spec.n, spec.seed, spec.gamma_max, 1e-8,
-                                      coarse)
+                                      coarse, stall_trials=spec.fine_stall_trials)
     return spec, coarse, fine, fine_events
+
+
+def _branch_params(n, seed, gamma_max, dgamma_in, coarse_config, g0, criterion,
+                   stall_trials) -> dict:
+    """Store parameters of the :func:`branch_run` record started at gamma_c- = ``g0``."""
+    cfg = _cfg(gamma_max, dgamma_in, 1e-8, False, criterion, stall_trials)
+    return dict(kind="harmonic", n=int(n), seed=int(seed), config=config_params(cfg),
+                start=start_params("harmonic", n, seed), branch_from=coarse_config,
+                at=round(g0, 12))
+
+
+def _fine_summary_params(scale, st):
+    """The ``ch4_path`` parameters of the thesis's and the "rearrangement" fine branch, keyed
+    by the coarse run's first event (read off its path summary)."""
+    spec = quick_spec(scale)
+    cpar, _ = run_params("harmonic", spec.n, spec.seed, spec.gamma_max)
+    coarse = path_summaries("harmonic", spec.n, [spec.seed], spec.gamma_max,
+                            dgamma_in=spec.dgamma_in, store=st)[spec.seed]
+    ev = np.asarray(coarse["event_scalars"]).reshape(-1, 8)
+    if not ev.shape[0]:
+        raise ValueError("the coarse run has no plastic event to branch from")
+    g0 = Event(*map(float, ev[0])).gamma_minus
+    return [dict(branch=_branch_params(spec.n, spec.seed, spec.gamma_max, spec.dgamma_in,
+                                       cpar["config"], g0, crit, spec.fine_stall_trials),
+                 fields=list(PATH_FIELDS)) for crit in ("thesis", "rearrangement")]
+
+
+def fine_branch_params(scale: str = "quick", *, store: Store | None = None) -> list:
+    """The ``ch4_path`` parameters of the branch summaries :func:`fine_branch_summaries`
+    reads: the thesis criterion's, and the "rearrangement" one when the thesis's summary in
+    ``store`` says that branch stalled.
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+    store : Store, optional
+        The result store (the coarse run's summary is read from it).
+
+    Returns
+    -------
+    list of dict
+    """
+    st = _store(store)
+    th, rr = _fine_summary_params(scale, st)
+    rec = st.load(PATH_UNIT, th)
+    return [th, rr] if rec is not None and "stalled_at" in rec.arrays else [th]
+
+
+def fine_branch_summaries(scale: str = "quick", *, store: Store | None = None) -> dict:
+    """The paths of :func:`fine_branches` without their event states (records ``ch4_path``).
+
+    Parameters as in :func:`path_summaries`: each branch's summary is a record keyed by the
+    branch's parameters and the fields kept, derived from the branch's record (computed if
+    absent and the store may compute), so a store can ship Fig. 4.2's branches without their
+    event states (~70 MB for the thesis criterion's branch at the paper scale).
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+    store : Store, optional
+        The result store.
+
+    Returns
+    -------
+    dict
+        ``{"thesis": arrays, "rearrangement": arrays}`` ("rearrangement" only where the thesis's
+        branch stalled): the :data:`PATH_FIELDS` over the accepted states (the coarse run's
+        prefix included), ``event_scalars`` (n_events, 8), ``finished`` and, for a stalled
+        branch, ``stalled_at`` and ``stall_from``.
+    """
+    from thesis_repro.store.records import NotComputedError
+    st = _store(store)
+    out = {}
+    for crit, par in zip(("thesis", "rearrangement"), _fine_summary_params(scale, st)):
+        rec = st.load(PATH_UNIT, par)
+        if rec is not None:
+            out[crit] = rec.arrays
+        else:
+            try:
+                full = fine_branches(scale)
+            except NotComputedError as e:
+                raise NotComputedError(f"{PATH_UNIT} of the {crit} branch: {e}") from e
+            records, events, r = full[crit]
+            arr = {f: np.asarray(records[f], float) for f in PATH_FIELDS}
+            arr["event_scalars"] = np.array([np.asarray(e["scalars"], float)
+                                             for e in events]).reshape(-1, 8)
+            arr["finished"] = np.bool_(r.finished)
+            for k in ("stalled_at", "stall_from"):
+                if k in r.meta:
+                    arr[k] = np.float64(r.meta[k])
+            if st.computing():
+                # the branch's CPU time, and which record it is (provenance counts it once)
+                st.save(PATH_UNIT, par, arr, scalars=dict(
+                    trials=r.trials, n_events=len(events),
+                    derived_from=f"{BRANCH_UNIT}/{r.meta.get('store_key')}"),
+                    cpu_time_s=r.meta.get("cpu_time_s"))
+            out[crit] = arr
+        if "stalled_at" not in out[crit]:
+            break
+    return out
+
+
+def fine_branches(scale: str = "quick") -> dict:
+    """The Delta gamma_Th = 1e-8 branch of Fig. 4.2 under the thesis's plastic criterion and,
+    where that one stalls (:attr:`~thesis_repro.protocols.aqs.AQSConfig.stall_trials`), under
+    the opt-in "rearrangement" criterion beside it.
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+
+    Returns
+    -------
+    dict
+        ``{"thesis": (records, events, result), "rearrangement": (...)}`` as
+        :func:`branch_run` returns them; "rearrangement" only when the thesis's branch stalled
+        (its ``result.meta["stalled_at"]`` says where).
+    """
+    spec = quick_spec(scale)
+    coarse = coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
+    out = {"thesis": branch_run("harmonic", spec.n, spec.seed, spec.gamma_max, 1e-8, coarse,
+                                stall_trials=spec.fine_stall_trials)}
+    if "stalled_at" in out["thesis"][2].meta:
+        out["rearrangement"] = branch_run("harmonic", spec.n, spec.seed, spec.gamma_max, 1e-8,
+                                          coarse, criterion="rearrangement",
+                                          stall_trials=spec.fine_stall_trials)
+    return out
 
 
 def smooth_steps(R: dict) -> np.ndarray:

@@ -61,7 +61,9 @@ CH3_SCAN_KTS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0)
 
 #: Chapter 4 / App. F-J study.  ``seeds``: samples of Figs 4.1 and 4.9 (the thesis averages 30);
 #: ``seed``: the one sample of Figs 4.2-4.8, F.1, G.1-G.3; ``th_list``: the Delta gamma_Th of
-#: App. G's refinement; ``fine_th``: Fig. 4.2's Delta gamma_Th; ``maps_n``: N of Figs 4.4-4.6;
+#: App. G's refinement; ``fine_th``: Fig. 4.2's Delta gamma_Th; ``fine_stall_trials``: its
+#: stall cap (AQSConfig.stall_trials: 5,000 trials without the strain advancing by
+#: Delta gamma_in, against a few tens for a resolved event); ``maps_n``: N of Figs 4.4-4.6;
 #: ``hertz_*``: the frictionless Hertz control of App. G; ``err_gamma_max``: App. F's run
 #: (no projection); ``appj_n, appj_seeds``: App. J.2's G0 table; ``criterion``: the plastic
 #: criterion of the sample runs (:attr:`thesis_repro.protocols.aqs.AQSConfig.plastic_criterion`; "thesis"
@@ -74,7 +76,7 @@ CH4 = {
                   hertz_n=64, hertz_seed=1, hertz_gamma_max=0.03, err_gamma_max=0.01,
                   phi=0.90, kt=1.0, appj_n=64, appj_seeds=(7,), criterion="thesis"),
     "paper": dict(n=128, seed=1, seeds=tuple(range(1, 31)), gamma_max=0.5, dgamma_in=1e-4,
-                  dgamma_th=1e-4, fine_th=1e-8,
+                  dgamma_th=1e-4, fine_th=1e-8, fine_stall_trials=5000,
                   th_list=(1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10), maps_n=1024,
                   hertz_n=128, hertz_seed=1, hertz_gamma_max=0.1, err_gamma_max=0.5,
                   phi=0.90, kt=1.0, appj_n=128, appj_seeds=(7, 8, 9, 10, 11),

@@ -233,32 +233,39 @@ def test_C17_gamma_c_converges(gamma_c_series, spec):
     print("C17: gamma_c(th) =", {f"{k:g}": f"{v:.10f}" for k, v in gc.items()})
 
 
-def test_C16_no_precursor_and_C22_discontinuity(fine, spec):
-    """Fig. 4.3 / G.3: lambda_min on the approach to gamma_c.  A saddle-node precursor
-    lambda ∝ (gamma_c - gamma)^{1/2} would give lambda(gamma_c-)/lambda(gamma_c - 1e-4) <=
-    (1e-8 / 1e-4)^{1/2} = 1e-2 (gamma_c - gamma_c- <= Delta gamma_Th = 1e-8).  We assert the
-    ratio is > 0.5 (no precursor) and that the jump at gamma_c is resolved (C22)."""
+@pytest.fixture(scope="session")
+def event_rows(fine):
+    """Per event of the Delta gamma_Th = 1e-8 branch: (gamma_c+, lambda(gamma_c-) /
+    lambda(gamma_c - 1e-4), lambda(gamma_c-), lambda(gamma_c+), contacts created + broken,
+    resolved jump or contact change)."""
     R, events, _ = fine
     rows = []
     for ev in events:
-        g_minus, g_plus = Event.of(ev).gamma_minus, Event.of(ev).gamma_plus
+        g_plus = Event.of(ev).gamma_plus
         lam_m, lam_p = Event.of(ev).lambda_minus, Event.of(ev).lambda_plus
         far = np.flatnonzero(np.abs(R["gamma"] - (g_plus - 1e-4)) < 5e-9)
         if far.size == 0:
             far = np.flatnonzero(R["gamma"] <= g_plus - 1e-4)[-1:]
         lam_far = R["lambda_min"][far[-1]]
         ratio = lam_m / lam_far
-        print(f"C16: gamma_c = {g_plus:.10f}: lambda(gamma_c - 1e-4) = {lam_far:.6e}, "
+        print(f"gamma_c = {g_plus:.10f}: lambda(gamma_c - 1e-4) = {lam_far:.6e}, "
               f"lambda(gamma_c-) = {lam_m:.6e}, ratio {ratio:.4f}; lambda(gamma_c+) = "
               f"{lam_p:.6e}; contacts created {len(ev['created'])}, broken {len(ev['broken'])}")
-        # C22: eigenvalue and g change discontinuously: the jump over 1e-8 exceeds the smooth
-        # change over 1e-4 before the event, or contacts change
-        jump = abs(lam_p - lam_m) > 0 and (abs(lam_p - lam_m) > abs(lam_m - lam_far)
-                                           or len(ev["broken"]) + len(ev["created"]) > 0)
-        rows.append((g_plus, ratio, lam_m, lam_p, len(ev["created"]) + len(ev["broken"]),
-                     jump))
+        # C22: the jump over 1e-8 exceeds the smooth change over 1e-4 before the event, or
+        # contacts change
+        nc = len(ev["created"]) + len(ev["broken"])
+        jump = abs(lam_p - lam_m) > 0 and (abs(lam_p - lam_m) > abs(lam_m - lam_far) or nc > 0)
+        rows.append((g_plus, ratio, lam_m, lam_p, nc, jump))
+    return rows
+
+
+def test_C16_no_precursor(event_rows, spec):
+    """Fig. 4.3 / G.3: lambda_min on the approach to gamma_c.  A saddle-node precursor
+    lambda ∝ (gamma_c - gamma)^{1/2} would give lambda(gamma_c-)/lambda(gamma_c - 1e-4) <=
+    (1e-8 / 1e-4)^{1/2} = 1e-2 (gamma_c - gamma_c- <= Delta gamma_Th = 1e-8).  We assert the
+    ratio is > 0.5 at every event (no precursor)."""
+    rows = event_rows
     worst = min(r[1] for r in rows)
-    n_jump = sum(r[5] for r in rows)
     record_claim("C16", measured={"min lambda(gamma_c-)/lambda(gamma_c - 1e-4)": worst,
                                   "events": len(rows)},
                  tolerance="> 0.5 (a sqrt precursor gives <= 1e-2)",
@@ -268,6 +275,15 @@ def test_C16_no_precursor_and_C22_discontinuity(fine, spec):
                           f"{len(rows)} events (a (gamma_c - gamma)^1/2 precursor: <= 0.01)",
                  thesis="no precursor of lambda_min below gamma_c (Fig. 4.3, App. G)",
                  scale=spec.scale, N=spec.n, samples=1)
+    assert worst > 0.5
+
+
+def test_C22_discontinuity_at_events(event_rows, spec):
+    """Sec. 4.4: at gamma_c the eigenvalue jumps (the change over Delta gamma_Th = 1e-8 exceeds
+    the smooth change over the 1e-4 before it) or contacts are created / broken, at every event
+    of the 1e-8 branch."""
+    rows = event_rows
+    n_jump = sum(r[5] for r in rows)
     g0, _, lm, lp, nc, _ = rows[0]
     record_claim("C22", measured={"lambda_min at gamma_c- / gamma_c+ (first event)": [lm, lp],
                                   "contacts created + broken (first event)": nc,
@@ -282,7 +298,6 @@ def test_C16_no_precursor_and_C22_discontinuity(fine, spec):
                           f"events jump or change contacts",
                  thesis="eigenvalues, eigenvectors and g jump at gamma_c; contacts change "
                         "(Sec. 4.4)", scale=spec.scale, N=spec.n, samples=1)
-    assert worst > 0.5
     assert n_jump == len(rows), (f"{len(rows) - n_jump} of {len(rows)} events without a "
                                  f"resolved jump or contact change")
 

@@ -707,8 +707,9 @@ def analysis_blocks(scale: str) -> list[dict]:
     (N = 1024): each option only where a figure draws it, since every option at every point
     costs ~18 CPU-h (docs/paper-scale.md):
 
-    * ``spectra`` — phi = 0.90, k_T/k_N = 0 and every grid value: spectra with and without
-      rattlers and the direct G (Figs 3.3-3.7, D.1, D.2; claims C2-C6, C13);
+    * ``spectra`` — phi = 0.90, k_T/k_N = 0 and every grid value: spectra of all modes and of
+      the backbone and the direct G, without per-grain fields (Figs 3.4-3.7, D.1, D.2; claims
+      C2-C6, C13);
     * ``hessian`` — phi = 0.90 at the k_T/k_N of Fig. 3.8: spectra of the effective Hessian of
       App. E in both readings (Fig. 3.8, C11);
     * ``expansion`` — phi = 0.90, k_T/k_N = 1e-8: G_NA by the eigen-expansion, its Region I / II
@@ -735,7 +736,7 @@ def analysis_blocks(scale: str) -> list[dict]:
     top = max(P["phis"])
     scan = tuple(k for k in _scales.CH3_SCAN_KTS if k not in kts)
     return [dict(name="spectra", phis=(top,), kts=kts,
-                 opts=dict(spectra=True, rigidity=True, expansions=False)),
+                 opts=dict(spectra=True, rigidity=True, expansions=False, fields=False)),
             dict(name="hessian", phis=(top,), kts=tuple(_scales.FIGURES["fig_3_8"]["kts"]),
                  opts=dict(spectra=False, rigidity=False, hessian=True, fields=False)),
             dict(name="expansion", phis=(top,), kts=(1e-8,),
@@ -1056,7 +1057,7 @@ def rattler_counts(S: dict, phi, kt) -> dict:
     recs = [r for (ph, k, s), r in S.items() if ph == phi and k == kt]
     return {"rattlers": [int(r["rattler"].sum()) for r in recs],
             "excluded": [int((~r["included"]).sum()) for r in recs],
-            "p_min_N": [float(np.min(r["p"][r["included"]])) * len(r["diam"]) for r in recs]}
+            "p_min_N": [float(np.min(r["p"][r["included"]])) * int(r["N"]) for r in recs]}
 
 
 def hessian_readings(S: dict, phi, kt) -> dict:

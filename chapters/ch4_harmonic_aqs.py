@@ -128,31 +128,37 @@ print_claims("C14", "C15")
 # The naive expectation is that the lowest eigenvalue lambda_min goes to zero as a plastic
 # event approaches (a saddle-node bifurcation, as for frictionless grains).  The thesis finds
 # none: lambda_min and g stay flat up to gamma_c and jump there, because the event is the
-# release of contacts, not the softening of a mode (claims C16, C22).  Each event resolved to
-# 1e-8 is drawn against gamma - gamma_c.
+# release of contacts, not the softening of a mode (claims C16, C22).  The first events
+# resolved to 1e-8 (at most four: the paper scale's branch has over a thousand) are drawn
+# against gamma - gamma_c; the verdicts of C16 and C22 read every event.  The simulated g is
+# a forward difference of the stress, so it spikes at the step that crosses gamma_c: only the
+# theory's g is a property of one state there.
 
 # %%
+SHOW_EVENTS = fine_events[:4]
+print(f"{len(fine_events)} events on the 1e-8 branch; the first {len(SHOW_EVENTS)} drawn")
 fig, axs = new_figure(1, 2)
-for ev in fine_events:
+for k, ev in enumerate(SHOW_EVENTS, 1):
     e = runs.Event.of(ev)
     gc = e.gamma_plus
     sel = np.abs(fine["gamma"] - gc) < 3e-4
     axs[0].plot(fine["gamma"][sel] - gc, fine["lambda_min"][sel], "o", ms=3,
-                label=f"gamma_c = {gc:.6f}")
-    axs[1].plot(fine["gamma"][sel] - gc, fine["g_th"][sel], "o", ms=3, mfc="none",
-                label=f"theory, gamma_c = {gc:.6f}")
-    axs[1].plot(fine["gamma"][sel] - gc, fine["g_sim"][sel], ".", ms=3,
-                label=f"simulation, gamma_c = {gc:.6f}")
+                label=f"{k}: gamma_c = {gc:.6f}")
+    col = axs[0].lines[-1].get_color()
+    axs[1].plot(fine["gamma"][sel] - gc, fine["g_th"][sel], "o", ms=3, mfc="none", color=col,
+                label=f"theory {k}")
+    axs[1].plot(fine["gamma"][sel] - gc, fine["g_sim"][sel], ".", ms=3, color=col,
+                label=f"sim. {k}")
     print(f"gamma_c = {gc:.10f}: lambda_min {e.lambda_minus:.6e} -> {e.lambda_plus:.6e}, "
           f"g {e.g_minus:.5f} -> {e.g_plus:.5f}, contacts created {len(ev['created'])}, "
           f"broken {len(ev['broken'])}")
 axs[0].set(xlabel="gamma - gamma_c", ylabel="lambda_min [k_N]")
 axs[1].set(xlabel="gamma - gamma_c", ylabel="g [k_N]")
 axs[0].legend(fontsize=6)
-axs[1].legend(fontsize=6)
+axs[1].legend(fontsize=5, ncol=2, loc="upper right")
 save_figure(fig, "fig_4_3", dict(gamma=fine["gamma"], lambda_min=fine["lambda_min"],
                                  g_th=fine["g_th"], g_sim=fine["g_sim"]), meta,
-            caption="lambda_min and g near each resolved event, Delta gamma_Th = 1e-8")
+            caption="lambda_min and g near the first resolved events, Delta gamma_Th = 1e-8")
 
 # %%
 print_claims("C16", "C22")

@@ -192,8 +192,10 @@ def test_chapters_draw_their_paper_figures_from_the_shipped_records(tmp_path):
     """The chapters that ``paper/manifest.json`` lists under ``chapter_figures`` execute at the
     paper scale from the committed records with computing switched off (what
     ``thesis-repro figures --scale paper --results paper/results`` does), draw every figure
-    listed, each saying the paper scale and its N, and write no record."""
+    listed, each saying the paper scale and the N of the thesis's figure (the scales table;
+    a figure without a packing, Fig. 2.1, any N), and write no record."""
     from thesis_repro.app.runner import execute_chapter, resolve_chapter
+    from thesis_repro.studies import scales
     root = repo_root() / "paper" / "results"
     man = json.loads((root.parent / "manifest.json").read_text())
     chapters = man["chapter_figures"]
@@ -209,5 +211,6 @@ def test_chapters_draw_their_paper_figures_from_the_shipped_records(tmp_path):
         for f in figs:
             meta = json.loads((tmp_path / f"{f}.csv").read_text().splitlines()[0]
                               .split(" ", 2)[2])
-            assert meta["scale"] == "paper" and meta["N"] in (128, 1024), (f, meta)
+            want = scales.figure_scale(f, "paper")["N"]
+            assert meta["scale"] == "paper" and (want is None or meta["N"] == want), (f, meta)
     assert _count(root) == before, "a chapter wrote records (it computed something)"

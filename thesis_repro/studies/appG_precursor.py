@@ -196,7 +196,8 @@ def refine_event(p_start, model: ContactModel, dgamma: float, sigma_drop: float,
             step /= 10.0
             continue
         if trial.gamma > end + 0.5 * step:
-            raise RuntimeError(f"no drop > {sigma_drop:.3e} in the bracket ending at {end:.12g}")
+            raise NoDropInBracket(f"no drop > {sigma_drop:.3e} in the bracket ending at "
+                                  f"{end:.12g}")
         cur, ob = trial, ot
         path.append(ob)
         states.append(cur)
@@ -386,7 +387,8 @@ class StudySpec:
 
 def study_specs(scale: str = "quick") -> dict:
     """quick (= paper for this appendix): Hertz N = 64 seed 2 scanned with Delta gamma = 1e-3 to
-    0.05; harmonic N = 128 seed 1 (the Chapter 4 quick run); both refined to 1e-10 (Fig. G.3).
+    0.05; harmonic N = 128 seed 1 (the Chapter 4 run, its largest drop below
+    :data:`EVENT_WINDOW`); both refined to 1e-10 (Fig. G.3).
 
     Parameters
     ----------
@@ -403,7 +405,8 @@ def study_specs(scale: str = "quick") -> dict:
     from thesis_repro.studies.ch4_aqs import quick_spec
     q = quick_spec(scale)
     return {"hertz0": StudySpec("hertz0", 64, 2, 1e-3, 0.05, 1e-10),
-            "harmonic": StudySpec("harmonic", q.n, q.seed, q.dgamma_in, q.gamma_max, 1e-10)}
+            "harmonic": StudySpec("harmonic", q.n, q.seed, q.dgamma_in,
+                                  min(q.gamma_max, EVENT_WINDOW), 1e-10)}
 
 
 def _obs_arrays(prefix, obs):
@@ -413,6 +416,19 @@ def _obs_arrays(prefix, obs):
 
 #: store unit of the precursor studies
 PRECURSOR_UNIT = "ch4_precursor"
+
+#: strain range [dimensionless] in which App. G takes the harmonic run's largest drop, at both
+#: scales (the quick run's range): a branch refined from the run's first event follows the
+#: coarse run there (C15), while far along the paper run (gamma ~ 0.43) the refined branches
+#: part from it and the thesis's criterion stalls on them
+EVENT_WINDOW = 0.046
+
+#: how many of the harmonic run's largest drops the study tries, largest first
+HARMONIC_TRIES = 5
+
+
+class NoDropInBracket(RuntimeError):
+    """The refined path passed the end of the bracket without the stress drop."""
 
 #: the refinement's drop threshold as a fraction of the coarse run's largest stress drop
 DROP_FRACTION = 0.1
@@ -516,18 +532,38 @@ def _precursor_unit(params: dict):
                     if a in ("gamma", "sigma", "lambda_min")})
     else:                                                   # "harmonic" (precursor_params)
         c = runs.coarse_run("harmonic", params["n"], params["seed"], params["scan_max"])
-        drops = [Event.of(e).drop for e in c.events]
-        e = c.events[int(np.argmax(drops))]
-        start = aqs.unpack_state(e, "minus_")
-        dgamma = Event.of(e).width
-        dgamma = 10.0 ** round(math.log10(dgamma))
-        drop = float(max(drops))
+        drops = np.array([Event.of(e).drop for e in c.events])
         R = c.records
         out.update(scan_gamma=R["gamma"], scan_sigma=R["sigma"], scan_lambda_min=R["lambda_min"])
-    if not drop > 0:
-        raise RuntimeError(f"no stress drop in the coarse run of {params}")
+        if not drops.size or not drops.max() > 0:
+            raise RuntimeError(f"no stress drop in the coarse run of {params}")
+        # the largest drop that a path ten times finer from gamma_c- reproduces in its bracket:
+        # the tangential history depends on the step, so far along a long run (gamma ~ 0.43 at
+        # the paper scale) the finer path can pass the coarse step's drop by; such events are
+        # skipped, largest first, and recorded
+        skipped = []
+        for rank, k in enumerate(np.argsort(-drops)[:HARMONIC_TRIES]):
+            e = c.events[int(k)]
+            dgamma = 10.0 ** round(math.log10(Event.of(e).width))
+            try:
+                ev = refine_event(aqs.unpack_state(e, "minus_"), model, dgamma,
+                                  params["drop_fraction"] * float(drops[k]),
+                                  dgamma_th=params["dgamma_th"])
+            except NoDropInBracket:
+                skipped.append(Event.of(e).gamma_minus)
+                continue
+            drop = float(drops[k])
+            break
+        else:
+            raise RuntimeError(f"none of the {HARMONIC_TRIES} largest drops of the coarse run is "
+                               f"reproduced by a refined path (gamma_c- = {skipped})")
+        out.update(event_rank=np.array(rank), skipped_gamma=np.array(skipped, float))
+    if kind == "hertz0":
+        if not drop > 0:
+            raise RuntimeError(f"no stress drop in the coarse run of {params}")
+        ev = refine_event(start, model, dgamma, params["drop_fraction"] * drop,
+                          dgamma_th=params["dgamma_th"])
     frac = params["drop_fraction"]
-    ev = refine_event(start, model, dgamma, frac * drop, dgamma_th=params["dgamma_th"])
     approach = np.asarray(params["approach_s"], float)
     s = approach[ev.gamma_c - approach > ev.path[0].gamma]
     app = approach_states(ev, model, s)

@@ -755,7 +755,9 @@ def event_refinement(scale: str = "quick") -> dict:
     spec = runs.quick_spec(scale)
     specs = pc.study_specs(scale)
     coarse = runs.coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
-    ev0 = coarse.events[int(np.argmax([runs.Event.of(e).drop for e in coarse.events]))]
+    # the largest drop in App. G's strain window (appG_precursor.EVENT_WINDOW, both scales)
+    near = [e for e in coarse.events if runs.Event.of(e).gamma_minus <= pc.EVENT_WINDOW]
+    ev0 = near[int(np.argmax([runs.Event.of(e).drop for e in near]))]
     g0 = runs.Event.of(ev0).gamma_minus
     branches = {1e-4: (coarse.records, [ev0])}
     for th in [t for t in spec.th_list if t < 1e-4]:

@@ -47,7 +47,7 @@ print(f"scale={SCALE}: N={N}, phi={PHIS}, k_T/k_N={KTS}, seeds={SEEDS}")
 # Figs. 3.2, 3.9 and 3.10 are N = 128 with five samples in the thesis (the `small` grid; at
 # the quick scale the same records as the main grid)
 PS = ch3.parameters(SCALE, "small")
-SS = ch3.small_samples(SCALE, progress=progress_wanted())
+SS = ch3.block_samples(SCALE, "small", progress=progress_wanted())
 META_S = dict(META, N=PS["n"], samples=len(PS["seeds"]))
 print(f"small grid: N={PS['n']}, seeds={PS['seeds']}")
 

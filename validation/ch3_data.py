@@ -31,7 +31,7 @@ def samples(scale="quick"):
 def small(scale="quick"):
     """The samples of the ``small`` grid (N = 128 x 5 at the paper scale, Figs 3.2, 3.9, 3.10;
     the main grid's records at the quick scale)."""
-    return ch3.small_samples(scale)
+    return ch3.block_samples(scale, "small")
 
 
 @lru_cache(maxsize=None)

@@ -456,8 +456,8 @@ def compute(root, parts=PARTS, *, workers: int | None = None, scheduler: str | N
         with _env(THESIS_REPRO_RESULTS=str(root)):
             ch3.fig33_modes("paper")
     if "ch3_small" in parts:
-        ch3.small_samples("paper", progress=progress, workers=workers, scheduler=scheduler,
-                          store=st)
+        ch3.block_samples("paper", "small", progress=progress, workers=workers,
+                          scheduler=scheduler, store=st)
     if "ch4" in parts:
         ch4_runs.path_summaries("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
                                 c4["dgamma_th"], c4["dgamma_in"], criterion=c4["criterion"],

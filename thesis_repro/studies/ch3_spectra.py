@@ -816,14 +816,19 @@ def small_blocks(scale: str) -> list[dict]:
                            fields=True))]
 
 
-def small_samples(scale: str, *, progress: bool = False, workers: int | None = None,
-                  scheduler: str | None = None, store=None) -> dict:
-    """:func:`run_blocks` over the blocks of :func:`small_blocks` on the ``small`` grid.
+def block_samples(scale: str, which: str = "main", *, progress: bool = False,
+                  workers: int | None = None, scheduler: str | None = None,
+                  store=None) -> dict:
+    """:func:`run_blocks` over the blocks of grid ``which`` at ``scale``: those of
+    :func:`analysis_blocks` for the ``main`` grid, of :func:`small_blocks` for the ``small``
+    one (N = 128 x 5 at the paper scale; the main grid's records at the quick scale).
 
     Parameters
     ----------
     scale : {"quick", "paper"}
         Scale of the grid.
+    which : {"main", "small"}
+        The grid (:func:`parameters`).
     progress : bool
         Show progress bars.
     workers : int, optional
@@ -838,36 +843,11 @@ def small_samples(scale: str, *, progress: bool = False, workers: int | None = N
     dict
         ``{(phi, kt, seed): dict of arrays}`` (:func:`run_blocks`).
     """
-    P = parameters(scale, "small")
-    return run_blocks(P["n"], P["phis"], P["seeds"], small_blocks(scale),
-                      increment=P["increment"], tol_intermediate=P["tol_intermediate"],
-                      store=store, workers=workers, scheduler=scheduler, progress=progress)
-
-
-def block_samples(scale: str, *, progress: bool = False, workers: int | None = None,
-                  scheduler: str | None = None, store=None) -> dict:
-    """:func:`run_blocks` over the blocks of :func:`analysis_blocks` at ``scale``.
-
-    Parameters
-    ----------
-    scale : {"quick", "paper"}
-        Scale of the grid.
-    progress : bool
-        Show progress bars.
-    workers : int, optional
-        Number of worker processes.
-    scheduler : str, optional
-        Dask scheduler address.
-    store : Store, optional
-        The result store.
-
-    Returns
-    -------
-    dict
-        ``{(phi, kt, seed): dict of arrays}`` (:func:`run_blocks`).
-    """
-    P = parameters(scale)
-    return run_blocks(P["n"], P["phis"], P["seeds"], analysis_blocks(scale),
+    if which not in ("main", "small"):
+        raise ValueError(f"which must be 'main' or 'small', got {which!r}")
+    P = parameters(scale, which)
+    blocks = analysis_blocks(scale) if which == "main" else small_blocks(scale)
+    return run_blocks(P["n"], P["phis"], P["seeds"], blocks,
                       increment=P["increment"], tol_intermediate=P["tol_intermediate"],
                       store=store, workers=workers, scheduler=scheduler, progress=progress)
 

@@ -18,8 +18,9 @@
 # Eq. (4.51); lambda_min of the Hessian.
 #
 # Where we differ: the thesis draws Figs. 4.4–4.6 at N = 1024 and averages Fig. 4.9 over 30
-# samples; the quick scale uses one N = 128 sample.  The relaxer is not the thesis's damped
-# dynamics (next cell).
+# samples; the quick scale uses one N = 128 sample for all of them, the paper scale the thesis's
+# sizes (`thesis_repro.studies.scales`).  The relaxer is not the thesis's damped dynamics (next
+# cell).
 
 # %%
 import numpy as np
@@ -87,21 +88,21 @@ print(f"smooth steps: {A['smooth']} of {A['steps']}; max|sigma_th - sigma| there
 # branch, and both curves are the thesis's.
 
 # %%
-FB = runs.fine_branches(SCALE)
+FB = runs.fine_branch_summaries(SCALE)   # the branches' paths (without their event states)
 fig, ax = new_figure()
 ax.plot(R["gamma"], R["sigma"], "o", ms=2, label="Delta gamma_Th = 1e-4")
 cols = dict(gamma=fine["gamma"], sigma=fine["sigma"])
 if "rearrangement" in FB:
-    rr = FB["rearrangement"][0]
-    st = FB["thesis"][2].meta
+    rr, st = FB["rearrangement"], FB["thesis"]
     ax.plot(rr["gamma"], rr["sigma"], "x", ms=2, color="tab:green",
             label="Delta gamma_Th = 1e-8, opt-in 'rearrangement' criterion")
-    ax.axvline(st["stalled_at"], color="gray", lw=0.5, ls="--")
+    ax.axvline(float(st["stalled_at"]), color="gray", lw=0.5, ls="--")
     cols.update(gamma_rearrangement=rr["gamma"], sigma_rearrangement=rr["sigma"])
-    print(f"thesis criterion, Delta gamma_Th = 1e-8: stalled at gamma = {st['stalled_at']:.6f} "
-          f"(no advance of Delta gamma_in since gamma = {st['stall_from']:.6f} in "
-          f"{runs.quick_spec(SCALE).fine_stall_trials} trials); the 'rearrangement' branch "
-          f"reaches gamma = {rr['gamma'][-1]:.4f} with {len(FB['rearrangement'][1])} events")
+    print(f"thesis criterion, Delta gamma_Th = 1e-8: stalled at gamma = "
+          f"{float(st['stalled_at']):.6f} (no advance of Delta gamma_in since gamma = "
+          f"{float(st['stall_from']):.6f} in {spec.fine_stall_trials} trials); the "
+          f"'rearrangement' branch reaches gamma = {rr['gamma'][-1]:.4f} with "
+          f"{len(rr['event_scalars'])} events")
 # drawn last: where the two 1e-8 branches coincide the thesis's one stays visible
 ax.plot(fine["gamma"], fine["sigma"], "^", ms=1.5, color="tab:orange",
         label="Delta gamma_Th = 1e-8")
@@ -138,8 +139,7 @@ print_claims("C14", "C15")
 SHOW_EVENTS = fine_events[:4]
 print(f"{len(fine_events)} events on the 1e-8 branch; the first {len(SHOW_EVENTS)} drawn")
 fig, axs = new_figure(1, 2)
-for k, ev in enumerate(SHOW_EVENTS, 1):
-    e = runs.Event.of(ev)
+for k, e in enumerate(SHOW_EVENTS, 1):
     gc = e.gamma_plus
     sel = np.abs(fine["gamma"] - gc) < 3e-4
     axs[0].plot(fine["gamma"][sel] - gc, fine["lambda_min"][sel], "o", ms=3,
@@ -149,9 +149,10 @@ for k, ev in enumerate(SHOW_EVENTS, 1):
                 label=f"theory {k}")
     axs[1].plot(fine["gamma"][sel] - gc, fine["g_sim"][sel], ".", ms=3, color=col,
                 label=f"sim. {k}")
+    z = [int(fine["contacts"][np.argmin(np.abs(fine["gamma"] - g))])
+         for g in (e.gamma_minus, e.gamma_plus)]
     print(f"gamma_c = {gc:.10f}: lambda_min {e.lambda_minus:.6e} -> {e.lambda_plus:.6e}, "
-          f"g {e.g_minus:.5f} -> {e.g_plus:.5f}, contacts created {len(ev['created'])}, "
-          f"broken {len(ev['broken'])}")
+          f"g {e.g_minus:.5f} -> {e.g_plus:.5f}, contacts {z[0]} -> {z[1]}")
 axs[0].set(xlabel="gamma - gamma_c", ylabel="lambda_min [k_N]")
 axs[1].set(xlabel="gamma - gamma_c", ylabel="g [k_N]")
 axs[0].legend(fontsize=6)
@@ -164,31 +165,42 @@ save_figure(fig, "fig_4_3", dict(gamma=fine["gamma"], lambda_min=fine["lambda_mi
 print_claims("C16", "C22")
 
 # %% [markdown]
-# ## Fig. 4.9-like — rigidity along the path (one sample at quick scale)
+# ## Fig. 4.9 — rigidity along the path, averaged over the samples
 #
-# The rigidity g of Eq. (4.49) from the Hessian, and from the exact kernel Jacobian, against
-# the simulated difference quotient of the stress on smooth steps.  The two theories differ by
-# the history term of the projection that App. I drops (the printed max |g_H - g_J|).  The
-# thesis averages 30 samples with error bars; here one sample.  The simulated g is the forward
-# difference [sigma(gamma + Delta gamma) - sigma(gamma)] / Delta gamma of the next accepted
-# step, so it carries an O(Delta gamma dg/dgamma) error and is meaningless across an event;
-# steps where contacts change are left out.
+# The rigidity g of Eq. (4.49) from the Hessian against the simulated difference quotient of
+# the stress, averaged over the samples (the thesis: 30, with error bars; the quick scale: one)
+# on the strain grid of Delta gamma_in: a sample counts at a strain only where its step has no
+# event.  The dashed line is the first sample's theory with the exact kernel Jacobian: the two
+# theories differ by the history term of the projection that App. I drops (the printed
+# max |g_H - g_J|).  The simulated g is the forward difference [sigma(gamma + Delta gamma) -
+# sigma(gamma)] / Delta gamma of the next accepted step, so it carries an
+# O(Delta gamma dg/dgamma) error and is meaningless across an event.
 
 # %%
+P = runs.path_summaries("harmonic", spec.n, spec.seeds, spec.gamma_max, dgamma_in=spec.dgamma_in)
+A = runs.sample_average(P, spec.gamma_max, spec.dgamma_in)
 fig, ax = new_figure()
-ax.plot(R["gamma"][ok], R["g_sim"][ok], ".", ms=2, label="simulation (forward difference)")
-ax.plot(R["gamma"], R["g_th"], "-", lw=0.8, label="theory, Hessian")
-ax.plot(R["gamma"], R["g_th_jac"], "--", lw=0.8, label="theory, kernel Jacobian")
+ax.errorbar(A["gamma"], A["g_sim_mean"], yerr=A["g_sim_sd"], fmt=".", ms=2, lw=0.3,
+            label=f"simulation, mean +- sd of {len(P)} sample(s)")
+ax.plot(A["gamma"], A["g_th_mean"], "-", lw=0.8, label="theory, Hessian (mean)")
+ax.plot(R["gamma"], R["g_th_jac"], "--", lw=0.6, label=f"theory, kernel Jacobian (seed {spec.seed})")
 ax.set(xlabel="gamma", ylabel="g [k_N]")
-ax.legend()
-save_figure(fig, "fig_4_9", dict(gamma=R["gamma"], g_sim=R["g_sim"], g_th=R["g_th"],
-                                 g_th_jac=R["g_th_jac"]), meta,
-            caption="rigidity g along the AQS path: simulation vs theory")
+ax.legend(fontsize=7)
+save_figure(fig, "fig_4_9", dict(A, gamma_seed=R["gamma"], g_th_jac_seed=R["g_th_jac"]),
+            dict(meta, samples=len(P), seeds=list(P)),
+            caption="rigidity g along the AQS path: simulation vs theory, averaged over samples")
+print(f"{len(P)} samples; at a strain {A['count'].min()}..{A['count'].max()} of them have a "
+      f"simulated g; mean sd over samples {np.nanmean(A['g_sim_sd']):.3f} k_N")
 print(f"max |g_H - g_J| = {np.nanmax(np.abs(R['g_th'] - R['g_th_jac'])):.2e} k_N "
       "(the projection's history term dropped by App. I)")
 
 # %% [markdown]
 # ## Figs. 4.4–4.6 — modes and displacements at the first resolved event (Delta gamma_Th = 1e-8)
+#
+# The thesis draws these at N = 1024.  Where the scale's maps N differs from the sample's
+# (`maps_n`; paper: 1024), a packing of that size is sheared with Delta gamma_Th = 1e-4 until its
+# first plastic event, and a branch with Delta gamma_Th = 1e-8 resolves that event
+# (`runs.maps_event`); otherwise the figures take the sample's own 1e-8 branch.
 #
 # Fig. 4.4: the eigenvector of lambda_min at gamma_c- and gamma_c+ (arrows: x, y components;
 # colour: rotational component l).  The thesis reads a change of the mode's structure across
@@ -199,7 +211,9 @@ print(f"max |g_H - g_J| = {np.nanmax(np.abs(R['g_th'] - R['g_th_jac'])):.2e} k_N
 # step.  Positions are drawn in the Lees–Edwards frame folded into the box.
 
 # %%
-E = runs.first_event_fields(spec, fine_events)
+mspec, map_events = runs.maps_event(SCALE)   # N = maps_n (the thesis: 1024)
+E = runs.first_event_fields(mspec, map_events)
+meta_maps = dict(meta, N=mspec.maps_n)
 pm, pp = E["minus"], E["plus"]
 xm, ym = fold_lees_edwards(pm.q, pm.L, pm.gamma)
 xp, yp = fold_lees_edwards(pp.q, pp.L, pp.gamma)
@@ -211,7 +225,7 @@ sc = quiver_field(axs[1], xp, yp, E["v_plus"], vlim=vl, scale=3 * pp.L / 10, wid
                   title=f"gamma_c+: lambda_min = {E['lambda_plus']:.4f} [k_N]")
 fig.colorbar(sc, ax=list(axs), shrink=0.8, label="rotational component l of the eigenvector")
 save_figure(fig, "fig_4_4", dict(minus_vec=E["v_minus"], plus_vec=E["v_plus"]),
-            dict(meta, gamma_minus=pm.gamma, gamma_plus=pp.gamma),
+            dict(meta_maps, gamma_minus=pm.gamma, gamma_plus=pp.gamma),
             caption=f"eigenvector of lambda_min at gamma_c- = {pm.gamma:.8f} and gamma_c+ = "
                     f"{pp.gamma:.8f}")
 print(f"Fig. 4.4: overlap |<v(gamma_c-)|v(gamma_c+)>| = {abs(E['v_minus'] @ E['v_plus']):.3f} "
@@ -225,7 +239,7 @@ fig, axs = new_figure(1, 2, figsize=(9, 4))
 quiver_field(axs[0], xp, yp, u_th, vlim=vl, scale=arrow, width=0.004, title="theory |dq/dgamma>")
 sc = quiver_field(axs[1], xp, yp, u_sim, vlim=vl, scale=arrow, width=0.004, title="simulation")
 fig.colorbar(sc, ax=list(axs), shrink=0.8, label="rotational component dl/dgamma [d]")
-save_figure(fig, "fig_4_5", dict(theory=u_th, simulation=u_sim), dict(meta, gamma=pp.gamma),
+save_figure(fig, "fig_4_5", dict(theory=u_th, simulation=u_sim), dict(meta_maps, gamma=pp.gamma),
             caption=f"non-affine relaxation rate at gamma_c+ = {pp.gamma:.8f}: theory vs "
                     "simulation")
 rel = np.linalg.norm(u_sim - u_th) / np.linalg.norm(u_th)
@@ -240,7 +254,8 @@ sc = quiver_field(ax, xp, yp, dqc, vlim=rotation_vlim(dqc), width=0.004,
                   scale=0.5 * pp.L / 10 / max(np.abs(dqc).max(), 1e-30),
                   title="non-affine displacement at gamma_c")
 fig.colorbar(sc, ax=ax, shrink=0.8, label="rotational component Delta l [d]")
-save_figure(fig, "fig_4_6", dict(dq=dqc), dict(meta, gamma_minus=pm.gamma, gamma_plus=pp.gamma),
+save_figure(fig, "fig_4_6", dict(dq=dqc), dict(meta_maps, gamma_minus=pm.gamma,
+                                               gamma_plus=pp.gamma),
             caption="non-affine displacement across the first resolved plastic event")
 nrm = np.linalg.norm(dqc.reshape(-1, 3)[:, :2], axis=1)
 print(f"Fig. 4.6: max |Delta q_c| = {nrm.max():.2e} d, participation "
@@ -252,12 +267,12 @@ print(f"Fig. 4.6: max |Delta q_c| = {nrm.max():.2e} d, participation "
 #
 # The thesis shows 0 <= gamma <= 0.002 (its sample's first two events): g follows the
 # simulation between the events and jumps at them, lambda_min too, and the stress of Eq. (4.51)
-# follows the simulated stress through both drops.  Here the window holding the events of the
-# quick sample (Delta gamma_Th = 1e-4).  The rigidity at event steps is not plotted (the
+# follows the simulated stress through both drops.  Here the window holding the first two events
+# of the sample (Delta gamma_Th = 1e-4).  The rigidity at event steps is not plotted (the
 # simulated difference quotient spans the jump).
 
 # %%
-win = runs.event_window(R, coarse)
+win = runs.event_window(R, coarse, n_events=2)
 okw = win & ok
 fig, axs = new_figure(1, 2, figsize=(9, 3.6))
 axs[0].plot(R["gamma"][okw], R["g_sim"][okw], ".", ms=3, label="simulation")
@@ -289,7 +304,7 @@ ins.yaxis.get_offset_text().set_fontsize(5)
 save_figure(fig, "fig_4_8", dict(gamma=R["gamma"][win], sigma=R["sigma"][win],
                                  sigma_th=R["sigma_th"][win]), meta,
             caption="stress through the two plastic events; inset: around the first")
-for ev in coarse.events:
+for ev in coarse.events[:2]:
     e = runs.Event.of(ev)
     print(f"event at gamma_c = {e.gamma_plus:.4f}: stress drop {e.drop:.2e} k_N, "
           f"g {e.g_minus:.4f} -> {e.g_plus:.4f}, lambda_min {e.lambda_minus:.4f} -> "
@@ -306,8 +321,9 @@ print(f"Fig. 4.7: max |g_sim - g_th| on smooth steps of the window "
 # beyond them, read off the printed numbers of this run:
 #
 # * Fig. 4.4: whether the lowest mode changes across the event is the printed overlap of the
-#   two eigenvectors (1 = same mode), and lambda_min's jump is printed beside it.  At N = 128 the
-#   domain and quadrupole structure the thesis describes for N = 1024 cannot be judged.
+#   two eigenvectors (1 = same mode), and lambda_min's jump is printed beside it.  At the quick
+#   scale (N = 128) the domain and quadrupole structure the thesis describes for N = 1024 cannot
+#   be judged; the paper scale draws N = 1024.
 # * Fig. 4.5: the printed relative differences compare the simulated relaxation rate with the
 #   theory of the Hessian and of the exact kernel Jacobian; the Hessian theory drops the
 #   projection's history term (App. I), which is invisible in a quiver plot, as the thesis says,
@@ -315,4 +331,4 @@ print(f"Fig. 4.7: max |g_sim - g_th| on smooth steps of the window "
 # * Fig. 4.6: the printed participation says how collective the displacement at gamma_c is.
 # * Figs. 4.7/4.8: theory and simulated g agree on smooth steps to the forward-difference
 #   error; the printed event lines say which events break contacts and how lambda_min jumps.
-#   Window: around our sample's events, not the thesis's 0 <= gamma <= 0.002.
+#   Window: around our sample's first two events, not the thesis's 0 <= gamma <= 0.002.

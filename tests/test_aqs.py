@@ -251,10 +251,11 @@ def test_config_params_keep_default_store_keys():
     plastic_criterion key); a non-default criterion is part of them."""
     from dataclasses import asdict
     d = aqs.config_params(aqs.AQSConfig())
-    assert "plastic_criterion" not in d and "stall_trials" not in d
+    assert "plastic_criterion" not in d and "stall_trials" not in d and "max_events" not in d
     assert d == {k: v for k, v in asdict(aqs.AQSConfig()).items()
-                 if k not in ("plastic_criterion", "stall_trials")}
+                 if k not in ("plastic_criterion", "stall_trials", "max_events")}
     assert aqs.config_params(aqs.AQSConfig(stall_trials=5))["stall_trials"] == 5
+    assert aqs.config_params(aqs.AQSConfig(max_events=1))["max_events"] == 1
     assert aqs.AQSConfig(**d) == aqs.AQSConfig()
     r = aqs.config_params(aqs.AQSConfig(plastic_criterion="rearrangement"))
     assert r["plastic_criterion"] == "rearrangement"
@@ -313,3 +314,25 @@ def test_stall_cap_stops_a_run_that_does_not_advance(start, full_run):
 def test_stall_trials_validation(bad):
     with pytest.raises(ValueError, match="stall_trials"):
         aqs.AQSConfig(stall_trials=bad)
+
+
+def test_max_events_stops_at_the_first_event(start, full_run):
+    """With max_events = 1 the run stops right after its first event, says where, counts as
+    finished, and its accepted states and event are those of the uncapped run."""
+    m, p = start
+    assert full_run.events, "the fixture run has events (CFG forces them)"
+    r = aqs.run_aqs(p, m, replace(CFG, max_events=1))
+    assert r.finished and len(r.events) == 1
+    gp = aqs.Event.of(r.events[0]).gamma_plus
+    assert r.meta["stopped_at_event"] == pytest.approx(gp, abs=1e-15)
+    k = len(r.records["gamma"])
+    assert k < len(full_run.records["gamma"])
+    for f in ("gamma", "sigma", "residual"):
+        assert _same(r.records[f], full_run.records[f][:k]), f
+    assert np.array_equal(r.events[0]["scalars"], full_run.events[0]["scalars"])
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
+def test_max_events_validation(bad):
+    with pytest.raises(ValueError, match="max_events"):
+        aqs.AQSConfig(max_events=bad)

@@ -329,3 +329,71 @@ def test_schema_1_record_is_recomputed_not_misread(tmp_path, monkeypatch):
         rec = st.get_or_compute("old", params, lambda p: {"w": np.ones(4)})
     assert np.array_equal(rec["w"], np.ones(4)) and rec.meta["schema"] == SCHEMA
     assert st.load("old", params) is not None
+
+
+# ------------------------------------------------------------------------------------------
+# deflated arrays and repack
+# ------------------------------------------------------------------------------------------
+def _plain_record(st, name, params, arrays):
+    """A record as a store writing plain ``np.savez`` left it (same sidecar, raw arrays)."""
+    import hashlib
+    import io
+
+    from thesis_repro.store.records import meta_digest
+    rec = st.save(name, params, arrays, scalars={"G": 0.5}, cpu_time_s=3.0)
+    npz, js = st.paths(name, rec.key)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    npz.write_bytes(buf.getvalue())
+    meta = json.loads(js.read_text())
+    meta["npz_sha256"] = hashlib.sha256(buf.getvalue()).hexdigest()
+    meta.pop("meta_sha256")
+    meta["meta_sha256"] = meta_digest(meta)
+    js.write_text(json.dumps(meta))
+    return rec.key
+
+
+def test_records_are_written_deflated(tmp_path):
+    import zipfile
+    st = Store(tmp_path)
+    rec = st.save("unitA", {"seed": 1}, {"x": np.zeros(10_000)})
+    npz, _ = st.paths("unitA", rec.key)
+    with zipfile.ZipFile(npz) as z:
+        assert all(i.compress_type == zipfile.ZIP_DEFLATED for i in z.infolist())
+    assert npz.stat().st_size < 8 * 10_000 / 10          # zeros deflate > 10x
+
+
+def test_repack_keeps_arrays_and_provenance(tmp_path):
+    st = Store(tmp_path)
+    a = {"x": np.random.default_rng(2).standard_normal(20_000), "i": np.arange(5)}
+    key = _plain_record(st, "unitA", {"seed": 1}, a)
+    old = st.load("unitA", {"seed": 1})
+    assert old is not None                                # the plain record is valid as it is
+    out = st.repack()
+    assert out["records"] == 1 and out["bytes_after"] < out["bytes_before"]
+    new = st.load("unitA", {"seed": 1})
+    assert new is not None and new.key == key
+    for k in a:                                           # bit-for-bit
+        assert new[k].dtype == a[k].dtype and new[k].tobytes() == a[k].tobytes()
+    for f in ("params", "scalars", "cpu_time_s", "created", "git_commit", "host"):
+        assert new.meta[f] == old.meta[f]
+    assert st.repack()["records"] == 0                    # nothing left to deflate
+    assert not list(tmp_path.rglob("*.orig"))
+
+
+def test_clean_restores_a_repack_killed_between_its_two_writes(tmp_path):
+    import shutil
+    st = Store(tmp_path)
+    a = {"x": np.arange(1000.0)}
+    key = _plain_record(st, "unitA", {"seed": 1}, a)
+    npz, js = st.paths("unitA", key)
+    orig = npz.with_name(npz.name + ".orig")
+    shutil.copy(npz, orig)                                # the repack's copy of the old bytes
+    buf = __import__("io").BytesIO()
+    np.savez_compressed(buf, **a)
+    npz.write_bytes(buf.getvalue())                       # new arrays in place, old sidecar
+    with pytest.warns(CorruptRecordWarning, match="checksum"):
+        assert st.load("unitA", {"seed": 1}) is None
+    assert st.clean() == 1
+    rec = st.load("unitA", {"seed": 1})
+    assert rec is not None and np.array_equal(rec["x"], a["x"]) and not orig.exists()

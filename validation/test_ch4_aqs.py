@@ -342,35 +342,36 @@ def test_C19_jacobian_equals_hessian_only_without_history(coarse, spec):
                  thesis="J = H (App. I)", scale=spec.scale, N=spec.n, samples=1)
 
 
-@pytest.mark.parametrize("phi", [0.86, 0.90])
-def test_C20_linear_response_G0(phi):
-    """App. J.2 / Fig. J.1: G0 theory = simulation over k_T/k_N and phi (N = 64, 1 sample).
-    Simulation: step 1e-7 and FIRE+Newton to F_Th; theory: exact-Jacobian and Hessian solves.
+@pytest.mark.parametrize("phi", [0.86, 0.88, 0.90])
+def test_C20_linear_response_G0(phi, scale):
+    """App. J.2 / Fig. J.1: G0 theory = simulation over k_T/k_N and phi, in every sample of the
+    scale (quick: N = 64, one sample; paper: the thesis's five, N = 128), compared sample by
+    sample (``thesis_repro.studies.appJ_g0.g0_table``: step 1e-7 and FIRE+Newton to F_Th;
+    theory: exact-Jacobian and Hessian solves).
     Tolerance: O(dgamma) curvature |g'| dgamma with |g'| < 10 k_N (Fig. 4.7 scale) -> 1e-6 k_N,
     plus F_Th / (lambda_min dgamma) ~ 1e-14 / (1e-2 * 1e-7) = 1e-5 k_N."""
-    from thesis_repro.protocols import relax as rx
-    worst = 0.0
-    base = tr.prepare(64, [phi], tr.thesis_harmonic(1.0), seed=7, increment=1e-2,
-                      tol_intermediate=1e-10, relax_method="fire")[phi]
-    for kt in (1e-4, 1e-2, 1.0, 10.0):
-        m = tr.thesis_harmonic(kt)
-        p = base.copy()
-        tr.switch_on_friction(p)
-        tr.relax(p, m, tr.F_TH, method="fire")
-        s0 = tr.shear_stress(p, m, symmetrized=True)
-        gj = rg.rigidity(p, m, matrix="jacobian", stress="sym").G
-        gh = rg.rigidity(p, m, matrix="hessian", stress="sym").G
-        q = p.copy()
-        tr.step_strain(q, 1e-7)
-        assert rx.relax_to_fb(q, m, tr.F_TH).converged
-        gs = (tr.shear_stress(q, m, symmetrized=True) - s0) / 1e-7
-        print(f"C20 phi={phi} kt={kt:g}: G0 sim {gs:.8f}, theory J {gj:.8f}, H {gh:.8f}")
-        worst = max(worst, abs(gs - gj), abs(gs - gh))
-        assert abs(gs - gj) < 2e-5 and abs(gs - gh) < 2e-5
-    record_claim("C20", measured={f"max |G0 sim - G0 theory| (phi={phi})": worst},
+    from thesis_repro.studies.appJ_g0 import g0_table
+    from thesis_repro.studies.scales import ch4_params
+    c = ch4_params(scale)
+    n, seeds = c["appj_n"], tuple(c["appj_seeds"])
+    worst, worst_at = 0.0, None
+    for s in seeds:
+        T = g0_table(n, s)
+        sel = np.isclose(T["phi"], phi)
+        assert sel.any(), f"phi = {phi} not in the G0 table"
+        for kt, gs, gh, gj in zip(T["kt"][sel], T["G_sim"][sel], T["G_hessian"][sel],
+                                  T["G_jacobian"][sel]):
+            print(f"C20 seed={s} phi={phi} kt={kt:g}: G0 sim {gs:.8f}, theory J {gj:.8f}, "
+                  f"H {gh:.8f}")
+            d = max(abs(gs - gj), abs(gs - gh))
+            if d > worst:
+                worst, worst_at = d, f"seed {s}, k_T/k_N = {kt:g}"
+    record_claim("C20", measured={f"max |G0 sim - G0 theory| (phi={phi})": worst,
+                                  f"at (seed, k_T/k_N) (phi={phi})": worst_at},
                  tolerance="2e-5 k_N (|g'| dgamma + F_Th/(lambda_min dgamma))",
-                 verdict="reproduced", figures=["fig_J_1"],
+                 verdict="reproduced" if worst < 2e-5 else "not reproduced", figures=["fig_J_1"],
                  headline=f"phi = {phi}: |G0_sim - G0_theory| <= {worst:.1e} k_N over k_T/k_N = "
-                          "1e-4..10 (Hessian and Jacobian)",
-                 thesis="'perfect agreement' (Fig. J.1; 5 samples)", scale="quick", N=64,
-                 samples=1)
+                          f"1e-4..10 in each of {len(seeds)} sample(s) (Hessian and Jacobian)",
+                 thesis="'perfect agreement' (Fig. J.1; 5 samples)", scale=scale, N=n,
+                 samples=len(seeds))
+    assert worst < 2e-5, f"max |G0 sim - G0 theory| = {worst:.2e} at (seed, kt) = {worst_at}"

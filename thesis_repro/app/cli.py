@@ -232,10 +232,13 @@ def build_parser() -> argparse.ArgumentParser:
     rs = sub.add_parser("results", formatter_class=fmt, help="list the result store",
                         description="List the units in the store: records per name, total and "
                                     "mean compute time per unit; --verify checks every checksum.",
-                        epilog="examples:\n  thesis-repro results\n  thesis-repro results --verify\n")
+                        epilog="examples:\n  thesis-repro results\n  thesis-repro results --verify\n"
+                               "  thesis-repro results --repack\n")
     common(rs, scale=False, figures=False)
     rs.add_argument("--verify", action="store_true", help="verify every record's checksum/schema")
     rs.add_argument("--clean", action="store_true", help="remove temporary files of killed writers")
+    rs.add_argument("--repack", action="store_true",
+                    help="rewrite uncompressed records deflated (arrays checked equal)")
     _add_analyze_parser(sub, fmt)
     return p
 
@@ -850,6 +853,10 @@ def cmd_results(args) -> int:
     st = Store(args.results)
     if args.clean:
         _say(f"removed {st.clean()} temporary files")
+    if args.repack:
+        r = st.repack()
+        _say(f"repacked {r['records']} records ({r['bytes_before'] / 1e6:.1f} -> "
+             f"{r['bytes_after'] / 1e6:.1f} MB), {r['skipped']} left as they were")
     names = st.names()
     if not names:
         _say(f"no records in {st.root}")

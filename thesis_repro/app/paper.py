@@ -26,7 +26,6 @@ Command line::
 """
 from __future__ import annotations
 
-import contextlib
 import datetime as _dt
 import json
 import os
@@ -60,7 +59,8 @@ def grids(scale: str) -> dict:
     return {"ch3": scales.ch3_grid(scale, "main"), "ch3_blocks": ch3.analysis_blocks(scale),
             "ch4": dict(n=c4["n"], seeds=tuple(c4["seeds"]), gamma_max=c4["gamma_max"],
                         dgamma_in=c4["dgamma_in"], dgamma_th=c4["dgamma_th"],
-                        criterion=c4["criterion"], th_list=tuple(c4["th_list"]))}
+                        criterion=c4["criterion"], th_list=tuple(c4["th_list"]),
+                        appj_n=c4["appj_n"], appj_seeds=tuple(c4["appj_seeds"]))}
 
 
 def _branch_params(g: dict, path: dict) -> list[tuple[str, dict]]:
@@ -355,29 +355,8 @@ def _redraw_ch4(g, out, scale, figs):
                                                  "line)" if "rearrangement" in B else ""))
         ax.set_xlabel("gamma"); ax.set_ylabel("sigma [k_N]"); ax.legend(fontsize=6)
         done["fig_4_2"] = save_figure(fig, "fig_4_2", cols, m42, outdir=out)
-    grid = np.round(np.arange(0.0, c4["gamma_max"] + 1e-12, c4["dgamma_in"]), 12)
-    gs, gt = [], []
-    for rr in R.values():
-        smooth = (rr["event"] == 0) & np.isfinite(rr["g_sim"])
-        k = np.round(rr["gamma"], 12)
-        a = np.full(grid.size, np.nan)
-        b = np.full(grid.size, np.nan)
-        idx = np.searchsorted(grid, k)
-        on = (idx < grid.size) & (np.abs(grid[np.minimum(idx, grid.size - 1)] - k) < 1e-12)
-        a[idx[on & smooth]] = rr["g_sim"][on & smooth]
-        # the theory at accepted steps without an event: at an event step lambda_min can be
-        # <= 0 (sample 10 at gamma = 0.4658: -7e-8 k_N, g_th = 3.4e3 k_N), where Eq. 4.49's
-        # inverse Hessian has no meaning
-        ev0 = rr["event"] == 0
-        b[idx[on & ev0]] = rr["g_th"][on & ev0]
-        gs.append(a)
-        gt.append(b)
-    gs, gt = np.array(gs), np.array(gt)
-    with np.errstate(all="ignore"), contextlib.suppress(RuntimeWarning):
-        import warnings
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            ms, ss, mt = np.nanmean(gs, 0), np.nanstd(gs, 0), np.nanmean(gt, 0)
+    A = ch4_runs.sample_average(R, c4["gamma_max"], c4["dgamma_in"])
+    grid, ms, ss, mt = A["gamma"], A["g_sim_mean"], A["g_sim_sd"], A["g_th_mean"]
     fig, ax = new_figure()
     ax.errorbar(grid, ms, yerr=ss, fmt=".", ms=2, lw=0.3, label="simulation (mean +- sd)")
     ax.plot(grid, mt, "-", lw=0.8, label="theory (Hessian), steps without an event")
@@ -412,7 +391,7 @@ def _redraw_ch4(g, out, scale, figs):
 # --- computing the shipped part --------------------------------------------------------------------
 
 #: what :func:`compute` runs, in this order
-PARTS = ("ch3", "ch3_small", "ch4", "appG")
+PARTS = ("ch3", "ch3_small", "ch4", "maps", "appG", "appJ")
 
 
 def compute(root, parts=PARTS, *, workers: int | None = None, scheduler: str | None = None,
@@ -424,8 +403,10 @@ def compute(root, parts=PARTS, *, workers: int | None = None, scheduler: str | N
     ``ch3_small``: the five N = 128 paths and the blocks of
     :func:`thesis_repro.studies.ch3_spectra.small_blocks` (Figs 3.2, 3.9, 3.10);
     ``ch4``: the 30 coarse AQS runs
-    of Chapter 4 and their path summaries; ``appG``: App. G's branch runs of the first sample
-    (Fig. G.2).  Every unit is a record as soon as it finishes, so a killed run resumes where it
+    of Chapter 4 and their path summaries; ``maps``: the N = 1024 run of Figs 4.4-4.6 to its
+    first event, the event's 1e-8 branch and the strained state (:func:`thesis_repro.studies.
+    ch4_aqs.maps_event`); ``appG``: App. G's branch runs of the first sample (Fig. G.2);
+    ``appJ``: App. J's G0 tables of the five samples (Fig. J.1).  Every unit is a record as soon as it finishes, so a killed run resumes where it
     stopped (an AQS run from its checkpoint).
 
     Parameters
@@ -462,6 +443,14 @@ def compute(root, parts=PARTS, *, workers: int | None = None, scheduler: str | N
         ch4_runs.path_summaries("harmonic", c4["n"], c4["seeds"], c4["gamma_max"],
                                 c4["dgamma_th"], c4["dgamma_in"], criterion=c4["criterion"],
                                 store=st, workers=workers, scheduler=scheduler)
+    if "maps" in parts:
+        with _env(THESIS_REPRO_RESULTS=str(root)):
+            mspec, evs = ch4_runs.maps_event("paper")
+            ch4_runs.first_event_fields(mspec, evs)
+    if "appJ" in parts:
+        from thesis_repro.studies.appJ_g0 import g0_table
+        for s in c4["appj_seeds"]:
+            g0_table(c4["appj_n"], s, store=st)
     if "appG" in parts:
         s0 = c4["seeds"][0]
         coarse = ch4_runs.coarse_runs("harmonic", c4["n"], [s0], c4["gamma_max"],

@@ -91,6 +91,11 @@ class AQSConfig:
         of negative rigidity the thesis's criterion refines every step to Delta gamma_Th
         (Notes), which at Delta gamma_Th = 1e-8 takes ~5e4 trials per Delta gamma_in.  None
         (default): no such cap, only ``max_steps``.
+    max_events : int or None
+        Stop the run once this many plastic events are recorded (``finished`` True,
+        ``meta["stopped_at_event"]`` the strain of the last gamma_c+): a run that is wanted for
+        its first event(s) only, whose strain is not known beforehand.  None (default): run to
+        ``gamma_max``.
 
     Notes
     -----
@@ -126,6 +131,7 @@ class AQSConfig:
     max_steps: int = 1_000_000
     plastic_criterion: str = "thesis"
     stall_trials: int | None = None
+    max_events: int | None = None
 
     def __post_init__(self):
         for name in ("dgamma_in", "dgamma_th", "gamma_max", "tol", "g_drop"):
@@ -149,6 +155,11 @@ class AQSConfig:
                                               or self.stall_trials < 1):
             raise ValueError(f"stall_trials must be None or an integer >= 1, got "
                              f"{self.stall_trials!r}")
+        if self.max_events is not None and (isinstance(self.max_events, bool)
+                                            or not isinstance(self.max_events, int)
+                                            or self.max_events < 1):
+            raise ValueError(f"max_events must be None or an integer >= 1, got "
+                             f"{self.max_events!r}")
 
     @property
     def levels(self) -> int:
@@ -172,7 +183,7 @@ class AQSResult:
     config : AQSConfig
         The run's configuration.
     finished : bool
-        True when ``config.gamma_max`` was reached.
+        True when ``config.gamma_max`` was reached, or ``config.max_events`` events recorded.
     trials : int
         Trial steps taken (accepted and rejected).
     meta : dict
@@ -190,7 +201,7 @@ class AQSResult:
 
 def config_params(config: AQSConfig) -> dict:
     """``dataclasses.asdict(config)`` without ``plastic_criterion`` when it is the default
-    "thesis" and without ``stall_trials`` when it is None, for result-store parameters: a key
+    "thesis" and without ``stall_trials`` / ``max_events`` when they are None, for result-store parameters: a key
     computed from it for a default config equals the key of the layout before the options
     existed, so stored default runs stay valid.  (The checkpoints of run_aqs store the full
     config.)
@@ -209,8 +220,9 @@ def config_params(config: AQSConfig) -> dict:
     d = asdict(config)
     if d["plastic_criterion"] == "thesis":
         del d["plastic_criterion"]
-    if d["stall_trials"] is None:
-        del d["stall_trials"]
+    for opt in ("stall_trials", "max_events"):
+        if d[opt] is None:
+            del d[opt]
     return d
 
 
@@ -706,7 +718,7 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
         from tqdm.auto import tqdm
         bar = tqdm(total=config.gamma_max, initial=st.packing.gamma, desc="AQS", leave=False)
     finished = False
-    stalled_at = None
+    stalled_at = stopped_at_event = None
     # strain and trial count when the strain last advanced by dgamma_in (stall_trials); a
     # resumed run starts counting afresh
     mark_gamma, mark_trials = st.packing.gamma, st.trials
@@ -715,6 +727,10 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
             while True:
                 if st.packing.gamma >= config.gamma_max - 0.5 * config.dgamma_th:
                     finished = True
+                    break
+                if config.max_events is not None and len(st.events) >= config.max_events:
+                    finished = True
+                    stopped_at_event = float(st.packing.gamma)
                     break
                 if st.trials >= config.max_steps:
                     break
@@ -743,4 +759,6 @@ def run_aqs(packing: Packing, model: ContactModel, config: AQSConfig = AQSConfig
     meta = dict(checkpoint=checkpoint)
     if stalled_at is not None:
         meta.update(stalled_at=stalled_at, stall_from=float(mark_gamma))
+    if stopped_at_event is not None:
+        meta.update(stopped_at_event=stopped_at_event)
     return AQSResult(records, st.events, st.packing, config, finished, st.trials, meta=meta)

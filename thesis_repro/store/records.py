@@ -3,7 +3,9 @@
 A *unit* is a named computation (``name``, e.g. ``"ch3_dos"``) at one point of parameters
 (``params``, a JSON-able dict that includes the seed).  Its record is two files::
 
-    <root>/<name>/<key>.npz     arrays (numpy ``savez``; load with ``allow_pickle=False``)
+    <root>/<name>/<key>.npz     arrays (numpy ``savez_compressed``, zlib-deflated; load with
+                                ``allow_pickle=False``; records written with plain ``savez``
+                                read the same and :meth:`Store.repack` deflates them)
     <root>/<name>/<key>.json    sidecar (schema below)
 
 ``key`` is the first 24 hex digits of the SHA-256 of the *canonical parameters*:
@@ -83,6 +85,7 @@ import hashlib
 import io
 import json
 import math
+import os
 import platform
 import subprocess
 import sys
@@ -512,7 +515,9 @@ class Store:
         npz, js = self.paths(name, key)
         npz.parent.mkdir(parents=True, exist_ok=True)
         buf = io.BytesIO()
-        np.savez(buf, **clean)
+        # deflated: eigenvalue and path arrays shrink 1.5-6x, so a store of the thesis's scale
+        # can be shipped; reading costs ~2 ms per MB
+        np.savez_compressed(buf, **clean)
         data = buf.getvalue()
         _atomic_write_bytes(npz, data)
         prov = provenance()
@@ -766,12 +771,18 @@ class Store:
                               stacklevel=2)
 
     def clean(self) -> int:
-        """Remove stray temporary files left by killed writers.
+        """Remove stray temporary files left by killed writers, and finish an interrupted
+        :meth:`repack`.
+
+        A repack killed between replacing a record's ``.npz`` and its sidecar leaves the old
+        arrays file beside it as ``<key>.npz.orig``; if the sidecar still names the old bytes,
+        they are moved back (the record is valid again, uncompressed), otherwise the copy is
+        removed.
 
         Returns
         -------
         int
-            How many files were removed.
+            How many files were removed or restored.
         """
         n = 0
         if self.root.is_dir():
@@ -781,7 +792,80 @@ class Store:
                     n += 1
                 except OSError:
                     pass
+            for orig in self.root.rglob("*.npz.orig"):
+                npz = orig.with_suffix("")
+                try:
+                    meta = json.loads(npz.with_suffix(".json").read_text())
+                    if meta.get("npz_sha256") == _sha256_file(orig):
+                        os.replace(orig, npz)
+                    else:
+                        orig.unlink()
+                    n += 1
+                except (OSError, ValueError):
+                    pass
         return n
+
+    def repack(self, name: str | None = None) -> dict:
+        """Rewrite the valid records whose arrays are stored uncompressed as deflated ``.npz``.
+
+        The arrays are read back from the new bytes and compared with the old ones (equal to
+        the bit, dtypes and shapes included) before anything is replaced; the sidecar keeps every
+        value but ``npz_sha256`` and ``meta_sha256``, which are recomputed, so the record's
+        parameters, provenance and CPU time are those of the computation.  Corrupt records are
+        left as they are (``results --verify`` names them).  Until the sidecar is replaced the
+        old arrays stay beside the record as ``<key>.npz.orig``, which :meth:`clean` restores
+        if the repack is killed in between.
+
+        Parameters
+        ----------
+        name : str, optional
+            Only this unit's folder (default: every unit).
+
+        Returns
+        -------
+        dict
+            ``records`` rewritten, ``skipped`` (already deflated or corrupt), ``bytes_before``
+            and ``bytes_after`` of the rewritten ``.npz`` files.
+        """
+        import zipfile
+        names = [check_name(name)] if name is not None else self.names()
+        out = dict(records=0, skipped=0, bytes_before=0, bytes_after=0)
+        for nm in names:
+            for key in self.keys(nm):
+                npz, js = self.paths(nm, key)
+                ok, _, rec = self._read(nm, key)
+                if not ok:
+                    out["skipped"] += 1
+                    continue
+                with zipfile.ZipFile(npz) as z:
+                    if all(i.compress_type == zipfile.ZIP_DEFLATED for i in z.infolist()):
+                        out["skipped"] += 1
+                        continue
+                buf = io.BytesIO()
+                np.savez_compressed(buf, **rec.arrays)
+                data = buf.getvalue()
+                with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                    back = {k: z[k] for k in z.files}
+                if set(back) != set(rec.arrays) or any(
+                        back[k].dtype != a.dtype or back[k].shape != a.shape
+                        or back[k].tobytes() != a.tobytes() for k, a in rec.arrays.items()):
+                    raise RuntimeError(f"repack of {nm}/{key}: arrays read back differ")
+                meta = dict(rec.meta)
+                meta["npz_sha256"] = hashlib.sha256(data).hexdigest()
+                meta.pop("meta_sha256", None)
+                meta["meta_sha256"] = meta_digest(meta)
+                before = npz.stat().st_size
+                orig = npz.with_name(npz.name + ".orig")
+                if not orig.exists():
+                    os.link(npz, orig)              # the old bytes survive a kill below
+                _atomic_write_bytes(npz, data)
+                _atomic_write_bytes(js, json.dumps(meta, indent=1, sort_keys=True,
+                                                   allow_nan=False).encode())
+                orig.unlink()
+                out["records"] += 1
+                out["bytes_before"] += before
+                out["bytes_after"] += len(data)
+        return out
 
 
 __all__ = ["SCHEMA", "meta_digest", "Store", "Record", "UnitResult", "NotComputedError", "CorruptRecordWarning",

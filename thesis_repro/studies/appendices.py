@@ -636,8 +636,9 @@ def err_runs(scale: str = "quick"):
     """The two AQS runs of App. F.
 
     The harmonic model without the projection of Eq. (4.10) (to ``spec.err_gamma_max``) and the
-    Chapter-4 model with it; records of the store
-    (:func:`thesis_repro.studies.ch4_aqs.coarse_run`).
+    Chapter-4 model with it; records of the store (the unprojected one without its event
+    states, :func:`thesis_repro.studies.ch4_aqs.run_without_states`; the projected one
+    :func:`thesis_repro.studies.ch4_aqs.coarse_run`).
 
     Parameters
     ----------
@@ -649,10 +650,10 @@ def err_runs(scale: str = "quick"):
     spec : QuickSpec
         The Chapter-4 run parameters of the scale.
     noproj, proj : AQSResult
-        The unprojected and the projected run.
+        The unprojected run (records, final packing, event scalars) and the projected run.
     """
     spec = runs.quick_spec(scale)
-    noproj = runs.coarse_run("harmonic_noproj", spec.n, spec.seed, spec.err_gamma_max)
+    noproj = runs.run_without_states("harmonic_noproj", spec.n, spec.seed, spec.err_gamma_max)
     proj = runs.coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
     return spec, noproj, proj
 
@@ -880,7 +881,7 @@ def jacobian_hessian_study(scale: str = "quick") -> dict:
     model = runs.model_for("harmonic")
     m0 = runs.model_for("harmonic_noproj")
     run = runs.coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
-    run0 = runs.coarse_run("harmonic_noproj", spec.n, spec.seed, spec.err_gamma_max)
+    run0 = runs.run_without_states("harmonic_noproj", spec.n, spec.seed, spec.err_gamma_max)
     start = runs.start_packing("harmonic", spec.n, spec.seed)
     fd = np.abs(jacobian_fd(start, model, 1e-5) - hessian(start, model).toarray()).max()
     states = [("final, projection", run.packing, model), ("final, no projection", run0.packing, m0)]

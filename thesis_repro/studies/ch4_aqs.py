@@ -277,7 +277,8 @@ def result_from_record(rec) -> aqs.AQSResult:
         pre = f"ev{e}_"
         events.append({k[len(pre):]: np.array(v) for k, v in a.items() if k.startswith(pre)})
     meta = {"store_key": rec.key}
-    meta.update({k: float(sc[k]) for k in ("stalled_at", "stall_from") if k in sc})
+    meta.update({k: float(sc[k]) for k in ("stalled_at", "stall_from", "stopped_at_event")
+                 if k in sc})
     return aqs.AQSResult(records, events, packing_from_arrays(a, "final_"),
                          aqs.AQSConfig(**sc["config"]), bool(sc["finished"]), int(sc["trials"]),
                          meta)
@@ -310,6 +311,8 @@ def run_unit(params: dict, inputs: dict) -> UnitResult:
               n_events=len(r.events))
     if "stalled_at" in r.meta:                 # stopped by AQSConfig.stall_trials
         sc.update(stalled_at=r.meta["stalled_at"], stall_from=r.meta["stall_from"])
+    if "stopped_at_event" in r.meta:           # stopped by AQSConfig.max_events
+        sc.update(stopped_at_event=r.meta["stopped_at_event"])
     return UnitResult(result_arrays(r),
                       scalars=sc,
                       status=dict(converged=bool(r.finished), finished=bool(r.finished),
@@ -338,14 +341,16 @@ def _stored_run(st: Store, unit: str, par: dict, start, cfg) -> aqs.AQSResult:
     return r
 
 
-def _cfg(gamma_max, dgamma_in, th, eig, criterion="thesis", stall_trials=None):
+def _cfg(gamma_max, dgamma_in, th, eig, criterion="thesis", stall_trials=None,
+         max_events=None):
     return aqs.AQSConfig(dgamma_in=dgamma_in, dgamma_th=th, gamma_max=gamma_max,
                          eig_expansion=eig, jacobian_g=True, plastic_criterion=criterion,
-                         stall_trials=stall_trials)
+                         stall_trials=stall_trials, max_events=max_events)
 
 
 def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
-               dgamma_in: float = 1e-4, eig: bool = False, criterion: str = "thesis"):
+               dgamma_in: float = 1e-4, eig: bool = False, criterion: str = "thesis",
+               max_events: int | None = None):
     """Store parameters and AQSConfig of the :func:`coarse_run` record of one sample.
 
     Parameters
@@ -367,6 +372,9 @@ def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
     criterion : str
         :attr:`~thesis_repro.protocols.aqs.AQSConfig.plastic_criterion`; the default "thesis"
         keeps the store keys of runs made before the option existed.
+    max_events : int, optional
+        :attr:`~thesis_repro.protocols.aqs.AQSConfig.max_events` (part of the key only when
+        set).
 
     Returns
     -------
@@ -375,7 +383,7 @@ def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
     config : AQSConfig
         The run's configuration.
     """
-    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig, criterion)
+    cfg = _cfg(gamma_max, dgamma_in, dgamma_th, eig, criterion, max_events=max_events)
     par = dict(kind=kind, n=int(n), seed=int(seed), config=config_params(cfg),
                start=start_params(kind, n, seed))
     return par, cfg
@@ -383,7 +391,7 @@ def run_params(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
 
 def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
                dgamma_in: float = 1e-4, eig: bool = False, criterion: str = "thesis", *,
-               store: Store | None = None) -> aqs.AQSResult:
+               max_events: int | None = None, store: Store | None = None) -> aqs.AQSResult:
     """AQS from the start packing (record ``ch4_aqs`` of ``store``).
 
     Parameters
@@ -404,6 +412,8 @@ def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
         Also evaluate g by the eigen-expansion (dense, small N).
     criterion : str
         The plastic criterion (:func:`run_params`).
+    max_events : int, optional
+        Stop at this many events (:func:`run_params`).
     store : Store, optional
         The result store (default :class:`~thesis_repro.store.records.Store`).
 
@@ -418,7 +428,8 @@ def coarse_run(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float 
         If the record is missing and the store may not compute.
     """
     st = _store(store)
-    par, cfg = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig, criterion)
+    par, cfg = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in, eig, criterion,
+                          max_events)
     return _stored_run(st, RUN_UNIT, par, lambda: start_packing(kind, n, seed, store=st), cfg)
 
 
@@ -519,6 +530,60 @@ def coarse_runs(kind: str, n: int, seeds, gamma_max: float, dgamma_th: float = 1
 #: store unit of a run's path without the event states: the fields Figs 4.1 and 4.9 draw (a
 #: coarse run to gamma = 0.5 with its 300-odd event states is 4-25 MB at N = 128, its path
 #: ~0.3 MB)
+SLIM_UNIT = "ch4_aqs_slim"
+
+
+def run_without_states(kind: str, n: int, seed: int, gamma_max: float, dgamma_th: float = 1e-4,
+                       dgamma_in: float = 1e-4, *, store: Store | None = None) -> aqs.AQSResult:
+    """:func:`coarse_run` without its event states (record ``ch4_aqs_slim``).
+
+    The record keeps every per-step field, the final packing and each event's scalars, and
+    leaves out the states at gamma_c- and gamma_c+ (most of a run's bytes: 24 MB of a 25 MB run
+    with 1,200 events), for studies that read the path and the end state only (App. F's Err).
+    It is derived from the run's record (computed if absent and the store may compute) and
+    written only when the store may compute.
+
+    Parameters
+    ----------
+    kind, n, seed, gamma_max, dgamma_th, dgamma_in
+        As in :func:`coarse_run`.
+    store : Store, optional
+        The result store.
+
+    Returns
+    -------
+    AQSResult
+        The run, with ``events`` holding only ``scalars`` (:data:`thesis_repro.protocols.aqs.
+        EVENT_SCALARS`) and ``meta["slim"] = True``.
+
+    Raises
+    ------
+    NotComputedError
+        If neither this record nor the run is stored and the store may not compute.
+    """
+    st = _store(store)
+    run_par, _ = run_params(kind, n, seed, gamma_max, dgamma_th, dgamma_in)
+    par = dict(run=run_par)
+    rec = st.load(SLIM_UNIT, par)
+    if rec is None:
+        r = coarse_run(kind, n, seed, gamma_max, dgamma_th, dgamma_in, store=st)
+        arr = {f"rec_{k}": np.asarray(v, float) for k, v in r.records.items()}
+        arr["event_scalars"] = np.array([np.asarray(ev["scalars"], float)
+                                         for ev in r.events]).reshape(-1, 8)
+        arr.update(packing_arrays(r.packing, "final_"))
+        sc = dict(config=config_params(r.config), finished=r.finished, trials=r.trials,
+                  n_events=len(r.events), derived_from=f"{RUN_UNIT}/{r.meta.get('store_key')}")
+        if not st.computing():
+            return r
+        rec = st.save(SLIM_UNIT, par, arr, scalars=sc, cpu_time_s=r.meta.get("cpu_time_s"))
+    a, sc = rec.arrays, rec.scalars
+    records = {k[4:]: np.array(v) for k, v in a.items() if k.startswith("rec_")}
+    events = [{"scalars": row} for row in np.asarray(a["event_scalars"]).reshape(-1, 8)]
+    return aqs.AQSResult(records, events, packing_from_arrays(a, "final_"),
+                         aqs.AQSConfig(**sc["config"]), bool(sc["finished"]), int(sc["trials"]),
+                         {"store_key": rec.key, "slim": True, "cpu_time_s": rec.meta.get("cpu_time_s")})
+
+
 PATH_UNIT = "ch4_path"
 #: per-step fields kept by :func:`path_summaries` (``rec_<field>`` of the run's record)
 PATH_FIELDS = ("gamma", "sigma", "sigma_th", "g_sim", "g_th", "lambda_min", "contacts", "event")
@@ -683,15 +748,105 @@ def chapter_runs(scale: str = "quick"):
     coarse : AQSResult
         The run with Delta gamma_Th = Delta gamma_in = 1e-4 (Sec. 4.2).
     fine : dict
-        The records of its branch refined to Delta gamma_Th = 1e-8 (:func:`branch_run`).
-    fine_events : list of dict
-        The events of that branch.
+        The path of its branch refined to Delta gamma_Th = 1e-8 under the thesis's criterion
+        (:func:`fine_branch_summaries`: the :data:`PATH_FIELDS` per accepted state, the coarse
+        prefix included, and ``event_scalars``), without the event states, which a figure of
+        the path does not need (~70 MB at the paper scale).
+    fine_events : list of Event
+        The named scalars of the branch's events.
     """
     spec = quick_spec(scale)
     coarse = coarse_run("harmonic", spec.n, spec.seed, spec.gamma_max)
-    fine, fine_events, _ = branch_run("harmonic", spec.n, spec.seed, spec.gamma_max, 1e-8,
-                                      coarse, stall_trials=spec.fine_stall_trials)
-    return spec, coarse, fine, fine_events
+    fine = fine_branch_summaries(scale)["thesis"]
+    events = [Event(*map(float, row)) for row in np.asarray(fine["event_scalars"]).reshape(-1, 8)]
+    return spec, coarse, fine, events
+
+
+def maps_event(scale: str = "quick"):
+    """The events of the run drawn in Figs 4.4-4.6, resolved to Delta gamma_Th = 1e-8.
+
+    Where the maps' N (``maps_n``, the thesis: 1024) is the chapter's sample's N, these are the
+    events of :func:`fine_branches`' thesis branch.  Otherwise a run of N = ``maps_n`` grains
+    (seed ``seed``) is sheared with Delta gamma_Th = 1e-4 until its first plastic event (at most
+    to ``maps_gamma_max`` of :data:`thesis_repro.studies.scales.CH4`), and a branch with Delta gamma_Th = 1e-8 from its
+    first gamma_c- to gamma_c- + 2e-4 (the crossing coarse step and one more) resolves the first
+    event; both are records of the store.
+
+    Parameters
+    ----------
+    scale : str
+        ``"quick"`` or ``"paper"``.
+
+    Returns
+    -------
+    spec : QuickSpec
+        :func:`quick_spec` of the scale (``maps_n`` is the maps' N).
+    events : list of dict
+        The resolved events (states at gamma_c- and gamma_c+ included) of the maps' run.
+
+    Raises
+    ------
+    ValueError
+        If the coarse run of the maps has no plastic event below ``maps_gamma_max``.
+    """
+    from thesis_repro.studies.scales import ch4_params
+    spec = quick_spec(scale)
+    if spec.maps_n == spec.n:
+        return spec, fine_branches(scale)["thesis"][1]
+    gmax = ch4_params(scale)["maps_gamma_max"]
+    coarse = coarse_run("harmonic", spec.maps_n, spec.seed, gmax, max_events=1)
+    if not coarse.events:
+        raise ValueError(f"the N = {spec.maps_n} run of Figs 4.4-4.6 has no plastic event below "
+                         f"gamma = {gmax}; raise maps_gamma_max in scales.CH4")
+    g0 = float(coarse.events[0]["scalars"][0])
+    _, events, _ = branch_run("harmonic", spec.maps_n, spec.seed, round(g0 + 2e-4, 12), 1e-8,
+                              coarse, stall_trials=spec.fine_stall_trials)
+    return spec, events
+
+
+def sample_average(paths: dict, gamma_max: float, dgamma_in: float) -> dict:
+    """Mean and spread over samples of the simulated and theoretical rigidity on the strain grid
+    (Fig. 4.9).
+
+    Each sample's path (:func:`path_summaries`) is put on the grid 0, dgamma_in, ...,
+    gamma_max; a sample contributes its simulated g (forward difference) only on its accepted
+    steps without an event, and its theoretical g only on steps without an event (at an event
+    step lambda_min can be <= 0, where the inverse Hessian of Eq. 4.49 has no meaning).
+
+    Parameters
+    ----------
+    paths : dict
+        ``{seed: path}`` with ``gamma``, ``g_sim``, ``g_th`` and ``event`` arrays.
+    gamma_max, dgamma_in : float
+        The strain grid [dimensionless].
+
+    Returns
+    -------
+    dict
+        ``gamma`` (grid), ``g_sim_mean``, ``g_sim_sd`` (sample standard deviation over the
+        samples present at that strain, ddof = 0), ``g_th_mean`` [k_N] and ``count`` (samples
+        with a simulated g there).
+    """
+    import warnings
+    grid = np.round(np.arange(0.0, gamma_max + 1e-12, dgamma_in), 12)
+    gs, gt = [], []
+    for rr in paths.values():
+        smooth = (rr["event"] == 0) & np.isfinite(rr["g_sim"])
+        k = np.round(rr["gamma"], 12)
+        a = np.full(grid.size, np.nan)
+        b = np.full(grid.size, np.nan)
+        idx = np.searchsorted(grid, k)
+        on = (idx < grid.size) & (np.abs(grid[np.minimum(idx, grid.size - 1)] - k) < 1e-12)
+        a[idx[on & smooth]] = rr["g_sim"][on & smooth]
+        ev0 = rr["event"] == 0
+        b[idx[on & ev0]] = rr["g_th"][on & ev0]
+        gs.append(a)
+        gt.append(b)
+    gs, gt = np.array(gs), np.array(gt)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)       # strains where no sample has g
+        return dict(gamma=grid, g_sim_mean=np.nanmean(gs, 0), g_sim_sd=np.nanstd(gs, 0),
+                    g_th_mean=np.nanmean(gt, 0), count=np.isfinite(gs).sum(0))
 
 
 def _branch_params(n, seed, gamma_max, dgamma_in, coarse_config, g0, criterion,
@@ -886,7 +1041,7 @@ def first_event_fields(spec, fine_events) -> dict:
     spec : QuickSpec
         The study's sizes (part of the record key).
     fine_events : list of dict
-        The events of the refined branch (:func:`chapter_runs`).
+        The events of the refined branch, with their states (:func:`maps_event`).
 
     Returns
     -------
@@ -938,10 +1093,12 @@ def first_event_fields(spec, fine_events) -> dict:
             "dq": _without_translation(pm, dq.ravel())}
 
 
-def event_window(R: dict, coarse, before: float = 2e-3, after: float = 1.5e-3) -> np.ndarray:
+def event_window(R: dict, coarse, before: float = 2e-3, after: float = 1.5e-3,
+                 n_events: int | None = None) -> np.ndarray:
     """Mask of the strain window around the events of a run (Figs. 4.7–4.8).
 
-    The window is [first gamma_c+ - before, last gamma_c+ + after].
+    The window is [first gamma_c+ - before, last gamma_c+ + after] over the run's first
+    ``n_events`` events (all when None).
 
     Parameters
     ----------
@@ -953,11 +1110,13 @@ def event_window(R: dict, coarse, before: float = 2e-3, after: float = 1.5e-3) -
         Strain before the first event [dimensionless].
     after : float
         Strain after the last event [dimensionless].
+    n_events : int, optional
+        How many of the first events the window holds (the thesis's Figs 4.7-4.8: two).
 
     Returns
     -------
     ndarray of bool
         One entry per record.
     """
-    gev = [aqs.Event.of(e).gamma_plus for e in coarse.events]
+    gev = [aqs.Event.of(e).gamma_plus for e in coarse.events[:n_events]]
     return (R["gamma"] >= min(gev) - before) & (R["gamma"] <= max(gev) + after)

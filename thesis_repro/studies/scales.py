@@ -63,7 +63,9 @@ CH3_SCAN_KTS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0)
 #: ``seed``: the one sample of Figs 4.2-4.8, F.1, G.1-G.3; ``th_list``: the Delta gamma_Th of
 #: App. G's refinement; ``fine_th``: Fig. 4.2's Delta gamma_Th; ``fine_stall_trials``: its
 #: stall cap (AQSConfig.stall_trials: 5,000 trials without the strain advancing by
-#: Delta gamma_in, against a few tens for a resolved event); ``maps_n``: N of Figs 4.4-4.6;
+#: Delta gamma_in, against a few tens for a resolved event); ``maps_n``: N of Figs 4.4-4.6,
+#: ``maps_gamma_max``: the strain cap of the N = maps_n run of those figures, which stops at its
+#: first event (only where maps_n differs from n, else they take the sample's 1e-8 branch);
 #: ``hertz_*``: the frictionless Hertz control of App. G; ``err_gamma_max``: App. F's run
 #: (no projection); ``appj_n, appj_seeds``: App. J.2's G0 table; ``criterion``: the plastic
 #: criterion of the sample runs (:attr:`thesis_repro.protocols.aqs.AQSConfig.plastic_criterion`; "thesis"
@@ -78,6 +80,7 @@ CH4 = {
     "paper": dict(n=128, seed=1, seeds=tuple(range(1, 31)), gamma_max=0.5, dgamma_in=1e-4,
                   dgamma_th=1e-4, fine_th=1e-8, fine_stall_trials=5000,
                   th_list=(1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10), maps_n=1024,
+                  maps_gamma_max=0.5,
                   hertz_n=128, hertz_seed=1, hertz_gamma_max=0.1, err_gamma_max=0.5,
                   phi=0.90, kt=1.0, appj_n=128, appj_seeds=(7, 8, 9, 10, 11),
                   criterion="thesis"),
@@ -298,7 +301,9 @@ def markdown() -> str:
                      f"{c['seeds'][0]}..{c['seeds'][-1]}), gamma to {c['gamma_max']:g}, "
                      f"Delta gamma_in = {c['dgamma_in']:g}, Delta gamma_Th = {c['dgamma_th']:g} "
                      f"(Fig. 4.2: {c['fine_th']:g}; App. G: {_fmt(c['th_list'])}), maps at "
-                     f"N = {c['maps_n']}, Hertz control N = {c['hertz_n']}, App. F to gamma = "
+                     f"N = {c['maps_n']}"
+                     + (f" (its run to the first event, gamma <= {c['maps_gamma_max']:g})" if 'maps_gamma_max' in c
+                        else "") + f", Hertz control N = {c['hertz_n']}, App. F to gamma = "
                      f"{c['err_gamma_max']:g}, App. J N = {c['appj_n']} x "
                      f"{len(c['appj_seeds'])}")
         a = ATLAS[sc]

@@ -44,10 +44,16 @@ def fb():
 
 
 def spoil(p, attr, index, value):
-    """Copy of ``p`` with one entry of ``attr`` replaced after construction."""
+    """Copy of ``p`` with one entry of ``attr`` replaced after construction (the read-only
+    per-grain constants diam, mass, inertia by assigning an edited copy, which the packing
+    checks at the assignment)."""
     q = p.copy()
     if index is None:
         setattr(q, attr, value)
+    elif attr in ("diam", "mass", "inertia"):
+        a = getattr(q, attr).copy()
+        a[index] = value
+        setattr(q, attr, a)
     else:
         getattr(q, attr)[index] = value
     return q
@@ -85,6 +91,31 @@ def _packing(**over):
 def test_packing_construction(over, match):
     with pytest.raises(ValueError, match=match):
         _packing(**over)
+
+
+@pytest.mark.parametrize("attr", ["diam", "mass", "inertia"])
+def test_packing_constants_read_only(fb, attr):
+    """An in-place edit of a per-grain constant is refused and leaves it unchanged; an assigned
+    array is copied (a later edit of the caller's array does not reach the packing); copies,
+    pickles and deep copies keep the constants read-only."""
+    import copy
+    import pickle
+    p = fb.copy()
+    before = getattr(p, attr).copy()
+    with pytest.raises(ValueError, match=r"read-only"):
+        getattr(p, attr)[3] = np.nan
+    with pytest.raises(ValueError, match=r"read-only"):
+        getattr(p, attr)[:] *= 2.0
+    np.testing.assert_array_equal(getattr(p, attr), before)
+    new = before * 1.5
+    setattr(p, attr, new)
+    new[0] = np.nan
+    assert new.flags.writeable and np.isfinite(getattr(p, attr)).all()
+    for q in (p.copy(), pickle.loads(pickle.dumps(p)), copy.deepcopy(p), copy.copy(p)):
+        assert not getattr(q, attr).flags.writeable
+        np.testing.assert_array_equal(getattr(q, attr), before * 1.5)
+    with pytest.raises(ValueError, match=rf"packing\.{attr} must have shape \(N,\)"):
+        setattr(p, attr, np.ones((16, 2)))
 
 
 def test_packing_numeric_strings_are_numbers():
@@ -173,7 +204,8 @@ def test_model_mu_inf_is_no_slip():
     ("L", None, -3.0, r"packing\.L must be finite and > 0"),
 ])
 def test_forces_non_finite_state(fb, attr, index, value, match):
-    """A state spoiled after construction: the kernel would drop the grain silently."""
+    """A state spoiled after construction: the kernel would drop the grain silently (a
+    spoilt diam, mass or inertia is refused already at its assignment)."""
     with pytest.raises(ValueError, match=match):
         evaluate_forces(spoil(fb, attr, index, value), MODEL)
 

@@ -8,12 +8,15 @@ over the bit patterns of its arrays (a float64 is non-finite iff its exponent bi
 it is finite and > 0 iff its bits, read as a signed int64, lie in (0, 0x7FF0...)), integer
 compares that vectorise; other arrays by one pairwise sum (finite only if every element is
 finite: NaN and inf propagate).  Only when that fast test fails is the array scanned for the
-first offending index.  Coincident grains (r_ij = 0 for a
-touching pair) are diagnosed when a kernel raises ``ZeroDivisionError`` (so the kernels keep
-their speed) and where the distances are computed anyway (the numpy assembly of matrices), which
-also refuse nearly coincident grains (r_ij < ``NEAR_COINCIDENT`` (d_i + d_j)/2, whose normal is
-round-off).  A force kernel given nearly coincident grains returns the full-overlap repulsion
-along that round-off normal, which a relaxation then resolves like any other overlap.
+first offending index.  The per-grain constants of a packing (diam, mass, inertia) are checked
+when they are set and held read-only (:class:`~thesis_repro.kernel.packing.Packing`), so the
+guard of every call scans only the state a run changes: q, v and the tangential histories.
+Coincident grains (r_ij = 0 for a touching pair) are diagnosed when a kernel raises
+``ZeroDivisionError`` (so the kernels keep their speed) and where the distances are computed
+anyway (the numpy assembly of matrices), which also refuse nearly coincident grains
+(r_ij < ``NEAR_COINCIDENT`` (d_i + d_j)/2, whose normal is round-off).  A force kernel given
+nearly coincident grains returns the full-overlap repulsion along that round-off normal, which a
+relaxation then resolves like any other overlap.
 
 Every guard raises ``ValueError`` naming the array, the first bad index and how to fix it.
 """
@@ -189,8 +192,9 @@ def _not_positive(a):
 
 @njit(cache=True, nogil=True)
 def _state_code(q, v, diam, mass, inertia, xi, history):
-    """0 if the shapes agree, q, v (and xi if ``history``) are finite and diam, mass, inertia
-    finite and > 0; else a nonzero code (the slow path then says what failed)."""
+    """0 if the shapes agree and q, v (and xi if ``history``) are finite; else a nonzero code
+    (the slow path then says what failed).  The values of diam, mass and inertia are not read:
+    a Packing checks them when they are set and holds them read-only."""
     n = q.shape[0]
     if (q.shape[1] != 3 or v.shape[0] != n or v.shape[1] != 3 or diam.shape[0] != n
             or mass.shape[0] != n or inertia.shape[0] != n or xi.shape[1] != 2):
@@ -199,8 +203,6 @@ def _state_code(q, v, diam, mass, inertia, xi, history):
         return 1
     if _nonfinite(v):
         return 2
-    if _not_positive(diam) or _not_positive(mass) or _not_positive(inertia):
-        return 3
     if history and _nonfinite(xi):
         return 4
     return 0
@@ -213,8 +215,9 @@ def check_packing(packing, name: str = "packing", *, history: bool = True):
     """Validate a Packing's state before a kernel sees it (O(N); module docstring).
 
     Checks the type, consistent shapes, finite q, v and (if ``history``, i.e. the model reads
-    them) the tangential histories xi, finite positive diam, mass, inertia and L, and a finite
-    gamma.
+    them) the tangential histories xi, a finite positive L and a finite gamma.  diam, mass and
+    inertia, finite and > 0 by construction (the Packing checks them when they are set and holds
+    them read-only), are checked here only when one of the other checks fails.
 
     Parameters
     ----------

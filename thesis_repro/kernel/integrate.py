@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from thesis_repro.kernel.forces import (
     contact_distances, force_kernel, max_abs, pair_images, pair_kernel)
@@ -446,9 +446,11 @@ def _evaluate_kernel(static_key: tuple):
 
     # one explicit signature, the types a Packing and its Contacts hold: an array of another
     # dtype, layout or dimension raises TypeError at the call instead of compiling a variant
-    f2, f1, f, i1, b = "float64[:, ::1]", "float64[::1]", "float64", "int64[::1]", "boolean"
-    sig = (f"int64({f2}, {f2}, {f2}, {f1}, {f1}, {f1}, {f2}, {f}, {f}, {f}, {f}, {i1}, {i1}, {f2}, "
-           f"uint8[::1], {f2}, {f}, {f}, {f1}, {b}, {b}, {b}, {f2}, {f1})")
+    # (diam, mass and inertia are read-only; a writable array converts to that type)
+    f2, f1, f, b = types.float64[:, ::1], types.float64[::1], types.float64, types.boolean
+    c1, i1 = types.Array(types.float64, 1, "C", readonly=True), types.int64[::1]
+    sig = types.int64(f2, f2, f2, c1, c1, c1, f2, f, f, f, f, i1, i1, f2, types.uint8[::1], f2,
+                      f, f, f1, b, b, b, f2, f1)
 
     @njit(sig, boundscheck=False, nogil=True)
     def run(q, v, dq, diam, mass, inertia, lo, L, gamma, voffset, doffset, pi, pj, xi, touch,

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from thesis_repro.kernel.guards import check_finite, check_masses, check_real
+from thesis_repro.kernel.guards import _not_positive, check_finite, check_real
 from thesis_repro.kernel.neighbors import Contacts
 
 SIZE_RATIO = 1.4
@@ -100,7 +100,49 @@ def box_side(diam: np.ndarray, phi: float) -> float:
     return math.sqrt(float(np.sum(np.pi * diam**2 / 4.0)) / phi)
 
 
-_STATE_ARRAYS = frozenset(("q", "v", "diam", "mass", "inertia"))
+_STATE_ARRAYS = frozenset(("q", "v"))
+_CONSTANTS = frozenset(("diam", "mass", "inertia"))
+
+
+def _constant_array(name: str, value) -> np.ndarray:
+    """A per-grain constant of a :class:`Packing` as a validated, read-only float64 array.
+
+    A read-only array that owns its memory (that of another packing) is kept; anything else is
+    copied, so that no reference held outside the packing can change the values.
+
+    Parameters
+    ----------
+    name : str
+        Attribute name (``diam``, ``mass`` or ``inertia``), used in the error message.
+    value : array_like
+        One value per grain: diameters [d], masses [m] or moments of inertia [m d^2].
+
+    Returns
+    -------
+    (N,) ndarray
+        C-contiguous, ``flags.writeable`` False.
+
+    Raises
+    ------
+    ValueError
+        If ``value`` is not 1-d, or an entry is not finite and > 0 (the first one is named).
+    """
+    a = np.ascontiguousarray(value, dtype=np.float64)
+    if a.ndim != 1:
+        raise ValueError(f"packing.{name} must have shape (N,) (one entry per grain), got "
+                         f"{a.shape}")
+    if a.flags.writeable or not a.flags.owndata:
+        a = a.copy()
+    if a.size and _not_positive(a):               # compiled bit test (guards module docstring)
+        bad = ~np.isfinite(a)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"packing.{name}[{i}] is {a[i]} ({int(bad.sum())} non-finite "
+                             f"entries): {name} must be finite and > 0")
+        i = int(np.flatnonzero(~(a > 0))[0])
+        raise ValueError(f"packing.{name}[{i}] is {a[i]}: {name} must be > 0")
+    a.flags.writeable = False
+    return a
 
 
 @dataclass
@@ -125,6 +167,14 @@ class Packing:
         Accumulated shear strain [dimensionless]; the Lees–Edwards image offset is gamma L.
     contacts : Contacts
         Neighbor pairs and tangential history.
+
+    Notes
+    -----
+    The per-grain constants ``diam``, ``mass`` and ``inertia`` are checked (finite, > 0) when
+    they are set, at construction or by assignment (``p.diam = p.diam * s``), and held as
+    read-only arrays: an in-place edit (``p.diam[0] = x``) raises ``ValueError``.  The entry
+    guards of the public functions (:func:`thesis_repro.kernel.guards.check_packing`) therefore
+    scan only the state that changes during a run: q, v and the tangential histories.
     """
 
     q: np.ndarray
@@ -139,10 +189,18 @@ class Packing:
 
     def __setattr__(self, name, value):
         # the state arrays are always C-contiguous float64 (the layout the compiled guard and
-        # kernels read), also when assigned after construction; values are checked by the guards
+        # kernels read), also when assigned after construction; the values of q and v are
+        # checked by the guards, those of the per-grain constants here (class Notes)
         if name in _STATE_ARRAYS:
             value = np.ascontiguousarray(value, dtype=np.float64)
+        elif name in _CONSTANTS:
+            value = _constant_array(name, value)
         object.__setattr__(self, name, value)
+
+    def __setstate__(self, state):
+        # unpickling and copy.deepcopy go through __setattr__ (read-only, checked constants)
+        for name, value in state.items():
+            setattr(self, name, value)
 
     def __post_init__(self):
         self.q = np.ascontiguousarray(self.q, dtype=np.float64)
@@ -154,12 +212,10 @@ class Packing:
             a = getattr(self, name)
             if a.shape != (n, 3):
                 raise ValueError(f"{name} must have shape ({n}, 3), got {a.shape}")
-        for name in ("diam", "mass", "inertia"):
-            a = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
+        for name in ("diam", "mass", "inertia"):    # values checked by __setattr__
+            a = getattr(self, name)
             if a.shape != (n,):
                 raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
-            check_masses(name, a)               # finite and > 0, first bad index named
-            setattr(self, name, a)
         for name in ("q", "v"):
             check_finite(name, getattr(self, name), hint=f"pass finite {name}")
         L = check_real("L", self.L)
@@ -223,12 +279,15 @@ class Packing:
         """Deep copy (arrays, contact history and the low parts of double-double positions),
         independent of this packing.
 
+        The read-only per-grain constants ``diam``, ``mass`` and ``inertia`` are shared (neither
+        packing can change them in place; an assignment replaces the array of one packing).
+
         Returns
         -------
         Packing
         """
-        c = Packing(self.q.copy(), self.v.copy(), self.diam.copy(), self.mass.copy(),
-                    self.inertia.copy(), self.L, self.gamma, self.contacts.copy())
+        c = Packing(self.q.copy(), self.v.copy(), self.diam, self.mass, self.inertia, self.L,
+                    self.gamma, self.contacts.copy())
         if self._fine is not None:
             c._fine = (self._fine[0].copy(), self._fine[1].copy())
         return c

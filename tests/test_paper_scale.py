@@ -193,7 +193,8 @@ def test_chapters_draw_their_paper_figures_from_the_shipped_records(tmp_path):
     paper scale from the committed records with computing switched off (what
     ``thesis-repro figures --scale paper --results paper/results`` does), draw every figure
     listed, each saying the paper scale and the N of the thesis's figure (the scales table;
-    a figure without a packing, Fig. 2.1, any N), and write no record."""
+    a figure without a packing, Fig. 2.1, or outside the thesis, the atlas, any N), and write
+    no record."""
     from thesis_repro.app.runner import execute_chapter, resolve_chapter
     from thesis_repro.studies import scales
     root = repo_root() / "paper" / "results"
@@ -211,6 +212,8 @@ def test_chapters_draw_their_paper_figures_from_the_shipped_records(tmp_path):
         for f in figs:
             meta = json.loads((tmp_path / f"{f}.csv").read_text().splitlines()[0]
                               .split(" ", 2)[2])
-            want = scales.figure_scale(f, "paper")["N"]
+            # the thesis's figures carry the N of its captions; the atlas's (not in the
+            # thesis) the scale only
+            want = scales.figure_scale(f, "paper")["N"] if f in scales.FIGURES else None
             assert meta["scale"] == "paper" and (want is None or meta["N"] == want), (f, meta)
     assert _count(root) == before, "a chapter wrote records (it computed something)"

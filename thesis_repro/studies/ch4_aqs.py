@@ -545,8 +545,18 @@ def run_without_states(kind: str, n: int, seed: int, gamma_max: float, dgamma_th
 
     Parameters
     ----------
-    kind, n, seed, gamma_max, dgamma_th, dgamma_in
-        As in :func:`coarse_run`.
+    kind : str
+        Kind of run (:func:`model_for`).
+    n : int
+        Number of grains.
+    seed : int
+        Seed of the start packing.
+    gamma_max : float
+        Final strain [dimensionless].
+    dgamma_th : float
+        Refinement threshold Delta gamma_Th [dimensionless].
+    dgamma_in : float
+        Initial strain step Delta gamma_in [dimensionless].
     store : Store, optional
         The result store.
 

@@ -512,7 +512,7 @@ def store_provenance(root) -> dict:
         git_commit, host; ``counted`` False for a summary whose run is in the store);
         ``total``: the same sums over all units.
     """
-    from thesis_repro.store.records import Store, _git_commit
+    from thesis_repro.store.records import Store, _git_commit, unit_key
     st = Store(root)
     units, rows = {}, []
     derived = []            # (unit, cpu, source "unit/key") of summaries that carry a run's CPU
@@ -530,6 +530,9 @@ def store_provenance(root) -> dict:
                 cpu = (meta.get("status") or {}).get("cpu_time_s")
             wall = meta.get("wall_time_s")
             src = (meta.get("scalars") or {}).get("derived_from")
+            if not src and isinstance((meta.get("params") or {}).get("run"), dict):
+                # a sample's path summary (ch4_aqs.path_summaries) names its run by parameters
+                src = f"ch4_aqs/{unit_key('ch4_aqs', meta['params']['run'])}"
             if src and cpu is not None:
                 derived.append((name, key, float(cpu), src))
             u["records"] += 1

@@ -24,6 +24,7 @@ from thesis_repro.analysis.contacts import contact_geometry
 from thesis_repro.analysis.matrices import hessian
 from thesis_repro.kernel.integrate import FireParams, evaluate_forces, fire, velocity_verlet
 from thesis_repro.kernel.model import ContactModel, thesis_harmonic, thesis_hertz
+from thesis_repro.kernel.neighbors import Contacts
 from thesis_repro.kernel.packing import Packing, bidisperse_diameters, box_side, new_packing
 from thesis_repro.protocols.prepare import relax_damped, rescale_to, step_strain
 from thesis_repro.protocols.relax import newton_polish, relax_to_fb
@@ -210,11 +211,151 @@ def test_forces_non_finite_state(fb, attr, index, value, match):
         evaluate_forces(spoil(fb, attr, index, value), MODEL)
 
 
-def test_forces_nan_history(fb):
+def _live(fb):
+    """Copy of ``fb`` whose touching pairs carry a live tangential history (one evaluation with
+    ``update=True`` under the frictional MODEL), and the index of the first such pair."""
+    p = fb.copy()
+    evaluate_forces(p, MODEL, update=True)
+    live = np.flatnonzero(p.contacts.touch)
+    assert live.size and np.all(p.contacts.xi == 0.0)
+    return p, int(live[0])
+
+
+@pytest.mark.parametrize("update", [False, True])
+def test_forces_nan_history(fb, update):
+    """A non-finite history of a touching pair: the kernel reads it, so the call is refused."""
+    p, k = _live(fb)
+    p.contacts.xi[k, 1] = np.nan
+    with pytest.raises(ValueError, match=rf"packing\.contacts\.xi\[{k}, 1\] is nan"):
+        evaluate_forces(p, MODEL, update=update)
+
+
+def test_forces_history_scanned_before_it_is_written(fb):
+    """With ``update=True`` the history is scanned before the kernel writes it (also that of
+    pairs out of contact), so a refused call leaves the state as it was."""
     p = fb.copy()
     p.ensure_contacts()
-    p.contacts.xi[0, 1] = np.nan
-    with pytest.raises(ValueError, match=r"packing\.contacts\.xi\[0, 1\] is nan"):
+    k = int(np.flatnonzero(p.contacts.touch == 0)[0])
+    p.contacts.xi[k, 0] = np.inf
+    xi, touch = p.contacts.xi.copy(), p.contacts.touch.copy()
+    with pytest.raises(ValueError, match=rf"packing\.contacts\.xi\[{k}, 0\] is inf"):
+        evaluate_forces(p, MODEL, update=True)
+    assert np.array_equal(p.contacts.xi, xi) and np.array_equal(p.contacts.touch, touch)
+
+
+def test_forces_history_of_open_pair_not_read(fb):
+    """Correct result: with ``update=False`` the history of a pair without live contact is not
+    read by the kernel (it restarts from zero when the pair touches), so its value does not
+    change the force; the integrators, which carry the history on, refuse it."""
+    p = fb.copy()
+    F0, obs0 = evaluate_forces(p, MODEL)
+    k = int(np.flatnonzero(p.contacts.touch == 0)[0])
+    p.contacts.xi[k] = np.nan
+    F, obs = evaluate_forces(p, MODEL)
+    assert np.array_equal(F, F0) and obs == obs0
+    with pytest.raises(ValueError, match=rf"packing\.contacts\.xi\[{k}, 0\] is nan"):
+        velocity_verlet(p, MODEL, 0.01, 1)
+    with pytest.raises(ValueError, match=rf"packing\.contacts\.xi\[{k}, 0\] is nan"):
+        fire(p, MODEL, 1e-10)
+
+
+@pytest.mark.parametrize("index, value", [((3, 0), np.nan), ((5, 1), np.inf), ((6, 0), -np.inf),
+                                          ((2, 2), np.nan), ((7, 2), np.inf), ((15, 1), np.nan)])
+@pytest.mark.parametrize("built", [True, False], ids=["list-built", "first-call"])
+def test_forces_non_finite_q(fb, index, value, built):
+    """A non-finite coordinate (x, y or the rotation l) is refused whether or not the neighbour
+    list exists: on the first call by the whole guard, afterwards through the skin test, which
+    sends a non-finite displacement down the rebuild path and the whole guard."""
+    p = fb.copy()
+    if built:
+        evaluate_forces(p, MODEL)
+        assert p.contacts.qref is not None
+    else:
+        p.contacts = Contacts(p.contacts.skin)
+    p.q[index] = value
+    nbuild = p.contacts.nbuild
+    with pytest.raises(ValueError, match=rf"packing\.q\[{index[0]}, {index[1]}\] is {value}"):
+        evaluate_forces(p, MODEL)
+    assert p.contacts.nbuild == nbuild                  # refused before any rebuild
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_forces_non_finite_gamma_after_build(fb, value):
+    p = fb.copy()
+    evaluate_forces(p, MODEL)
+    p.gamma = value
+    with pytest.raises(ValueError, match=r"packing\.gamma must be finite"):
+        evaluate_forces(p, MODEL)
+
+
+def test_forces_non_finite_reference_positions_rebuild(fb):
+    """Correct result: a neighbour list whose reference positions are not finite (left by a run
+    that diverged) is rebuilt, not trusted, and the force is that of a fresh list."""
+    p = fb.copy()
+    F0, obs0 = evaluate_forces(p, MODEL)
+    p.contacts.qref[4, 1] = np.nan
+    F, obs = evaluate_forces(p, MODEL)
+    assert np.isfinite(p.contacts.qref).all()
+    assert np.array_equal(F, F0) and obs == obs0
+
+
+DASHPOT = thesis_hertz(1.0)                           # contact dashpots: v of touching pairs
+STATIC = thesis_harmonic(1.0, damping="none")       # no velocity-dependent force
+
+
+@pytest.mark.parametrize("model", [MODEL, DASHPOT], ids=["drag", "dashpot"])
+@pytest.mark.parametrize("update", [False, True])
+@pytest.mark.parametrize("a, value", [(0, np.nan), (1, np.inf), (2, -np.inf)])
+def test_forces_non_finite_v_read(fb, model, update, a, value):
+    """A model with drag or dashpots reads v: a non-finite entry on a grain in contact is
+    refused, with or without ``update``, and a refused update leaves the history as it was."""
+    p = fb.copy()
+    p.ensure_contacts()
+    i = int(p.contacts.pi[0])
+    p.v[i, a] = value
+    xi = p.contacts.xi.copy()
+    with pytest.raises(ValueError, match=rf"packing\.v\[{i}, {a}\] is {value}"):
+        evaluate_forces(p, model, update=update)
+    assert np.array_equal(p.contacts.xi, xi)
+
+
+def _pair_and_loner():
+    """Two touching grains and one far from both (N = 4 with a fourth far away too)."""
+    d = np.array([1.0, 1.0, 1.0, 1.0])
+    q = np.array([[1.0, 1.0, 0.0], [1.9, 1.0, 0.0], [5.0, 5.0, 0.0], [5.0, 8.0, 0.0]])
+    return Packing(q, np.zeros((4, 3)), d, d**2, d**4 / 8, 10.0)
+
+
+@pytest.mark.parametrize("model, grain", [(STATIC, 0), (DASHPOT, 2)],
+                         ids=["no-velocity-force", "dashpot-isolated-grain"])
+def test_forces_v_not_read(model, grain):
+    """Correct result: a velocity the kernel does not read (a model without dashpots or drag;
+    with dashpots, a grain without contacts) does not change the force, and is not refused
+    there; velocity Verlet, FIRE and (for a dissipative model) damped relaxation check v at
+    their entry and refuse it."""
+    p = _pair_and_loner()
+    F0, obs0 = evaluate_forces(p, model)
+    assert obs0["contacts"] == 1
+    p.v[grain, 1] = np.nan
+    F, obs = evaluate_forces(p, model)
+    assert np.array_equal(F, F0) and obs == obs0
+    relaxers = [lambda s: velocity_verlet(s, model, 0.01, 3), lambda s: fire(s, model, 1e-10)]
+    if model.velocity_dependent:                    # relax_damped needs a dissipative model
+        relaxers.append(lambda s: relax_damped(s, model, 1e-10))
+    for relax in relaxers:
+        s = _pair_and_loner()
+        s.v[grain, 1] = np.nan
+        with pytest.raises(ValueError, match=rf"packing\.v\[{grain}, 1\] is nan"):
+            relax(s)
+
+
+def test_forces_nan_v_with_coincident_grains_names_v(fb):
+    """Both a NaN velocity (read by the drag) and coincident grains: the array is named."""
+    p = fb.copy()
+    p.ensure_contacts()
+    p.q[1, :2] = p.q[0, :2]
+    p.v[3, 2] = np.nan
+    with pytest.raises(ValueError, match=r"packing\.v\[3, 2\] is nan"):
         evaluate_forces(p, MODEL)
 
 

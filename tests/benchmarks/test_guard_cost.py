@@ -1,9 +1,11 @@
 """Cost of the entry guards (thesis_repro.kernel.guards) on the calls that pay them most often.
 
 Pairs side by side: ``what=guarded`` is the package as shipped; ``what=unguarded`` switches the
-guards off (``integrate._GUARDS = False``, which skips the compiled state test fused into
+guards off (``integrate._GUARDS = False``, which skips the scalar and shape checks fused into
 ``evaluate_forces``, and the guard functions monkeypatched to no-ops), so the ratio of a pair is
-the guards' share of the call.  Calls: a bare ``evaluate_forces`` at N = 128, 1024, 4096 (Hooke
+the guards' share of the call.  The finiteness of q, v and xi in ``evaluate_forces`` comes with
+its skin test and its test of the force, which run in both (docs/reliability.md compares against
+the call without them).  Calls: a bare ``evaluate_forces`` at N = 128, 1024, 4096 (Hooke
 FB packings), one FIRE relaxation (N = 128, after a strain step of 1e-4, to F_Th = 1e-14) and one
 AQS step (N = 128: strain 1e-4, FIRE+Newton to 1e-14, theory g, lambda_min).
 

@@ -11,6 +11,32 @@ finite: NaN and inf propagate).  Only when that fast test fails is the array sca
 first offending index.  The per-grain constants of a packing (diam, mass, inertia) are checked
 when they are set and held read-only (:class:`~thesis_repro.kernel.packing.Packing`), so the
 guard of every call scans only the state a run changes: q, v and the tangential histories.
+
+What each entry checks, and why that is enough:
+
+* :func:`check_packing` (the relaxers, integrators, matrix assemblies and analyses): all of q,
+  v and (for a frictional model) xi, L and gamma.  Velocity Verlet, FIRE and the damped
+  relaxation check v at their entry even where the model does not read it, since they carry it
+  on (or overwrite it) over many steps.
+* :func:`~thesis_repro.kernel.integrate.evaluate_forces`, on its first call (no neighbour
+  list) and whenever the list must be rebuilt: the same whole guard.  On the other calls:
+  L and gamma (scalars), the shapes, and
+
+  - q through the skin test of the neighbour list, which reads every coordinate anyway:
+    :func:`~thesis_repro.kernel.neighbors.skin_exceeded` answers "rebuild" for a NaN or inf
+    coordinate (x, y or l) or reference position, and the rebuild path runs the whole guard
+    first, which names the entry.  The rebuild decisions for finite states are unchanged.
+  - v and xi where the force loop reads them, through the force: the loop checks nothing, but
+    a non-finite velocity of a grain it reads (drag: every grain; dashpots: the grains of
+    touching pairs) or a non-finite history of a pair in live contact makes a force component
+    NaN or inf (every product with inf is inf or NaN, even with a zero factor, and NaN and
+    inf survive every sum).  The call checks the force for finiteness anyway (coincident
+    grains show up there), and a non-finite force is explained by checking v and xi, naming
+    the entry, before the pair is looked for.  A velocity the model does not read and the
+    history of a pair without live contact cannot change the force and are not refused there.
+  - with ``update=True`` (the kernel writes the history) v (if read) and xi are scanned before
+    the kernel runs, so that a refused call leaves the state untouched.
+
 Coincident grains (r_ij = 0 for a touching pair) are diagnosed when a kernel raises
 ``ZeroDivisionError`` (so the kernels keep their speed) and where the distances are computed
 anyway (the numpy assembly of matrices), which also refuse nearly coincident grains
@@ -28,8 +54,8 @@ import numpy as np
 from numba import njit
 
 __all__ = ["check_finite", "check_packing", "check_matrix", "check_positive", "check_real",
-           "check_masses", "check_model", "check_edges", "coincident_pair", "check_no_coincident", "raise_if_coincident",
-           "coincident_message"]
+           "check_masses", "check_model", "check_edges", "check_read_state", "coincident_pair",
+           "check_no_coincident", "raise_if_coincident", "coincident_message"]
 
 _STATE_HINT = ("pass a finite state: restart from a finite copy of the packing (a state turns "
                "non-finite when an explicit integration or relaxation diverged, time step above "
@@ -208,6 +234,33 @@ def _state_code(q, v, diam, mass, inertia, xi, history):
     return 0
 
 
+_HISTORY_HINT = ("the tangential history must be finite; reset it with "
+                 "packing.contacts.xi[:] = 0 or rebuild the packing")
+
+
+def check_read_state(packing, name: str = "packing", *, velocities: bool = True,
+                     history: bool = True):
+    """Raise ValueError if ``packing.v`` (if ``velocities``) or the tangential histories (if
+    ``history``) hold NaN or inf, with the messages of :func:`check_packing`.
+
+    Used by :func:`~thesis_repro.kernel.integrate.evaluate_forces` when a force came out
+    non-finite, to name the array before looking for coincident grains.
+
+    Parameters
+    ----------
+    packing : Packing
+        State to check (its q is known to be finite).
+    name : str
+        Argument name used in the error message.
+    velocities, history : bool
+        Which arrays the evaluation read.
+    """
+    if velocities:
+        check_finite(f"{name}.v", packing.v, hint=_STATE_HINT)
+    if history and packing.contacts.xi.size:
+        check_finite(f"{name}.contacts.xi", packing.contacts.xi, hint=_HISTORY_HINT)
+
+
 _PACKING = []
 
 
@@ -279,9 +332,7 @@ def _check_packing_slow(packing, name, history=True):
     if xi.ndim != 2 or xi.shape[1] != 2:
         raise ValueError(f"{name}.contacts.xi must have shape (P, 2), got {xi.shape}")
     if history and xi.size:
-        check_finite(f"{name}.contacts.xi", xi,
-                     hint="the tangential history must be finite; reset it with "
-                          "packing.contacts.xi[:] = 0 or rebuild the packing")
+        check_finite(f"{name}.contacts.xi", xi, hint=_HISTORY_HINT)
     for attr in ("q", "v", "diam", "mass", "inertia"):
         if np.asarray(getattr(packing, attr)).dtype != np.float64:
             raise ValueError(f"{name}.{attr} must be a float64 array, got dtype "

@@ -25,9 +25,10 @@ from numba import njit, types
 from thesis_repro.kernel.forces import (
     contact_distances, force_kernel, max_abs, pair_images, pair_kernel)
 from thesis_repro.kernel.guards import (
-    _nonfinite, _state_code, check_finite, check_packing, check_real, raise_if_coincident)
+    _nonfinite, check_finite, check_packing, check_read_state, check_real,
+    raise_if_coincident)
 from thesis_repro.kernel.model import ContactModel
-from thesis_repro.kernel.neighbors import max_disp2, rebuild_pairs, spatial_order
+from thesis_repro.kernel.neighbors import max_disp2, rebuild_pairs, skin_exceeded, spatial_order
 from thesis_repro.kernel.packing import Packing
 
 #: F_Th of the thesis in internal units: 1e-14 k_N d^{3/2} (Hertz) and 1e-14 k_N d (Hooke)
@@ -373,6 +374,16 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
     obs : dict
         ``energy`` (elastic, [force d]), ``sigma_xy`` (Eq. 3.16), ``sigma_sym`` (Eq. 4.15),
         ``contacts`` (number of touching pairs).
+
+    Raises
+    ------
+    ValueError
+        Naming the array and its first bad entry, for a non-finite entry of what the evaluation
+        reads, or naming the pair for coincident grains (the guards module docstring lists what
+        is checked where).  A velocity the model does not read (no dashpots or drag; with
+        dashpots, that of a grain without contacts) and the history of a pair without a live
+        contact do not enter the force and are not refused here; the integrators check all
+        of v and xi at their entry.
     """
     if not isinstance(model, ContactModel):
         raise ValueError(f"model must be a ContactModel, got {type(model).__name__}")
@@ -383,7 +394,7 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
     if not (type(doffset) is float and -math.inf < doffset < math.inf):
         doffset = check_real("doffset", doffset)
     n = packing.n
-    if v is not None:               # packing.v itself is checked by the guard below
+    if v is not None:               # packing.v is checked where the kernel reads it (below)
         v = check_finite("v", np.ascontiguousarray(v, dtype=np.float64))
     if dq is not None:
         dq = check_finite("dq", np.ascontiguousarray(dq, dtype=np.float64))
@@ -408,14 +419,23 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
                        model.params(), bool(update), history, _GUARDS, F, obs)
             if code != _STALE:
                 break
-            packing.ensure_contacts()   # the state passed the guard; rebuild, then evaluate
+            # a rebuild, or a non-finite coordinate (the skin test answers True for it): the
+            # whole guard, which names a bad entry, before the list is rebuilt
+            check_packing(packing, history=history)
+            packing.ensure_contacts()
     except ZeroDivisionError:       # r_ij = 0: name the pair instead of a bare division error
         raise_if_coincident(packing)
         raise
     except TypeError:               # an array of another shape than a Packing's: name it
         check_packing(packing, history=history)
         raise
-    if code == _NONFINITE_F:        # the kernel's numpy error model turns r_ij = 0 into NaN
+    if code == _NONFINITE_F:
+        # a non-finite v or history where the kernel read it, or r_ij = 0 (the kernel's numpy
+        # error model turns it into NaN): name the array, else the pair.  With ``update`` both
+        # were scanned before the kernel, which may itself have written a NaN history at r = 0.
+        if not update:
+            check_read_state(packing, velocities=v is None and model.velocity_dependent,
+                             history=history)    # a v passed was checked above
         raise_if_coincident(packing)
     elif code != 0:                 # the guard failed: say what, one check at a time
         check_packing(packing, history=history)
@@ -428,7 +448,7 @@ def evaluate_forces(packing, model: ContactModel, *, update: bool = False, v=Non
 #: Entry guard of :func:`evaluate_forces` on (False only where a benchmark measures its cost).
 _GUARDS = True
 _STALE = 7                  # the neighbour list must be rebuilt before the evaluation
-_NONFINITE_F = 6            # a force came out non-finite (r_ij = 0 through the numpy error model)
+_NONFINITE_F = 6            # a force came out non-finite (a bad v or history read, or r_ij = 0)
 _NO_DQ = np.zeros((0, 3))   # dq not given: zero displacement (allocated inside the kernel)
 _NO_LO = np.zeros((0, 2))   # positions are the doubles q (no Packing._fine_lo)
 
@@ -436,13 +456,19 @@ _NO_LO = np.zeros((0, 2))   # positions are the doubles q (no Packing._fine_lo)
 @lru_cache(maxsize=None)
 def _evaluate_kernel(static_key: tuple):
     """The guard, the skin test and the force kernel of :func:`evaluate_forces` in one compiled
-    call (one dispatch instead of four, the guard's pass over q next to the skin test's):
-    returns 0; a nonzero code of ``guards._state_code``, or 8 for a non-finite L or gamma, when
-    the state fails the guard (nothing evaluated); ``_STALE`` when the neighbour list must be
-    rebuilt first (nothing evaluated); or ``_NONFINITE_F``."""
+    call (one dispatch instead of four).
+
+    Returns 0; 8 for a non-finite L or gamma, 5 for inconsistent shapes, or (only for a call
+    that writes the history, ``update``) 2 / 4 for a non-finite v / xi that the kernel would
+    read, when the state fails the guard (nothing evaluated); ``_STALE`` when the skin test
+    fails, i.e. the neighbour list must be rebuilt or a coordinate of q (or gamma) is not
+    finite (``neighbors.skin_exceeded``; nothing evaluated); or ``_NONFINITE_F`` when a force
+    came out non-finite: a non-finite v or history where the kernel read it propagates to the
+    force of that grain, as does r_ij = 0.  The per-pair loop checks nothing."""
     pk = pair_kernel(static_key)
     pk_lo = pair_kernel(static_key, True)
     drag = static_key[6]
+    reads_v = static_key[5] or drag                 # dashpots or drag (velocity_dependent)
 
     # one explicit signature, the types a Packing and its Contacts hold: an array of another
     # dtype, layout or dimension raises TypeError at the call instead of compiling a variant
@@ -458,14 +484,23 @@ def _evaluate_kernel(static_key: tuple):
         if check:
             if not (0.0 < L < np.inf and -np.inf < gamma < np.inf):
                 return 8
-            code = _state_code(q, v, diam, mass, inertia, xi, history)
-            if code != 0:
-                return code
+            # the shape test of guards._state_code, written out: a compiled call that takes the
+            # arrays (also one numba inlines) measurably costs more here, at N = 128
+            n = q.shape[0]
+            if (q.shape[1] != 3 or v.shape[0] != n or v.shape[1] != 3 or diam.shape[0] != n
+                    or mass.shape[0] != n or inertia.shape[0] != n or xi.shape[1] != 2):
+                return 5
+            # the kernel writes the history only with ``update``: such a call scans what it
+            # reads first, so that a refused call leaves the state as it was
+            if update:
+                if reads_v and _nonfinite(v):
+                    return 2
+                if history and _nonfinite(xi):
+                    return 4
         n = q.shape[0]
         if qref.shape[0] != n:
             return _STALE
-        # the skin test of neighbors.needs_rebuild
-        if 2.0 * np.sqrt(max_disp2(q, qref)) + abs(gamma - gref) * L > skin:
+        if skin_exceeded(q, qref, L, gamma, gref, skin):
             return _STALE
         if dq.shape[0] != n:
             dq = np.zeros((n, 3))

@@ -44,9 +44,10 @@ P = atlas.appx_params(SCALE)
 print(f"scale {SCALE!r}: N = {P['n']}, phi = {P['phi']}, k_T/k_N = {P['kt']}")
 
 
-def measured(name, fn, *args, **kw):
-    """An atlas measurement, one record of the store keyed by the scale's parameters."""
-    return atlas.measured(name, SCALE, P, fn, *args, **kw)
+def measured(name, fn, *args, version=None, **kw):
+    """An atlas measurement, one record of the store keyed by the scale's parameters (and the
+    reading's version, where it changed)."""
+    return atlas.measured(name, SCALE, P, fn, *args, version=version, **kw)
 
 
 def mark(ax, key):
@@ -167,8 +168,9 @@ save_figure(fig, "fig_X_3", {k: r3[k] for k in ("dgamma", "G", "err", "iteration
 # is whether the statistics (G, Z, low-frequency modes) change.
 
 # %%
+# version 2: the spectrum of the backbone, rattlers removed with their contacts
 r4 = measured("compression", atlas.knob_compression, P["n"], P["seeds"],
-              increments=P["increments"], phi=P["phi"], kt=P["kt"])
+              increments=P["increments"], phi=P["phi"], kt=P["kt"], version=2)
 for inc in P["increments"]:
     s = r4["increment"] == inc
     print(f"Phi = {inc:.0e}: G = {r4['G'][s]}, Z = {r4['Z'][s]}, omega_min = "

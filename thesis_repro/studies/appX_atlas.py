@@ -313,7 +313,12 @@ def knob_dgamma(p0: Packing, kt: float = 1e-4, *,
 
 def low_frequency_stats(p: Packing, model: ContactModel, omega_low: float = 0.1) -> dict:
     """Contact number, lowest non-zero frequency and fraction of modes below ``omega_low``
-    [1/t0] of M^{-1}J on the rattler-free dof (dense eigen-decomposition).
+    [1/t0] of M^{-1}J of the backbone (dense eigen-decomposition).
+
+    The backbone is the packing without its rattlers and their contacts
+    (:func:`thesis_repro.analysis.matrices.backbone_jacobian`, App. D.1): deleting only the
+    rattlers' rows and columns would leave the stiffness of their contacts on the backbone's
+    diagonal, as if the rattlers were pinned, and lift the backbone's translational zero modes.
 
     Parameters
     ----------
@@ -327,17 +332,19 @@ def low_frequency_stats(p: Packing, model: ContactModel, omega_low: float = 0.1)
     Returns
     -------
     dict
-        ``Z`` (contact number of the backbone), ``omega_min`` [1/t0], ``frac_low``
-        [dimensionless], ``n_rattlers``.
+        ``Z`` (contacts between backbone grains per backbone grain), ``omega_min`` [1/t0],
+        ``frac_low`` [dimensionless], ``n_rattlers``.
     """
     rat = find_rattlers(p, 2)
     keep = rat.dof_mask()
-    J = mx.jacobian(p, model).toarray()[np.ix_(keep, keep)]
+    cg = mx.contact_geometry(p, model)
+    J = mx.backbone_jacobian(p, model, rat.rattler, geometry=cg).toarray()[np.ix_(keep, keep)]
     md = eigenmodes(J, p.gmass.ravel()[keep], vectors=False, check=False)
     lam = np.real(md.lam)
     om = np.sqrt(lam[lam > 1e-12])
     nb = int((~rat.rattler).sum())
-    z = 2.0 * len(mx.contact_geometry(p, model).r) / max(nb, 1)   # rattlers have Z <= 2 ...
+    n_bb = int(np.sum(~rat.rattler[cg.i] & ~rat.rattler[cg.j]))
+    z = 2.0 * n_bb / max(nb, 1)
     return dict(Z=z, omega_min=float(om.min()) if om.size else math.nan,
                 frac_low=float(np.mean(om < omega_low)) if om.size else math.nan,
                 n_rattlers=int(rat.rattler.sum()))
@@ -700,7 +707,7 @@ APPX_MARK = dict(dt=(0.01, 0.01), fth=(1e-14, 1e-14), dgamma=(1e-6, 1e-6), inc=(
                  floor=(1e-10, 1e-4), N=(1024, 128))
 
 
-def measured(name: str, scale: str, P: dict, fn, *args, **kw):
+def measured(name: str, scale: str, P: dict, fn, *args, version: int | None = None, **kw):
     """An atlas measurement as one record of the result store (``appX_<name>``): computed once
     (with its wall times), loaded by later runs and by `thesis-repro figures`.  Its inputs all
     follow from the scale's parameters ``P`` (:func:`appx_params`), which are the record's key.
@@ -717,6 +724,9 @@ def measured(name: str, scale: str, P: dict, fn, *args, **kw):
         The measurement, ``fn(*args, **kw)``.
     *args, **kw
         Its arguments; ``kw`` is part of the key.
+    version : int, optional
+        The measurement's reading, part of the key when set: raised when what ``fn`` computes
+        changes, so that records of the old reading are not reused.
 
     Returns
     -------
@@ -724,4 +734,7 @@ def measured(name: str, scale: str, P: dict, fn, *args, **kw):
         What ``fn`` returned (decoded from the record when it was stored).
     """
     from thesis_repro.store.cached import cached
-    return cached(f"appX_{name}", {"scale": scale, "P": P, "kw": kw}, fn, *args, **kw)
+    key = {"scale": scale, "P": P, "kw": kw}
+    if version is not None:
+        key["version"] = int(version)
+    return cached(f"appX_{name}", key, fn, *args, **kw)

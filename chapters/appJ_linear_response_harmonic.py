@@ -58,7 +58,8 @@ dH = np.array([np.abs(t["G_hessian"] - t["G_sim"]) for t in TABLES])      # per 
 dJ = np.array([np.abs(t["G_jacobian"] - t["G_sim"]) for t in TABLES])
 dHJ = np.array([np.abs(t["G_hessian"] - t["G_jacobian"]) for t in TABLES])
 for k, (phi, kt) in enumerate(zip(T["phi"], T["kt"])):
-    print(f"phi = {phi:.2f}, k_T/k_N = {kt:g}: G0 sim {T['G_sim'][k]:.8f} +- {T['G_sim_sd'][k]:.1e}, "
+    print(f"phi = {phi:.2f}, k_T/k_N = {kt:g}: G0 sim {T['G_sim'][k]:.8f} "
+          f"+- {T['G_sim_sd'][k]:.1e}, "
           f"theory H {T['G_hessian'][k]:.8f}, theory J {T['G_jacobian'][k]:.8f}; max over samples "
           f"|G_H - G_sim| {dH[:, k].max():.1e}, |G_J - G_sim| {dJ[:, k].max():.1e}; contacts "
           f"{T['contacts'][k]:.1f}")

@@ -183,7 +183,8 @@ fig, ax = new_figure()
 ax.errorbar(A["gamma"], A["g_sim_mean"], yerr=A["g_sim_sd"], fmt=".", ms=2, lw=0.3,
             label=f"simulation, mean +- sd of {len(P)} sample(s)")
 ax.plot(A["gamma"], A["g_th_mean"], "-", lw=0.8, label="theory, Hessian (mean)")
-ax.plot(R["gamma"], R["g_th_jac"], "--", lw=0.6, label=f"theory, kernel Jacobian (seed {spec.seed})")
+ax.plot(R["gamma"], R["g_th_jac"], "--", lw=0.6,
+        label=f"theory, kernel Jacobian (seed {spec.seed})")
 ax.set(xlabel="gamma", ylabel="g [k_N]")
 ax.legend(fontsize=7)
 save_figure(fig, "fig_4_9", dict(A, gamma_seed=R["gamma"], g_th_jac_seed=R["g_th_jac"]),

@@ -390,10 +390,10 @@ def test_fine_positions_follow_the_users_q(fb256):
 
 
 def test_skin_test_decisions_are_the_max_displacement_test():
-    """neighbors.skin_exceeded (the skin test of evaluate_forces and needs_rebuild) takes the
+    """neighbors.needs_rebuild (the skin test of evaluate_forces) takes the
     decision of 2 sqrt(max_disp2) + |gamma - gref| L > skin bit for bit on finite states, also
     within a few ulps of the threshold, and answers True for every non-finite coordinate."""
-    from thesis_repro.kernel.neighbors import max_disp2, skin_exceeded
+    from thesis_repro.kernel.neighbors import max_disp2, needs_rebuild
     rng = np.random.default_rng(3)
     n, L = 64, 9.0
     q = np.zeros((n, 3))
@@ -411,18 +411,18 @@ def test_skin_test_decisions_are_the_max_displacement_test():
         th = rng.uniform(0, 2 * np.pi)
         qref[i] = q[i, :2] - d * np.array([np.cos(th), np.sin(th)])
         old = 2.0 * np.sqrt(max_disp2(q, qref)) + a > skin
-        assert skin_exceeded(q, qref, L, gamma, gref, skin) == old
+        assert needs_rebuild(q, qref, L, gamma, gref, skin) == old
         decisions.add(bool(old))
     assert decisions == {True, False}
     qref = q[:, :2].copy()
-    assert not skin_exceeded(q, qref, L, 0.0, 0.0, 0.3)
+    assert not needs_rebuild(q, qref, L, 0.0, 0.0, 0.3)
     for idx in [(0, 0), (5, 1), (7, 2), (n - 1, 2), (n - 1, 0)]:
         for value in (np.nan, np.inf, -np.inf):
             bad = q.copy()
             bad[idx] = value
-            assert skin_exceeded(bad, qref, L, 0.0, 0.0, 0.3), (idx, value)
+            assert needs_rebuild(bad, qref, L, 0.0, 0.0, 0.3), (idx, value)
     badref = qref.copy()
     badref[3, 1] = np.nan
-    assert skin_exceeded(q, badref, L, 0.0, 0.0, 0.3)
-    assert skin_exceeded(q, qref, L, np.nan, 0.0, 0.3)
-    assert skin_exceeded(q, qref, L, 0.0, np.inf, 0.3)
+    assert needs_rebuild(q, badref, L, 0.0, 0.0, 0.3)
+    assert needs_rebuild(q, qref, L, np.nan, 0.0, 0.3)
+    assert needs_rebuild(q, qref, L, 0.0, np.inf, 0.3)

@@ -406,8 +406,8 @@ def compute(root, parts=PARTS, *, workers: int | None = None, scheduler: str | N
     of Chapter 4 and their path summaries; ``maps``: the N = 1024 run of Figs 4.4-4.6 to its
     first event, the event's 1e-8 branch and the strained state (:func:`thesis_repro.studies.
     ch4_aqs.maps_event`); ``appG``: App. G's branch runs of the first sample (Fig. G.2);
-    ``appJ``: App. J's G0 tables of the five samples (Fig. J.1).  Every unit is a record as soon as it finishes, so a killed run resumes where it
-    stopped (an AQS run from its checkpoint).
+    ``appJ``: App. J's G0 tables of the five samples (Fig. J.1).  Every unit is a record as soon
+    as it finishes, so a killed run resumes where it stopped (an AQS run from its checkpoint).
 
     Parameters
     ----------

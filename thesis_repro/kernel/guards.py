@@ -23,7 +23,7 @@ What each entry checks, and why that is enough:
   L and gamma (scalars), the shapes, and
 
   - q through the skin test of the neighbour list, which reads every coordinate anyway:
-    :func:`~thesis_repro.kernel.neighbors.skin_exceeded` answers "rebuild" for a NaN or inf
+    :func:`~thesis_repro.kernel.neighbors.needs_rebuild` answers "rebuild" for a NaN or inf
     coordinate (x, y or l) or reference position, and the rebuild path runs the whole guard
     first, which names the entry.  The rebuild decisions for finite states are unchanged.
   - v and xi where the force loop reads them, through the force: the loop checks nothing, but

@@ -28,7 +28,7 @@ from thesis_repro.kernel.guards import (
     _nonfinite, check_finite, check_packing, check_read_state, check_real,
     raise_if_coincident)
 from thesis_repro.kernel.model import ContactModel
-from thesis_repro.kernel.neighbors import max_disp2, rebuild_pairs, skin_exceeded, spatial_order
+from thesis_repro.kernel.neighbors import max_disp2, needs_rebuild, rebuild_pairs, spatial_order
 from thesis_repro.kernel.packing import Packing
 
 #: F_Th of the thesis in internal units: 1e-14 k_N d^{3/2} (Hertz) and 1e-14 k_N d (Hooke)
@@ -462,7 +462,7 @@ def _evaluate_kernel(static_key: tuple):
     that writes the history, ``update``) 2 / 4 for a non-finite v / xi that the kernel would
     read, when the state fails the guard (nothing evaluated); ``_STALE`` when the skin test
     fails, i.e. the neighbour list must be rebuilt or a coordinate of q (or gamma) is not
-    finite (``neighbors.skin_exceeded``; nothing evaluated); or ``_NONFINITE_F`` when a force
+    finite (``neighbors.needs_rebuild``; nothing evaluated); or ``_NONFINITE_F`` when a force
     came out non-finite: a non-finite v or history where the kernel read it propagates to the
     force of that grain, as does r_ij = 0.  The per-pair loop checks nothing."""
     pk = pair_kernel(static_key)
@@ -500,7 +500,7 @@ def _evaluate_kernel(static_key: tuple):
         n = q.shape[0]
         if qref.shape[0] != n:
             return _STALE
-        if skin_exceeded(q, qref, L, gamma, gref, skin):
+        if needs_rebuild(q, qref, L, gamma, gref, skin):
             return _STALE
         if dq.shape[0] != n:
             dq = np.zeros((n, 3))

@@ -229,17 +229,21 @@ def max_disp2(q, qref):
 
 
 @njit(cache=True, nogil=True, boundscheck=False)
-def skin_exceeded(q, qref, L, gamma, gref, skin):
-    """The skin test of :func:`needs_rebuild`, which also answers True for a non-finite state.
+def needs_rebuild(q, qref, L, gamma, gref, skin):
+    """True when some separation may have changed by more than the skin since the build, or
+    when the state is not finite.
 
-    For finite arguments it is ``2 sqrt(max_disp2(q, qref)) + |gamma - gref| L > skin``, bit for
-    bit (the maximum of the squared displacements is the same double).  Beside the maximum, a
-    running sum of d2_i + 0 * l_i turns NaN or inf when a coordinate of q (x, y or l) or of
-    qref is NaN or inf, which the maximum would skip; the test is written ``not (... <= skin)``,
-    so that a NaN gamma or gref answers True as well.  A caller that sends the True case through
-    its whole entry guard (``evaluate_forces`` does) gets the finiteness of q for one more
-    running sum in a loop that reads q anyway.  The sum of finite squared displacements can
-    overflow only when their maximum exceeds the skin anyway.
+    The bound is 2 max_i |r_i - r_i^ref| + |gamma - gamma_ref| L: two grains each moving by the
+    largest displacement, plus the shift of the Lees–Edwards images.  For finite arguments the
+    test is ``2 sqrt(max_disp2(q, qref)) + |gamma - gref| L > skin``, bit for bit (the maximum of
+    the squared displacements is the same double).  Beside the maximum, a running sum of
+    d2_i + 0 * l_i turns NaN or inf when a coordinate of q (x, y or l) or of qref is NaN or inf,
+    which the maximum would skip; the test is written ``not (... <= skin)``, so that a NaN
+    gamma or gref answers True as well, and a stale reference never survives as a list that
+    looks valid.  A caller that sends the True case through its whole entry guard
+    (``evaluate_forces`` does) gets the finiteness of q for one more running sum in a loop that
+    reads q anyway.  The sum of finite squared displacements can overflow only when their
+    maximum exceeds the skin anyway.
 
     Parameters
     ----------
@@ -268,35 +272,6 @@ def skin_exceeded(q, qref, L, gamma, gref, skin):
             dmax2 = d2
         acc += d2 + 0.0 * q[i, 2]        # 0 * l is NaN for an l that is NaN or inf
     return not (2.0 * np.sqrt(dmax2) + abs(gamma - gref) * L <= skin and acc < np.inf)
-
-
-@njit(cache=True)
-def needs_rebuild(q, qref, L, gamma, gref, skin):
-    """True when some separation may have changed by more than the skin since the build.
-
-    The bound is 2 max_i |r_i - r_i^ref| + |gamma - gamma_ref| L: two grains each moving by the
-    largest displacement, plus the shift of the Lees–Edwards images.  A non-finite coordinate,
-    reference position or strain also answers True (:func:`skin_exceeded`), so that a stale
-    reference never survives as a list that looks valid.
-
-    Parameters
-    ----------
-    q : (N, 3) ndarray
-        Current coordinates [d].
-    qref : (N, 2) ndarray
-        Positions at the build [d].
-    L : float
-        Box side [d].
-    gamma, gref : float
-        Current strain and strain at the build [dimensionless].
-    skin : float
-        Skin used at the build [d].
-
-    Returns
-    -------
-    bool
-    """
-    return skin_exceeded(q, qref, L, gamma, gref, skin)
 
 
 class Contacts:

@@ -201,9 +201,9 @@ class AQSResult:
 
 def config_params(config: AQSConfig) -> dict:
     """``dataclasses.asdict(config)`` without ``plastic_criterion`` when it is the default
-    "thesis" and without ``stall_trials`` / ``max_events`` when they are None, for result-store parameters: a key
-    computed from it for a default config equals the key of the layout before the options
-    existed, so stored default runs stay valid.  (The checkpoints of run_aqs store the full
+    "thesis" and without ``stall_trials`` / ``max_events`` when they are None, for result-store
+    parameters: a key computed from it for a default config equals the key of the layout before
+    the options existed, so stored default runs stay valid.  (The checkpoints of run_aqs store the full
     config.)
 
     Parameters

@@ -563,8 +563,8 @@ def run_without_states(kind: str, n: int, seed: int, gamma_max: float, dgamma_th
     Returns
     -------
     AQSResult
-        The run, with ``events`` holding only ``scalars`` (:data:`thesis_repro.protocols.aqs.
-        EVENT_SCALARS`) and ``meta["slim"] = True``.
+        The run (:func:`result_from_record`), with ``events`` holding only ``scalars``
+        (:data:`thesis_repro.protocols.aqs.EVENT_SCALARS`) and ``meta["slim"] = True``.
 
     Raises
     ------
@@ -577,22 +577,20 @@ def run_without_states(kind: str, n: int, seed: int, gamma_max: float, dgamma_th
     rec = st.load(SLIM_UNIT, par)
     if rec is None:
         r = coarse_run(kind, n, seed, gamma_max, dgamma_th, dgamma_in, store=st)
-        arr = {f"rec_{k}": np.asarray(v, float) for k, v in r.records.items()}
-        arr["event_scalars"] = np.array([np.asarray(ev["scalars"], float)
-                                         for ev in r.events]).reshape(-1, 8)
-        arr.update(packing_arrays(r.packing, "final_"))
-        sc = dict(config=config_params(r.config), finished=r.finished, trials=r.trials,
-                  n_events=len(r.events), derived_from=f"{RUN_UNIT}/{r.meta.get('store_key')}")
         if not st.computing():
+            r.events = [{"scalars": ev["scalars"]} for ev in r.events]
+            r.meta["slim"] = True
             return r
-        rec = st.save(SLIM_UNIT, par, arr, scalars=sc, cpu_time_s=r.meta.get("cpu_time_s"))
-    a, sc = rec.arrays, rec.scalars
-    records = {k[4:]: np.array(v) for k, v in a.items() if k.startswith("rec_")}
-    events = [{"scalars": row} for row in np.asarray(a["event_scalars"]).reshape(-1, 8)]
-    return aqs.AQSResult(records, events, packing_from_arrays(a, "final_"),
-                         aqs.AQSConfig(**sc["config"]), bool(sc["finished"]), int(sc["trials"]),
-                         {"store_key": rec.key, "slim": True, "cpu_time_s": rec.meta.get("cpu_time_s")})
-
+        # the run's record (result_arrays) without the events' states: their scalars stay
+        arrays = {k: v for k, v in result_arrays(r).items()
+                  if not k.startswith("ev") or k.endswith("_scalars")}
+        rec = st.save(SLIM_UNIT, par, arrays, scalars=dict(
+            config=config_params(r.config), finished=r.finished, trials=r.trials,
+            n_events=len(r.events), derived_from=f"{RUN_UNIT}/{r.meta.get('store_key')}"),
+            cpu_time_s=r.meta.get("cpu_time_s"))
+    r = result_from_record(rec)
+    r.meta.update(slim=True, cpu_time_s=rec.meta.get("cpu_time_s"))
+    return r
 
 PATH_UNIT = "ch4_path"
 #: per-step fields kept by :func:`path_summaries` (``rec_<field>`` of the run's record)
@@ -778,9 +776,9 @@ def maps_event(scale: str = "quick"):
     Where the maps' N (``maps_n``, the thesis: 1024) is the chapter's sample's N, these are the
     events of :func:`fine_branches`' thesis branch.  Otherwise a run of N = ``maps_n`` grains
     (seed ``seed``) is sheared with Delta gamma_Th = 1e-4 until its first plastic event (at most
-    to ``maps_gamma_max`` of :data:`thesis_repro.studies.scales.CH4`), and a branch with Delta gamma_Th = 1e-8 from its
-    first gamma_c- to gamma_c- + 2e-4 (the crossing coarse step and one more) resolves the first
-    event; both are records of the store.
+    to ``maps_gamma_max`` of :data:`thesis_repro.studies.scales.CH4`), and a branch with
+    Delta gamma_Th = 1e-8 from its first gamma_c- to gamma_c- + 2e-4 (the crossing coarse step
+    and one more) resolves the first event; both are records of the store.
 
     Parameters
     ----------

@@ -302,8 +302,8 @@ def markdown() -> str:
                      f"Delta gamma_in = {c['dgamma_in']:g}, Delta gamma_Th = {c['dgamma_th']:g} "
                      f"(Fig. 4.2: {c['fine_th']:g}; App. G: {_fmt(c['th_list'])}), maps at "
                      f"N = {c['maps_n']}"
-                     + (f" (its run to the first event, gamma <= {c['maps_gamma_max']:g})" if 'maps_gamma_max' in c
-                        else "") + f", Hertz control N = {c['hertz_n']}, App. F to gamma = "
+                     + (f" (its run to the first event, gamma <= {c['maps_gamma_max']:g})"
+                        if "maps_gamma_max" in c else "") + f", Hertz control N = {c['hertz_n']}, App. F to gamma = "
                      f"{c['err_gamma_max']:g}, App. J N = {c['appj_n']} x "
                      f"{len(c['appj_seeds'])}")
         a = ATLAS[sc]

@@ -83,7 +83,7 @@ def _image_separation(xi, yi, xj, yj, k, m, L, offset):
 
 
 @lru_cache(maxsize=None)
-def pair_kernel(static_key: tuple, fine: bool = False):
+def pair_kernel(static_key: tuple, fine: bool = False, observe: bool = True):
     """Compiled force kernel on pairs with stored periodic images (cached per combination).
 
     Signature ``kernel(q, v, dq, diam, gmass, L, offset, voffset, doffset, pi, pj, kimg, mimg,
@@ -108,6 +108,10 @@ def pair_kernel(static_key: tuple, fine: bool = False):
         its scaling, projection, slip, dissipation kind).
     fine : bool
         Take the low parts ``lo`` of double-double positions (above).
+    observe : bool
+        Accumulate the contact observables ``obs`` (energy, stress sums, contact count).  The
+        integrators' loops, which never read them, use ``observe=False``: the forces are the
+        same operations, bit for bit, and ``obs`` is left untouched.
 
     Returns
     -------
@@ -162,10 +166,12 @@ def pair_kernel(static_key: tuple, fine: bool = False):
             sq = np.sqrt(xn)
             if hertz:
                 fn = kn * xn * sq
-                U += 0.4 * kn * xn * xn * sq
+                if observe:
+                    U += 0.4 * kn * xn * xn * sq
             else:
                 fn = kn * xn
-                U += 0.5 * kn * xn * xn
+                if observe:
+                    U += 0.5 * kn * xn * xn
             fx = fn * nx
             fy = fn * ny
             vx = 0.0
@@ -223,7 +229,8 @@ def pair_kernel(static_key: tuple, fine: bool = False):
                         if dashpot and kte > 0.0:
                             ex += (s - 1.0) * eta * vtx / kte
                             ey += (s - 1.0) * eta * vty / kte
-                U += 0.5 * kte * (ex * ex + ey * ey)
+                if observe:
+                    U += 0.5 * kte * (ex * ex + ey * ey)
                 if update:
                     xi[p, 0] = ex
                     xi[p, 1] = ey
@@ -238,18 +245,20 @@ def pair_kernel(static_key: tuple, fine: bool = False):
             F[i, 1] += fy
             F[j, 0] -= fx
             F[j, 1] -= fy
-            sxy += fx * ry
-            syx += fy * rx
-            ncont += 1
+            if observe:
+                sxy += fx * ry
+                syx += fy * rx
+                ncont += 1
         if drag:
             for i in range(n):
                 F[i, 0] -= eta * gmass[i, 0] * v[i, 0]
                 F[i, 1] -= eta * gmass[i, 1] * v[i, 1]
                 F[i, 2] -= eta * gmass[i, 2] * v[i, 2]
-        obs[0] = U
-        obs[1] = sxy
-        obs[2] = syx
-        obs[3] = ncont
+        if observe:
+            obs[0] = U
+            obs[1] = sxy
+            obs[2] = syx
+            obs[3] = ncont
 
     if fine:
         return kernel_lo

@@ -219,11 +219,15 @@ def _user_history(o, flip, xs, ts, xi, touch):
         touch[t] = ts[p]
 
 
-@njit(nogil=True, boundscheck=False)
+@njit(nogil=True, boundscheck=False, error_model="numpy")
 def _kick_drift(q, v, Q, dq, F, gm, acc, hdt, dt, kick, first):
     """One velocity-Verlet update of every component (flat arrays): [v = Q + dt F/(2M),
     Eq. (2.44), if ``kick``], Q = v + dt a/2 (Eq. 2.43) with a = F/M (``acc`` at the first
-    step), dq = dt Q, q += dq (Eq. 2.42)."""
+    step), dq = dt Q, q += dq (Eq. 2.42).
+
+    Compiled with ``error_model="numpy"``: without the zero-divisor check of Python's
+    semantics LLVM vectorises the division F/M (the masses are checked positive where a
+    packing is made, so the check could never fire); the quotients are the same IEEE ones."""
     if first:
         for t in range(q.shape[0]):
             Q[t] = v[t] + hdt * acc[t]
@@ -263,7 +267,7 @@ def _vv_loop(static_key):
     caller-order sums by round-off only.  The order depends only on the positions at entry,
     not on the skin or on when rebuilds happen.
     """
-    kernel = pair_kernel(static_key)
+    kernel = pair_kernel(static_key, observe=False)     # obs is not read during the steps
 
     @njit(nogil=True, boundscheck=False)
     def loop(q, v, acc, F, diam, gmass, L, gamma, gdot, dt, nsteps,
@@ -627,11 +631,12 @@ class FireParams:
                              "0 < f_chi <= 1, 0 < chi_start < 1, n_min >= 0")
 
 
-@njit(nogil=True, boundscheck=False)
+@njit(nogil=True, boundscheck=False, error_model="numpy")
 def _fire_first_half(q, v, dq, F, gm, mode, cmix, scale, hdt, dt):
     """FIRE pass 1 on flat arrays: the velocity update decided at the end of the previous
     iteration (mode 1: v <- cmix v + scale F, the mixing of Sec. 2.3.1 with the erratum of
-    SPEC §2; mode 2: v <- 0), then v += dt F/(2M), dq = dt v, q += dq (2.18)-(2.19)."""
+    SPEC §2; mode 2: v <- 0), then v += dt F/(2M), dq = dt v, q += dq (2.18)-(2.19).
+    ``error_model="numpy"`` as in :func:`_kick_drift`: the division vectorises."""
     if mode == 1:
         for t in range(q.shape[0]):
             v[t] = cmix * v[t] + scale * F[t]
@@ -651,7 +656,7 @@ def _fire_first_half(q, v, dq, F, gm, mode, cmix, scale, hdt, dt):
             q[t] += dq[t]
 
 
-@njit(nogil=True, boundscheck=False)
+@njit(nogil=True, boundscheck=False, error_model="numpy")
 def _fire_first_half_fine(q, lo, v, dq, F, gm, mode, cmix, scale, hdt, dt):
     """:func:`_fire_first_half` on double-double positions q[:, :2] + lo: the velocity and dq
     exactly as there, the drift q + lo + dq summed error-free (TwoSum, then renormalised so
@@ -679,6 +684,26 @@ def _fire_first_half_fine(q, lo, v, dq, F, gm, mode, cmix, scale, hdt, dt):
                 q[i, a] = h
 
 
+@njit(nogil=True, boundscheck=False, error_model="numpy")
+def _fire_second_half(v, F, gm, hdt):
+    """FIRE pass 2 on flat arrays: v += dt F/(2M), and the power P = F.v, |v|^2, |F|^2 and
+    max |F| (a NaN counts as the largest, so a blown-up state stops).  The sums run in array
+    order (no reassociation); ``error_model="numpy"`` as in :func:`_kick_drift`."""
+    P = 0.0
+    vv = 0.0
+    ff = 0.0
+    fmax = 0.0
+    for t in range(v.shape[0]):
+        v[t] += hdt * F[t] / gm[t]
+        P += F[t] * v[t]
+        vv += v[t] * v[t]
+        ff += F[t] * F[t]
+        x = abs(F[t])
+        if not (x <= fmax):
+            fmax = x
+    return P, vv, ff, fmax
+
+
 @lru_cache(maxsize=None)
 def _fire_loop(static_key):
     """FIRE loop with two passes over the grains per iteration.
@@ -691,8 +716,9 @@ def _fire_loop(static_key):
     the pair list in memory order; the sums of pair forces and P, |v|^2, |F|^2 run in that
     order, so the iterates equal the caller-order ones to round-off.
     """
-    kernel = pair_kernel(static_key)
-    kernel_lo = pair_kernel(static_key, True)
+    # the contact observables are not read during the relaxation
+    kernel = pair_kernel(static_key, observe=False)
+    kernel_lo = pair_kernel(static_key, True, observe=False)
 
     @njit(nogil=True, boundscheck=False)
     def loop(q, F, diam, gmass, L, gamma, pi, pj, xi, touch, params, qref, gref, skin,
@@ -770,18 +796,7 @@ def _fire_loop(static_key):
             else:
                 kernel(qs, zero, dq, dsv, gms, L, offset, 0.0, 0.0, si, sj, kimg, mimg, dsum,
                        xs, ts, params, True, Fs, obs)
-            P = 0.0
-            vv = 0.0
-            ff = 0.0
-            fmax = 0.0
-            for t in range(qf.shape[0]):
-                vf[t] += hdt * Ff[t] / gf[t]
-                P += Ff[t] * vf[t]
-                vv += vf[t] * vf[t]
-                ff += Ff[t] * Ff[t]
-                x = abs(Ff[t])
-                if not (x <= fmax):         # NaN counts as the largest: a blown-up state stops
-                    fmax = x
+            P, vv, ff, fmax = _fire_second_half(vf, Ff, gf, hdt)
             if fmax != fmax:
                 break               # NaN force (a step above the stability limit): the caller reports it
             if fmax < fine_below and not fine:

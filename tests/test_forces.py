@@ -283,6 +283,32 @@ def test_kernel_matches_former_kernel_to_roundoff(model, periodic_state, cluster
             assert abs(on[a] - oo[a]) <= 64 * EPS * scale.sum() * p.diam.max()
 
 
+
+@pytest.mark.parametrize("model", all_models(), ids=model_id)
+def test_kernel_without_observables_gives_the_same_forces(model, periodic_state):
+    """pair_kernel(observe=False), the integrators' kernel, against observe=True: the
+    observables are a side sum that no force depends on, so F, xi_T and the touch flags are
+    equal bit for bit, and obs is not written (a NaN sentinel stays NaN)."""
+    from thesis_repro.kernel.forces import contact_distances, pair_images, pair_kernel
+    p, c = periodic_state, periodic_state.contacts
+    kimg = np.empty(len(c.pi), np.int32)
+    mimg = np.empty(len(c.pi), np.int32)
+    pair_images(p.q, c.pi, c.pj, p.L, p.offset, kimg, mimg)
+    dsum = contact_distances(p.diam, c.pi, c.pj)
+    dq = 1e-3 * np.cos(np.arange(3 * p.n)).reshape(p.n, 3)
+    out = []
+    for observe in (True, False):
+        F = np.empty((p.n, 3))
+        obs = np.full(4, np.nan)
+        xi, touch = c.xi.copy(), c.touch.copy()
+        pair_kernel(model.static_key, observe=observe)(
+            p.q, p.v, dq, p.diam, p.gmass, p.L, p.offset, 0.3 * p.L, 1e-3 * p.L, c.pi, c.pj,
+            kimg, mimg, dsum, xi, touch, model.params(), True, F, obs)
+        out.append((F, xi, touch, obs))
+    (F1, xi1, t1, o1), (F0, xi0, t0, o0) = out
+    assert np.array_equal(F1, F0) and np.array_equal(xi1, xi0) and np.array_equal(t1, t0)
+    assert np.all(np.isfinite(o1)) and np.all(np.isnan(o0))
+
 def _long_double_forces(p):
     """Frictionless Hooke forces in extended precision (64-bit mantissa) from the same stored
     coordinates, and per grain the sum of the pair-force magnitudes."""

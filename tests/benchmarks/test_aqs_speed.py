@@ -3,7 +3,9 @@
 One AQS strain step from an FB state of the harmonic model (k_T/k_N = 1, phi = 0.90, Delta gamma =
 1e-4): relaxation to F_Th = 1e-14 + theory g (Hessian sparse solve) + lambda_min, for each relaxer
 of thesis_repro.protocols.relax; theory g by eigen-expansion vs sparse solve; lambda_min by dense eigh vs
-shift-invert ARPACK; the analysis of one state with and without shared factorizations.  N = 128
+shift-invert ARPACK; the analysis of one state with and without shared factorizations; the
+driver's own step (``run_aqs``: FIRE+Newton, g from the Hessian and the Jacobian, lambda_min,
+the factorizations shared), which the relaxer comparison above does not time.  N = 128
 always, N = 1024 with THESIS_REPRO_BENCH_LARGE=1 (its start packing, ch4_runs.start_packing, is
 prepared once).  CPU time: run with ``--benchmark-timer time.process_time`` (the machine is
 shared; wall time counts the other processes).
@@ -156,6 +158,33 @@ def test_bench_lambda_min(benchmark, n, method):
     benchmark.extra_info.update(lambda_min=float(lam), abs_diff_other_method=float(abs(lam - lam2)))
     # ARPACK shift-invert converges eigenvalues to ~1e-12 relative (tol = 0 -> machine precision)
     assert abs(lam - lam2) < 1e-9 * abs(lam2)
+
+
+DRIVER_STEPS = 20
+
+
+@pytest.mark.parametrize("n", SIZES)
+def test_bench_aqs_driver_step(benchmark, n):
+    """The AQS step as the driver takes it (``run_aqs`` with the default config: strain step
+    1e-4, FIRE+Newton to F_Th, g from the Hessian and from the Jacobian, lambda_min, the
+    factorizations shared), DRIVER_STEPS accepted steps from the start packing; the time is per
+    trial step.  extra_info: trials, events, the largest residual of the accepted states."""
+    from thesis_repro.protocols import aqs
+    p, _ = _start(n)
+    cfg = aqs.AQSConfig(gamma_max=DRIVER_STEPS * 1e-4)
+    aqs.run_aqs(p, MODEL, aqs.AQSConfig(gamma_max=2e-4))          # compile outside the timing
+    out = {}
+
+    def run():
+        out["r"] = aqs.run_aqs(p, MODEL, cfg)
+
+    benchmark.pedantic(run, rounds=3 if n <= 128 else 1, iterations=1)
+    r = out["r"]
+    benchmark.extra_info.update(
+        trials=int(r.trials), events=len(r.events),
+        max_residual=float(np.nanmax(r.records["residual"])),
+        per_trial_s=float(benchmark.stats.stats.median / r.trials))
+    assert r.finished and np.nanmax(r.records["residual"]) < tr.F_TH
 
 
 def _analysis(q, st, shared):

@@ -185,3 +185,25 @@ def test_parts_are_reexported_and_old_records_decode():
     assert tree["__dataclass__"] == "thesis_repro.studies.verlet_orders:OrderFit"
     tree["__dataclass__"] = "thesis_repro.studies.verlet_accuracy:OrderFit"
     assert decode(tree, arrays) == fit
+
+
+def test_chapter2_grid_is_the_same_on_every_cpu():
+    """The paper-scale grid enters the key of the shipped ch2_verlet record, so it must not
+    depend on numpy's SIMD dispatch: np.geomspace gives 0.021544346900318843 for the sixth step on
+    an AVX-512 CPU and ...846 elsewhere.  log_grid uses the C library's pow on every CPU; its
+    values equal the grid stored in the shipped record (computed on a CPU without AVX-512) and
+    Python's own 10 ** x on numpy's exponents."""
+    import json
+    from pathlib import Path
+    from thesis_repro.studies.verlet_errors import log_grid
+    g = log_grid(0.1, 1e-5, 31)
+    exps = np.linspace(math.log10(0.1), math.log10(1e-5), 31)
+    assert g[1:-1].tolist() == [10.0 ** float(e) for e in exps[1:-1]]
+    assert (g[0], g[-1]) == (0.1, 1e-5)
+    rec = Path(__file__).resolve().parents[1] / "paper" / "results" / "ch2_verlet"
+    stored = [json.loads(f.read_text())["params"]["grids"] for f in rec.glob("*.json")]
+    grids = va.scale_grids("paper")
+    assert any(s["local_dts"] == grids["local_dts"].tolist()
+               and s["nsteps"] == np.asarray(grids["nsteps"]).tolist() for s in stored)
+    with pytest.raises(ValueError, match="num >= 2"):
+        log_grid(0.1, 1e-5, 1)

@@ -353,8 +353,10 @@ def fit_power_corrected(s, lam):
 
 # ----------------------------------------------------------------------------------------------
 # studies shared by chapters/appG_no_precursor_eigenvalue.py and the validation (store records)
-#: distances s = gamma_c - gamma of the approach states: 10^{-k/4}, 1e-4 >= s >= 1e-9
-APPROACH_S = 10.0 ** (-np.arange(16, 37) / 4.0)
+#: distances s = gamma_c - gamma of the approach states: 10^{-k/4}, 1e-4 >= s >= 1e-9 (each
+#: power by the C library, not numpy's array power, whose AVX-512 version rounds some of them
+#: differently: the values enter the store key, which must be the same on every CPU)
+APPROACH_S = np.array([10.0 ** (-k / 4.0) for k in range(16, 37)])
 
 
 @dataclass(frozen=True)

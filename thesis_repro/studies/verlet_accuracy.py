@@ -35,7 +35,7 @@ import numpy as np
 from thesis_repro.studies.verlet_errors import (
     CONVENTIONS, GLOBAL_FLOOR, LOCAL_FLOOR, ErrorCurve, _check_dts, first_step_acceleration,
     global_errors, local_errors, measured_qdot_coefficient, predicted_qdot_coefficient,
-    state_errors, step_counts)
+    log_grid, state_errors, step_counts)
 from thesis_repro.studies.verlet_orders import (
     ORDER_ALLOWANCE, OrderFit, derived_orders, expected_orders, fit_order, order_tolerance)
 from thesis_repro.studies.verlet_reference import (
@@ -164,7 +164,7 @@ def measure(system, *, local_dts=None, t_final: float = 1.0, nsteps=None,
     Measurement
         Fits use dt <= ASYMPTOTIC / rate and errors above LOCAL_FLOOR / GLOBAL_FLOOR.
     """
-    local_dts = np.geomspace(0.1, 1e-5, 16) if local_dts is None else _check_dts(local_dts)
+    local_dts = log_grid(0.1, 1e-5, 16) if local_dts is None else _check_dts(local_dts)
     if nsteps is None:
         nsteps = step_counts(t_final, 0.1, 1e-4, 10)
     rate = system.fastest_rate()
@@ -214,9 +214,9 @@ def scale_grids(scale: str) -> dict:
     if scale not in ("quick", "paper"):
         raise ValueError(f"scale must be 'quick' or 'paper', got {scale!r}")
     if scale == "quick":
-        return {"local_dts": np.geomspace(0.1, 1e-5, 16),
+        return {"local_dts": log_grid(0.1, 1e-5, 16),
                 "nsteps": step_counts(1.0, 0.1, 1e-4, 10), "t_final": 1.0, "variants": False}
-    return {"local_dts": np.geomspace(0.1, 1e-5, 31),
+    return {"local_dts": log_grid(0.1, 1e-5, 31),
             "nsteps": step_counts(1.0, 0.1, 1e-4, 19), "t_final": 1.0, "variants": True}
 
 

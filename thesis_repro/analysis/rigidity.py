@@ -54,9 +54,8 @@ from thesis_repro.analysis.contacts import active_dofs, contact_geometry
 from thesis_repro.kernel.guards import check_finite, check_matrix, check_model, check_packing
 from thesis_repro.analysis.matrices import LinearTerms, hessian, jacobian, linear_response_terms
 from thesis_repro.kernel.model import ContactModel
-from thesis_repro.analysis.modes import (
-    OMEGA_C, ZERO_MODE_THRESHOLD, EigenResult, UnjammedWarning, eigenmodes, expansion,
-    nonaffine_eigen)
+from thesis_repro.analysis.modes import (  # noqa: F401  (UnjammedWarning: re-exported)
+    OMEGA_C, ZERO_MODE_THRESHOLD, UnjammedWarning, eigenmodes, nonaffine_eigen)
 from thesis_repro.analysis.rattlers import touching_pairs
 
 __all__ = ["Rigidity", "rigidity", "solve_pinned", "PinnedFactor", "splu_symmetric",

@@ -554,7 +554,7 @@ def _write_report(out: Path, res: Analysis, contacts) -> dict:
                           edgecolor="0.3", linewidth=0.3, alpha=0.6)
     ax.add_collection(col)
     if strong.any():
-        i, j = ca.i[strong], ca.j[strong]
+        i = ca.i[strong]
         seg = np.stack([x[i], x[i] - np.stack([ca.rx[strong], ca.ry[strong]], axis=1)], axis=1)
         fn = ca.fn[strong]
         lc = LineCollection(seg, linewidths=0.3 + 2.5 * fn / fn.max(), colors="tab:red",

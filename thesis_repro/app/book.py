@@ -29,7 +29,6 @@ many of its tests passed); everything else is in the details block.
 from __future__ import annotations
 
 import html
-import json
 import os
 from pathlib import Path
 
@@ -255,7 +254,7 @@ def write_book(figures_dir, summary: dict | None = None, runs: list | None = Non
     chapters = []          # (stem, title, html name, [(figure, caption)])
     loaded = [(p, nbformat.read(str(p), as_version=4)) for p in nbs]
     for i, (p, nb) in enumerate(loaded):
-        links = [f"<a href='index.html'>Index</a>"]
+        links = ["<a href='index.html'>Index</a>"]
         if i > 0:
             links.append(f"<a href='{html.escape(loaded[i - 1][0].stem)}.html'>&larr; "
                          f"{html.escape(_short(_title(loaded[i - 1][1]) or loaded[i - 1][0].stem, 50))}</a>")

@@ -861,7 +861,6 @@ def cmd_results(args) -> int:
     if not names:
         _say(f"no records in {st.root}")
         return 0
-    from thesis_repro.store.records import SCHEMA
     bad = 0
     foreign = []
     corrupt = []

@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit, types
 
 from thesis_repro.kernel.forces import (
-    contact_distances, force_kernel, max_abs, pair_images, pair_kernel)
+    contact_distances, max_abs, pair_images, pair_kernel)
 from thesis_repro.kernel.guards import (
     _nonfinite, check_finite, check_packing, check_read_state, check_real,
     raise_if_coincident)

@@ -35,11 +35,9 @@ tests/benchmarks/test_aqs_speed.py measures max |Delta q| and |Delta sigma| betw
 from __future__ import annotations
 
 import dataclasses
-import warnings
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from thesis_repro.analysis.contacts import _check_model, active_dofs, contact_geometry
 from thesis_repro.analysis.matrices import assemble, contact_matrices, pressure

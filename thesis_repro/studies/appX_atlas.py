@@ -23,13 +23,13 @@ import numpy as np
 from thesis_repro.analysis import matrices as mx
 from thesis_repro.protocols.aqs import Event
 from thesis_repro.studies.ch3_spectra import prep_relaxer, prepare_packings, with_friction
-from thesis_repro.kernel.integrate import FireParams, fire, velocity_verlet
+from thesis_repro.kernel.integrate import velocity_verlet
 from thesis_repro.kernel.model import ContactModel, thesis_hertz
 from thesis_repro.analysis.modes import eigenmodes
 from thesis_repro.kernel.neighbors import Contacts
 from thesis_repro.kernel.packing import Packing
 from thesis_repro.protocols.prepare import (
-    F_TH, compress, prepare, random_start, residual, shear_stress, step_strain)
+    F_TH, compress, prepare, random_start, shear_stress, step_strain)
 from thesis_repro.analysis.rattlers import find_rattlers
 from thesis_repro.analysis.rigidity import (
     derivatives, linear_response, nonaffine_direct, nonaffine_eigen)

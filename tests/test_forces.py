@@ -283,7 +283,6 @@ def test_kernel_matches_former_kernel_to_roundoff(model, periodic_state, cluster
             assert abs(on[a] - oo[a]) <= 64 * EPS * scale.sum() * p.diam.max()
 
 
-
 @pytest.mark.parametrize("model", all_models(), ids=model_id)
 def test_kernel_without_observables_gives_the_same_forces(model, periodic_state):
     """pair_kernel(observe=False), the integrators' kernel, against observe=True: the
@@ -308,6 +307,7 @@ def test_kernel_without_observables_gives_the_same_forces(model, periodic_state)
     (F1, xi1, t1, o1), (F0, xi0, t0, o0) = out
     assert np.array_equal(F1, F0) and np.array_equal(xi1, xi0) and np.array_equal(t1, t0)
     assert np.all(np.isfinite(o1)) and np.all(np.isnan(o0))
+
 
 def _long_double_forces(p):
     """Frictionless Hooke forces in extended precision (64-bit mantissa) from the same stored

@@ -195,7 +195,7 @@ def test_chapter2_grid_is_the_same_on_every_cpu():
     Python's own 10 ** x on numpy's exponents."""
     import json
     from pathlib import Path
-    from thesis_repro.studies.verlet_errors import log_grid
+    from thesis_repro.studies.scales import log_grid
     g = log_grid(0.1, 1e-5, 31)
     exps = np.linspace(math.log10(0.1), math.log10(1e-5), 31)
     assert g[1:-1].tolist() == [10.0 ** float(e) for e in exps[1:-1]]
@@ -205,5 +205,6 @@ def test_chapter2_grid_is_the_same_on_every_cpu():
     grids = va.scale_grids("paper")
     assert any(s["local_dts"] == grids["local_dts"].tolist()
                and s["nsteps"] == np.asarray(grids["nsteps"]).tolist() for s in stored)
-    with pytest.raises(ValueError, match="num >= 2"):
-        log_grid(0.1, 1e-5, 1)
+    assert log_grid(0.1, 1e-5, 1).tolist() == np.geomspace(0.1, 1e-5, 1).tolist() == [0.1]
+    with pytest.raises(ValueError, match="num >= 1"):
+        log_grid(0.1, 1e-5, 0)

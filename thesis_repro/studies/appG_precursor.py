@@ -40,6 +40,7 @@ from thesis_repro.kernel.integrate import evaluate_forces
 from thesis_repro.kernel.model import ContactModel
 from thesis_repro.protocols.prepare import F_TH, step_strain
 from thesis_repro.protocols.relax import relax_to_fb
+from thesis_repro.studies.scales import log_grid
 
 __all__ = ["StateObs", "observe", "RefinedEvent", "refine_event", "approach_states",
            "fit_power", "fit_sqrt_law", "fit_power_corrected", "StudySpec", "study_specs",
@@ -353,10 +354,9 @@ def fit_power_corrected(s, lam):
 
 # ----------------------------------------------------------------------------------------------
 # studies shared by chapters/appG_no_precursor_eigenvalue.py and the validation (store records)
-#: distances s = gamma_c - gamma of the approach states: 10^{-k/4}, 1e-4 >= s >= 1e-9 (each
-#: power by the C library, not numpy's array power, whose AVX-512 version rounds some of them
-#: differently: the values enter the store key, which must be the same on every CPU)
-APPROACH_S = np.array([10.0 ** (-k / 4.0) for k in range(16, 37)])
+#: distances s = gamma_c - gamma of the approach states: 10^{-k/4}, 1e-4 >= s >= 1e-9 (they
+#: enter the store key, so they are built the same on every CPU: scales.log_grid)
+APPROACH_S = log_grid(1e-4, 1e-9, 21)
 
 
 @dataclass(frozen=True)

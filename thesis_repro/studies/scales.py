@@ -27,10 +27,46 @@ Thesis sources (line numbers of ``thesis.txt`` are not cited; captions and secti
 """
 from __future__ import annotations
 
+import math
+
+import numpy as np
+
 SCALES = ("quick", "paper")
 
 #: force-balance threshold F_Th [k_N d^{3/2} (Hertz) / k_N d (harmonic)] (Sec. 3.3, Sec. 4.5)
 from thesis_repro.kernel.integrate import F_TH  # noqa: E402
+
+
+def log_grid(start: float, stop: float, num: int) -> np.ndarray:
+    """``num`` log-spaced values from ``start`` to ``stop`` (both included), the same on every CPU.
+
+    The values of ``np.geomspace`` depend on the CPU: numpy computes the powers with its
+    AVX-512 routines where the CPU has them and with the C library's ``pow`` elsewhere, and the
+    two differ in the last bit for some exponents.  A grid that enters a store key must be the
+    same everywhere, so here every power is the C library's (``math.log10`` and Python's
+    ``**``) on numpy's linspace of the exponents; the values are those of ``np.geomspace`` on a
+    CPU without AVX-512.
+
+    Parameters
+    ----------
+    start, stop : float
+        First and last value, > 0 [any unit].
+    num : int
+        Number of values, >= 1 (one value: ``start``).
+
+    Returns
+    -------
+    ndarray of float, shape (num,).
+    """
+    if not (start > 0 and stop > 0 and int(num) >= 1):
+        raise ValueError(f"need start > 0, stop > 0 and num >= 1, got {start}, {stop}, {num}")
+    exps = np.linspace(math.log10(start), math.log10(stop), int(num))
+    out = np.array([10.0 ** float(e) for e in exps])
+    out[0] = start
+    if out.size > 1:
+        out[-1] = stop
+    return out
+
 
 #: Chapter 3 grids.  ``main``: the N = 1024 x 10 samples grid of Figs 3.3-3.8, 3.11-3.13, D.1,
 #: D.2 (quick: N = 128 x 3); ``small``: the N = 128 x 5 samples grid of Figs 3.2, 3.9, 3.10

@@ -35,7 +35,8 @@ import numpy as np
 from thesis_repro.studies.verlet_errors import (
     CONVENTIONS, GLOBAL_FLOOR, LOCAL_FLOOR, ErrorCurve, _check_dts, first_step_acceleration,
     global_errors, local_errors, measured_qdot_coefficient, predicted_qdot_coefficient,
-    log_grid, state_errors, step_counts)
+    state_errors, step_counts)
+from thesis_repro.studies.scales import log_grid
 from thesis_repro.studies.verlet_orders import (
     ORDER_ALLOWANCE, OrderFit, derived_orders, expected_orders, fit_order, order_tolerance)
 from thesis_repro.studies.verlet_reference import (

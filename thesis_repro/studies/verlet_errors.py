@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from thesis_repro.studies.scales import log_grid
 from thesis_repro.studies.verlet_orders import OrderFit, fit_order
 from thesis_repro.studies.verlet_reference import State
 
@@ -184,35 +185,6 @@ def local_errors(system, dts, *, convention: str = "fresh") -> ErrorCurve:
     return ErrorCurve("local", dts, out[:, 0], out[:, 1], out[:, 2], convention)
 
 
-def log_grid(start: float, stop: float, num: int) -> np.ndarray:
-    """``num`` log-spaced values from ``start`` to ``stop`` (both included), the same on every CPU.
-
-    The values of ``np.geomspace`` depend on the CPU: numpy computes the powers with its
-    AVX-512 routines where the CPU has them and with the C library's ``pow`` elsewhere, and the
-    two differ in the last bit for some exponents.  A grid that enters a store key must be the
-    same everywhere, so here every power is the C library's (``math.log10`` and Python's
-    ``**``) on numpy's linspace of the exponents; the values are those of ``np.geomspace`` on a
-    CPU without AVX-512.
-
-    Parameters
-    ----------
-    start, stop : float
-        First and last value, > 0 [any unit].
-    num : int
-        Number of values, >= 2.
-
-    Returns
-    -------
-    ndarray of float, shape (num,).
-    """
-    if not (start > 0 and stop > 0 and int(num) >= 2):
-        raise ValueError(f"need start > 0, stop > 0 and num >= 2, got {start}, {stop}, {num}")
-    exps = np.linspace(math.log10(start), math.log10(stop), int(num))
-    out = np.array([10.0 ** float(e) for e in exps])
-    out[0], out[-1] = start, stop
-    return out
-
-
 def step_counts(t_final: float, dt_max: float = 0.1, dt_min: float = 3e-4, n: int = 11):
     """Integer step counts giving about ``n`` log-spaced dt = t_final / nsteps in [dt_min, dt_max].
 
@@ -231,6 +203,8 @@ def step_counts(t_final: float, dt_max: float = 0.1, dt_min: float = 3e-4, n: in
     """
     if not (t_final > 0 and 0 < dt_min < dt_max):
         raise ValueError("need t_final > 0 and 0 < dt_min < dt_max")
+    if int(n) < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
     counts = np.unique(np.round(log_grid(t_final / dt_max, t_final / dt_min, n)).astype(int))
     return counts[counts >= 1]
 
